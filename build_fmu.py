@@ -1,0 +1,27 @@
+#!/usr/bin/env python3
+"""Build the three FMUs: ``python build_fmu.py [--out DIR]`` (default build/fmus).
+
+Each FMU is a pythonfmu build of a script in ``fmu_sources/``, finished here so that it is
+valid and self-contained (the reasons are in ``piezofmu/fmu_build.py``).
+"""
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from piezofmu.fmu_build import DEFAULT_OUT, build_all  # noqa: E402
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"output folder (default {DEFAULT_OUT})")
+    args = parser.parse_args(argv)
+    for path in build_all(args.out):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

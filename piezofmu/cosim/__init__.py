@@ -1,0 +1,1 @@
+"""Co-simulation on fmpy: FMU instances by variable name, and the master algorithm."""

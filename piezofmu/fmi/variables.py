@@ -1,0 +1,161 @@
+"""The interface of each FMU, declared once: the slaves register these variables and
+``build_fmu.py`` writes their units, ranges and descriptions into modelDescription.xml.
+
+Inputs ``f_contact`` and ``impulse`` (semantics, FMI co-simulation):
+  * ``f_contact`` (N) is a force on the tip, held constant over each doStep.
+  * ``impulse`` (N s) is applied once, at the start of the next doStep: the tip velocity
+    jumps by impulse / m_eff at the step's start time, and the input then reads 0 again.
+    Setting it again arms another impulse; a master that wants none leaves it alone.
+"""
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMU variable. ``kind`` is Real, Boolean or String; ``unit`` an SI unit or None."""
+
+    name: str
+    kind: str
+    causality: str          # parameter, input, output, local
+    description: str
+    start: object = None
+    unit: str | None = None
+    min: float | None = None
+    max: float | None = None
+    variability: str | None = None  # default: fixed for parameters, continuous/discrete else
+
+    @property
+    def effective_variability(self) -> str:
+        if self.variability:
+            return self.variability
+        if self.causality == "parameter":
+            return "fixed"
+        return "continuous" if self.kind == "Real" else "discrete"
+
+
+def _p(name, start, unit, description, kind="Real", min=None, max=None):
+    return Var(name, kind, "parameter", description, start, unit, min, max)
+
+
+ERROR_FLAG = Var("error_flag", "Boolean", "local",
+                 "True once the FMU rejected its parameters or failed; the binary then "
+                 "reports fmi2Error", variability="discrete")
+
+_STRUCTURE = [
+    _p("model", "lumped", None, "Structural model: 'lumped' (Rayleigh, static tip-load "
+       "shape) or 'euler_bernoulli' (first cantilever mode, mass normalised)", "String"),
+    _p("parameters_from", "values", None, "'values': use mass, stiffness (and coupling, "
+       "capacitance); 'geometry': compute them from the geometry and material parameters",
+       "String"),
+    _p("damping_ratio", 0.02, "1", "Modal (short-circuit) damping ratio, in [0, 1)", min=0.0,
+       max=1.0),
+]
+_EXCITATION = [
+    _p("base_amplitude", 0.0, "m", "Amplitude Q of the base motion zb = Q sin(2 pi f t)",
+       min=0.0),
+    _p("base_frequency", 0.0, "Hz", "Frequency f of the base motion", min=0.0),
+]
+_BEAM_INPUTS = [
+    Var("f_contact", "Real", "input", "Contact force on the tip, positive upward, held over "
+        "the step", 0.0, "N"),
+    Var("impulse", "Real", "input", "Impulse on the tip, applied once at the start of the "
+        "next doStep and then reset to 0", 0.0, "N.s"),
+]
+_BEAM_OUTPUTS = [
+    Var("z", "Real", "output", "Absolute tip displacement", unit="m"),
+    Var("zdot", "Real", "output", "Absolute tip velocity", unit="m/s"),
+    Var("m_eff", "Real", "output", "Effective tip mass seen by an impulse at the tip",
+        unit="kg"),
+    Var("z_base", "Real", "output", "Base displacement the beam is driven with", unit="m"),
+    Var("zdot_base", "Real", "output", "Base velocity the beam is driven with", unit="m/s"),
+    Var("energy_stored", "Real", "output", "Kinetic (absolute frame), strain and electric "
+        "energy", unit="J"),
+    Var("energy_dissipated", "Real", "output", "Energy dissipated by structural damping "
+        "since the start", unit="J"),
+    Var("work_base", "Real", "output", "Work done by the base on the beam since the start",
+        unit="J"),
+    Var("work_contact", "Real", "output", "Work done by f_contact and impulses since the "
+        "start", unit="J"),
+]
+
+DRIVING_BEAM = [
+    ERROR_FLAG, *_STRUCTURE,
+    _p("mass", 1.0e-3, "kg", "Lumped: equivalent tip mass m_eq (used when parameters_from "
+       "= 'values'; for euler_bernoulli the beam mass is m_eq * 140/33)", min=0.0),
+    _p("stiffness", 10.0, "N/m", "Lumped: equivalent tip stiffness k_eq = 3 Y I / L^3",
+       min=0.0),
+    _p("length", 0.05, "m", "Beam length L (parameters_from = 'geometry')", min=0.0),
+    _p("width", 0.01, "m", "Beam width b", min=0.0),
+    _p("thickness", 5.0e-4, "m", "Beam thickness t", min=0.0),
+    _p("density", 1200.0, "kg/m3", "Density rho", min=0.0),
+    _p("youngs_modulus", 2.5e9, "Pa", "Young's modulus Y", min=0.0),
+    _p("base_excited", True, None, "True: the clamp moves with the base motion", "Boolean"),
+    *_EXCITATION,
+    _p("z_start", 0.0, "m", "Initial absolute tip displacement"),
+    _p("zdot_start", 0.0, "m/s", "Initial absolute tip velocity"),
+    *_BEAM_INPUTS, *_BEAM_OUTPUTS,
+]
+
+PIEZO_BIMORPH = [
+    ERROR_FLAG, *_STRUCTURE,
+    _p("mass", 5.0e-3, "kg", "Lumped: equivalent tip mass m_eq (parameters_from = 'values')",
+       min=0.0),
+    _p("stiffness", 2.0e3, "N/m", "Lumped: equivalent tip stiffness k_eq", min=0.0),
+    _p("coupling", -2.0e-4, "N/V", "Lumped: electromechanical coupling theta for the tip "
+       "coordinate (mapped to the mode for euler_bernoulli)"),
+    _p("capacitance", 20.0e-9, "F", "Lumped: capacitance C_p of the series bimorph", min=0.0),
+    _p("resistance", 1.0e5, "Ohm", "Load resistance R", min=0.0),
+    _p("length", 0.0508, "m", "Bimorph length L (parameters_from = 'geometry')", min=0.0),
+    _p("width", 0.0318, "m", "Bimorph width b", min=0.0),
+    _p("piezo_thickness", 2.6e-4, "m", "Thickness t_p of each piezo layer", min=0.0),
+    _p("substrate_thickness", 1.4e-4, "m", "Substrate thickness t_s", min=0.0),
+    _p("piezo_density", 7800.0, "kg/m3", "Piezo density rho_p", min=0.0),
+    _p("substrate_density", 9000.0, "kg/m3", "Substrate density rho_s", min=0.0),
+    _p("piezo_youngs_modulus", 66.0e9, "Pa", "Piezo Young's modulus Y_p (1/s11E)", min=0.0),
+    _p("substrate_youngs_modulus", 105.0e9, "Pa", "Substrate Young's modulus Y_s", min=0.0),
+    _p("d31", -190.0e-12, "m/V", "Piezoelectric strain constant d31"),
+    _p("permittivity_t", 1800 * 8.854187817e-12, "F/m", "Permittivity eps33 at constant "
+       "stress (eps33S = eps33T - d31^2 Y_p)", min=0.0),
+    _p("base_excited", False, None, "True: directly excited (the clamp moves with the base); "
+       "False: fixed base (models I-III)", "Boolean"),
+    _p("backward_coupling", True, None, "True: the voltage acts back on the mechanics "
+       "(theta v term)", "Boolean"),
+    *_EXCITATION,
+    _p("z_start", 0.0, "m", "Initial absolute tip displacement"),
+    _p("zdot_start", 0.0, "m/s", "Initial absolute tip velocity"),
+    _p("voltage_start", 0.0, "V", "Initial voltage across the load"),
+    *_BEAM_INPUTS, *_BEAM_OUTPUTS,
+    Var("voltage", "Real", "output", "Voltage across the load resistance", unit="V"),
+    Var("power", "Real", "output", "Instantaneous harvested power v^2 / R", unit="W"),
+    Var("energy", "Real", "output", "Energy harvested in the load since the start", unit="J"),
+]
+
+IMPACT_CONTROLLER = [
+    ERROR_FLAG,
+    _p("pinion_radius", 2.0e-3 / 1.5707963267948966, "m", "Pinion radius r_p (rack moves "
+       "with the base)", min=0.0),
+    _p("crank_radius", 1.0e-3, "m", "Crank radius r", min=0.0),
+    _p("rod_length", 1.0e-3, "m", "Connecting rod length l (>= r + |e|)", min=0.0),
+    _p("crank_offset", 0.0, "m", "Offset e of the slider line from the crank centre"),
+    _p("crank_angle_at_rest", -1.5707963267948966, "rad", "Crank angle at zero base "
+       "displacement"),
+    _p("lever_gain", 2.0, "1", "Gain G of the lever between slider and piezo beam", min=0.0),
+    _p("engage_offset", 2.0e-3, "m", "Longitudinal offset from which the tips overlap"),
+    Var("z_base", "Real", "input", "Base displacement driving the rack", 0.0, "m"),
+    Var("x", "Real", "output", "Longitudinal offset of the piezo beam", unit="m"),
+    Var("engaged", "Boolean", "output", "True while the tips overlap (x >= engage_offset)"),
+]
+
+FMUS = {"DrivingBeam": DRIVING_BEAM, "PiezoBimorph": PIEZO_BIMORPH,
+        "ImpactController": IMPACT_CONTROLLER}
+
+#: Unit definitions for modelDescription.xml: name -> SI base-unit exponents.
+UNITS = {
+    "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "kg": {"kg": 1}, "N": {"kg": 1, "m": 1, "s": -2},
+    "N.s": {"kg": 1, "m": 1, "s": -1}, "N/m": {"kg": 1, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
+    "W": {"kg": 1, "m": 2, "s": -3}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2}, "F": {"kg": -1, "m": -2, "s": 4, "A": 2},
+    "N/V": {"s": 1, "A": 1, "m": -1}, "m/V": {"kg": -1, "m": -1, "s": 3, "A": 1},
+    "F/m": {"kg": -1, "m": -3, "s": 4, "A": 2}, "Pa": {"kg": 1, "m": -1, "s": -2},
+    "kg/m3": {"kg": 1, "m": -3}, "Hz": {"s": -1}, "rad": {"rad": 1}, "1": {},
+}

@@ -1,0 +1,15 @@
+"""The physics of piezofmu, in one place: the FMUs bundle this package, and the
+orchestrator and the analyses import it. Only numpy, scipy and relative imports, so that
+``build_fmu.py`` can vendor it into an FMU under a unique name."""
+from . import euler_bernoulli
+from .beams import BeamGeometry, BimorphGeometry, driving_beam, piezo_bimorph
+from .checks import damping_ratio, finite, non_negative, positive
+from .controller import SliderCrank
+from .exact import ExactLTI
+from .model import EULER_BERNOULLI, LUMPED, STRUCTURAL_MODELS, Electrical, StructuralModel
+from .subsystem import BeamSubsystem
+
+__all__ = ["BeamGeometry", "BimorphGeometry", "BeamSubsystem", "Electrical", "ExactLTI",
+           "SliderCrank", "StructuralModel", "EULER_BERNOULLI", "LUMPED", "STRUCTURAL_MODELS",
+           "driving_beam", "piezo_bimorph", "euler_bernoulli", "damping_ratio", "finite",
+           "non_negative", "positive"]

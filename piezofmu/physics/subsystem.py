@@ -1,0 +1,175 @@
+"""A beam subsystem as it runs inside an FMU: state, exact step, impulse, energy ledger.
+
+The FMU sources wrap this class; the analysis code uses the same class (or its matrices),
+so there is one implementation of the equations (see ``model.py`` for their form).
+
+State vector x = [q, q', v] (v = 0 and unused for a beam without electrics). The augmented
+state used for stepping is y = [q, q', v, F, s, c] with s = Q sin(Omega t), c = Q cos(Omega t).
+"""
+import math
+
+import numpy as np
+
+from . import checks
+from .exact import ExactLTI
+from .model import StructuralModel
+
+Q_, QD, V, F, S, C = range(6)
+LEDGER = ("energy_harvested", "energy_dissipated", "work_base", "work_contact")
+
+
+class BeamSubsystem:
+    """One beam (optionally with its RC load) under base motion Q sin(2 pi f t).
+
+    Parameters: ``model`` (StructuralModel), ``base_amplitude`` Q (m), ``base_frequency``
+    f (Hz). Positions and velocities in the public API are absolute tip values (m, m/s).
+    """
+
+    def __init__(self, model: StructuralModel, base_amplitude: float, base_frequency: float):
+        self.model = model
+        self.amplitude = checks.non_negative("base_amplitude", base_amplitude)
+        self.omega = 2.0 * math.pi * checks.non_negative("base_frequency", base_frequency)
+        self.lti = ExactLTI(self.state_matrix(), self.quadratic_forms())
+        self.time = 0.0
+        self.x = np.zeros(3)
+        self.ledger = dict.fromkeys(LEDGER, 0.0)
+
+    # --- equations -------------------------------------------------------------------
+    def state_matrix(self) -> np.ndarray:
+        """Augmented matrix M of y' = M y (the equations of ``model.py``)."""
+        m, be, el, w = self.model, float(self.model.base_excited), self.model.electrical, self.omega
+        a = np.zeros((6, 6))
+        a[Q_, QD] = 1.0
+        a[QD, Q_] = -m.stiffness_q / m.mass_q
+        a[QD, QD] = -m.damping_q / m.mass_q
+        a[QD, F] = m.tip_gain / m.mass_q
+        a[QD, S] = be * m.base_inertia * w**2 / m.mass_q      # -I_q zb'' with zb'' = -w^2 s
+        if el is not None:
+            if el.backward_coupling:
+                a[QD, V] = -el.theta / m.mass_q
+            a[V, QD] = el.theta / el.capacitance
+            a[V, V] = -1.0 / (el.resistance * el.capacitance)
+        a[S, C] = w
+        a[C, S] = -w
+        return a
+
+    def tip_position_row(self) -> np.ndarray:
+        """z = be s + T q, as a row over y."""
+        row = np.zeros(6)
+        row[Q_], row[S] = self.model.tip_gain, float(self.model.base_excited)
+        return row
+
+    def tip_velocity_row(self) -> np.ndarray:
+        """z' = be Omega c + T q', as a row over y."""
+        row = np.zeros(6)
+        row[QD], row[C] = self.model.tip_gain, float(self.model.base_excited) * self.omega
+        return row
+
+    def quadratic_forms(self) -> dict:
+        """Integrands of the energy ledger as symmetric matrices over y.
+
+        Energy balance (absolute frame): work_base + work_contact
+        = stored(t) - stored(0) + energy_dissipated + energy_harvested, with
+        base power zb' (M_rigid zb'' + I_q q'' - F) (the root force times base velocity).
+        """
+        m, el, w = self.model, self.model.electrical, self.omega
+        be = float(m.base_excited)
+
+        def sym(u, v):
+            return 0.5 * (np.outer(u, v) + np.outer(v, u))
+
+        e = np.eye(6)
+        qdd = self.state_matrix()[QD]
+        base_force = m.rigid_mass * (-w**2) * e[S] + m.base_inertia * qdd - e[F]
+        forms = {
+            "energy_dissipated": m.damping_q * np.outer(e[QD], e[QD]),
+            "work_base": be * sym(w * e[C], base_force),
+            "work_contact": sym(e[F], self.tip_velocity_row()),
+        }
+        if el is not None:
+            forms["energy_harvested"] = np.outer(e[V], e[V]) / el.resistance
+        return forms
+
+    # --- state -----------------------------------------------------------------------
+    def augmented(self, force: float = 0.0) -> np.ndarray:
+        """y at the current time with tip force ``force`` (N)."""
+        wt = self.omega * self.time
+        return np.array([*self.x, force, self.amplitude * math.sin(wt),
+                         self.amplitude * math.cos(wt)])
+
+    def base_motion(self) -> tuple[float, float]:
+        """(zb (m), zb' (m/s)) at the current time."""
+        wt = self.omega * self.time
+        return self.amplitude * math.sin(wt), self.amplitude * self.omega * math.cos(wt)
+
+    def set_initial(self, time: float, z: float, zdot: float, voltage: float = 0.0):
+        """Set the state from the absolute tip position z (m), velocity (m/s) and voltage (V)."""
+        self.time = checks.finite("start time", time)
+        zb, zbd = self.base_motion()
+        be = float(self.model.base_excited)
+        t = self.model.tip_gain
+        v = checks.finite("initial voltage", voltage) if self.model.electrical else 0.0
+        self.x = np.array([(checks.finite("initial z", z) - be * zb) / t,
+                           (checks.finite("initial zdot", zdot) - be * zbd) / t, v])
+        self.ledger = dict.fromkeys(LEDGER, 0.0)
+        self.initial_stored = self.stored_energy()
+
+    @property
+    def z(self) -> float:
+        """Absolute tip position (m)."""
+        return float(self.tip_position_row() @ self.augmented())
+
+    @property
+    def zdot(self) -> float:
+        """Absolute tip velocity (m/s)."""
+        return float(self.tip_velocity_row() @ self.augmented())
+
+    @property
+    def voltage(self) -> float:
+        """Voltage across the load (V); 0 for a beam without electrics."""
+        return float(self.x[V])
+
+    @property
+    def power(self) -> float:
+        """Instantaneous harvested power v^2 / R (W)."""
+        el = self.model.electrical
+        return self.x[V] ** 2 / el.resistance if el else 0.0
+
+    def stored_energy(self) -> float:
+        """Kinetic + strain + electric energy (J), kinetic energy in the absolute frame."""
+        m, el = self.model, self.model.electrical
+        _, zbd = self.base_motion()
+        zbd *= float(m.base_excited)
+        q, qd, v = self.x
+        return (0.5 * m.rigid_mass * zbd**2 + m.base_inertia * zbd * qd + 0.5 * m.mass_q * qd**2
+                + 0.5 * m.stiffness_q * q**2 + (0.5 * el.capacitance * v**2 if el else 0.0))
+
+    # --- dynamics --------------------------------------------------------------------
+    def apply_impulse(self, impulse: float):
+        """Change the tip velocity by impulse / m_eff (impulse in N s) at the current time."""
+        if impulse == 0.0:
+            return
+        before = self.zdot
+        self.x[QD] += self.model.tip_gain * impulse / self.model.mass_q
+        self.ledger["work_contact"] += impulse * 0.5 * (before + self.zdot)
+
+    def step(self, h: float, force: float = 0.0):
+        """Advance exactly by h (s) with the tip force ``force`` (N) held over the step."""
+        y, increments = self.lti.step(self.augmented(force), h)
+        self.x = y[:3]
+        self.time += h
+        for name, value in increments.items():
+            self.ledger[name] += value
+
+    def get_state(self) -> dict:
+        """Everything that evolves, as JSON-safe Python floats (for FMU state handling)."""
+        return {"time": float(self.time), "x": [float(v) for v in self.x],
+                "ledger": {k: float(v) for k, v in self.ledger.items()},
+                "initial_stored": float(self.initial_stored)}
+
+    def set_state(self, state: dict):
+        """Restore a state made by ``get_state`` (copies, never references)."""
+        self.time = float(state["time"])
+        self.x = np.array(state["x"], dtype=float)
+        self.ledger = {k: float(v) for k, v in state["ledger"].items()}
+        self.initial_stored = float(state["initial_stored"])
