@@ -1,0 +1,29 @@
+"""Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+import pytest
+
+from piezofmu.cosim.instance import FmuInstance
+from piezofmu.fmu_build import build_all
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory):
+    """Folder holding freshly built DrivingBeam.fmu, PiezoBimorph.fmu, ImpactController.fmu."""
+    out = tmp_path_factory.mktemp("fmus")
+    build_all(out)
+    return out
+
+
+@pytest.fixture
+def instantiate(fmu_dir):
+    """instantiate(name, **parameters) -> FmuInstance through fmpy; closed after the test."""
+    made = []
+
+    def make(name, start_time=0.0, **parameters):
+        instance = FmuInstance(fmu_dir / f"{name}.fmu", parameters=parameters,
+                               start_time=start_time)
+        made.append(instance)
+        return instance
+
+    yield make
+    for instance in made:
+        instance.close()
