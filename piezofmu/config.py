@@ -1,0 +1,186 @@
+"""Run configuration: a TOML file, loaded and validated by ``load_config``.
+
+The schema below is the documentation: every key with its type, unit (in its name), allowed
+range and default (``REQUIRED`` when it must be given). Unknown keys, missing required keys
+and values out of range raise ``ConfigError`` naming the key. Physics-level checks (for
+example a slider crank that cannot close) are run by the physics constructors at load.
+"""
+from dataclasses import dataclass
+import math
+from pathlib import Path
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+REQUIRED = object()
+MODES = ("bounce", "controlled", "pluck")
+STRUCTURAL = ("lumped", "euler_bernoulli")
+SOURCES = ("values", "geometry")
+
+
+class ConfigError(ValueError):
+    """A configuration problem, with the dotted key it concerns in the message."""
+
+
+@dataclass(frozen=True)
+class Key:
+    default: object = REQUIRED
+    kind: type = float
+    low: float | None = None        # inclusive bound unless open_low
+    high: float | None = None
+    open_low: bool = False
+    open_high: bool = False
+    choices: tuple = ()
+    doc: str = ""
+
+
+def _pos(default=REQUIRED, doc=""):
+    return Key(default, float, 0.0, None, open_low=True, doc=doc)
+
+
+def _any(default=REQUIRED, doc=""):
+    return Key(default, float, doc=doc)
+
+
+_BEAM_COMMON = {
+    "model": Key(REQUIRED, str, choices=STRUCTURAL, doc="structural model"),
+    "parameters_from": Key("values", str, choices=SOURCES,
+                           doc="'values': lumped values below; 'geometry': geometry keys"),
+    "mass_kg": _pos(REQUIRED, "lumped equivalent tip mass m_eq"),
+    "stiffness_n_per_m": _pos(REQUIRED, "lumped equivalent stiffness k_eq"),
+    "damping_ratio": Key(REQUIRED, float, 0.0, 1.0, open_high=True, doc="in [0, 1)"),
+    "length_m": _pos(0.05), "width_m": _pos(0.01),
+}
+
+SCHEMA = {
+    "excitation": {
+        "amplitude_m": Key(REQUIRED, float, 0.0, None, doc="base amplitude Q"),
+        "frequency_hz": _pos(REQUIRED, "base frequency f"),
+    },
+    "driving_beam": {
+        **_BEAM_COMMON,
+        "thickness_m": _pos(5e-4), "density_kg_per_m3": _pos(1200.0),
+        "youngs_modulus_pa": _pos(2.5e9),
+        "base_excited": Key(True, bool, doc="the clamp follows the base motion"),
+    },
+    "piezo": {
+        **_BEAM_COMMON,
+        "length_m": _pos(0.0508), "width_m": _pos(0.0318),
+        "coupling_n_per_v": _any(REQUIRED, "theta for the tip coordinate"),
+        "capacitance_f": _pos(REQUIRED, "C_p"),
+        "resistance_ohm": _pos(REQUIRED, "load R"),
+        "base_excited": Key(False, bool, doc="directly excited bimorph"),
+        "backward_coupling": Key(True, bool, doc="theta v acts on the mechanics"),
+        "piezo_thickness_m": _pos(2.6e-4), "substrate_thickness_m": _pos(1.4e-4),
+        "piezo_density_kg_per_m3": _pos(7800.0), "substrate_density_kg_per_m3": _pos(9000.0),
+        "piezo_youngs_modulus_pa": _pos(66e9), "substrate_youngs_modulus_pa": _pos(105e9),
+        "d31_m_per_v": _any(-190e-12), "permittivity_t_f_per_m": _pos(1800 * 8.854187817e-12),
+    },
+    "contact": {
+        "mode": Key(REQUIRED, str, choices=MODES),
+        "restitution": Key(REQUIRED, float, 0.0, 1.0, doc="Newton coefficient e in [0, 1]"),
+        "gap_m": Key(REQUIRED, float, 0.0, None, doc="delta: driving tip below piezo tip"),
+        "stick_velocity_m_per_s": _pos(1e-6, "impacts slower than this end in sticking"),
+    },
+    "controller": {
+        "pinion_radius_m": _pos(2.0e-3 / (math.pi / 2)), "crank_radius_m": _pos(1.0e-3),
+        "rod_length_m": _pos(1.0e-3), "crank_offset_m": _any(0.0),
+        "crank_angle_at_rest_rad": _any(-math.pi / 2), "lever_gain": _pos(2.0),
+        "engage_offset_m": _any(2.0e-3),
+    },
+    "simulation": {
+        "stop_time_s": _pos(REQUIRED), "output_interval_s": _pos(REQUIRED),
+        "event_tolerance_s": _pos(1e-12, "impact times to this accuracy"),
+        "max_step_s": _pos(1e-3, "longest communication step (event detection)"),
+    },
+    "initial": {
+        "driving_z_m": _any(REQUIRED), "driving_zdot_m_per_s": _any(REQUIRED),
+        "piezo_z_m": _any(REQUIRED), "piezo_zdot_m_per_s": _any(REQUIRED),
+        "voltage_v": _any(REQUIRED),
+    },
+}
+OPTIONAL_SECTIONS = ("controller",)
+
+
+def _check(section: str, name: str, key: Key, value):
+    where = f"{section}.{name}"
+    if key.kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if key.kind is str:
+        if value not in key.choices:
+            raise ConfigError(f"{where} must be one of {', '.join(key.choices)}, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} must be a number, got {value!r}")
+    value = float(value)
+    low = "-inf" if key.low is None else repr(key.low)
+    high = "inf" if key.high is None else repr(key.high)
+    span = f"{'(' if key.open_low or key.low is None else '['}{low}, {high}" \
+           f"{')' if key.open_high or key.high is None else ']'}"
+    bad = (not math.isfinite(value)
+           or (key.low is not None and (value < key.low or (key.open_low and value == key.low)))
+           or (key.high is not None and (value > key.high
+                                         or (key.open_high and value == key.high))))
+    if bad:
+        raise ConfigError(f"{where} must be in {span}, got {value!r}")
+    return value
+
+
+def validate(raw: dict) -> dict:
+    """Check ``raw`` (parsed TOML) against SCHEMA; return it with defaults filled in."""
+    unknown = set(raw) - set(SCHEMA)
+    if unknown:
+        raise ConfigError(f"unknown section [{sorted(unknown)[0]}]; known: {', '.join(SCHEMA)}")
+    config = {}
+    for section, keys in SCHEMA.items():
+        given = raw.get(section)
+        if given is None:
+            if section not in OPTIONAL_SECTIONS:
+                raise ConfigError(f"missing section [{section}]")
+            given = {}
+        if not isinstance(given, dict):
+            raise ConfigError(f"[{section}] must be a table")
+        extra = set(given) - set(keys)
+        if extra:
+            raise ConfigError(f"unknown key {section}.{sorted(extra)[0]}")
+        config[section] = {}
+        for name, key in keys.items():
+            if name not in given:
+                if key.default is REQUIRED:
+                    raise ConfigError(f"missing key {section}.{name}")
+                config[section][name] = key.default
+            else:
+                config[section][name] = _check(section, name, key, given[name])
+    _check_physics(config)
+    return config
+
+
+def _check_physics(config: dict):
+    """Run the physics constructors once so that their range errors surface at load."""
+    from .harvester import build_models
+    try:
+        build_models(config)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    sim = config["simulation"]
+    if sim["output_interval_s"] > sim["stop_time_s"]:
+        raise ConfigError("simulation.output_interval_s must be <= simulation.stop_time_s")
+
+
+def load_config(path, overrides: dict | None = None) -> dict:
+    """Load and validate a TOML config; ``overrides`` maps 'section.key' to values."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} not found") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"{path}: not valid TOML: {error}") from None
+    for dotted, value in (overrides or {}).items():
+        section, _, name = dotted.partition(".")
+        raw.setdefault(section, {})[name] = value
+    return validate(raw)

@@ -1,0 +1,400 @@
+"""The master algorithm: two beam FMUs in contact, with impacts handled exactly.
+
+The master is general over FMUs that follow the contact interface (outputs ``z``, ``zdot``,
+``m_eff``; inputs ``impulse``, ``f_contact``): ``lower`` is the striking tip (the driving
+beam), ``upper`` the struck one; an optional ``gate`` FMU with a Boolean output ``engaged``
+enables contact (controlled impact); ``connections`` copy outputs to inputs after every step.
+
+Every FMU steps exactly, so communication steps can be long. Between communication points
+the gap g = z_upper - z_lower + rest_gap is searched for zeros: a sign change brackets one; a
+touch-and-return inside a step is excluded with a bound on |g''| (the largest relative
+acceleration seen so far, doubled), else the step is halved and searched again. A zero is
+located by rollback (get/set FMU state) and safeguarded Newton on g with the exact rate g'
+to ``event_tolerance`` seconds.
+"""
+import math
+import time as wallclock
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .contact import accumulation_time, restitution_impulse
+
+_MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
+_ACCEL_PROBE = 1e-4           # s: trial step that measures the free relative acceleration
+
+
+@dataclass
+class Settings:
+    mode: str                   # bounce | controlled | pluck
+    restitution: float
+    rest_gap: float             # m: the lower tip sits this far below the upper at rest
+    stick_velocity: float = 1e-6   # m/s
+    chatter_time: float = 1e-5     # s: predicted accumulation sooner than this -> stick
+    event_tolerance: float = 1e-12  # s
+    switch_tolerance: float = 1e-9  # s: engagement switches (not impacts)
+    max_step: float = 1e-3          # s
+    output_interval: float = 1e-3   # s
+
+
+@dataclass
+class Stats:
+    communication_steps: int = 0
+    rollbacks: int = 0
+    root_iterations: int = 0
+    events: dict = field(default_factory=lambda: {"impact": 0, "pluck": 0, "stick": 0,
+                                                  "release": 0, "grazing": 0,
+                                                  "engage": 0, "disengage": 0,
+                                                  "wrong_side_engage": 0})
+    wall_time_s: float = 0.0
+
+
+class Master:
+    """Couples ``lower`` and ``upper`` (FmuInstance) and records through ``recorder``."""
+
+    def __init__(self, lower, upper, settings: Settings, recorder, gate=None,
+                 connections=(), others=()):
+        self.lower, self.upper, self.gate = lower, upper, gate
+        self.s = settings
+        self.recorder = recorder
+        self.connections = list(connections)
+        self.instances = [lower, upper] + ([gate] if gate else []) + list(others)
+        self.stats = Stats()
+        self.stuck = False
+        self.force = 0.0            # N: sticking force, compressive positive
+        self.accel_bound = 0.0      # m/s^2: largest |g''| seen
+        self.wrong_side = False     # controlled: engaged while the tips overlapped wrongly
+        self.stroke = 1.0           # pluck: direction of the lower tip's stroke
+        self.armed = True
+        self.log: list[str] = []
+        self._pending_rate = None   # g' after impulses that the next doStep applies
+        self._propagate()
+        if self.s.mode == "pluck":
+            self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
+            self.armed = self.stroke * self.gap() > 0.0
+
+    # --- plumbing --------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self.lower.time
+
+    def _propagate(self):
+        for src, out, dst, inp in self.connections:
+            dst.set(**{inp: src.get(out)})
+
+    def _advance(self, h: float, force: float = 0.0):
+        self._pending_rate = None
+        self.lower.set(f_contact=-force)
+        self.upper.set(f_contact=force)
+        for instance in self.instances:
+            instance.step(h)
+        self._propagate()
+
+    def _save(self):
+        return [instance.get_state() for instance in self.instances]
+
+    def _restore(self, saved):
+        for instance, state in zip(self.instances, saved):
+            instance.set_state(state)
+        self.stats.rollbacks += 1
+
+    def _free(self, saved):
+        for instance, state in zip(self.instances, saved):
+            instance.free_state(state)
+
+    def _go(self, saved, t0: float, h: float, force: float = 0.0):
+        """Roll back to ``saved`` (taken at t0) and step by h."""
+        self._restore(saved)
+        if h > 0.0:
+            self._advance(h, force)
+
+    def gap(self) -> float:
+        """g = z_upper - z_lower + rest_gap (m).
+
+        Each z is measured from its own tip's rest position and the lower tip rests
+        rest_gap below the upper one, so its position is z_lower - rest_gap. DESIGN.md
+        writes "- delta", which would make the rest gap negative; the sign is fixed here.
+        """
+        return self.upper.get("z") - self.lower.get("z") + self.s.rest_gap
+
+    def gap_rate(self) -> float:
+        """g' (m/s), including impulses set but not yet applied by a doStep."""
+        if self._pending_rate is not None:
+            return self._pending_rate
+        return self.upper.get("zdot") - self.lower.get("zdot")
+
+    def _signed(self):
+        """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it."""
+        sign = self.stroke if self.s.mode == "pluck" else 1.0
+        return sign * self.gap(), sign * self.gap_rate()
+
+    def _engaged(self) -> bool:
+        return bool(self.gate.get("engaged")) if self.gate is not None else True
+
+    def _contact_enabled(self) -> bool:
+        if self.s.mode == "pluck":
+            return self.armed
+        return self._engaged() and not self.wrong_side
+
+    def _note(self, message: str):
+        self.log.append(f"t={self.time:.12g} s: {message}")
+
+    # --- main loop -------------------------------------------------------------------
+    def run(self, stop_time: float):
+        start = wallclock.perf_counter()
+        next_output = self.time
+        self.recorder.row(self, "output")
+        next_output += self.s.output_interval
+        try:
+            while self.time < stop_time - 1e-13:
+                target = min(next_output, stop_time)
+                h = min(self.s.max_step, target - self.time)
+                if self.stuck:
+                    self._stick_step(h)
+                else:
+                    self._free_step(h)
+                self.stats.communication_steps += 1
+                if abs(self.time - target) <= 1e-13 * max(1.0, target):
+                    self.recorder.row(self, "output")
+                    next_output += self.s.output_interval
+        finally:
+            self.stats.wall_time_s += wallclock.perf_counter() - start
+
+    # --- free flight -----------------------------------------------------------------
+    def _free_step(self, h: float):
+        t0 = self.time
+        saved = self._save()
+        enabled0, engaged0 = self._contact_enabled(), self._engaged()
+        g0, r0 = self._signed()
+        if enabled0 and g0 <= 0.0 and r0 < 0.0:
+            self._free(saved)
+            return self._impact()        # closing while already touching: impact now
+        self._advance(h)
+        g1, r1 = self._signed()
+        self.accel_bound = max(self.accel_bound, abs(r1 - r0) / h)
+        if self.gate is not None and self._engaged() != engaged0:
+            switch = self._locate_switch(saved, t0, h, engaged0)
+            if enabled0:
+                hit = self._search(saved, t0, t0, g0, r0, switch, *self._signed())
+                if hit is not None:
+                    self._free(saved)
+                    return self._impact()
+                self._go(saved, t0, switch - t0)
+            self._free(saved)
+            return self._on_switch(not engaged0)
+        if enabled0:
+            hit = self._search(saved, t0, t0, g0, r0, t0 + h, g1, r1)
+            if hit is not None:
+                self._free(saved)
+                return self._impact()
+        self._free(saved)
+        self._after_free_step()
+
+    def _after_free_step(self):
+        g, _ = self._signed()
+        if self.s.mode == "controlled" and self.wrong_side and self.gap() > 0.0:
+            self.wrong_side = False
+            self._note("tips back on the right side: contact enabled")
+        if self.s.mode == "pluck" and not self.armed:
+            stroke = math.copysign(1.0, self.lower.get("zdot"))
+            if stroke != self.stroke:
+                self.stroke = stroke
+            self.armed = self.stroke * self.gap() > 0.0
+
+    def _dip_possible(self, ga, ra, gb, rb, h) -> bool:
+        """Can g, known at both ends of an interval of length h, reach 0 inside it?"""
+        a = 2.0 * self.accel_bound + 1e-9
+        tau = np.linspace(0.0, h, 65)
+        left = ga + ra * tau - 0.5 * a * tau**2
+        right = gb - rb * (h - tau) - 0.5 * a * (h - tau)**2
+        return float(np.min(np.maximum(left, right))) <= 0.0
+
+    def _search(self, saved, t0, ta, ga, ra, tb, gb, rb):
+        """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry.
+
+        Returns the event time with the FMUs there, or None with the FMUs at tb.
+        """
+        if ga <= 0.0 < ra:
+            return self._search_after_contact(saved, t0, ta, ga, ra, tb, gb, rb)
+        if gb <= 0.0 < ga:
+            return self._locate(saved, t0, ta, ga, ra, tb, gb, rb)
+        if gb <= 0.0 or not self._dip_possible(ga, ra, gb, rb, tb - ta):
+            return None
+        if tb - ta < _MIN_SEARCH_INTERVAL:
+            return None
+        tm = 0.5 * (ta + tb)
+        self._go(saved, t0, tm - t0)
+        gm, rm = self._signed()
+        hit = self._search(saved, t0, ta, ga, ra, tm, gm, rm)
+        if hit is not None:
+            return hit
+        self._go(saved, t0, tb - t0)
+        return self._search(saved, t0, tm, gm, rm, tb, gb, rb)
+
+    def _search_after_contact(self, saved, t0, ta, ga, ra, tb, gb, rb):
+        """Search (ta, tb] when the tips separate at ta (g(ta) ~ 0, g' > 0).
+
+        The bound g >= g(ta) + g'(ta) t - a t^2 / 2 keeps the gap open up to the peak of
+        the bound, t = g'/a; the search restarts from there, where g > 0.
+        """
+        a = 2.0 * self.accel_bound + 1e-9
+        step = min(ra / a, 0.5 * (tb - ta))
+        while True:
+            tp = ta + step
+            self._go(saved, t0, tp - t0)
+            gp, rp = self._signed()
+            if gp > 0.0:
+                break
+            if step < _MIN_SEARCH_INTERVAL:
+                return tp       # closed again at once: contact at tp
+            step *= 0.25
+        self._go(saved, t0, tb - t0)
+        return self._search(saved, t0, tp, gp, rp, tb, gb, rb)
+
+    def _locate(self, saved, t0, lo, glo, rlo, hi, ghi, rhi):
+        """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi))."""
+        tol = self.s.event_tolerance
+        tau = lo - glo / rlo if rlo < 0.0 else 0.5 * (lo + hi)
+        while True:
+            if not lo < tau < hi:
+                tau = 0.5 * (lo + hi)
+            self._go(saved, t0, tau - t0)
+            g, r = self._signed()
+            self.stats.root_iterations += 1
+            if g > 0.0:
+                lo = tau
+            else:
+                hi = tau
+            if hi - lo <= tol or abs(g) <= abs(r) * tol:
+                return tau
+            tau = tau - g / r if r != 0.0 else 0.5 * (lo + hi)
+
+    def _locate_switch(self, saved, t0, h, before: bool) -> float:
+        """Time at which ``engaged`` leaves the value ``before``; FMUs left at h."""
+        lo, hi = t0, t0 + h
+        while hi - lo > self.s.switch_tolerance:
+            mid = 0.5 * (lo + hi)
+            self._go(saved, t0, mid - t0)
+            self.stats.root_iterations += 1
+            if self._engaged() == before:
+                lo = mid
+            else:
+                hi = mid
+        self._go(saved, t0, hi - t0)
+        return hi
+
+    def _on_switch(self, engaged: bool):
+        if engaged:
+            self.stats.events["engage"] += 1
+            if self.gap() < 0.0:
+                self.wrong_side = True
+                self.stats.events["wrong_side_engage"] += 1
+                self._note("engaged while the tips overlap the wrong way: no impact; "
+                           "contact waits until the gap opens")
+        else:
+            self.stats.events["disengage"] += 1
+            self.wrong_side = False
+            if self.stuck:
+                self._release("disengaged")
+        self.recorder.row(self, "engage" if engaged else "disengage")
+
+    # --- impacts ---------------------------------------------------------------------
+    def _impact(self):
+        direction = self.stroke if self.s.mode == "pluck" else 1.0
+        vd, vp = self.lower.get("zdot"), self.upper.get("zdot")
+        md, mp = self.lower.get("m_eff"), self.upper.get("m_eff")
+        u = direction * (vd - vp)
+        if u <= 0.0:
+            self.stats.events["grazing"] += 1
+            self._note("grazing contact (no approach speed): no impulse")
+            return
+        e = self.s.restitution
+        stick = self.s.mode != "pluck" and (e * u < self.s.stick_velocity
+                                            or self._chatter_predicted(u, e))
+        outcome = restitution_impulse(vd, vp, md, mp, 0.0 if stick else e, direction)
+        self._apply(outcome, md, mp)
+        kind = "pluck" if self.s.mode == "pluck" else "impact"
+        self.stats.events[kind] += 1
+        self.recorder.impact(self, outcome)
+        if self.s.mode == "pluck":
+            self.armed = False
+        if stick:
+            self.stuck = True
+            self.stats.events["stick"] += 1
+            self.recorder.row(self, "stick")
+
+    def _chatter_predicted(self, u: float, e: float) -> bool:
+        """Would the impact sequence accumulate within ``chatter_time``?"""
+        if e >= 1.0 or accumulation_time(e, u, -(2 * self.accel_bound + 1e-9)) \
+                > self.s.chatter_time:
+            return False    # even the largest pressing acceleration is too slow
+        t0, saved = self.time, self._save()
+        g0, r0 = self._signed()
+        self._advance(_ACCEL_PROBE)
+        g1, _ = self._signed()
+        self._go(saved, t0, 0.0)
+        self._free(saved)
+        accel = 2.0 * (g1 - g0 - r0 * _ACCEL_PROBE) / _ACCEL_PROBE**2
+        return accumulation_time(e, u, accel) <= self.s.chatter_time
+
+    # --- sticking --------------------------------------------------------------------
+    def _stick_force(self, saved, t0, h) -> float:
+        """Force held over [t0, t0+h] that closes the gap at t0+h (g is affine in it)."""
+        self._go(saved, t0, h, 0.0)
+        g_free = self.gap()
+        probe = 1.0
+        self._go(saved, t0, h, probe)
+        slope = (self.gap() - g_free) / probe
+        return -g_free / slope
+
+    def _stick_step(self, h: float):
+        """One step stuck together, or up to the release where the contact force ends.
+
+        The held force that closes the gap over a step of length h is a weighted mean of
+        the instantaneous force lambda(t): lambda0 + lambda' h / 3 to first order. Forces for
+        h and h/2 therefore give lambda0 and lambda', hence where lambda crosses zero.
+        """
+        t0, saved = self.time, self._save()
+        if self.gate is not None:
+            self._go(saved, t0, h)
+            if not self._engaged():
+                switch = self._locate_switch(saved, t0, h, True)
+                force = max(self._stick_force(saved, t0, switch - t0), 0.0)
+                self._go(saved, t0, switch - t0, force)
+                self._free(saved)
+                self.force = force
+                return self._on_switch(False)
+        full, half = self._stick_force(saved, t0, h), self._stick_force(saved, t0, 0.5 * h)
+        slope = 6.0 * (full - half) / h
+        start = 2.0 * half - full
+        if full < 0.0 or start + slope * h < 0.0:
+            release = min(max(-start / slope, 0.0), h) if slope < 0.0 else 0.0
+            self.stats.root_iterations += 1
+            force = max(self._stick_force(saved, t0, release), 0.0) if release > 0 else 0.0
+            self._go(saved, t0, release, force)
+            self._free(saved)
+            self.force = force
+            return self._release("contact force reached zero")
+        self._go(saved, t0, h, full)
+        self._free(saved)
+        self.force = full
+        self._equalise_velocities()
+
+    def _equalise_velocities(self):
+        """Plastic correction of the O(h^2) velocity drift of a held force."""
+        vd, vp = self.lower.get("zdot"), self.upper.get("zdot")
+        md, mp = self.lower.get("m_eff"), self.upper.get("m_eff")
+        self._apply(restitution_impulse(vd, vp, md, mp, 0.0), md, mp)
+
+    def _apply(self, outcome, md: float, mp: float):
+        """Set the impulses of ``outcome``; the FMUs apply them at their next doStep."""
+        self.lower.set(impulse=md * (outcome.vd_after - outcome.vd_before))
+        self.upper.set(impulse=mp * (outcome.vp_after - outcome.vp_before))
+        self._pending_rate = outcome.vp_after - outcome.vd_after
+
+    def _release(self, why: str):
+        self.stuck = False
+        self.stats.events["release"] += 1
+        self.recorder.row(self, "release")
+        self.force = 0.0
+        self._note(f"release: {why}")

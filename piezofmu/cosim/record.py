@@ -1,0 +1,73 @@
+"""Recording of a co-simulation: rows at output times and around every event, impacts.
+
+Rows are written to ``timeseries.csv`` and ``impacts.csv`` as they come (flushed every
+``flush_every`` rows and on close), so a run that stops early keeps what it did.
+"""
+import csv
+from pathlib import Path
+
+IMPACT_COLUMNS = ["t", "z", "vd_before", "vp_before", "vd_after", "vp_after", "impulse"]
+
+
+class Recorder:
+    """``probes`` maps column names to (FmuInstance, variable); ``lower``/``upper`` name the
+    column prefixes of the two contact tips (their ``zdot`` columns show the jump at impacts)."""
+
+    def __init__(self, out_dir, probes: dict, lower: str = "driving", upper: str = "piezo",
+                 flush_every: int = 200):
+        self.probes = probes
+        self.columns = ["time", "event", *probes, "contact.force"]
+        self.lower, self.upper = lower, upper
+        self.rows: list[dict] = []
+        self.impacts: list[dict] = []
+        self.flush_every = flush_every
+        self._files = []
+        self._ts = self._imp = None
+        if out_dir is not None:
+            out = Path(out_dir)
+            out.mkdir(parents=True, exist_ok=True)
+            self._ts = self._open(out / "timeseries.csv", self.columns)
+            self._imp = self._open(out / "impacts.csv", IMPACT_COLUMNS)
+
+    def _open(self, path, columns):
+        handle = open(path, "w", newline="")
+        self._files.append(handle)
+        writer = csv.DictWriter(handle, fieldnames=columns)
+        writer.writeheader()
+        return writer
+
+    def _write(self, writer, row, store):
+        store.append(row)
+        if writer is not None:
+            writer.writerow(row)
+            if len(store) % self.flush_every == 0:
+                for handle in self._files:
+                    handle.flush()
+
+    def snapshot(self, master, event: str) -> dict:
+        row = {"time": master.time, "event": event}
+        for column, (instance, variable) in self.probes.items():
+            value = instance.get(variable)
+            row[column] = float(value) if not isinstance(value, bool) else int(value)
+        row["contact.force"] = master.force if master.stuck else 0.0
+        return row
+
+    def row(self, master, event: str):
+        self._write(self._ts, self.snapshot(master, event), self.rows)
+
+    def impact(self, master, outcome):
+        """Rows just before and after an impact, and its line in impacts.csv."""
+        before = self.snapshot(master, "before_impact")
+        after = dict(before, event="after_impact")
+        after[f"{self.lower}.zdot"], after[f"{self.upper}.zdot"] = outcome.vd_after, outcome.vp_after
+        self._write(self._ts, before, self.rows)
+        self._write(self._ts, after, self.rows)
+        self._write(self._imp, {"t": master.time, "z": master.upper.get("z"),
+                                "vd_before": outcome.vd_before, "vp_before": outcome.vp_before,
+                                "vd_after": outcome.vd_after, "vp_after": outcome.vp_after,
+                                "impulse": outcome.impulse}, self.impacts)
+
+    def close(self):
+        for handle in self._files:
+            handle.close()
+        self._files = []

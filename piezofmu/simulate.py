@@ -1,0 +1,122 @@
+"""``simulate(config)``: run the harvester of a config through its FMUs on fmpy."""
+import csv
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from . import fmu_build, phases
+from .config import load_config
+from .cosim.instance import FmuError, FmuInstance
+from .cosim.master import Master, Settings
+from .cosim.record import Recorder
+from .harvester import build_models, fmu_parameters
+
+
+def fmu_cache_dir() -> Path:
+    """Where built FMUs are kept: $PIEZOFMU_FMU_DIR, else a per-source-hash user cache."""
+    if os.environ.get("PIEZOFMU_FMU_DIR"):
+        return Path(os.environ["PIEZOFMU_FMU_DIR"])
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return base / "piezofmu" / "fmus" / fmu_build.source_hash()
+
+
+def ensure_fmus(fmu_dir: Path | None = None) -> Path:
+    """Build the FMUs into ``fmu_dir`` (default: the cache) unless they are there."""
+    fmu_dir = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
+    if not all((fmu_dir / f"{name}.fmu").exists() for name in fmu_build.FMUS):
+        fmu_build.build_all(fmu_dir)
+    return fmu_dir
+
+
+@dataclass
+class Result:
+    """What a run produced; the same data is in the files of ``out_dir``."""
+
+    summary: dict
+    rows: list = field(repr=False)
+    impacts: list = field(repr=False)
+    phases: list = field(repr=False)
+    log: list = field(repr=False)
+    error: str | None = None
+
+
+PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
+          "piezo.z": ("piezo", "z"), "piezo.zdot": ("piezo", "zdot"),
+          "piezo.voltage": ("piezo", "voltage"), "piezo.power": ("piezo", "power"),
+          "piezo.energy": ("piezo", "energy"), "controller.x": ("controller", "x"),
+          "controller.engaged": ("controller", "engaged")}
+LEDGER = ("work_base", "work_contact", "energy_dissipated", "energy_stored")
+
+
+def simulate(config, out_dir=None, fmu_dir=None) -> Result:
+    """Run a config (dict from ``load_config`` or a path to a TOML file).
+
+    Writes timeseries.csv, impacts.csv, phases.csv and summary.json to ``out_dir`` when
+    given. An FMU error ends the run; what was simulated until then is kept and written,
+    and ``Result.error`` says why.
+    """
+    if not isinstance(config, dict):
+        config = load_config(config)
+    fmu_dir = ensure_fmus(fmu_dir)
+    params = fmu_parameters(config)
+    c, sim = config["contact"], config["simulation"]
+    instances = {}
+    try:
+        for key, fmu in (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"),
+                         ("controller", "ImpactController")):
+            instances[key] = FmuInstance(fmu_dir / f"{fmu}.fmu", key, params[key])
+        probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()}
+        recorder = Recorder(out_dir, probes)
+        settings = Settings(mode=c["mode"], restitution=c["restitution"], rest_gap=c["gap_m"],
+                            stick_velocity=c["stick_velocity_m_per_s"],
+                            event_tolerance=sim["event_tolerance_s"],
+                            max_step=min(sim["max_step_s"], sim["output_interval_s"]),
+                            output_interval=sim["output_interval_s"])
+        controller = instances["controller"]
+        master = Master(instances["driving"], instances["piezo"], settings, recorder,
+                        gate=controller if c["mode"] == "controlled" else None,
+                        connections=[(instances["driving"], "z_base", controller, "z_base")],
+                        others=[] if c["mode"] == "controlled" else [controller])
+        error = None
+        try:
+            master.run(sim["stop_time_s"])
+        except FmuError as failure:
+            error = str(failure)
+        finally:
+            recorder.close()
+        ledger = {f"{k}.{name}": instances[k].get(name) for k in ("driving", "piezo")
+                  for name in LEDGER}
+    finally:
+        for instance in instances.values():
+            instance.close()
+    return _finish(config, master, recorder, ledger, error, out_dir)
+
+
+def _finish(config, master, recorder, ledger, error, out_dir) -> Result:
+    rows = recorder.rows
+    piezo = build_models(config)["piezo"].model
+    period = 2 * math.pi / piezo.natural_frequency
+    t0, t1 = rows[0]["time"], rows[-1]["time"]
+    intervals = phases.classify(rows, t1, period, t0)
+    energy = rows[-1]["piezo.energy"] - rows[0]["piezo.energy"]
+    summary = {
+        "average_power_w": energy / (t1 - t0) if t1 > t0 else 0.0,
+        "energy_j": energy,
+        "impacts": master.stats.events["impact"] + master.stats.events["pluck"],
+        "simulated_time_s": t1 - t0,
+        "phases": phases.shares(intervals, rows),
+        "statistics": asdict(master.stats),
+        "energy_ledger": ledger,
+        "log": master.log,
+        "error": error,
+    }
+    if out_dir is not None:
+        out = Path(out_dir)
+        with open(out / "phases.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=["phase", "start", "end"])
+            writer.writeheader()
+            writer.writerows(intervals)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return Result(summary, rows, recorder.impacts, intervals, master.log, error)
