@@ -1,0 +1,113 @@
+"""FMU state handling (get/set/free, serialize/deserialize) of the three FMUs, bit for bit.
+
+The saved state must hold everything that evolves, pending inputs included: an impulse
+set but not yet applied, and the contact force held over the next step.
+"""
+import math
+
+import pytest
+
+BEAM = dict(damping_ratio=0.03, base_excited=True, base_amplitude=1.0e-3,
+            base_frequency=23.0, z_start=2.0e-4, zdot_start=-0.03)
+CASES = {
+    "DrivingBeam-lumped": ("DrivingBeam", dict(BEAM, model="lumped")),
+    "DrivingBeam-euler_bernoulli": ("DrivingBeam", dict(BEAM, model="euler_bernoulli")),
+    "PiezoBimorph-lumped": ("PiezoBimorph", dict(BEAM, model="lumped", voltage_start=0.2)),
+    "PiezoBimorph-euler_bernoulli": ("PiezoBimorph", dict(BEAM, model="euler_bernoulli",
+                                                          voltage_start=0.2)),
+    "ImpactController": ("ImpactController", dict(crank_offset=1e-4, rod_length=1.5e-3)),
+}
+H, N_BEFORE, N_AFTER = 7.0e-4, 25, 40
+
+
+def output_names(inst):
+    return [v.name for v in inst.description.modelVariables
+            if v.causality in ("output", "input")]
+
+
+def pending_inputs(name):
+    """Inputs set just before the state is taken (not yet consumed by a doStep)."""
+    if name == "ImpactController":
+        return {"z_base": 1.3e-3}
+    return {"f_contact": 0.07, "impulse": 3.0e-5}
+
+
+def schedule(name, i):
+    """Inputs set before step i of the recorded stretch (step 0 uses the saved inputs)."""
+    if name == "ImpactController":
+        return {"z_base": 2.0e-3 * math.sin(0.37 * i)} if i % 3 == 1 else {}
+    return {5: {"f_contact": -0.05}, 11: {"f_contact": 0.0}, 17: {"impulse": -2.0e-5},
+            23: {"f_contact": 0.02, "impulse": 1.0e-5}}.get(i, {})
+
+
+def record(inst, name, names):
+    """Outputs (and input read-backs) now and after each of N_AFTER scheduled steps."""
+    rows = [(inst.time, inst.get(*names))]
+    for i in range(N_AFTER):
+        if schedule(name, i):
+            inst.set(**schedule(name, i))
+        inst.step(H)
+        rows.append((inst.time, inst.get(*names)))
+    return rows
+
+
+def prepared(instantiate, case):
+    name, params = CASES[case]
+    inst = instantiate(name, **params)
+    for i in range(N_BEFORE):
+        if name == "ImpactController":
+            inst.set(z_base=1.5e-3 * math.cos(0.5 * i))
+        elif i == 10:
+            inst.set(f_contact=0.03, impulse=1e-5)
+        inst.step(H)
+    inst.set(**pending_inputs(name))
+    return name, params, inst
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_get_set_state(instantiate, case):
+    name, _, inst = prepared(instantiate, case)
+    names = output_names(inst)
+    state = inst.get_state()
+    first = record(inst, name, names)
+    assert first[-1][1] != first[0][1]               # the recorded stretch did something
+    inst.set_state(state)
+    for var, value in pending_inputs(name).items():  # pending inputs are part of the state
+        assert inst.get(var) == value
+    second = record(inst, name, names)
+    assert second == first                           # bit for bit (floats compared by ==)
+    # the state can be set again (it is not consumed), after more steps
+    inst.step(H)
+    inst.set_state(state)
+    assert record(inst, name, names) == first
+    inst.free_state(state)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_serialize_deserialize(instantiate, case):
+    name, params, inst = prepared(instantiate, case)
+    names = output_names(inst)
+    state = inst.get_state()
+    data = inst.serialize(state)
+    assert isinstance(data, bytes) and len(data) > 0
+    first = record(inst, name, names)
+
+    # into the same instance
+    restored = inst.deserialize(data, state[1])
+    inst.set_state(restored)
+    for var, value in pending_inputs(name).items():
+        assert inst.get(var) == value
+    assert record(inst, name, names) == first
+    inst.free_state(restored)
+
+    # into a second, fresh instance of the same FMU with the same parameters
+    fresh = instantiate(name, **params)
+    fresh.step(3 * H)                                # a different history before restoring
+    restored = fresh.deserialize(data, state[1])
+    fresh.set_state(restored)
+    for var, value in pending_inputs(name).items():
+        assert fresh.get(var) == value
+    assert fresh.time == state[1]
+    assert record(fresh, name, names) == first
+    fresh.free_state(restored)
+    inst.free_state(state)
