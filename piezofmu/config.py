@@ -15,6 +15,8 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 REQUIRED = object()
+#: required when parameters_from = "values", ignored with "geometry"
+LUMPED_VALUE = object()
 MODES = ("bounce", "controlled", "pluck")
 STRUCTURAL = ("lumped", "euler_bernoulli")
 SOURCES = ("values", "geometry")
@@ -48,8 +50,8 @@ _BEAM_COMMON = {
     "model": Key(REQUIRED, str, choices=STRUCTURAL, doc="structural model"),
     "parameters_from": Key("values", str, choices=SOURCES,
                            doc="'values': lumped values below; 'geometry': geometry keys"),
-    "mass_kg": _pos(REQUIRED, "lumped equivalent tip mass m_eq"),
-    "stiffness_n_per_m": _pos(REQUIRED, "lumped equivalent stiffness k_eq"),
+    "mass_kg": _pos(LUMPED_VALUE, "lumped equivalent tip mass m_eq"),
+    "stiffness_n_per_m": _pos(LUMPED_VALUE, "lumped equivalent stiffness k_eq"),
     "damping_ratio": Key(REQUIRED, float, 0.0, 1.0, open_high=True, doc="in [0, 1)"),
     "length_m": _pos(0.05), "width_m": _pos(0.01),
 }
@@ -68,15 +70,16 @@ SCHEMA = {
     "piezo": {
         **_BEAM_COMMON,
         "length_m": _pos(0.0508), "width_m": _pos(0.0318),
-        "coupling_n_per_v": _any(REQUIRED, "theta for the tip coordinate"),
-        "capacitance_f": _pos(REQUIRED, "C_p"),
+        "coupling_n_per_v": _any(LUMPED_VALUE, "theta for the tip coordinate"),
+        "capacitance_f": _pos(LUMPED_VALUE, "C_p"),
         "resistance_ohm": _pos(REQUIRED, "load R"),
         "base_excited": Key(False, bool, doc="directly excited bimorph"),
         "backward_coupling": Key(True, bool, doc="theta v acts on the mechanics"),
         "piezo_thickness_m": _pos(2.6e-4), "substrate_thickness_m": _pos(1.4e-4),
         "piezo_density_kg_per_m3": _pos(7800.0), "substrate_density_kg_per_m3": _pos(9000.0),
         "piezo_youngs_modulus_pa": _pos(66e9), "substrate_youngs_modulus_pa": _pos(105e9),
-        "d31_m_per_v": _any(-190e-12), "permittivity_t_f_per_m": _pos(1800 * 8.854187817e-12),
+        "d31_m_per_v": _any(-190e-12),
+        "permittivity_t_f_per_m": _pos(1500 * 8.854187817e-12 + 190e-12**2 * 66e9),
     },
     "contact": {
         "mode": Key(REQUIRED, str, choices=MODES),
@@ -148,11 +151,13 @@ def validate(raw: dict) -> dict:
         if extra:
             raise ConfigError(f"unknown key {section}.{sorted(extra)[0]}")
         config[section] = {}
+        by_values = given.get("parameters_from", "values") == "values"
         for name, key in keys.items():
             if name not in given:
-                if key.default is REQUIRED:
+                if key.default is REQUIRED or (key.default is LUMPED_VALUE and by_values):
                     raise ConfigError(f"missing key {section}.{name}")
-                config[section][name] = key.default
+                # unused with geometry; 1.0 keeps the FMU's lumped parameters valid
+                config[section][name] = 1.0 if key.default is LUMPED_VALUE else key.default
             else:
                 config[section][name] = _check(section, name, key, given[name])
     _check_physics(config)

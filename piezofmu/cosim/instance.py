@@ -100,18 +100,17 @@ class FmuInstance:
                 self._call(f"setReal({name})", lambda: self.fmu.setReal(vr, [float(value)]))
 
     def get(self, *names):
-        """Real or Boolean values by name (a single value for one name)."""
-        values = []
+        """Values by name (a single value for one name); all Reals in one getReal call."""
+        reals = [n for n in names if self.variables[n].type == "Real"]
+        values = dict(zip(reals, self.fmu.getReal([self.vr(n) for n in reals]))) if reals else {}
         for name in names:
             kind = self.variables[name].type
             if kind == "Boolean":
-                values.append(bool(self.fmu.getBoolean([self.vr(name)])[0]))
+                values[name] = bool(self.fmu.getBoolean([self.vr(name)])[0])
             elif kind == "String":
                 value = self.fmu.getString([self.vr(name)])[0]
-                values.append(value.decode() if isinstance(value, bytes) else value)
-            else:
-                values.append(self.fmu.getReal([self.vr(name)])[0])
-        return values[0] if len(names) == 1 else values
+                values[name] = value.decode() if isinstance(value, bytes) else value
+        return values[names[0]] if len(names) == 1 else [values[n] for n in names]
 
     def step(self, h: float):
         """doStep from the current time by h (s), allowing later rollback."""

@@ -68,6 +68,7 @@ class Master:
         self.armed = True
         self.log: list[str] = []
         self._pending_rate = None   # g' after impulses that the next doStep applies
+        self._held_force = 0.0      # f_contact currently set in the FMUs
         self._propagate()
         if self.s.mode == "pluck":
             self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
@@ -84,22 +85,26 @@ class Master:
 
     def _advance(self, h: float, force: float = 0.0):
         self._pending_rate = None
-        self.lower.set(f_contact=-force)
-        self.upper.set(f_contact=force)
+        if force != self._held_force:      # after a rollback the FMUs hold what was saved
+            self.lower.set(f_contact=-force)
+            self.upper.set(f_contact=force)
+            self._held_force = force
         for instance in self.instances:
             instance.step(h)
         self._propagate()
 
     def _save(self):
-        return [instance.get_state() for instance in self.instances]
+        return [instance.get_state() for instance in self.instances], self._held_force
 
     def _restore(self, saved):
-        for instance, state in zip(self.instances, saved):
+        states, force = saved
+        for instance, state in zip(self.instances, states):
             instance.set_state(state)
+        self._held_force = force
         self.stats.rollbacks += 1
 
     def _free(self, saved):
-        for instance, state in zip(self.instances, saved):
+        for instance, state in zip(self.instances, saved[0]):
             instance.free_state(state)
 
     def _go(self, saved, t0: float, h: float, force: float = 0.0):
@@ -107,6 +112,10 @@ class Master:
         self._restore(saved)
         if h > 0.0:
             self._advance(h, force)
+
+    def _tips(self):
+        """(z_lower, zdot_lower, z_upper, zdot_upper), one getReal per FMU."""
+        return (*self.lower.get("z", "zdot"), *self.upper.get("z", "zdot"))
 
     def gap(self) -> float:
         """g = z_upper - z_lower + rest_gap (m).
@@ -126,7 +135,9 @@ class Master:
     def _signed(self):
         """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it."""
         sign = self.stroke if self.s.mode == "pluck" else 1.0
-        return sign * self.gap(), sign * self.gap_rate()
+        zl, vl, zu, vu = self._tips()
+        rate = self._pending_rate if self._pending_rate is not None else vu - vl
+        return sign * (zu - zl + self.s.rest_gap), sign * rate
 
     def _engaged(self) -> bool:
         return bool(self.gate.get("engaged")) if self.gate is not None else True

@@ -16,6 +16,9 @@ class Recorder:
     def __init__(self, out_dir, probes: dict, lower: str = "driving", upper: str = "piezo",
                  flush_every: int = 200):
         self.probes = probes
+        self._by_instance = {}
+        for column, (instance, variable) in probes.items():
+            self._by_instance.setdefault(instance, []).append((column, variable))
         self.columns = ["time", "event", *probes, "contact.force"]
         self.lower, self.upper = lower, upper
         self.rows: list[dict] = []
@@ -46,9 +49,11 @@ class Recorder:
 
     def snapshot(self, master, event: str) -> dict:
         row = {"time": master.time, "event": event}
-        for column, (instance, variable) in self.probes.items():
-            value = instance.get(variable)
-            row[column] = float(value) if not isinstance(value, bool) else int(value)
+        for instance, columns in self._by_instance.items():
+            values = instance.get(*(variable for _, variable in columns))
+            values = values if len(columns) > 1 else [values]
+            for (column, _), value in zip(columns, values):
+                row[column] = int(value) if isinstance(value, bool) else float(value)
         row["contact.force"] = master.force if master.stuck else 0.0
         return row
 

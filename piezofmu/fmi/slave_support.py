@@ -7,8 +7,6 @@ wrapper: a rejected parameter is logged with status error and sets ``error_flag`
 FMU's binary shim (``fmu_sources/shim``) turns into fmi2Error; and the state it saves is a
 deep, JSON-safe copy of everything that evolves.
 """
-import copy
-
 from pythonfmu import Boolean, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
@@ -60,13 +58,17 @@ class SlaveCore:
             self.fail(f"{self.slave.instance_name}: invalid parameter: {error}")
 
     def get_state(self, physics_state=None) -> dict:
-        """Deep, JSON-safe copy of the variable values and the physics state."""
-        return {"values": copy.deepcopy(self.values), "physics": copy.deepcopy(physics_state)}
+        """JSON-safe copy of the variable values and the physics state.
+
+        The values are immutable scalars, so a shallow copy of the dict is a full copy;
+        ``physics_state`` must already be a fresh copy (BeamSubsystem.get_state makes one).
+        """
+        return {"values": dict(self.values), "physics": physics_state}
 
     def set_state(self, state: dict):
         """Restore the variable values; returns the physics part for the caller to restore."""
-        self.values = copy.deepcopy(state["values"])
-        return copy.deepcopy(state["physics"])
+        self.values = dict(state["values"])
+        return state["physics"]
 
 
 def _zero(kind):

@@ -114,7 +114,7 @@ PIEZO_BIMORPH = [
     _p("piezo_youngs_modulus", 66.0e9, "Pa", "Piezo Young's modulus Y_p (1/s11E)", min=0.0),
     _p("substrate_youngs_modulus", 105.0e9, "Pa", "Substrate Young's modulus Y_s", min=0.0),
     _p("d31", -190.0e-12, "m/V", "Piezoelectric strain constant d31"),
-    _p("permittivity_t", 1800 * 8.854187817e-12, "F/m", "Permittivity eps33 at constant "
+    _p("permittivity_t", 1500 * 8.854187817e-12 + 190e-12**2 * 66e9, "F/m", "Permittivity eps33 at constant "
        "stress (eps33S = eps33T - d31^2 Y_p)", min=0.0),
     _p("base_excited", False, None, "True: directly excited (the clamp moves with the base); "
        "False: fixed base (models I-III)", "Boolean"),

@@ -6,9 +6,15 @@ F' = 0. The augmented system y' = M y is autonomous, so y(t + h) = expm(M h) y(t
 this is the matrix exponential plus the particular solution of Appendix A in one matrix.
 
 Integrals of quadratic forms, int_0^h y^T Q y dt (harvested energy, dissipation, work), are
-exact too: G(h) = int_0^h expm(M^T t) Q expm(M t) dt by Van Loan's block exponential on a
-short step, then doubled, G(2h) = G(h) + Phi(h)^T G(h) Phi(h), which stays accurate when
-expm(-M^T h) would overflow the single block exponential.
+exact too: G(h) = int_0^h expm(M^T t) Q expm(M t) dt.
+
+Two ways to evaluate both, same results to rounding:
+  * spectral (default): M = V diag(l) V^-1 once; then expm(M h) = V diag(exp(l h)) V^-1 and
+    G = V^-T [(V^T Q V)_ij (exp((l_i + l_j) h) - 1) / (l_i + l_j)] V^-1, a few 6x6 products
+    for each new h (event location asks for many);
+  * block exponential, when V is ill-conditioned (an undamped beam driven at resonance is
+    defective): Van Loan's block exponential on a short step, then doubled,
+    G(2h) = G(h) + Phi(h)^T G(h) Phi(h), which stays accurate where expm(-M^T h) overflows.
 """
 from collections import OrderedDict
 
@@ -26,6 +32,7 @@ class ExactLTI:
     """
 
     _CACHE_SIZE = 64
+    _MAX_CONDITION = 1e7   # of the eigenvector matrix, for the spectral evaluation
 
     def __init__(self, matrix, quadratic_forms):
         matrix = np.asarray(matrix, dtype=float)
@@ -34,10 +41,28 @@ class ExactLTI:
         _, (scale, _) = matrix_balance(matrix, permute=False, separate=True)
         self._scale = scale
         self._matrix = matrix / scale[:, None] * scale[None, :]
-        self._forms = {name: np.asarray(q, dtype=float) * scale[:, None] * scale[None, :]
-                       for name, q in quadratic_forms.items()}
         self._norm = np.linalg.norm(self._matrix, 1)
+        # G is linear in Q: factor each Q to the norm of M so that Q does not inflate the
+        # block exponential's norm (and its cost), and multiply back afterwards.
+        self._forms = {}
+        for name, q in quadratic_forms.items():
+            qs = np.asarray(q, dtype=float) * scale[:, None] * scale[None, :]
+            factor = np.linalg.norm(qs, 1) / max(self._norm, 1e-300) or 1.0
+            self._forms[name] = (qs / factor, factor)
         self._cache = OrderedDict()
+        self._spectral = None
+        values, vectors = np.linalg.eig(self._matrix)
+        if np.linalg.cond(vectors) < self._MAX_CONDITION:
+            inverse = np.linalg.inv(vectors)
+            self._spectral = (values, vectors, inverse,
+                              {name: (vectors.T @ q @ vectors, factor)
+                               for name, (q, factor) in self._forms.items()})
+
+    @staticmethod
+    def _key(h: float) -> float:
+        """h to 13 significant digits: steps that differ in the last bits of a time
+        difference share one propagator (the change is far below the step's own rounding)."""
+        return float(f"{h:.12e}")
 
     def _propagator(self, h: float):
         """(Phi, {name: G}) of a step h in balanced coordinates, cached by h."""
@@ -45,6 +70,25 @@ class ExactLTI:
         if hit is not None:
             self._cache.move_to_end(h)
             return hit
+        result = self._spectral_propagator(h) if self._spectral else self._block_propagator(h)
+        self._cache[h] = result
+        if len(self._cache) > self._CACHE_SIZE:
+            self._cache.popitem(last=False)
+        return result
+
+    def _spectral_propagator(self, h: float):
+        values, vectors, inverse, forms = self._spectral
+        phi = ((vectors * np.exp(values * h)) @ inverse).real
+        z = (values[:, None] + values[None, :]) * h
+        safe = np.where(z == 0, 1.0, z)
+        weights = np.where(z == 0, h, np.expm1(safe) / safe * h)
+        grams = {}
+        for name, (qv, factor) in forms.items():
+            g = (inverse.T @ (qv * weights) @ inverse).real
+            grams[name] = factor * 0.5 * (g + g.T)
+        return phi, grams
+
+    def _block_propagator(self, h: float):
         n = self._matrix.shape[0]
         doublings = max(0, int(np.ceil(np.log2(max(self._norm * h, 1e-300)))))
         h0 = h / 2.0**doublings
@@ -53,30 +97,25 @@ class ExactLTI:
         block = np.zeros((2 * n, 2 * n))
         block[:n, :n] = -self._matrix.T * h0
         block[n:, n:] = self._matrix * h0
-        for name, q in self._forms.items():
+        for name, (q, factor) in self._forms.items():
             block[:n, n:] = q * h0
             e = expm(block)
-            grams[name] = e[n:, n:].T @ e[:n, n:]
+            grams[name] = factor * (e[n:, n:].T @ e[:n, n:])
         for _ in range(doublings):
             grams = {name: g + phi.T @ g @ phi for name, g in grams.items()}
             phi = phi @ phi
-        grams = {name: 0.5 * (g + g.T) for name, g in grams.items()}
-        result = (phi, grams)
-        self._cache[h] = result
-        if len(self._cache) > self._CACHE_SIZE:
-            self._cache.popitem(last=False)
-        return result
+        return phi, {name: 0.5 * (g + g.T) for name, g in grams.items()}
 
     def transition(self, h: float) -> np.ndarray:
         """State transition matrix expm(M h) in physical coordinates."""
-        phi, _ = self._propagator(h)
+        phi, _ = self._propagator(self._key(h))
         return phi * self._scale[:, None] / self._scale[None, :]
 
     def step(self, y: np.ndarray, h: float):
         """Advance y by h (s). Returns (y(t+h), {name: int_t^{t+h} y^T Q y dt})."""
         if h == 0.0:
             return np.array(y, dtype=float), {name: 0.0 for name in self._forms}
-        phi, grams = self._propagator(h)
+        phi, grams = self._propagator(self._key(h))
         ys = np.asarray(y, dtype=float) / self._scale
         increments = {name: float(ys @ g @ ys) for name, g in grams.items()}
         return (phi @ ys) * self._scale, increments
