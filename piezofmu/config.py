@@ -91,7 +91,7 @@ SCHEMA = {
         "pinion_radius_m": _pos(2.0e-3 / (math.pi / 2)), "crank_radius_m": _pos(1.0e-3),
         "rod_length_m": _pos(1.0e-3), "crank_offset_m": _any(0.0),
         "crank_angle_at_rest_rad": _any(-math.pi / 2), "lever_gain": _pos(2.0),
-        "engage_offset_m": _any(2.0e-3),
+        "engage_offset_m": _any(3.0e-3),
     },
     "simulation": {
         "stop_time_s": _pos(REQUIRED), "output_interval_s": _pos(REQUIRED),

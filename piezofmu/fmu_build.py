@@ -90,9 +90,11 @@ def build_one(name: str, out: Path) -> Path:
             FmuBuilder.build_FMU(stage / f"{name}.py", dest=raw,
                                  project_files=[pkg, stage / "requirements.txt"],
                                  canGetAndSetFMUstate=True, canSerializeFMUstate=True)
-        finally:
+        finally:  # forget the staged modules: later FMUs in this process load their own
             sys.path.remove(str(stage))
-            sys.modules.pop(name, None)
+            for module in [m for m in sys.modules
+                           if m == name or m == pkg.name or m.startswith(pkg.name + ".")]:
+                del sys.modules[module]
         with zipfile.ZipFile(raw / f"{name}.fmu") as archive:
             files = {n: archive.read(n) for n in archive.namelist() if not n.endswith("/")}
         files["modelDescription.xml"] = finish_model_description(

@@ -153,23 +153,34 @@ class Master:
     # --- main loop -------------------------------------------------------------------
     def run(self, stop_time: float):
         start = wallclock.perf_counter()
-        next_output = self.time
+        start_time = self.time
         self.recorder.row(self, "output")
-        next_output += self.s.output_interval
         try:
+            outputs = 1
             while self.time < stop_time - 1e-13:
-                target = min(next_output, stop_time)
-                h = min(self.s.max_step, target - self.time)
+                target = min(start_time + outputs * self.s.output_interval, stop_time)
+                h = self._regular(min(self.s.max_step, target - self.time))
+                t_end = self.time + h
                 if self.stuck:
                     self._stick_step(h)
                 else:
                     self._free_step(h)
                 self.stats.communication_steps += 1
-                if abs(self.time - target) <= 1e-13 * max(1.0, target):
+                if self.time == t_end and abs(t_end - target) <= 1e-12 * max(1.0, target):
+                    for instance in self.instances:   # onto the output grid, not a sum of
+                        instance.time = target        # steps (the FMUs take t from here)
                     self.recorder.row(self, "output")
-                    next_output += self.s.output_interval
+                    outputs += 1
         finally:
             self.stats.wall_time_s += wallclock.perf_counter() - start
+
+    def _regular(self, h: float) -> float:
+        """Snap a grid step to the nominal length it differs from only by rounding, so that
+        every regular step reuses one cached propagator and is exact for that length."""
+        for nominal in (self.s.max_step, self.s.output_interval):
+            if abs(h - nominal) <= 1e-9 * nominal:
+                return nominal
+        return h
 
     # --- free flight -----------------------------------------------------------------
     def _free_step(self, h: float):
@@ -207,10 +218,13 @@ class Master:
             self.wrong_side = False
             self._note("tips back on the right side: contact enabled")
         if self.s.mode == "pluck" and not self.armed:
+            # Re-arm when the lower tip's stroke reverses, for the new direction, if the
+            # tip is on the approach side for it; otherwise (it fell back without passing)
+            # wait for the next reversal.
             stroke = math.copysign(1.0, self.lower.get("zdot"))
             if stroke != self.stroke:
                 self.stroke = stroke
-            self.armed = self.stroke * self.gap() > 0.0
+                self.armed = stroke * self.gap() > 0.0
 
     def _dip_possible(self, ga, ra, gb, rb, h) -> bool:
         """Can g, known at both ends of an interval of length h, reach 0 inside it?"""

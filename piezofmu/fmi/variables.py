@@ -140,7 +140,7 @@ IMPACT_CONTROLLER = [
     _p("crank_angle_at_rest", -1.5707963267948966, "rad", "Crank angle at zero base "
        "displacement"),
     _p("lever_gain", 2.0, "1", "Gain G of the lever between slider and piezo beam", min=0.0),
-    _p("engage_offset", 2.0e-3, "m", "Longitudinal offset from which the tips overlap"),
+    _p("engage_offset", 3.0e-3, "m", "Longitudinal offset from which the tips overlap"),
     Var("z_base", "Real", "input", "Base displacement driving the rack", 0.0, "m"),
     Var("x", "Real", "output", "Longitudinal offset of the piezo beam", unit="m"),
     Var("engaged", "Boolean", "output", "True while the tips overlap (x >= engage_offset)"),

@@ -27,7 +27,7 @@ class SliderCrank:
     crank_offset: float = 0.0                        #: e, slider line offset
     crank_angle_at_rest: float = -math.pi / 2        #: phi_0, crank angle at zb = 0
     lever_gain: float = 2.0                          #: G, lever amplification
-    engage_offset: float = 2.0e-3                    #: x_engage: overlap starts here
+    engage_offset: float = 3.0e-3                    #: x_engage: overlap starts here
 
     def __post_init__(self):
         checks.positive("pinion_radius", self.pinion_radius)

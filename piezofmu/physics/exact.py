@@ -58,12 +58,6 @@ class ExactLTI:
                               {name: (vectors.T @ q @ vectors, factor)
                                for name, (q, factor) in self._forms.items()})
 
-    @staticmethod
-    def _key(h: float) -> float:
-        """h to 13 significant digits: steps that differ in the last bits of a time
-        difference share one propagator (the change is far below the step's own rounding)."""
-        return float(f"{h:.12e}")
-
     def _propagator(self, h: float):
         """(Phi, {name: G}) of a step h in balanced coordinates, cached by h."""
         hit = self._cache.get(h)
@@ -108,14 +102,14 @@ class ExactLTI:
 
     def transition(self, h: float) -> np.ndarray:
         """State transition matrix expm(M h) in physical coordinates."""
-        phi, _ = self._propagator(self._key(h))
+        phi, _ = self._propagator(h)
         return phi * self._scale[:, None] / self._scale[None, :]
 
     def step(self, y: np.ndarray, h: float):
         """Advance y by h (s). Returns (y(t+h), {name: int_t^{t+h} y^T Q y dt})."""
         if h == 0.0:
             return np.array(y, dtype=float), {name: 0.0 for name in self._forms}
-        phi, grams = self._propagator(self._key(h))
+        phi, grams = self._propagator(h)
         ys = np.asarray(y, dtype=float) / self._scale
         increments = {name: float(ys @ g @ ys) for name, g in grams.items()}
         return (phi @ ys) * self._scale, increments

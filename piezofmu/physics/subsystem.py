@@ -149,9 +149,17 @@ class BeamSubsystem:
         """Change the tip velocity by impulse / m_eff (impulse in N s) at the current time."""
         if impulse == 0.0:
             return
+        m = self.model
         before = self.zdot
-        self.x[QD] += self.model.tip_gain * impulse / self.model.mass_q
+        self.x[QD] += m.tip_gain * impulse / m.mass_q
         self.ledger["work_contact"] += impulse * 0.5 * (before + self.zdot)
+        # The root force zb'(M zb'' + I_q q'' - F) has an impulsive part too: q' jumps by
+        # T J / m_q, so the clamp transmits (I_q T / m_q - 1) J while moving at zb'. Zero
+        # for the lumped model (I_q = m_q, T = 1), not for the modal one (I_1 Phi(L) ~ 1.57).
+        if m.base_excited:
+            _, zbd = self.base_motion()
+            self.ledger["work_base"] += zbd * impulse * (m.base_inertia * m.tip_gain / m.mass_q
+                                                         - 1.0)
 
     def step(self, h: float, force: float = 0.0):
         """Advance exactly by h (s) with the tip force ``force`` (N) held over the step."""
