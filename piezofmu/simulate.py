@@ -77,8 +77,7 @@ def simulate(config, out_dir=None, fmu_dir=None) -> Result:
         controller = instances["controller"]
         master = Master(instances["driving"], instances["piezo"], settings, recorder,
                         gate=controller if c["mode"] == "controlled" else None,
-                        connections=[(instances["driving"], "z_base", controller, "z_base")],
-                        others=[] if c["mode"] == "controlled" else [controller])
+                        connections=[(instances["driving"], "z_base", controller, "z_base")])
         error = None
         try:
             master.run(sim["stop_time_s"])

@@ -229,6 +229,10 @@ class Master:
     def _dip_possible(self, ga, ra, gb, rb, h) -> bool:
         """Can g, known at both ends of an interval of length h, reach 0 inside it?"""
         a = 2.0 * self.accel_bound + 1e-9
+        # each bound alone is a concave parabola: positive at both ends means positive on all
+        if min(ga, ga + ra * h - 0.5 * a * h * h) > 0.0 or \
+                min(gb, gb - rb * h - 0.5 * a * h * h) > 0.0:
+            return False
         tau = np.linspace(0.0, h, 65)
         left = ga + ra * tau - 0.5 * a * tau**2
         right = gb - rb * (h - tau) - 0.5 * a * (h - tau)**2
