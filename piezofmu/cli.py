@@ -24,7 +24,8 @@ def _overrides(pairs):
 
 def cmd_build(args):
     from .fmu_build import build_all
-    for path in build_all(args.out):
+    from .simulate import fmu_cache_dir
+    for path in build_all(args.out or fmu_cache_dir()):
         print(path)
     return 0
 
@@ -45,12 +46,30 @@ def cmd_simulate(args):
     return 0
 
 
+def cmd_direct(args):
+    """With no --frequency: the dissertation's case (1.6 Hz, Q = 20 mm, Fig. 3.A1) and the
+    bimorph's resonance under a 1 m/s^2 (0.1 g) base acceleration."""
+    import math
+    from . import direct
+    from .simulate import ensure_fmus
+    fmu = ensure_fmus(args.fmu_dir) / "PiezoBimorph.fmu"
+    if args.frequency:
+        cases = [(args.frequency, args.amplitude or 0.02)]
+    else:
+        resonance = direct.natural_frequency_hz()
+        cases = [(1.6, 0.02), (resonance, 1.0 / (2 * math.pi * resonance) ** 2)]
+    for frequency, amplitude in cases:
+        print(direct.describe(direct.run(fmu, frequency, amplitude, args.resistance)))
+    return 0
+
+
 def parser():
     p = argparse.ArgumentParser(prog="piezofmu", description=__doc__)
     p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
     sub = p.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build", help="build the three FMUs")
-    b.add_argument("--out", type=Path, default=Path("build/fmus"))
+    b.add_argument("--out", type=Path, default=None,
+                   help="output folder (default: the cache the other commands use)")
     b.set_defaults(run=cmd_build)
     s = sub.add_parser("simulate", help="co-simulate a config through the FMUs")
     s.add_argument("config", type=Path)
@@ -60,6 +79,14 @@ def parser():
     s.add_argument("--fmu-dir", type=Path, default=None,
                    help="folder of built FMUs (default: a cache, built when missing)")
     s.set_defaults(run=cmd_simulate)
+    d = sub.add_parser("direct", help="the directly excited bimorph (PiezoBimorph FMU alone)")
+    d.add_argument("--frequency", type=float, default=None,
+                   help="Hz (default: its resonance, then 1.6 Hz)")
+    d.add_argument("--amplitude", type=float, default=None,
+                   help="base amplitude, m (default 0.02 with --frequency)")
+    d.add_argument("--resistance", type=float, default=33e3, help="load, ohm")
+    d.add_argument("--fmu-dir", type=Path, default=None)
+    d.set_defaults(run=cmd_direct)
     return p
 
 

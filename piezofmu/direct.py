@@ -1,0 +1,45 @@
+"""The directly excited bimorph: the PiezoBimorph FMU alone, its clamp on the shaker.
+
+Runs the FMU with fmpy's own ``simulate_fmu`` and reports the steady-state voltage and
+power; the baseline that impact-driven harvesting is compared with.
+"""
+import math
+
+import numpy as np
+from fmpy import simulate_fmu
+
+
+def run(fmu_path, frequency_hz: float, amplitude_m: float, resistance_ohm: float,
+        periods: int = 40, samples_per_period: int = 200, parameters: dict | None = None):
+    """Simulate ``periods`` excitation periods; returns a dict with the last ten periods'
+    voltage amplitude (V), peak power (W) and average power (W)."""
+    start = {"parameters_from": "geometry", "base_excited": True,
+             "base_amplitude": amplitude_m, "base_frequency": frequency_hz,
+             "resistance": resistance_ohm, **(parameters or {})}
+    period = 1.0 / frequency_hz
+    result = simulate_fmu(str(fmu_path), start_time=0.0, stop_time=periods * period,
+                          output_interval=period / samples_per_period, start_values=start,
+                          output=["voltage", "power", "energy"])
+    last = result["time"] >= (periods - 10) * period - 1e-12
+    t, v, e = result["time"][last], result["voltage"][last], result["energy"][last]
+    return {"frequency_hz": frequency_hz, "amplitude_m": amplitude_m,
+            "resistance_ohm": resistance_ohm,
+            "voltage_amplitude_v": float(np.max(np.abs(v))),
+            "peak_power_w": float(np.max(result["power"][last])),
+            "average_power_w": float((e[-1] - e[0]) / (t[-1] - t[0]))}
+
+
+def describe(r: dict) -> str:
+    return (f"directly excited bimorph at {r['frequency_hz']:g} Hz, Q = "
+            f"{r['amplitude_m'] * 1e3:g} mm, R = {r['resistance_ohm'] / 1e3:g} kOhm: "
+            f"voltage amplitude {r['voltage_amplitude_v']:.4g} V, peak power "
+            f"{r['peak_power_w']:.4g} W, average power {r['average_power_w']:.4g} W")
+
+
+def natural_frequency_hz(parameters: dict | None = None) -> float:
+    """Short-circuit natural frequency of the default (reference) bimorph, from physics."""
+    from .fmi.beam_slave import piezo_bimorph_from
+    from .fmi.variables import PIEZO_BIMORPH
+    values = {v.name: v.start for v in PIEZO_BIMORPH if v.causality == "parameter"}
+    values.update(parameters_from="geometry", **(parameters or {}))
+    return piezo_bimorph_from(values).model.natural_frequency / (2 * math.pi)
