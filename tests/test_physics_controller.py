@@ -6,7 +6,7 @@ import pytest
 
 DEFAULT = dict(pinion_radius=2.0e-3 / (math.pi / 2), crank_radius=1.0e-3, rod_length=1.0e-3,
                crank_offset=0.0, crank_angle_at_rest=-math.pi / 2, lever_gain=2.0,
-               engage_offset=2.0e-3)
+               engage_offset=3.0e-3)
 OFFSET = dict(pinion_radius=1.3e-3, crank_radius=0.8e-3, rod_length=2.1e-3,
               crank_offset=0.35e-3, crank_angle_at_rest=-1.1, lever_gain=1.7,
               engage_offset=0.9e-3)
@@ -87,6 +87,8 @@ def test_engaged_once_per_cycle(instantiate):
     peaks = (np.arange(cycles) + 0.25) / f
     check("engaged window centre (s)", float(np.max(np.abs(0.5 * (on + off) - peaks))),
           0.51 * h)
-    # with the defaults x = 4 mm cos(phi), engaged while sin(Omega t) >= 1/3
-    width = (math.pi - 2 * math.asin(1.0 / 3.0)) / (2 * math.pi * f)
+    # with the defaults x = 4 mm sin(pi zb / (2 Q)), engaged while x >= x_engage, i.e.
+    # while sin(Omega t) >= (2 / pi) asin(x_engage / 4 mm)
+    threshold = 2.0 / math.pi * math.asin(DEFAULT["engage_offset"] / 4.0e-3)
+    width = (math.pi - 2 * math.asin(threshold)) / (2 * math.pi * f)
     check("engaged window width (s)", float(np.max(np.abs(off - on - width))), 1.01 * h)
