@@ -1,0 +1,591 @@
+"""The master algorithm (``piezofmu.cosim.master``) through the real FMUs.
+
+Impact laws (momentum, Newton restitution), the unilateral gap, the energy balance of the
+coupled system, impact times against an independent solution (scipy ``solve_ivp`` with
+events and restitution restarts), chatter ending in stick and release at zero contact force,
+the controlled and pluck modes, failures mid-run (an extra FMU that errors, the CLI) and a
+master coupling two FMUs of the user's choice.
+
+Sign conventions: g = piezo.z - driving.z + gap_m (the driving tip rests gap_m below the
+piezo tip; DESIGN.md's "- delta" is a typo); the sticking force lambda > 0 is compressive
+(it pushes the piezo tip up and the driving tip down).
+"""
+import csv
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from piezofmu.config import load_config
+from piezofmu.cosim.instance import FmuError, FmuInstance
+from piezofmu.cosim.master import Master, Settings
+from piezofmu.cosim.record import Recorder
+from piezofmu.harvester import build_models, fmu_parameters
+from piezofmu.simulate import simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+BOUNCE = ROOT / "examples" / "model1_bounce.toml"
+CONTROLLED = ROOT / "examples" / "model2_controlled.toml"
+PLUCK = ROOT / "examples" / "model3_pluck.toml"
+
+#: model I with many impacts and no sticking (22 impacts in 1 s)
+MANY = {"excitation.frequency_hz": 6.0, "excitation.amplitude_m": 0.003,
+        "simulation.stop_time_s": 1.0}
+#: model I with a soft, heavy driving beam at low frequency: chatter that ends in sticking
+CHATTER = {"excitation.amplitude_m": 0.01, "excitation.frequency_hz": 4.0,
+           "driving_beam.mass_kg": 0.002, "driving_beam.stiffness_n_per_m": 5.0,
+           "contact.restitution": 0.5, "simulation.stop_time_s": 1.0}
+#: model I with the bimorph given by lumped values (known m, k, theta, Cp for the reference)
+VALUES = {"piezo.parameters_from": "values", "piezo.mass_kg": 0.002,
+          "piezo.stiffness_n_per_m": 1150.0, "piezo.coupling_n_per_v": -0.0023,
+          "piezo.capacitance_f": 4.1e-8, "simulation.stop_time_s": 1.0}
+
+GAP_FLOOR = -1e-9      # m
+ROUNDING = 1e-12       # relative accuracy of the impact laws
+
+
+def run(fmu_dir, path, overrides=None):
+    config = load_config(path, overrides or {})
+    result = simulate(config, fmu_dir=fmu_dir)
+    assert result.error is None, result.error
+    return config, result
+
+
+@pytest.fixture(scope="module")
+def bounce_run(fmu_dir):
+    return run(fmu_dir, BOUNCE, {"simulation.stop_time_s": 1.0})
+
+
+@pytest.fixture(scope="module")
+def many_run(fmu_dir):
+    return run(fmu_dir, BOUNCE, MANY)
+
+
+@pytest.fixture(scope="module")
+def chatter_run(fmu_dir):
+    return run(fmu_dir, BOUNCE, CHATTER)
+
+
+@pytest.fixture(scope="module")
+def values_runs(fmu_dir):
+    """The VALUES config at three output intervals: {interval: (config, result)}."""
+    return {dt: run(fmu_dir, BOUNCE, {**VALUES, "simulation.output_interval_s": dt})
+            for dt in (5e-4, 1e-3, 2.5e-4)}
+
+
+@pytest.fixture(scope="module")
+def controlled_run(fmu_dir):
+    return run(fmu_dir, CONTROLLED, {"simulation.stop_time_s": 1.5})
+
+
+@pytest.fixture(scope="module")
+def pluck_run(fmu_dir):
+    return run(fmu_dir, PLUCK, {"simulation.stop_time_s": 1.5})
+
+
+def tip_masses(config):
+    """(m_d, m_p): lumped driving mass from the config, bimorph m_eq from its geometry."""
+    piezo = build_models(config)["piezo"].model
+    return config["driving_beam"]["mass_kg"], piezo.effective_tip_mass
+
+
+def gap(config, row):
+    return row["piezo.z"] - row["driving.z"] + config["contact"]["gap_m"]
+
+
+def stick_times(result):
+    return {row["time"] for row in result.rows if row["event"] == "stick"}
+
+
+def check_impact_laws(impacts, m_d, m_p, restitution, plastic_times=frozenset()):
+    """Momentum and Newton restitution at every impact; returns the worst residuals."""
+    worst_momentum = worst_restitution = 0.0
+    for k, imp in enumerate(impacts):
+        vd0, vp0, vd1, vp1 = (imp[n] for n in ("vd_before", "vp_before", "vd_after",
+                                               "vp_after"))
+        e = 0.0 if imp["t"] in plastic_times else restitution
+        u = vd0 - vp0
+        assert u > 0.0, f"impact {k} at t={imp['t']}: no approach speed ({u})"
+        p0, p1 = m_d * vd0 + m_p * vp0, m_d * vd1 + m_p * vp1
+        momentum = abs(p1 - p0) / (m_d * abs(vd0) + m_p * abs(vp0))
+        # relative velocity: a difference of velocities, so "relative" is to their size
+        scale = max(abs(vd0), abs(vp0), abs(vd1), abs(vp1))
+        newton = abs((vd1 - vp1) + e * u) / scale
+        assert momentum <= ROUNDING, f"impact {k} at t={imp['t']}: momentum {momentum:.3g}"
+        assert newton <= ROUNDING, f"impact {k} at t={imp['t']}: restitution {newton:.3g}"
+        # the impulse on the piezo tip is its momentum change
+        assert abs(imp["impulse"] - m_p * (vp1 - vp0)) <= ROUNDING * m_p * scale
+        worst_momentum, worst_restitution = max(worst_momentum, momentum), \
+            max(worst_restitution, newton)
+    return worst_momentum, worst_restitution
+
+
+# --- 1. impact laws ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("case", ["bounce_run", "many_run", "chatter_run"])
+def test_momentum_and_restitution_at_every_impact(request, case):
+    config, result = request.getfixturevalue(case)
+    m_d, m_p = tip_masses(config)
+    plastic = stick_times(result)
+    assert result.impacts
+    check_impact_laws(result.impacts, m_d, m_p, config["contact"]["restitution"], plastic)
+    if case == "chatter_run":
+        assert plastic and plastic <= {imp["t"] for imp in result.impacts}
+    else:
+        assert not plastic
+    # the rows around each impact carry the same velocities as the impacts list
+    before = [r for r in result.rows if r["event"] == "before_impact"]
+    after = [r for r in result.rows if r["event"] == "after_impact"]
+    assert len(before) == len(after) == len(result.impacts)
+    for imp, b, a in zip(result.impacts, before, after):
+        assert b["time"] == a["time"] == imp["t"]
+        assert (b["driving.zdot"], b["piezo.zdot"]) == (imp["vd_before"], imp["vp_before"])
+        assert (a["driving.zdot"], a["piezo.zdot"]) == (imp["vd_after"], imp["vp_after"])
+        assert abs(gap(config, b)) < 1e-9
+
+
+# --- 2. the gap stays closed-or-open, never penetrated ---------------------------------------
+
+@pytest.mark.parametrize("case", ["bounce_run", "many_run", "chatter_run"])
+def test_gap_never_negative_in_bounce_mode(request, case):
+    config, result = request.getfixturevalue(case)
+    worst = min(gap(config, row) for row in result.rows)
+    assert worst >= GAP_FLOOR, f"gap reaches {worst:.3g} m"
+
+
+def test_gap_never_negative_while_engaged(controlled_run):
+    config, result = controlled_run
+    assert result.summary["statistics"]["events"]["wrong_side_engage"] == 0
+    engaged = [row for row in result.rows if row["controller.engaged"]]
+    assert engaged and result.impacts
+    worst = min(gap(config, row) for row in engaged)
+    assert worst >= GAP_FLOOR, f"gap reaches {worst:.3g} m while engaged"
+    # and every impact happens while engaged
+    for imp in result.impacts:
+        row = next(r for r in result.rows if r["event"] == "before_impact"
+                   and r["time"] == imp["t"])
+        assert row["controller.engaged"]
+
+
+# --- 3. energy balance of the coupled system -------------------------------------------------
+
+def initial_stored(fmu_dir, config):
+    """energy_stored of both FMUs at the start (a run of length 0)."""
+    params = fmu_parameters(config)
+    total = 0.0
+    for key, fmu in (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph")):
+        instance = FmuInstance(fmu_dir / f"{fmu}.fmu", f"{key}_t0", params[key])
+        try:
+            total += instance.get("energy_stored")
+        finally:
+            instance.close()
+    return total
+
+
+def ledger_totals(fmu_dir, config, result):
+    led = result.summary["energy_ledger"]
+    both = lambda name: led[f"driving.{name}"] + led[f"piezo.{name}"]  # noqa: E731
+    return {"work_base": both("work_base"), "work_contact": both("work_contact"),
+            "dissipated": both("energy_dissipated"),
+            "stored": both("energy_stored") - initial_stored(fmu_dir, config),
+            "harvested": result.rows[-1]["piezo.energy"] - result.rows[0]["piezo.energy"]}
+
+
+def impact_losses(config, result):
+    """sum over impacts of mu u^2 (1 - e_k^2) / 2, from the impacts list alone."""
+    m_d, m_p = tip_masses(config)
+    mu = m_d * m_p / (m_d + m_p)
+    plastic = stick_times(result)
+    e = config["contact"]["restitution"]
+    return sum(0.5 * mu * (imp["vd_before"] - imp["vp_before"])**2
+               * (1.0 - (0.0 if imp["t"] in plastic else e)**2) for imp in result.impacts)
+
+
+@pytest.mark.parametrize("case", ["many_run", "chatter_run"])
+def test_energy_ledger_consistent(fmu_dir, request, case):
+    """work_base = dE_stored + dissipated + harvested + (losses at the contact)."""
+    config, result = request.getfixturevalue(case)
+    t = ledger_totals(fmu_dir, config, result)
+    assert t["work_base"] > 0.0 and t["harvested"] > 0.0
+    residual = t["work_base"] - (t["stored"] + t["dissipated"] + t["harvested"]) \
+        + t["work_contact"]
+    assert abs(residual) <= 1e-9 * t["work_base"], residual / t["work_base"]
+
+
+def test_energy_balance_with_impact_losses(fmu_dir, many_run):
+    config, result = many_run
+    assert len(result.impacts) >= 20 and not stick_times(result)
+    t = ledger_totals(fmu_dir, config, result)
+    losses = impact_losses(config, result)
+    assert losses > 0.0
+    # the contact's net work is exactly the Newton losses computed from the impacts list
+    assert abs(-t["work_contact"] - losses) <= 1e-6 * losses
+    # and so the coupled system balances: base work = stored + damping + harvest + impacts
+    residual = t["work_base"] - (t["stored"] + t["dissipated"] + t["harvested"] + losses)
+    assert abs(residual) <= 1e-6 * t["work_base"], residual / t["work_base"]
+
+
+# --- 4. impact times against an independent solution ----------------------------------------
+
+def reference_impacts(config, n):
+    """First n impacts of the two lumped oscillators, by solve_ivp with a terminal gap event
+    and a Newton restitution restart (the same equations, integrated independently)."""
+    d, p, ex, c = (config[s] for s in ("driving_beam", "piezo", "excitation", "contact"))
+    m_d, k_d = d["mass_kg"], d["stiffness_n_per_m"]
+    c_d = 2.0 * d["damping_ratio"] * math.sqrt(k_d * m_d)
+    m_p, k_p = p["mass_kg"], p["stiffness_n_per_m"]
+    c_p = 2.0 * p["damping_ratio"] * math.sqrt(k_p * m_p)
+    theta, cap, res = p["coupling_n_per_v"], p["capacitance_f"], p["resistance_ohm"]
+    q, w = ex["amplitude_m"], 2.0 * math.pi * ex["frequency_hz"]
+    e, delta = c["restitution"], c["gap_m"]
+
+    def rhs(t, y):
+        zd, vd, zp, vp, v = y
+        zb, zbd = q * math.sin(w * t), q * w * math.cos(w * t)
+        return [vd, (-c_d * (vd - zbd) - k_d * (zd - zb)) / m_d,
+                vp, (-c_p * vp - k_p * zp - theta * v) / m_p,
+                (theta * vp - v / res) / cap]
+
+    def closing(t, y):
+        return y[2] - y[0] + delta
+    closing.terminal, closing.direction = True, -1
+
+    ini = config["initial"]
+    t, y = 0.0, np.array([ini["driving_z_m"], ini["driving_zdot_m_per_s"], ini["piezo_z_m"],
+                          ini["piezo_zdot_m_per_s"], ini["voltage_v"]], dtype=float)
+    out = []
+    while len(out) < n:
+        sol = solve_ivp(rhs, (t, t + 1.0), y, method="DOP853", rtol=1e-12, atol=1e-16,
+                        events=closing)
+        assert sol.status == 1, "no impact within 1 s"
+        t, y = sol.t_events[0][0], sol.y_events[0][0].copy()
+        u = y[1] - y[3]
+        out.append((t, y[1], y[3]))
+        impulse = (1.0 + e) * u / (1.0 / m_d + 1.0 / m_p)
+        y[1] -= impulse / m_d
+        y[3] += impulse / m_p
+    return out
+
+
+def test_impact_times_agree_with_solve_ivp(values_runs):
+    config, result = values_runs[5e-4]
+    assert not stick_times(result)
+    n = 8
+    assert len(result.impacts) >= n
+    ref = reference_impacts(config, n)
+    dt = [abs(imp["t"] - t) for imp, (t, _, _) in zip(result.impacts, ref)]
+    assert max(dt) <= 1e-11, dt     # measured: about 2.4e-13 s
+    for imp, (_, vd, vp) in zip(result.impacts, ref):
+        assert imp["vd_before"] == pytest.approx(vd, rel=1e-8, abs=1e-12)
+        assert imp["vp_before"] == pytest.approx(vp, rel=1e-8, abs=1e-12)
+
+
+def test_impact_times_independent_of_output_interval(values_runs):
+    times = {dt: np.array([imp["t"] for imp in r.impacts])
+             for dt, (_, r) in values_runs.items()}
+    assert len({len(t) for t in times.values()}) == 1 and len(times[5e-4]) >= 8
+    for dt in (1e-3, 2.5e-4):
+        diff = np.max(np.abs(times[dt] - times[5e-4]))
+        assert diff <= 1e-11, (dt, diff)   # measured: about 5e-13 s
+
+
+# --- 5. chatter ends in sticking; release at zero contact force ------------------------------
+
+def sticking_force(config, row, models=None):
+    """lambda = (m_p F_d - m_d F_p) / (m_d + m_p) from the row's state (compressive > 0)."""
+    models = models or build_models(config)
+    drv, pz = models["driving"].model, models["piezo"].model
+    q, w = config["excitation"]["amplitude_m"], 2.0 * math.pi * config["excitation"][
+        "frequency_hz"]
+    t = row["time"]
+    zb, zbd = q * math.sin(w * t), q * w * math.cos(w * t)
+    f_d = -drv.damping_q * (row["driving.zdot"] - zbd) - drv.stiffness_q * (row["driving.z"]
+                                                                             - zb)
+    f_p = (-pz.damping_q * row["piezo.zdot"] - pz.stiffness_q * row["piezo.z"]
+           - pz.electrical.theta * row["piezo.voltage"])
+    m_d, m_p = drv.effective_tip_mass, pz.effective_tip_mass
+    return (m_p * f_d - m_d * f_p) / (m_d + m_p)
+
+
+def stick_intervals(result):
+    """[(stick row index, [inner row indices], release row index or None)]."""
+    out, current = [], None
+    for i, row in enumerate(result.rows):
+        if row["event"] == "stick":
+            current = (i, [])
+        elif current is not None and row["event"] == "release":
+            out.append((current[0], current[1], i))
+            current = None
+        elif current is not None:
+            current[1].append(i)
+    if current is not None:
+        out.append((current[0], current[1], None))
+    return out
+
+
+def test_chatter_ends_in_sticking_in_bounded_time(chatter_run):
+    config, result = chatter_run
+    stats = result.summary["statistics"]
+    assert stats["wall_time_s"] < 30.0
+    assert stats["events"]["stick"] >= 1
+    assert 0 < stats["events"]["impact"] == len(result.impacts) < 2000
+    assert stats["events"]["release"] in (stats["events"]["stick"],
+                                          stats["events"]["stick"] - 1)
+    assert result.rows[-1]["time"] == pytest.approx(config["simulation"]["stop_time_s"],
+                                                    abs=1e-12)
+    names = {p["phase"] for p in result.phases}
+    assert {"stick", "chattering"} <= names
+    # while stuck the tips stay together
+    for _, inner, _ in stick_intervals(result):
+        for i in inner:
+            assert abs(gap(config, result.rows[i])) <= 1e-12
+
+
+def test_sticking_force_positive_and_matches_contact_force(chatter_run):
+    """lambda > 0 from the stick to the release; the recorded contact.force, a step-held
+    force, equals the weighted mean of lambda over its step, (2/3) lambda(t0) + (1/3)
+    lambda(t1) to first order (the master's own reading: lambda0 + lambda' h / 3)."""
+    config, result = chatter_run
+    rows, worst, models = result.rows, 0.0, build_models(config)
+    for start, inner, _ in stick_intervals(result):
+        lams = {i: sticking_force(config, rows[i], models) for i in [start, *inner]}
+        peak = max(lams.values())
+        for i, lam in lams.items():
+            assert lam > 0.0, f"lambda = {lam} at t = {rows[i]['time']} while stuck"
+        for prev, i in zip(inner, inner[1:]):
+            mean = (2.0 * lams[prev] + lams[i]) / 3.0
+            assert rows[i]["contact.force"] > 0.0
+            error = abs(rows[i]["contact.force"] - mean)
+            worst = max(worst, error / peak)
+            assert error <= 0.03 * peak, (rows[i]["time"], rows[i]["contact.force"], mean)
+            if mean > 0.25 * peak:     # a few percent of the local value away from zero
+                assert error <= 0.03 * mean, (rows[i]["time"], rows[i]["contact.force"], mean)
+    assert 0.0 < worst     # measured: 3.5e-3 of the peak, 1.0e-2 of the local value
+
+
+def test_release_where_contact_force_crosses_zero(chatter_run):
+    """At each release lambda (from the released state) is ~0 compared with its peak."""
+    config, result = chatter_run
+    rows, ratios, models = result.rows, [], build_models(config)
+    for start, inner, release in stick_intervals(result):
+        if release is None:
+            continue
+        peak = max(sticking_force(config, rows[i], models) for i in [start, *inner])
+        ratios.append((rows[release]["time"],
+                       sticking_force(config, rows[release], models) / peak))
+    assert ratios
+    worst = max(ratios, key=lambda tr: abs(tr[1]))
+    assert abs(worst[1]) < 1e-3, f"lambda/peak at release up to {worst[1]:.3g} (t = " \
+        f"{worst[0]:.9g} s); all: {[(round(t, 6), float(f'{r:.2g}')) for t, r in ratios]}"
+
+
+def test_release_starts_free_flight_from_grazing(chatter_run):
+    """DESIGN.md: after the release free flight starts from g = 0, g' = 0."""
+    config, result = chatter_run
+    releases = [row for row in result.rows if row["event"] == "release"]
+    assert releases
+    speeds = [(row["time"], row["piezo.zdot"] - row["driving.zdot"]) for row in releases]
+    for row in releases:
+        assert abs(gap(config, row)) <= 1e-12
+    worst = max(speeds, key=lambda ts: abs(ts[1]))
+    stick_velocity = config["contact"]["stick_velocity_m_per_s"]
+    assert abs(worst[1]) <= 10 * stick_velocity, \
+        f"g' = {worst[1]:.3g} m/s at the release at t = {worst[0]:.9g} s"
+
+
+def test_stick_row_shows_the_common_velocity(chatter_run):
+    """The 'stick' row follows the plastic impact at the same time: both tips move with the
+    common velocity of the after_impact row, not with their velocities before it."""
+    _, result = chatter_run
+    rows = result.rows
+    for i, row in enumerate(rows):
+        if row["event"] != "stick":
+            continue
+        after = rows[i - 1]
+        assert after["event"] == "after_impact" and after["time"] == row["time"]
+        assert after["driving.zdot"] == pytest.approx(after["piezo.zdot"], abs=1e-15)
+        assert (row["driving.zdot"], row["piezo.zdot"]) == pytest.approx(
+            (after["driving.zdot"], after["piezo.zdot"]), abs=1e-12), f"t = {row['time']}"
+
+
+# --- 6. controlled and pluck modes --------------------------------------------------------
+
+def per_cycle(result, frequency, stop_time):
+    """Number of impacts in each whole excitation cycle [k T, (k + 1) T)."""
+    cycles = int(math.floor(stop_time * frequency + 1e-9))
+    counts = np.zeros(cycles, dtype=int)
+    for imp in result.impacts:
+        k = int(math.floor(imp["t"] * frequency))
+        if k < cycles:
+            counts[k] += 1
+    return counts
+
+
+def test_controlled_one_impact_per_cycle(controlled_run):
+    config, result = controlled_run
+    f = config["excitation"]["frequency_hz"]
+    counts = per_cycle(result, f, config["simulation"]["stop_time_s"])
+    assert len(counts) >= 10
+    assert list(counts[4:]) == [1] * len(counts[4:]), counts
+    assert result.summary["statistics"]["events"]["stick"] == 0
+    # the steady impacts come at one phase of the cycle
+    phases = [(imp["t"] * f) % 1.0 for imp in result.impacts if imp["t"] * f >= 4]
+    assert max(phases) - min(phases) < 0.02, phases
+
+
+def test_pluck_two_plucks_per_cycle(pluck_run):
+    config, result = pluck_run
+    f, stop = config["excitation"]["frequency_hz"], config["simulation"]["stop_time_s"]
+    events = result.summary["statistics"]["events"]
+    assert events["impact"] == 0 and events["stick"] == 0
+    assert events["pluck"] == len(result.impacts) == result.summary["impacts"]
+    counts = per_cycle(result, f, stop)
+    assert len(counts) >= 8
+    assert list(counts[2:]) == [2] * len(counts[2:]), counts
+    whole = len(counts)
+    assert 2 * whole - 2 <= events["pluck"] <= 2 * (whole + 1)
+    # the two plucks of a cycle go in opposite directions (upward and downward strokes)
+    for imp in result.impacts:
+        if imp["t"] * f >= 2:
+            assert imp["impulse"] != 0.0
+    signs = [math.copysign(1, imp["impulse"]) for imp in result.impacts if imp["t"] * f >= 2]
+    assert all(a != b for a, b in zip(signs, signs[1:])), signs
+
+
+# --- 7. failures mid-run --------------------------------------------------------------------
+
+FAILING_SLAVE = textwrap.dedent('''
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+    class FailAfter(Fmi2Slave):
+        description = "doStep fails once the time reaches 0.05 s"
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.fail_time = 0.05
+            self.clock = 0.0
+            self.register_variable(Real("clock", causality=Fmi2Causality.output))
+
+        def do_step(self, current_time, step_size):
+            if current_time >= self.fail_time - 1e-12:
+                return False
+            self.clock = current_time + step_size
+            return True
+''')
+
+
+@pytest.fixture(scope="module")
+def failing_fmu(tmp_path_factory):
+    from pythonfmu.builder import FmuBuilder
+    src = tmp_path_factory.mktemp("failing_src")
+    script = src / "FailAfter.py"
+    script.write_text(FAILING_SLAVE)
+    dest = tmp_path_factory.mktemp("failing_fmu")
+    return Path(FmuBuilder.build_FMU(script, dest=dest, canGetAndSetFMUstate=True,
+                                     canSerializeFMUstate=True))
+
+
+def test_fmu_error_mid_run_keeps_what_was_simulated(fmu_dir, failing_fmu, tmp_path):
+    config = load_config(BOUNCE)
+    params = fmu_parameters(config)
+    instances = []
+    try:
+        driving = FmuInstance(fmu_dir / "DrivingBeam.fmu", "driving", params["driving"])
+        instances.append(driving)
+        piezo = FmuInstance(fmu_dir / "PiezoBimorph.fmu", "piezo", params["piezo"])
+        instances.append(piezo)
+        failing = FmuInstance(failing_fmu, "failing")
+        instances.append(failing)
+        probes = {"driving.z": (driving, "z"), "driving.zdot": (driving, "zdot"),
+                  "piezo.z": (piezo, "z"), "piezo.zdot": (piezo, "zdot"),
+                  "failing.clock": (failing, "clock")}
+        out = tmp_path / "run"
+        recorder = Recorder(out, probes)
+        c = config["contact"]
+        settings = Settings(mode="bounce", restitution=c["restitution"], rest_gap=c["gap_m"],
+                            max_step=5e-4, output_interval=5e-4)
+        master = Master(driving, piezo, settings, recorder, others=[failing])
+        try:
+            with pytest.raises(FmuError) as caught:
+                master.run(0.2)
+        finally:
+            recorder.close()
+        assert "failing" in str(caught.value) and "doStep" in str(caught.value)
+    finally:
+        for instance in instances:
+            instance.close()
+
+    with open(out / "timeseries.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    times = [float(r["time"]) for r in rows]
+    assert len(rows) == len(recorder.rows) > 90
+    assert times[0] == 0.0 and times == sorted(times)
+    assert 0.045 <= times[-1] <= 0.0505
+    assert float(rows[-1]["failing.clock"]) == pytest.approx(times[-1], abs=1e-12)
+    with open(out / "impacts.csv") as handle:
+        impacts = list(csv.DictReader(handle))
+    assert len(impacts) == len(recorder.impacts) >= 1     # the first impact, t = 0.031 s
+    assert all(float(i["t"]) < 0.05 for i in impacts)
+
+
+def cli(args, fmu_dir, cwd):
+    env = dict(os.environ, PIEZOFMU_FMU_DIR=str(fmu_dir))
+    return subprocess.run([sys.executable, "-m", "piezofmu.cli", *args], env=env, cwd=cwd,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_cli_bad_config_key_exits_2_with_one_line(fmu_dir, tmp_path):
+    text = BOUNCE.read_text().replace("[contact]\n", "[contact]\nbogus_key = 1.0\n")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    done = cli(["simulate", str(bad), "--out", str(tmp_path / "out")], fmu_dir, tmp_path)
+    assert done.returncode == 2, done
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "contact.bogus_key" in lines[0], done.stderr
+    # a value out of range given with --set: the same
+    done = cli(["simulate", str(BOUNCE), "--out", str(tmp_path / "out2"),
+                "--set", "contact.restitution=1.5"], fmu_dir, tmp_path)
+    assert done.returncode == 2, done
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "contact.restitution" in lines[0], done.stderr
+
+
+# --- 8. the master over FMUs of the user's choice ------------------------------------------
+
+def test_master_couples_two_driving_beam_fmus(fmu_dir):
+    """A stiff DrivingBeam with a fixed base stands in for the bimorph."""
+    beam = dict(model="lumped", parameters_from="values", base_amplitude=0.002,
+                base_frequency=7.96, z_start=0.0, zdot_start=0.0)
+    low = dict(beam, mass=0.0005, stiffness=1.25, damping_ratio=0.02, base_excited=True)
+    up = dict(beam, mass=0.002, stiffness=800.0, damping_ratio=0.01, base_excited=False)
+    e, delta = 0.7, 0.001
+    lower = FmuInstance(fmu_dir / "DrivingBeam.fmu", "lower", low)
+    upper = None
+    try:
+        upper = FmuInstance(fmu_dir / "DrivingBeam.fmu", "upper", up)
+        probes = {"lower.z": (lower, "z"), "lower.zdot": (lower, "zdot"),
+                  "upper.z": (upper, "z"), "upper.zdot": (upper, "zdot")}
+        recorder = Recorder(None, probes, lower="lower", upper="upper")
+        master = Master(lower, upper, Settings(mode="bounce", restitution=e, rest_gap=delta,
+                                               max_step=5e-4, output_interval=5e-4), recorder)
+        master.run(0.6)
+        contact = lower.get("work_contact") + upper.get("work_contact")
+    finally:
+        lower.close()
+        if upper is not None:
+            upper.close()
+    assert master.stats.events["stick"] == 0
+    assert len(recorder.impacts) >= 3
+    check_impact_laws(recorder.impacts, 0.0005, 0.002, e)
+    assert min(r["upper.z"] - r["lower.z"] + delta for r in recorder.rows) >= GAP_FLOOR
+    mu = 0.0005 * 0.002 / 0.0025
+    losses = sum(0.5 * mu * (i["vd_before"] - i["vp_before"])**2 * (1 - e**2)
+                 for i in recorder.impacts)
+    assert -contact == pytest.approx(losses, rel=1e-6)
