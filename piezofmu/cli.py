@@ -1,5 +1,6 @@
 """The ``piezofmu`` command line. Exit codes: 0 success, 2 bad input, 1 failed run."""
 import argparse
+import inspect
 import json
 import sys
 from pathlib import Path
@@ -33,7 +34,8 @@ def cmd_build(args):
 def cmd_simulate(args):
     from .simulate import simulate
     config = load_config(args.config, _overrides(args.set))
-    result = simulate(config, out_dir=args.out, fmu_dir=args.fmu_dir)
+    result = simulate(config, out_dir=args.out, fmu_dir=args.fmu_dir,
+                      progress=False if args.quiet else None)
     s = result.summary
     if not args.quiet:
         print(json.dumps({k: s[k] for k in ("average_power_w", "energy_j", "impacts",
@@ -63,30 +65,74 @@ def cmd_direct(args):
     return 0
 
 
+def cmd_demo(args):
+    from . import demo
+    config = args.config or demo.DEFAULT_CONFIG
+    demo.run(args.out, config, _overrides(args.set), progress=False if args.quiet else None,
+             echo=(lambda *a, **k: None) if args.quiet else print)
+    return 0
+
+
+def _common():
+    """Options every command takes (after the command name)."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-q", "--quiet", action="store_true",
+                        help="print only errors; no progress bars")
+    return common
+
+
+def _config_options():
+    options = argparse.ArgumentParser(add_help=False)
+    options.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                         help="override a config value (repeatable)")
+    return options
+
+
 def parser():
-    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__)
-    p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
-    sub = p.add_subparsers(dest="command", required=True)
-    b = sub.add_parser("build", help="build the three FMUs")
+    common, config = _common(), _config_options()
+    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__, parents=[common])
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    b = sub.add_parser("build", parents=[common], help="build the FMUs")
     b.add_argument("--out", type=Path, default=None,
                    help="output folder (default: the cache the other commands use)")
     b.set_defaults(run=cmd_build)
-    s = sub.add_parser("simulate", help="co-simulate a config through the FMUs")
+
+    s = sub.add_parser("simulate", parents=[common, config],
+                       help="co-simulate a config through the FMUs")
     s.add_argument("config", type=Path)
     s.add_argument("--out", type=Path, required=True, help="folder for the results")
-    s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                   help="override a config value (repeatable)")
     s.add_argument("--fmu-dir", type=Path, default=None,
                    help="folder of built FMUs (default: a cache, built when missing)")
     s.set_defaults(run=cmd_simulate)
-    d = sub.add_parser("direct", help="the directly excited bimorph (PiezoBimorph FMU alone)")
+
+    m = sub.add_parser("demo", parents=[common, config],
+                       help="controlled vs uncontrolled vs directly excited, with plots")
+    m.add_argument("--out", type=Path, default=Path("out/demo"))
+    m.add_argument("--config", type=Path, default=None,
+                   help="harvester config (default examples/model2_controlled.toml)")
+    m.set_defaults(run=cmd_demo)
+
+    d = sub.add_parser("direct", parents=[common],
+                       help="the directly excited bimorph (PiezoBimorph FMU alone)")
     d.add_argument("--frequency", type=float, default=None,
-                   help="Hz (default: its resonance, then 1.6 Hz)")
+                   help="Hz (default: 1.6 Hz at Q = 20 mm, then its resonance at 0.1 g)")
     d.add_argument("--amplitude", type=float, default=None,
                    help="base amplitude, m (default 0.02 with --frequency)")
     d.add_argument("--resistance", type=float, default=33e3, help="load, ohm")
     d.add_argument("--fmu-dir", type=Path, default=None)
     d.set_defaults(run=cmd_direct)
+
+    for module, function in (("cli_analysis", "add_commands"), ("sweep", "add_sweep_command"),
+                             ("ssp", "add_export_command")):
+        try:
+            register = getattr(__import__(f"piezofmu.{module}", fromlist=[function]), function)
+        except (ImportError, AttributeError):
+            continue
+        if "parents" in inspect.signature(register).parameters:
+            register(sub, parents=[common, config])
+        else:
+            register(sub)
     return p
 
 

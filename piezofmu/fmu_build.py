@@ -59,7 +59,10 @@ def _stage(name: str, work: Path) -> Path:
     package = bundled_package_name()
     pkg = work / package
     pkg.mkdir()
-    (pkg / "__init__.py").write_text('"""piezofmu physics, bundled into an FMU."""\n')
+    (pkg / "__init__.py").write_text(
+        '"""piezofmu physics, bundled into an FMU."""\nimport os\n\n'
+        '# one BLAS thread (see piezofmu/__init__.py): set before numpy loads, if it has not\n'
+        'os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")\n')
     for sub in _BUNDLED:
         shutil.copytree(PACKAGE / sub, pkg / sub, ignore=shutil.ignore_patterns("__pycache__"))
     script = (SOURCES / f"{name}.py").read_text()

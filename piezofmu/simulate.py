@@ -3,6 +3,7 @@ import csv
 import json
 import math
 import os
+import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -40,6 +41,15 @@ class Result:
     phases: list = field(repr=False)
     log: list = field(repr=False)
     error: str | None = None
+    config: dict = field(default_factory=dict, repr=False)
+
+    def average_power_after(self, time: float) -> float:
+        """Average harvested power (W) from ``time`` (s) to the end, skipping a transient."""
+        rows = [r for r in self.rows if r["time"] >= time]
+        if len(rows) < 2 or rows[-1]["time"] <= rows[0]["time"]:
+            return self.summary["average_power_w"]
+        return (rows[-1]["piezo.energy"] - rows[0]["piezo.energy"]) / (rows[-1]["time"]
+                                                                         - rows[0]["time"])
 
 
 PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
@@ -50,11 +60,35 @@ PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
 LEDGER = ("work_base", "work_contact", "energy_dissipated", "energy_stored")
 
 
-def simulate(config, out_dir=None, fmu_dir=None) -> Result:
+class _Progress:
+    """A tqdm bar over simulated time, shown only after a second of wall time."""
+
+    def __init__(self, enabled, start: float, stop: float, label: str):
+        self.bar = None
+        if enabled is None:
+            enabled = sys.stderr.isatty()
+        if enabled:
+            from tqdm import tqdm
+            self.bar = tqdm(total=stop - start, delay=1.0, desc=label, unit="s sim",
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.3g}/{total:.3g} "
+                                       "s [{elapsed}<{remaining}]")
+        self.start, self.done = start, 0.0
+
+    def __call__(self, time: float):
+        if self.bar is not None and time - self.start - self.done > 1e-3 * self.bar.total:
+            self.bar.update(time - self.start - self.done)
+            self.done = time - self.start
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate") -> Result:
     """Run a config (dict from ``load_config`` or a path to a TOML file).
 
     Writes timeseries.csv, impacts.csv, phases.csv and summary.json to ``out_dir`` when
-    given. An FMU error ends the run; what was simulated until then is kept and written,
+    given. ``progress``: a progress bar (None: when stderr is a terminal). An FMU error ends the run; what was simulated until then is kept and written,
     and ``Result.error`` says why.
     """
     if not isinstance(config, dict):
@@ -79,11 +113,13 @@ def simulate(config, out_dir=None, fmu_dir=None) -> Result:
                         gate=controller if c["mode"] == "controlled" else None,
                         connections=[(instances["driving"], "z_base", controller, "z_base")])
         error = None
+        bar = _Progress(progress, 0.0, sim["stop_time_s"], label)
         try:
-            master.run(sim["stop_time_s"])
+            master.run(sim["stop_time_s"], on_step=bar)
         except FmuError as failure:
             error = str(failure)
         finally:
+            bar.close()
             recorder.close()
         ledger = {f"{k}.{name}": instances[k].get(name) for k in ("driving", "piezo")
                   for name in LEDGER}
@@ -118,4 +154,4 @@ def _finish(config, master, recorder, ledger, error, out_dir) -> Result:
             writer.writeheader()
             writer.writerows(intervals)
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    return Result(summary, rows, recorder.impacts, intervals, master.log, error)
+    return Result(summary, rows, recorder.impacts, intervals, master.log, error, config)

@@ -1,4 +1,5 @@
 """Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+import piezofmu  # noqa: F401  (first: it limits BLAS threads before numpy loads)
 import pytest
 
 from piezofmu.cosim.instance import FmuInstance

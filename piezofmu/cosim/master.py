@@ -151,7 +151,8 @@ class Master:
         self.log.append(f"t={self.time:.12g} s: {message}")
 
     # --- main loop -------------------------------------------------------------------
-    def run(self, stop_time: float):
+    def run(self, stop_time: float, on_step=None):
+        """Advance to ``stop_time``; ``on_step(time)`` is called after every step."""
         start = wallclock.perf_counter()
         start_time = self.time
         self.recorder.row(self, "output")
@@ -166,6 +167,8 @@ class Master:
                 else:
                     self._free_step(h)
                 self.stats.communication_steps += 1
+                if on_step is not None:
+                    on_step(self.time)
                 if self.time == t_end and abs(t_end - target) <= 1e-12 * max(1.0, target):
                     for instance in self.instances:   # onto the output grid, not a sum of
                         instance.time = target        # steps (the FMUs take t from here)

@@ -1,0 +1,78 @@
+"""``piezofmu demo``: the controlled-impact harvester, the same harvester without the
+controller, and the directly excited bimorph, at the config's frequency; a table and plots."""
+from pathlib import Path
+
+import numpy as np
+
+from . import direct, plots
+from .config import load_config
+from .harvester import fmu_parameters
+from .simulate import ensure_fmus, simulate
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "examples" / "model2_controlled.toml"
+SPAN = (0.85, 0.92, 1.0, 1.08, 1.15)   # frequencies of the power curve, times the config's
+
+
+def _direct(fmu_dir, config, frequency):
+    piezo = fmu_parameters(config)["piezo"]
+    keep = {k: v for k, v in piezo.items()
+            if k not in ("base_amplitude", "base_frequency", "z_start", "zdot_start",
+                         "voltage_start", "base_excited", "resistance")}
+    return direct.run(fmu_dir / "PiezoBimorph.fmu", frequency,
+                      config["excitation"]["amplitude_m"], config["piezo"]["resistance_ohm"],
+                      parameters=keep)
+
+
+def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo=print):
+    """Run the demo; returns the table rows (dicts) and writes the plots into ``out_dir``."""
+    out = Path(out_dir)
+    overrides = dict(overrides or {})
+    overrides.setdefault("contact.mode", "controlled")
+    controlled_cfg = load_config(config_path, overrides)
+    bounce_cfg = load_config(config_path, {**overrides, "contact.mode": "bounce"})
+    fmu_dir = ensure_fmus()
+    f0 = controlled_cfg["excitation"]["frequency_hz"]
+    settle = 0.5 * controlled_cfg["simulation"]["stop_time_s"]
+
+    controlled = simulate(controlled_cfg, out / "controlled", fmu_dir, progress, "controlled")
+    bounce = simulate(bounce_cfg, out / "uncontrolled", fmu_dir, progress, "uncontrolled")
+    directly = _direct(fmu_dir, controlled_cfg, f0)
+
+    def peak(result):
+        return float(np.max(np.abs([r["piezo.voltage"] for r in result.rows])))
+
+    table = [
+        {"case": "controlled impact", "average_power_w": controlled.average_power_after(settle),
+         "peak_voltage_v": peak(controlled), "impacts": controlled.summary["impacts"]},
+        {"case": "impact, no controller", "average_power_w": bounce.average_power_after(settle),
+         "peak_voltage_v": peak(bounce), "impacts": bounce.summary["impacts"]},
+        {"case": "directly excited bimorph", "average_power_w": directly["average_power_w"],
+         "peak_voltage_v": directly["voltage_amplitude_v"], "impacts": 0},
+    ]
+    echo(f"at {f0:g} Hz, base amplitude {controlled_cfg['excitation']['amplitude_m'] * 1e3:g} mm "
+         f"(average power over the second half of {2 * settle:g} s):")
+    echo(f"{'case':<26}{'avg power (W)':>15}{'peak voltage (V)':>18}{'impacts':>9}")
+    for row in table:
+        echo(f"{row['case']:<26}{row['average_power_w']:>15.4g}{row['peak_voltage_v']:>18.4g}"
+             f"{row['impacts']:>9d}")
+
+    figures = out / "figures"
+    plots.tip_displacements({"controlled impact": controlled, "no controller": bounce}, figures)
+    plots.voltage_power({"controlled impact": controlled, "no controller": bounce}, figures)
+    plots.phase_portrait(controlled, figures)
+    plots.impact_map(controlled, f0, figures)
+    curves = {"controlled impact": ([], []), "no controller": ([], []),
+              "directly excited": ([], [])}
+    for factor in SPAN:
+        f = f0 * factor
+        shifted = {**overrides, "excitation.frequency_hz": f}
+        for label, mode in (("controlled impact", "controlled"), ("no controller", "bounce")):
+            r = simulate(load_config(config_path, {**shifted, "contact.mode": mode}), None,
+                         fmu_dir, progress, f"{label} {f:.3g} Hz")
+            curves[label][0].append(f)
+            curves[label][1].append(r.average_power_after(settle))
+        curves["directly excited"][0].append(f)
+        curves["directly excited"][1].append(_direct(fmu_dir, controlled_cfg, f)["average_power_w"])
+    plots.power_versus_frequency(curves, figures)
+    echo(f"figures in {figures}")
+    return table
