@@ -1,0 +1,246 @@
+"""Parameter sweeps: process pool and Dask give what ``simulate`` gives; kill and resume
+gives the same file as an uninterrupted sweep; bad input fails before any work."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from piezofmu import sweep
+from piezofmu.config import ConfigError, load_config
+from piezofmu.simulate import simulate
+from piezofmu.sweep import axis_values, plot_sweep, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "examples" / "model1_bounce.toml"
+SHORT = {"simulation.stop_time_s": 0.2}
+FREQUENCIES = [5.0, 6.5, 8.0, 9.5]
+
+
+@pytest.fixture(scope="module")
+def pool_sweep(fmu_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("pool")
+    rows = run_sweep(CONFIG, [("excitation.frequency_hz", FREQUENCIES)], out / "sweep.csv",
+                     overrides=SHORT, workers=2, progress=False, fmu_dir=fmu_dir)
+    return rows, out
+
+
+def test_pool_sweep_equals_simulate(pool_sweep, fmu_dir):
+    rows, out = pool_sweep
+    assert [row["index"] for row in rows] == [0, 1, 2, 3]
+    assert [row["excitation.frequency_hz"] for row in rows] == FREQUENCIES
+    for row, frequency in zip(rows, FREQUENCIES):
+        result = simulate(load_config(CONFIG, {**SHORT, "excitation.frequency_hz": frequency}),
+                          fmu_dir=fmu_dir)
+        assert row["error"] is None and result.error is None
+        assert row["average_power_w"] == result.summary["average_power_w"]
+        assert row["energy_j"] == result.summary["energy_j"]
+        assert row["impacts"] == result.summary["impacts"]
+        assert row["peak_voltage_v"] == max(abs(r["piezo.voltage"]) for r in result.rows)
+    lines = (out / "sweep.csv").read_text().splitlines()
+    assert lines[0] == ("index,excitation.frequency_hz,average_power_w,energy_j,impacts,"
+                        "peak_voltage_v,error")
+    assert lines[1].split(",")[2] == repr(rows[0]["average_power_w"])
+    assert len(lines) == 5
+    paths = plot_sweep(rows, [("excitation.frequency_hz", FREQUENCIES)], out)
+    assert {p.name for p in paths} == {"sweep.png", "sweep.svg"}
+    assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_dask_cluster_equals_pool(pool_sweep, fmu_dir, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    rows, _ = pool_sweep
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None, silence_logs=40) as cluster:
+        got = run_sweep(CONFIG, [("excitation.frequency_hz", FREQUENCIES)],
+                        tmp_path / "sweep.csv", overrides=SHORT,
+                        scheduler=cluster.scheduler_address, progress=False, fmu_dir=fmu_dir)
+    assert got == rows
+    assert (tmp_path / "sweep.csv").read_bytes() == (pool_sweep[1] / "sweep.csv").read_bytes()
+
+
+def _data_rows(path: Path) -> int:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        return 0
+    return max(0, text.count("\n") - 1)
+
+
+def test_killed_then_resumed_equals_uninterrupted(fmu_dir, tmp_path):
+    points = 6
+    values = axis_values(5.0, 10.0, points)
+    overrides = {"simulation.stop_time_s": 1.5}
+    killed = tmp_path / "killed"
+    command = [sys.executable, "-m", "piezofmu.sweep", str(CONFIG),
+               "--param", "excitation.frequency_hz", "--from", "5", "--to", "10",
+               "--points", str(points), "--set", "simulation.stop_time_s=1.5",
+               "--workers", "1", "--fmu-dir", str(fmu_dir), "--out", str(killed)]
+    process = subprocess.Popen(command, cwd=ROOT, start_new_session=True,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    results = killed / "sweep.csv"
+    deadline = time.monotonic() + 90
+    try:
+        while _data_rows(results) < 1 and process.poll() is None:
+            assert time.monotonic() < deadline, "the sweep wrote no row in time"
+            time.sleep(0.005)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)   # the sweep and its worker process
+        process.wait()
+    assert process.returncode == -signal.SIGKILL, process.stderr.read().decode()
+    process.stderr.close()
+    before = _data_rows(results)
+    assert 1 <= before < points
+
+    resumed = run_sweep(CONFIG, [("excitation.frequency_hz", values)], results,
+                        overrides=overrides, workers=2, resume=True, progress=False,
+                        fmu_dir=fmu_dir)
+    history = json.loads((killed / "sweep.csv.meta.json").read_text())["history"]
+    assert len(history) == 2 and history[0]["complete"] is False   # the killed run
+    assert history[-1] == {"skipped": before, "computed": points - before, "complete": True}
+
+    whole = run_sweep(CONFIG, [("excitation.frequency_hz", values)],
+                      tmp_path / "whole" / "sweep.csv", overrides=overrides, workers=2,
+                      progress=False, fmu_dir=fmu_dir)
+    assert resumed == whole
+    assert results.read_bytes() == (tmp_path / "whole" / "sweep.csv").read_bytes()
+
+
+def test_resume_keeps_rows_and_computes_only_missing(pool_sweep, fmu_dir, tmp_path):
+    rows, out = pool_sweep
+    results = tmp_path / "sweep.csv"
+    shutil.copy(out / "sweep.csv.meta.json", tmp_path / "sweep.csv.meta.json")
+    lines = (out / "sweep.csv").read_text().splitlines(keepends=True)
+    # row 0 edited (a recomputation would restore it), row 2 missing, row 3 first, and a
+    # line cut by a kill while it was written
+    edited = lines[1].rsplit(",", 1)[0] + ',"FmuError: edited, ""by hand"""\n'
+    results.write_text(lines[0] + lines[4] + edited + lines[2] + lines[3][:12])
+    got = run_sweep(CONFIG, [("excitation.frequency_hz", FREQUENCIES)], results,
+                    overrides=SHORT, workers=1, resume=True, progress=False, fmu_dir=fmu_dir)
+    assert got[0]["error"] == 'FmuError: edited, "by hand"'
+    assert got[1:] == rows[1:]
+    history = json.loads((tmp_path / "sweep.csv.meta.json").read_text())["history"]
+    assert history[-1] == {"skipped": 3, "computed": 1, "complete": True}
+    text = results.read_text()
+    assert text == lines[0] + edited + "".join(lines[2:])
+    # nothing left to do: resuming again computes nothing and changes nothing
+    again = run_sweep(CONFIG, [("excitation.frequency_hz", FREQUENCIES)], results,
+                      overrides=SHORT, resume=True, progress=False, fmu_dir=fmu_dir)
+    assert again == got and results.read_text() == text
+    assert json.loads((tmp_path / "sweep.csv.meta.json").read_text())["history"][-1] == \
+        {"skipped": 4, "computed": 0, "complete": True}
+
+
+def test_resume_refuses_another_sweep(pool_sweep, fmu_dir, tmp_path):
+    _, out = pool_sweep
+    for name in ("sweep.csv", "sweep.csv.meta.json"):
+        shutil.copy(out / name, tmp_path / name)
+    original = (tmp_path / "sweep.csv").read_bytes()
+    cases = [([("excitation.frequency_hz", FREQUENCIES[:3])], SHORT, "axes"),
+             ([("excitation.frequency_hz", FREQUENCIES)], {"simulation.stop_time_s": 0.3},
+              "overrides"),
+             ([("contact.gap_m", [0.001, 0.002])], SHORT, "axes")]
+    for axes, overrides, what in cases:
+        with pytest.raises(ConfigError, match=f"different sweep.*{what}"):
+            run_sweep(CONFIG, axes, tmp_path / "sweep.csv", overrides=overrides,
+                      resume=True, progress=False, fmu_dir=fmu_dir)
+    (tmp_path / "sweep.csv.meta.json").unlink()
+    with pytest.raises(ConfigError, match="no sweep signature"):
+        run_sweep(CONFIG, [("excitation.frequency_hz", FREQUENCIES)], tmp_path / "sweep.csv",
+                  overrides=SHORT, resume=True, progress=False, fmu_dir=fmu_dir)
+    assert (tmp_path / "sweep.csv").read_bytes() == original
+
+
+def test_2d_grid_and_heat_map(fmu_dir, tmp_path):
+    axes = [("excitation.frequency_hz", [6.0, 9.0]), ("contact.gap_m", [0.0008, 0.0015])]
+    rows = run_sweep(CONFIG, axes, tmp_path / "sweep.csv", overrides=SHORT, workers=2,
+                     progress=False, fmu_dir=fmu_dir)
+    assert [(r["index"], r["excitation.frequency_hz"], r["contact.gap_m"]) for r in rows] == \
+        [(0, 6.0, 0.0008), (1, 6.0, 0.0015), (2, 9.0, 0.0008), (3, 9.0, 0.0015)]
+    assert all(r["error"] is None and r["average_power_w"] > 0 for r in rows)
+    assert len({r["average_power_w"] for r in rows}) == 4
+    paths = plot_sweep(rows, axes, tmp_path / "plots")
+    assert {p.name for p in paths} == {"sweep_heatmap.png", "sweep_heatmap.svg"}
+    assert all(p.stat().st_size > 1000 for p in paths)
+    assert (tmp_path / "plots" / "sweep_heatmap.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_bad_key_or_range_fails_before_any_work(tmp_path, monkeypatch):
+    def no_work(*args, **kwargs):
+        raise AssertionError("work started before validation")
+    monkeypatch.setattr(sweep, "_run_local", no_work)
+    monkeypatch.setattr(sweep, "_run_dask", no_work)
+    monkeypatch.setattr("piezofmu.simulate.ensure_fmus", no_work)
+    results = tmp_path / "sweep.csv"
+    cases = [([("excitation.freq_hz", [5.0, 6.0])], "excitation.freq_hz"),
+             ([("nosection.gap_m", [5.0])], "nosection.gap_m"),
+             ([("contact.gap_m", [0.001, -0.001])], "contact.gap_m"),
+             ([("excitation.frequency_hz", [5.0]), ("contact.restitution", [0.5, 1.5])],
+              "contact.restitution"),
+             ([("contact.mode", ["bounce", "sideways"])], "contact.mode"),
+             ([("excitation.frequency_hz", [])], "excitation.frequency_hz"),
+             ([("excitation.frequency_hz", [5.0, 5.0])], "excitation.frequency_hz")]
+    for axes, key in cases:
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+            run_sweep(CONFIG, axes, results, overrides=SHORT, progress=False)
+    with pytest.raises(ConfigError, match=r"simulation\.stop_tim\b"):
+        run_sweep(CONFIG, [("excitation.frequency_hz", [5.0])], results,
+                  overrides={"simulation.stop_tim": 1.0}, progress=False)
+    assert not results.exists()
+
+    def cli(*extra):
+        return sweep.main([str(CONFIG), "--out", str(tmp_path / "cli"), *extra])
+    assert cli("--param", "excitation.frequency", "--from", "1", "--to", "2",
+               "--points", "3") == 2
+    assert cli("--param", "excitation.frequency_hz", "--from", "-1", "--to", "2",
+               "--points", "3") == 2
+    assert cli("--param", "excitation.frequency_hz", "--from", "1", "--to", "2",
+               "--points", "0") == 2
+    assert cli("--param", "excitation.frequency_hz", "--from", "1", "--to", "1",
+               "--points", "3") == 2
+    assert cli("--param", "excitation.frequency_hz", "--from", "0", "--to", "2",
+               "--points", "3", "--log") == 2
+    assert cli("--param", "excitation.frequency_hz", "--from", "x", "--to", "2",
+               "--points", "3") == 2
+    assert cli("--param", "excitation.frequency_hz", "--from", "1", "--to", "2",
+               "--points", "2", "--param2", "contact.gap_m", "--from2", "0.001") == 2
+    assert not (tmp_path / "cli").exists()
+    with pytest.raises(ConfigError, match=r"contact\.gap_m.*>= 1"):
+        sweep.axis_values(0.0, 1.0, 0, key="contact.gap_m")
+
+
+def test_axis_values():
+    assert axis_values(5.0, 10.0, 3) == [5.0, 7.5, 10.0]
+    assert axis_values(2.0, 2.0, 1) == [2.0]
+    logs = axis_values(1e3, 1e5, 3, log=True)
+    assert logs[0] == 1e3 and logs[-1] == 1e5 and logs[1] == pytest.approx(1e4)
+    assert axis_values(10.0, 5.0, 2) == [10.0, 5.0]
+
+
+def test_failed_point_is_recorded_not_raised(fmu_dir):
+    config = load_config(CONFIG, SHORT)
+    broken = {k: v for k, v in config.items() if k != "contact"}
+    spec = sweep._fmu_spec(Path(fmu_dir))
+    out = sweep.run_point(broken, spec)
+    assert out["error"] and out["average_power_w"] is None and "\n" not in out["error"]
+    good = sweep.run_point(config, spec)
+    assert good["error"] is None and good["average_power_w"] > 0
+
+
+def test_worker_without_the_folder_uses_sent_fmu_bytes(fmu_dir, tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep.tempfile, "gettempdir", lambda: str(tmp_path))
+    monkeypatch.setattr(sweep, "_local_fmus", {})
+    spec = {**sweep._fmu_spec(Path(fmu_dir)), "dir": str(tmp_path / "not-here")}
+    with pytest.raises(RuntimeError, match="not visible"):
+        sweep._worker_fmu_dir(spec, None)
+    folder = Path(sweep._worker_fmu_dir(spec, sweep._fmu_bytes(Path(fmu_dir))))
+    assert folder.parent == tmp_path
+    for name in ("DrivingBeam", "PiezoBimorph", "ImpactController"):
+        assert (folder / f"{name}.fmu").read_bytes() == (Path(fmu_dir) / f"{name}.fmu") \
+            .read_bytes()
