@@ -136,7 +136,13 @@ def test_momentum_and_restitution_at_every_impact(request, case):
     assert result.impacts
     check_impact_laws(result.impacts, m_d, m_p, config["contact"]["restitution"], plastic)
     if case == "chatter_run":
-        assert plastic and plastic <= {imp["t"] for imp in result.impacts}
+        # a stick starts at a plastic impact, or at a grazing contact (no approach speed,
+        # tips pressing on: no impulse and no impact row)
+        at_impacts = plastic & {imp["t"] for imp in result.impacts}
+        events = result.summary["statistics"]["events"]
+        assert at_impacts
+        assert len(plastic - at_impacts) == events["grazing"]
+        assert len(plastic) == events["stick"]
     else:
         assert not plastic
     # the rows around each impact carry the same velocities as the impacts list

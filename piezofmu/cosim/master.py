@@ -22,6 +22,8 @@ from .contact import accumulation_time, restitution_impulse
 
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
 _ACCEL_PROBE = 1e-4           # s: trial step that measures the free relative acceleration
+_RELEASE_TOLERANCE = 1e-8     # s: a predicted release this close is taken
+_RELEASE_PROBE = 1e-7         # s: step over which the force at a release is checked
 
 
 @dataclass
@@ -34,6 +36,8 @@ class Settings:
     event_tolerance: float = 1e-12  # s
     switch_tolerance: float = 1e-9  # s: engagement switches (not impacts)
     max_step: float = 1e-3          # s
+    gap_tolerance: float = 1e-12    # m: a gap this far below zero is a contact; closer to
+                                    # zero is rounding (g is a difference of ~1e-3 m values)
     output_interval: float = 1e-3   # s
 
 
@@ -68,6 +72,8 @@ class Master:
         self.armed = True
         self.log: list[str] = []
         self._pending_rate = None   # g' after impulses that the next doStep applies
+        self.pending_velocities = None  # (lower, upper) tip velocities after those impulses
+        self._stick_limit = math.inf    # s: shorter stick steps while homing in on a release
         self._held_force = 0.0      # f_contact currently set in the FMUs
         self._propagate()
         if self.s.mode == "pluck":
@@ -84,7 +90,7 @@ class Master:
             dst.set(**{inp: src.get(out)})
 
     def _advance(self, h: float, force: float = 0.0):
-        self._pending_rate = None
+        self._pending_rate = self.pending_velocities = None
         if force != self._held_force:      # after a rollback the FMUs hold what was saved
             self.lower.set(f_contact=-force)
             self.upper.set(f_contact=force)
@@ -94,13 +100,13 @@ class Master:
         self._propagate()
 
     def _save(self):
-        return [instance.get_state() for instance in self.instances], self._held_force
+        return ([instance.get_state() for instance in self.instances], self._held_force,
+                self._pending_rate, self.pending_velocities)
 
     def _restore(self, saved):
-        states, force = saved
+        states, self._held_force, self._pending_rate, self.pending_velocities = saved
         for instance, state in zip(self.instances, states):
             instance.set_state(state)
-        self._held_force = force
         self.stats.rollbacks += 1
 
     def _free(self, saved):
@@ -191,7 +197,7 @@ class Master:
         saved = self._save()
         enabled0, engaged0 = self._contact_enabled(), self._engaged()
         g0, r0 = self._signed()
-        if enabled0 and g0 <= 0.0 and r0 < 0.0:
+        if enabled0 and g0 < -self.s.gap_tolerance and r0 < 0.0:
             self._free(saved)
             return self._impact()        # closing while already touching: impact now
         self._advance(h)
@@ -233,13 +239,14 @@ class Master:
         """Can g, known at both ends of an interval of length h, reach 0 inside it?"""
         a = 2.0 * self.accel_bound + 1e-9
         # each bound alone is a concave parabola: positive at both ends means positive on all
-        if min(ga, ga + ra * h - 0.5 * a * h * h) > 0.0 or \
-                min(gb, gb - rb * h - 0.5 * a * h * h) > 0.0:
+        tol = -self.s.gap_tolerance
+        if min(ga, ga + ra * h - 0.5 * a * h * h) > tol or \
+                min(gb, gb - rb * h - 0.5 * a * h * h) > tol:
             return False
         tau = np.linspace(0.0, h, 65)
         left = ga + ra * tau - 0.5 * a * tau**2
         right = gb - rb * (h - tau) - 0.5 * a * (h - tau)**2
-        return float(np.min(np.maximum(left, right))) <= 0.0
+        return float(np.min(np.maximum(left, right))) < -self.s.gap_tolerance
 
     def _search(self, saved, t0, ta, ga, ra, tb, gb, rb):
         """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry.
@@ -248,7 +255,7 @@ class Master:
         """
         if ga <= 0.0 < ra:
             return self._search_after_contact(saved, t0, ta, ga, ra, tb, gb, rb)
-        if gb <= 0.0 < ga:
+        if gb < -self.s.gap_tolerance and ga > 0.0:
             return self._locate(saved, t0, ta, ga, ra, tb, gb, rb)
         if gb <= 0.0 or not self._dip_possible(ga, ra, gb, rb, tb - ta):
             return None
@@ -338,7 +345,13 @@ class Master:
         u = direction * (vd - vp)
         if u <= 0.0:
             self.stats.events["grazing"] += 1
-            self._note("grazing contact (no approach speed): no impulse")
+            if self.s.mode == "pluck":
+                self._note("grazing crossing (no approach speed): no impulse")
+                return
+            # the tips met without approach speed and press on: they move together
+            self.stuck = True
+            self.stats.events["stick"] += 1
+            self.recorder.row(self, "stick")
             return
         e = self.s.restitution
         stick = self.s.mode != "pluck" and (e * u < self.s.stick_velocity
@@ -383,8 +396,9 @@ class Master:
         """One step stuck together, or up to the release where the contact force ends.
 
         The held force that closes the gap over a step of length h is a weighted mean of
-        the instantaneous force lambda(t): lambda0 + lambda' h / 3 to first order. Forces for
-        h and h/2 therefore give lambda0 and lambda', hence where lambda crosses zero.
+        the instantaneous force, int_0^h 2 (h - s) lambda(s) ds / h^2. With lambda(s) =
+        a + b s + c s^2 that is a + b h/3 + c h^2/6; the held forces for h, h/2 and h/4 give
+        a, b, c, hence where lambda crosses zero (error O(h^3)).
         """
         t0, saved = self.time, self._save()
         if self.gate is not None:
@@ -396,21 +410,51 @@ class Master:
                 self._free(saved)
                 self.force = force
                 return self._on_switch(False)
-        full, half = self._stick_force(saved, t0, h), self._stick_force(saved, t0, 0.5 * h)
-        slope = 6.0 * (full - half) / h
-        start = 2.0 * half - full
-        if full < 0.0 or start + slope * h < 0.0:
-            release = min(max(-start / slope, 0.0), h) if slope < 0.0 else 0.0
+        h = min(h, self._stick_limit)
+        lengths = (h, 0.5 * h, 0.25 * h)
+        held = [self._stick_force(saved, t0, length) for length in lengths]
+        a, b, c = np.linalg.solve([[1.0, L / 3.0, L * L / 6.0] for L in lengths], held)
+        release = self._first_zero(a, b, c, h)
+        if release is None and held[0] < 0.0:
+            release = 0.0
+        if release is not None:
             self.stats.root_iterations += 1
-            force = max(self._stick_force(saved, t0, release), 0.0) if release > 0 else 0.0
-            self._go(saved, t0, release, force)
-            self._free(saved)
-            self.force = force
-            return self._release("contact force reached zero")
-        self._go(saved, t0, h, full)
+            if release > _RELEASE_TOLERANCE:
+                # home in: stay stuck for most of the way, then fit again on a short step
+                h, self._stick_limit = 0.8 * release, 0.4 * release
+                held = [self._stick_force(saved, t0, h)]
+            else:
+                force = max(self._stick_force(saved, t0, release), 0.0) if release else 0.0
+                self._go(saved, t0, release, force)
+                self._free(saved)
+                self.force = force
+                self._equalise_velocities()     # free flight starts from grazing
+                if self._still_pressing():
+                    self._stick_limit = 4 * _RELEASE_PROBE
+                    return
+                return self._release("contact force reached zero")
+        self._go(saved, t0, h, held[0])
         self._free(saved)
-        self.force = full
+        self.force = held[0]
         self._equalise_velocities()
+
+    def _still_pressing(self) -> bool:
+        """Is the force that holds the tips together over a very short step positive?"""
+        t1, probe = self.time, self._save()
+        force = self._stick_force(probe, t1, _RELEASE_PROBE)
+        self._go(probe, t1, 0.0)
+        self._free(probe)
+        return force > 0.0
+
+    @staticmethod
+    def _first_zero(a: float, b: float, c: float, h: float):
+        """First s in [0, h] where a + b s + c s^2 falls through zero, or None."""
+        if a <= 0.0:
+            return 0.0
+        roots = np.roots([c, b, a]) if c != 0.0 else (np.array([-a / b]) if b else [])
+        real = sorted(r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 * h
+                      and 0.0 <= r.real <= h)
+        return real[0] if real else None
 
     def _equalise_velocities(self):
         """Plastic correction of the O(h^2) velocity drift of a held force."""
@@ -423,9 +467,11 @@ class Master:
         self.lower.set(impulse=md * (outcome.vd_after - outcome.vd_before))
         self.upper.set(impulse=mp * (outcome.vp_after - outcome.vp_before))
         self._pending_rate = outcome.vp_after - outcome.vd_after
+        self.pending_velocities = (outcome.vd_after, outcome.vp_after)
 
     def _release(self, why: str):
         self.stuck = False
+        self._stick_limit = math.inf
         self.stats.events["release"] += 1
         self.recorder.row(self, "release")
         self.force = 0.0

@@ -55,6 +55,8 @@ class Recorder:
             for (column, _), value in zip(columns, values):
                 row[column] = int(value) if isinstance(value, bool) else float(value)
         row["contact.force"] = master.force if master.stuck else 0.0
+        if master.pending_velocities is not None:   # impulses set, applied at the next step
+            row[f"{self.lower}.zdot"], row[f"{self.upper}.zdot"] = master.pending_velocities
         return row
 
     def row(self, master, event: str):
@@ -63,6 +65,8 @@ class Recorder:
     def impact(self, master, outcome):
         """Rows just before and after an impact, and its line in impacts.csv."""
         before = self.snapshot(master, "before_impact")
+        before[f"{self.lower}.zdot"], before[f"{self.upper}.zdot"] = (outcome.vd_before,
+                                                                     outcome.vp_before)
         after = dict(before, event="after_impact")
         after[f"{self.lower}.zdot"], after[f"{self.upper}.zdot"] = outcome.vd_after, outcome.vp_after
         self._write(self._ts, before, self.rows)
