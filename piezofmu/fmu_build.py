@@ -23,7 +23,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .fmi.variables import FMUS, UNITS
+from .fmi.variables import FEEDTHROUGH, FMUS, UNITS
 
 ROOT = Path(__file__).resolve().parent.parent
 SOURCES = ROOT / "fmu_sources"
@@ -73,7 +73,7 @@ def _stage(name: str, work: Path) -> Path:
 
 
 def build_all(out: Path = DEFAULT_OUT) -> list[Path]:
-    """Build DrivingBeam, PiezoBimorph and ImpactController into ``out``; return the paths."""
+    """Build every FMU of ``FMUS`` into ``out``; return the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     return [build_one(name, out) for name in FMUS]
@@ -128,7 +128,7 @@ def finish_model_description(xml: bytes, name: str) -> bytes:
 
     variables = root.find("ModelVariables")
     used_units = set()
-    index_of, outputs, inputs = {}, [], []
+    index_of, outputs = {}, []
     for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
         var = declared[sv.get("name")]
         index_of[var.name] = index
@@ -141,8 +141,6 @@ def finish_model_description(xml: bytes, name: str) -> bytes:
                 typed.set(bound, repr(float(getattr(var, bound))))
         if var.causality == "output":
             outputs.append(index)
-        elif var.causality == "input":
-            inputs.append(index)
 
     if used_units:
         units = ET.Element("UnitDefinitions")
@@ -152,16 +150,19 @@ def finish_model_description(xml: bytes, name: str) -> bytes:
         root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
 
     # Beam outputs at a communication point depend on the state only (the inputs act over
-    # the next step); the controller is a direct feedthrough of its input.
-    feedthrough = " ".join(str(i) for i in inputs) if name == "ImpactController" else ""
+    # the next step); the controller and the contact force are direct feedthroughs of the
+    # inputs that FEEDTHROUGH lists for each output.
+    depends = FEEDTHROUGH.get(name, {})
+    name_of = {index: var for var, index in index_of.items()}
     root.remove(root.find("ModelStructure"))
     structure = ET.SubElement(root, "ModelStructure")
     out_el = ET.SubElement(structure, "Outputs")
     init_el = ET.SubElement(structure, "InitialUnknowns")
     for index in outputs:
-        attrib = {"index": str(index), "dependencies": feedthrough}
-        if feedthrough:
-            attrib["dependenciesKind"] = " ".join("dependent" for _ in inputs)
+        on = sorted(index_of[var] for var in depends.get(name_of[index], ()))
+        attrib = {"index": str(index), "dependencies": " ".join(str(i) for i in on)}
+        if on:
+            attrib["dependenciesKind"] = " ".join("dependent" for _ in on)
         ET.SubElement(out_el, "Unknown", attrib)
         ET.SubElement(init_el, "Unknown", attrib)
     ET.indent(root)

@@ -146,8 +146,61 @@ IMPACT_CONTROLLER = [
     Var("engaged", "Boolean", "output", "True while the tips overlap (x >= engage_offset)"),
 ]
 
+_TIP_INPUTS = ("z_lower", "zdot_lower", "z_upper", "zdot_upper")
+
+CONTACT_FORCE = [
+    ERROR_FLAG,
+    # FMI 2.0 base-unit exponents are integers: N/m^1.5 has none, so no unit attribute.
+    _p("stiffness", 1.0e8, None, "Contact stiffness k_c in N/m^n (n = exponent): N/m^1.5 "
+       "for Hertz, N/m for a linear spring", min=0.0),
+    _p("exponent", 1.5, "1", "Exponent n of the force law F = k_c d^n (1 + chi d'): 1.5 "
+       "Hertz, 1 linear; >= 1", min=1.0),
+    _p("restitution", 0.6, "1", "Coefficient of restitution e in (0, 1] of a free collision; "
+       "sets the hysteresis damping chi = alpha(e) / u0 (exact Hunt-Crossley relation)",
+       min=0.0, max=1.0),
+    _p("rest_gap", 1.0e-3, "m", "Gap at rest: the lower tip rests this far below the upper "
+       "tip; penetration d = z_lower - z_upper - rest_gap", min=0.0),
+    _p("min_approach_speed", 1.0e-3, "m/s", "Floor of the approach speed u0 latched at "
+       "contact onset (bounds the damping of grazing contacts)", min=0.0),
+    _p("extrapolate_inputs", True, None, "True: z is extrapolated with zdot from the time "
+       "the tip inputs were set (outputs after a doStep are those at its end, see "
+       "output_lead); False: the outputs are a function of the inputs alone", "Boolean"),
+    _p("output_lead", 0.5, "1", "With extrapolate_inputs, the forces are those anticipated "
+       "output_lead communication steps (the last doStep's length) after the FMU's time: "
+       "0.5 gives the midpoint of a next step of equal length, the force a master holding "
+       "its inputs over that step should apply; 0: the force at the FMU's time", min=0.0),
+    Var("z_lower", "Real", "input", "Absolute displacement of the lower (driving) tip", 0.0,
+        "m"),
+    Var("zdot_lower", "Real", "input", "Absolute velocity of the lower (driving) tip", 0.0,
+        "m/s"),
+    Var("z_upper", "Real", "input", "Absolute displacement of the upper (piezo) tip", 0.0,
+        "m"),
+    Var("zdot_upper", "Real", "input", "Absolute velocity of the upper (piezo) tip", 0.0,
+        "m/s"),
+    Var("engaged", "Boolean", "input", "Contact possible (the impact controller's gate); "
+        "true when left unconnected", True),
+    Var("f_lower", "Real", "output", "Contact force on the lower tip, positive upward (-F)",
+        unit="N"),
+    Var("f_upper", "Real", "output", "Contact force on the upper tip, positive upward (+F)",
+        unit="N"),
+    Var("penetration", "Real", "output", "Penetration d = z_lower - z_upper - rest_gap "
+        "(> 0: the tips overlap) at the FMU's time", unit="m"),
+    Var("penetration_rate", "Real", "output", "Penetration rate d' = zdot_lower - zdot_upper",
+        unit="m/s"),
+]
+
 FMUS = {"DrivingBeam": DRIVING_BEAM, "PiezoBimorph": PIEZO_BIMORPH,
-        "ImpactController": IMPACT_CONTROLLER}
+        "ImpactController": IMPACT_CONTROLLER, "ContactForce": CONTACT_FORCE}
+
+#: Direct feedthrough, output -> the inputs it depends on at the same instant. The beams
+#: have none (their outputs at a communication point depend on the state; the inputs act
+#: over the next step).
+FEEDTHROUGH = {
+    "ImpactController": {"x": ("z_base",), "engaged": ("z_base",)},
+    "ContactForce": {"f_lower": (*_TIP_INPUTS, "engaged"), "f_upper": (*_TIP_INPUTS, "engaged"),
+                     "penetration": _TIP_INPUTS,    # zdot: extrapolation of stale inputs
+                     "penetration_rate": ("zdot_lower", "zdot_upper")},
+}
 
 #: Unit definitions for modelDescription.xml: name -> SI base-unit exponents.
 UNITS = {

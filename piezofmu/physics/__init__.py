@@ -4,12 +4,16 @@ orchestrator and the analyses import it. Only numpy, scipy and relative imports,
 from . import euler_bernoulli
 from .beams import BeamGeometry, BimorphGeometry, driving_beam, piezo_bimorph
 from .checks import damping_ratio, finite, non_negative, positive
+from .compliant_contact import (CompliantContact, ContactPoint, hunt_crossley_restitution,
+                                hysteresis_factor)
 from .controller import SliderCrank
 from .exact import ExactLTI
 from .model import EULER_BERNOULLI, LUMPED, STRUCTURAL_MODELS, Electrical, StructuralModel
 from .subsystem import BeamSubsystem
 
 __all__ = ["BeamGeometry", "BimorphGeometry", "BeamSubsystem", "Electrical", "ExactLTI",
-           "SliderCrank", "StructuralModel", "EULER_BERNOULLI", "LUMPED", "STRUCTURAL_MODELS",
+           "SliderCrank", "StructuralModel", "CompliantContact", "ContactPoint",
+           "hunt_crossley_restitution", "hysteresis_factor", "EULER_BERNOULLI", "LUMPED",
+           "STRUCTURAL_MODELS",
            "driving_beam", "piezo_bimorph", "euler_bernoulli", "damping_ratio", "finite",
            "non_negative", "positive"]

@@ -1,0 +1,118 @@
+"""ContactForce FMU: compliant (Hunt-Crossley) contact between the two tips.
+
+For co-simulation tools without master-level impact events (the SSP export,
+``piezofmu.ssp``): the contact is a stiff, damped spring F = k_c d^n (1 + chi d') between
+the lower (driving) and upper (piezo) tip, chi = alpha(e) / u0 from the configured
+restitution and the approach speed u0 latched at contact onset. The equations are in
+``piezofmu.physics.compliant_contact``.
+
+Direct feedthrough: the outputs follow the inputs as soon as they are set.
+
+Timing (``extrapolate_inputs``, ``output_lead``). A fixed-step master holds the force it
+reads at a communication point over the whole next step, so the force it should read is
+that of the middle of that step. With h the length of the last doStep, the penetration is
+extrapolated with its rate from the time the tip inputs were set, and the outputs are
+
+    penetration at the FMU's time,  forces at the FMU's time + output_lead * h
+
+(output_lead = 0.5 by default). For a master that sets the inputs and reads the forces
+before stepping the beams (Gauss-Seidel) that is h/2 ahead of the inputs; for a Jacobi
+master such as libcosim's fixed-step algorithm, which hands the outputs of one step to the
+beams for the next, the inputs are one step old when the outputs are read after the doStep,
+and the forces are those 1.5 h after them, again the middle of the step they are held over.
+Without this the force lags the motion by h/2 (Gauss-Seidel) or 3h/2 (Jacobi), which feeds
+energy into every contact. Measured with libcosim on examples/model1_bounce.toml
+(k_c = 1e8 N/m^1.5, h = 4 us, about 40 steps per contact, 0.3 s): harvested power 14 %
+above the orchestrator's with the inputs held, 4 % with output_lead = 0, 0.04 % with 0.5.
+
+State: whether a contact is in progress and its latched u0, taken at the start of each
+doStep from the inputs (extrapolated to that time, never ahead of it).
+"""
+from pythonfmu import Fmi2Slave
+
+from piezofmu.fmi.slave_support import SlaveCore, bool_param
+from piezofmu.fmi.variables import CONTACT_FORCE
+from piezofmu.physics import CompliantContact, ContactPoint
+
+_PARAMETERS = ("stiffness", "exponent", "restitution", "rest_gap", "min_approach_speed")
+
+
+class ContactForce(Fmi2Slave):
+    description = "Compliant Hunt-Crossley contact between the driving and the piezo tip"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.core = SlaveCore(self, CONTACT_FORCE, on_set=self._inputs_set)
+        self.time = 0.0          # the FMU's time: start time, then the end of each doStep
+        self.input_time = 0.0    # when the inputs were last set
+        self.last_step = 0.0     # length of the last doStep (s)
+        self.latched = None      # u0 (m/s) of the contact in progress, None when apart
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.time = self.input_time = float(start_time)
+
+    def exit_initialization_mode(self):
+        v = self.core.values
+        self.core.build(lambda: self._contact(v))
+        self._publish()
+
+    def _contact(self, v):
+        lead = float(v["output_lead"])
+        if not lead >= 0.0 or lead == float("inf"):
+            raise ValueError(f"output_lead must be >= 0 (allowed range [0, inf)), got {lead!r}")
+        return CompliantContact(**{name: v[name] for name in _PARAMETERS})
+
+    def do_step(self, current_time, step_size):
+        if self.core.failed or self.core.model is None:
+            return False
+        if step_size < 0.0:
+            self.core.fail(f"communication step size must be >= 0, got {step_size!r}")
+            return False
+        self.time = float(current_time)
+        self.latched = self._evaluate(self.time)[2]      # commit the contact state at t
+        self.time += float(step_size)
+        self.last_step = float(step_size)
+        self._publish()
+        return True
+
+    def _inputs_set(self):
+        self.input_time = self.time
+        self._publish()
+
+    def _point(self, time):
+        """Penetration and rate at ``time``, extrapolated from the inputs' time."""
+        v = self.core.values
+        point = self.core.model.point(float(v["z_lower"]), float(v["zdot_lower"]),
+                                      float(v["z_upper"]), float(v["zdot_upper"]))
+        if bool_param(v["extrapolate_inputs"]) and time != self.input_time:
+            point = ContactPoint(point.penetration + (time - self.input_time) * point.rate,
+                                 point.rate)
+        return point
+
+    def _evaluate(self, time):
+        """(point, force, u0) at ``time`` from the inputs and the committed contact state."""
+        point = self._point(time)
+        if not bool_param(self.core.values["engaged"]):
+            return point, 0.0, None
+        u0 = self.core.model.approach_speed(point, self.latched)
+        return point, self.core.model.force(point, u0), u0
+
+    def _publish(self):
+        v = self.core.values
+        if self.core.model is None:
+            return
+        lead = float(v["output_lead"]) * self.last_step if bool_param(v["extrapolate_inputs"]) \
+            else 0.0
+        point = self._point(self.time)
+        force = self._evaluate(self.time + lead)[1]
+        v.update(f_upper=force, f_lower=-force, penetration=point.penetration,
+                 penetration_rate=point.rate)
+
+    def _get_fmu_state(self):
+        return self.core.get_state({"time": self.time, "input_time": self.input_time,
+                                    "last_step": self.last_step, "latched": self.latched})
+
+    def _set_fmu_state(self, state):
+        physics = self.core.set_state(state)
+        self.time, self.input_time = physics["time"], physics["input_time"]
+        self.last_step, self.latched = physics["last_step"], physics["latched"]

@@ -1,0 +1,245 @@
+"""Export a harvester config as an SSP 1.0 archive for other co-simulation tools.
+
+``export_ssp(config, path)`` writes ``path`` (a .ssp zip) with
+
+* ``SystemStructure.ssd``: the system (SSP 1.0 namespaces), its four components
+  ``driving``, ``piezo``, ``controller`` and ``contact`` (``resources/<Model>.fmu``), their
+  connectors, the connections and the config's parameter values as inline parameter
+  bindings (``ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/
+  ssv:ParameterSet``; Reals with their unit, Booleans, Strings);
+* ``resources/DrivingBeam.fmu``, ``PiezoBimorph.fmu``, ``ImpactController.fmu``,
+  ``ContactForce.fmu``: the FMUs as ``build_fmu.py`` makes them.
+
+Other tools have no master-level impact events, so the contact is the ``ContactForce``
+FMU: a compliant Hunt-Crossley contact (``piezofmu.physics.compliant_contact``) whose
+stiffness k_c is the export's ``contact_stiffness``. As k_c grows, impact times and
+harvested power converge to those of the event-exact orchestrator (``piezofmu.simulate``);
+the contact then lasts about pi sqrt(mu / k_c) for n = 1 (``CompliantContact.
+contact_duration`` in general), and a fixed-step master needs tens of steps per contact.
+
+Connections (outputs to inputs):
+  driving.z, driving.zdot -> contact.z_lower, contact.zdot_lower
+  piezo.z, piezo.zdot     -> contact.z_upper, contact.zdot_upper
+  contact.f_lower -> driving.f_contact;  contact.f_upper -> piezo.f_contact
+  driving.z_base  -> controller.z_base
+  controller.engaged -> contact.engaged   (mode 'controlled' only; otherwise the gate
+                                           stays at its start value true)
+
+``ssd:DefaultExperiment`` has the config's stop time and, for libcosim (the Open
+Simulation Platform), the annotation ``com.opensimulationplatform`` with
+``osp:Algorithm/osp:FixedStepAlgorithm baseStepSize``: libcosim's
+``cosim_ssp_execution_create`` takes its algorithm from there (without it, a step size
+must be passed to the loader). Two more OSP settings, which other tools ignore:
+``numWorkerThreads`` (default 1: the Python FMUs share one interpreter lock, so threads do
+not run them in parallel), and in modes without the gate an ``osp:StepSizeHint`` that lets
+libcosim step the controller, whose outputs nothing reads then, only every max_step_s.
+libcosim (libcosimpy 0.0.6) applies every binding, Booleans and Strings included
+(``tests/test_ssp.py``). Mode 'pluck' (tips passing each other) has no compliant
+counterpart here and is refused.
+"""
+import io
+import math
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from .config import load_config
+from .fmi.variables import CONTACT_FORCE, FMUS, UNITS
+from .fmu_build import write_deterministic_zip
+from .harvester import build_models, fmu_parameters
+from .physics import CompliantContact
+from .simulate import ensure_fmus
+
+SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+OSP_ANNOTATION = "com.opensimulationplatform"
+
+#: component name -> FMU model name (the component names are the orchestrator's keys)
+COMPONENTS = {"driving": "DrivingBeam", "piezo": "PiezoBimorph",
+              "controller": "ImpactController", "contact": "ContactForce"}
+CONNECTIONS = [
+    ("driving", "z", "contact", "z_lower"), ("driving", "zdot", "contact", "zdot_lower"),
+    ("piezo", "z", "contact", "z_upper"), ("piezo", "zdot", "contact", "zdot_upper"),
+    ("contact", "f_lower", "driving", "f_contact"), ("contact", "f_upper", "piezo", "f_contact"),
+    ("driving", "z_base", "controller", "z_base"),
+]
+GATE = ("controller", "engaged", "contact", "engaged")
+DEFAULT_CONTACT_STIFFNESS = 1.0e8      # N/m^1.5 (Hertz): power within 0.1 % of the orchestrator's
+                                       # for examples/model1_bounce.toml (tests/test_ssp.py)
+DEFAULT_EXPONENT = 1.5
+POINTS_PER_CONTACT = 30               # default step: this many steps per contact
+_CONTACT_PHYSICS = ("stiffness", "exponent", "restitution", "rest_gap", "min_approach_speed")
+REFERENCE_APPROACH_SPEED = 1.0         # m/s, for the default step (faster: shorter contact)
+
+
+def contact_parameters(config: dict, contact_stiffness: float = DEFAULT_CONTACT_STIFFNESS,
+                       contact_exponent: float = DEFAULT_EXPONENT) -> dict:
+    """ContactForce parameter values for a config (the rest at the FMU's start values)."""
+    c = config["contact"]
+    values = {var.name: var.start for var in CONTACT_FORCE if var.causality == "parameter"}
+    values.update(stiffness=float(contact_stiffness), exponent=float(contact_exponent),
+                  restitution=c["restitution"], rest_gap=c["gap_m"])
+    return values
+
+
+def compliant_contact(config: dict, contact_stiffness: float = DEFAULT_CONTACT_STIFFNESS,
+                      contact_exponent: float = DEFAULT_EXPONENT) -> CompliantContact:
+    """The physics of the ContactForce FMU for a config (ValueError for bad values)."""
+    values = contact_parameters(config, contact_stiffness, contact_exponent)
+    return CompliantContact(**{name: values[name] for name in _CONTACT_PHYSICS})
+
+
+def reduced_mass(config: dict) -> float:
+    """mu = M_d M_p / (M_d + M_p) of the effective tip masses (kg)."""
+    models = build_models(config)
+    m_d = models["driving"].model.effective_tip_mass
+    m_p = models["piezo"].model.effective_tip_mass
+    return m_d * m_p / (m_d + m_p)
+
+
+def contact_duration(config: dict, contact_stiffness: float = DEFAULT_CONTACT_STIFFNESS,
+                     contact_exponent: float = DEFAULT_EXPONENT,
+                     approach_speed: float = REFERENCE_APPROACH_SPEED) -> float:
+    """Duration (s) of an elastic collision of the two tips at ``approach_speed``."""
+    contact = compliant_contact(config, contact_stiffness, contact_exponent)
+    return contact.contact_duration(reduced_mass(config), approach_speed)
+
+
+def default_step_size(config: dict, contact_stiffness: float = DEFAULT_CONTACT_STIFFNESS,
+                      contact_exponent: float = DEFAULT_EXPONENT) -> float:
+    """A communication step (s) resolving a contact at 1 m/s with POINTS_PER_CONTACT steps,
+    rounded down to a whole number of nanoseconds (libcosim's clock) and at most the
+    config's max_step_s."""
+    duration = contact_duration(config, contact_stiffness, contact_exponent)
+    step = min(duration / POINTS_PER_CONTACT, config["simulation"]["max_step_s"])
+    return max(math.floor(step * 1e9), 1) * 1e-9
+
+
+def export_ssp(config, path, fmu_dir=None, contact_stiffness: float = DEFAULT_CONTACT_STIFFNESS,
+               contact_exponent: float = DEFAULT_EXPONENT, step_size: float | None = None,
+               stop_time: float | None = None, worker_threads: int | None = 1) -> Path:
+    """Write the SSP archive of ``config`` (dict or TOML path) to ``path``; return it.
+
+    ``fmu_dir``: where the built FMUs are (default: the cache of ``piezofmu.simulate``,
+    built there if missing). ``contact_stiffness`` k_c (N/m^n) and ``contact_exponent`` n
+    of the compliant contact. ``step_size`` (s) for the OSP fixed-step annotation; default
+    ``default_step_size``. ``stop_time`` (s): the DefaultExperiment's, default the
+    config's ``simulation.stop_time_s``. ``worker_threads``: libcosim's
+    ``numWorkerThreads`` (None: libcosim's default, one per core); the Python FMUs share one
+    interpreter lock, so more threads do not run them in parallel and only add switching.
+    """
+    if not isinstance(config, dict):
+        config = load_config(config)
+    mode = config["contact"]["mode"]
+    if mode == "pluck":
+        raise ValueError("contact.mode 'pluck' cannot be exported: the compliant contact "
+                         "of the SSP is one-sided (modes 'bounce' and 'controlled' only)")
+    if step_size is None:
+        step_size = default_step_size(config, contact_stiffness, contact_exponent)
+    if not (math.isfinite(step_size) and step_size > 0.0):
+        raise ValueError(f"step_size must be > 0, got {step_size!r}")
+    stop_time = config["simulation"]["stop_time_s"] if stop_time is None else stop_time
+    parameters = fmu_parameters(config)
+    parameters["contact"] = contact_parameters(config, contact_stiffness, contact_exponent)
+    compliant_contact(config, contact_stiffness, contact_exponent)  # the FMU's checks, now
+
+    fmu_dir = ensure_fmus(fmu_dir)
+    connections = CONNECTIONS + ([GATE] if mode == "controlled" else [])
+    # Without the gate nothing reads the controller: libcosim may step it rarely.
+    hints = {} if mode == "controlled" else {
+        "controller": max(step_size, config["simulation"]["max_step_s"])}
+    files = {"SystemStructure.ssd": system_structure(parameters, connections, step_size,
+                                                     stop_time, name=f"piezofmu_{mode}",
+                                                     worker_threads=worker_threads,
+                                                     step_hints=hints)}
+    for model in COMPONENTS.values():
+        files[f"resources/{model}.fmu"] = (Path(fmu_dir) / f"{model}.fmu").read_bytes()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_deterministic_zip(path, files)
+    return path
+
+
+def _format(value) -> str:
+    return repr(float(value))
+
+
+def system_structure(parameters: dict, connections: list, step_size: float, stop_time: float,
+                     name: str = "piezofmu", worker_threads: int | None = None,
+                     step_hints: dict | None = None) -> bytes:
+    """SystemStructure.ssd (bytes) for ``parameters`` {component: {variable: value}}.
+
+    ``step_hints`` {component: step (s)}: OSP ``osp:StepSizeHint`` annotations (libcosim
+    steps such a component every round(hint / step_size) base steps).
+    """
+    step_hints = step_hints or {}
+    root = ET.Element("ssd:SystemStructureDescription", {
+        "xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV, "xmlns:osp": OSP,
+        "version": "1.0", "name": name,
+        "generationTool": "piezofmu.ssp"})
+    system = ET.SubElement(root, "ssd:System", {
+        "name": "harvester",
+        "description": "Impact-driven piezoelectric energy harvester with a compliant contact"})
+    elements = ET.SubElement(system, "ssd:Elements")
+    used_units = set()
+    for component, model in COMPONENTS.items():
+        element = ET.SubElement(elements, "ssd:Component", {
+            "name": component, "type": "application/x-fmu-sharedlibrary",
+            "source": f"resources/{model}.fmu"})
+        connectors = ET.SubElement(element, "ssd:Connectors")
+        declared = {var.name: var for var in FMUS[model]}
+        for var in FMUS[model]:
+            if var.causality not in ("input", "output", "parameter"):
+                continue
+            connector = ET.SubElement(connectors, "ssd:Connector",
+                                      {"name": var.name, "kind": var.causality})
+            typed = ET.SubElement(connector, f"ssc:{var.kind}")
+            if var.kind == "Real" and var.unit:
+                typed.set("unit", var.unit)
+                used_units.add(var.unit)
+        values = parameters.get(component, {})
+        if values:
+            bindings = ET.SubElement(element, "ssd:ParameterBindings")
+            binding = ET.SubElement(bindings, "ssd:ParameterBinding")
+            inline = ET.SubElement(binding, "ssd:ParameterValues")
+            pset = ET.SubElement(inline, "ssv:ParameterSet",
+                                 {"version": "1.0", "name": f"{component}_config"})
+            params = ET.SubElement(pset, "ssv:Parameters")
+            for variable, value in values.items():
+                var = declared[variable]       # KeyError: a parameter the FMU lacks
+                param = ET.SubElement(params, "ssv:Parameter", {"name": variable})
+                if var.kind == "Real":
+                    attrib = {"value": _format(value)}
+                    if var.unit:
+                        attrib["unit"] = var.unit
+                    ET.SubElement(param, "ssv:Real", attrib)
+                elif var.kind == "Boolean":
+                    ET.SubElement(param, "ssv:Boolean", {"value": "true" if value else "false"})
+                else:
+                    ET.SubElement(param, "ssv:String", {"value": str(value)})
+        if component in step_hints:
+            notes = ET.SubElement(element, "ssd:Annotations")
+            note = ET.SubElement(notes, "ssc:Annotation", {"type": OSP_ANNOTATION})
+            ET.SubElement(note, "osp:StepSizeHint", {"value": _format(step_hints[component])})
+    links = ET.SubElement(system, "ssd:Connections")
+    for start, out, end, into in connections:
+        ET.SubElement(links, "ssd:Connection", {"startElement": start, "startConnector": out,
+                                                "endElement": end, "endConnector": into})
+    units = ET.SubElement(root, "ssd:Units")
+    for unit in sorted(used_units):
+        unit_el = ET.SubElement(units, "ssc:Unit", {"name": unit})
+        ET.SubElement(unit_el, "ssc:BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
+    experiment = ET.SubElement(root, "ssd:DefaultExperiment",
+                               {"startTime": "0.0", "stopTime": _format(stop_time)})
+    annotations = ET.SubElement(experiment, "ssd:Annotations")
+    annotation = ET.SubElement(annotations, "ssc:Annotation", {"type": OSP_ANNOTATION})
+    algorithm = ET.SubElement(annotation, "osp:Algorithm")
+    fixed = {"baseStepSize": _format(step_size)}
+    if worker_threads is not None:
+        fixed["numWorkerThreads"] = str(int(worker_threads))
+    ET.SubElement(algorithm, "osp:FixedStepAlgorithm", fixed)
+    ET.indent(root)
+    out = io.BytesIO()
+    ET.ElementTree(root).write(out, encoding="utf-8", xml_declaration=True)
+    return out.getvalue()
