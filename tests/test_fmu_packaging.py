@@ -125,6 +125,8 @@ SIMULATE_START = {
     "DrivingBeam": {"base_amplitude": Q, "base_frequency": F},
     "PiezoBimorph": {"base_amplitude": Q, "base_frequency": F, "base_excited": True},
     "ImpactController": {"z_base": 0.8e-3},
+    # the lower tip raised 1.2 mm: 0.2 mm into the upper one, which rests 1 mm above it
+    "ContactForce": {"z_lower": 1.2e-3},
 }
 
 
@@ -138,6 +140,11 @@ def test_simulate_fmu(fmu_dir, name):
         expected = SliderCrank().offset(0.8e-3)
         assert expected > 0.0
         np.testing.assert_allclose(result["x"], expected, rtol=1e-14)
+        return
+    if name == "ContactForce":
+        np.testing.assert_allclose(result["penetration"], 0.2e-3, rtol=1e-12)
+        assert np.all(result["f_upper"] > 0.0)
+        np.testing.assert_allclose(result["f_lower"], -result["f_upper"], rtol=1e-15)
         return
     z = result["z"]
     assert np.all(np.isfinite(z)) and np.max(np.abs(z)) > 1e-5
