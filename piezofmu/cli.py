@@ -73,6 +73,22 @@ def cmd_demo(args):
     return 0
 
 
+def cmd_export_ssp(args):
+    from . import ssp
+    config = load_config(args.config, _overrides(args.set))
+    try:
+        path = ssp.export_ssp(config, args.out, fmu_dir=args.fmu_dir,
+                              contact_stiffness=args.contact_stiffness,
+                              step_size=args.step_size)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    if not args.quiet:
+        print(f"{path}: SSP 1.0 system of DrivingBeam, PiezoBimorph, ImpactController and "
+              f"ContactForce (k_c = {args.contact_stiffness:g} N/m^1.5); run it with e.g. "
+              f"libcosimpy CosimExecution.from_ssp_file")
+    return 0
+
+
 def _common():
     """Options every command takes (after the command name)."""
     common = argparse.ArgumentParser(add_help=False)
@@ -123,8 +139,19 @@ def parser():
     d.add_argument("--fmu-dir", type=Path, default=None)
     d.set_defaults(run=cmd_direct)
 
-    for module, function in (("cli_analysis", "add_commands"), ("sweep", "add_sweep_command"),
-                             ("ssp", "add_export_command")):
+    from .ssp import DEFAULT_CONTACT_STIFFNESS
+    x = sub.add_parser("export-ssp", parents=[common, config],
+                       help="SSP 1.0 archive with a compliant ContactForce FMU, for other tools")
+    x.add_argument("config", type=Path)
+    x.add_argument("--out", type=Path, default=Path("system.ssp"))
+    x.add_argument("--contact-stiffness", type=float, default=DEFAULT_CONTACT_STIFFNESS,
+                   help="Hunt-Crossley stiffness k_c, N/m^1.5")
+    x.add_argument("--step-size", type=float, default=None,
+                   help="fixed communication step, s (default: resolves a contact)")
+    x.add_argument("--fmu-dir", type=Path, default=None)
+    x.set_defaults(run=cmd_export_ssp)
+
+    for module, function in (("cli_analysis", "add_commands"), ("sweep", "add_sweep_command")):
         try:
             register = getattr(__import__(f"piezofmu.{module}", fromlist=[function]), function)
         except (ImportError, AttributeError):
