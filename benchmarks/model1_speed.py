@@ -14,11 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from solve_ivp_reference import impact_times  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from solve_ivp_reference import impact_times, lumped_parameters  # noqa: E402
 
 from piezofmu.config import load_config  # noqa: E402
-from piezofmu.harvester import build_models  # noqa: E402
 from piezofmu.simulate import ensure_fmus, simulate  # noqa: E402
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
@@ -42,16 +41,10 @@ def main():
     cosim_wall, result = best_of(3, lambda: simulate(config))
     fine_wall, fine_result = best_of(3, lambda: simulate(fine))
 
-    models = build_models(config)
-    d, p = models["driving"].model, models["piezo"].model
-    params = dict(md=d.mass_q, kd=d.stiffness_q, zeta_d=config["driving_beam"]["damping_ratio"],
-                  mp=p.mass_q, kp=p.stiffness_q, zeta_p=config["piezo"]["damping_ratio"],
-                  theta=p.electrical.theta, cp=p.electrical.capacitance,
-                  r=p.electrical.resistance, Q=config["excitation"]["amplitude_m"],
-                  f=config["excitation"]["frequency_hz"], delta=config["contact"]["gap_m"],
-                  e=config["contact"]["restitution"])
+    params = lumped_parameters(config)
     ivp_wall, reference = best_of(3, lambda: impact_times(params, 2.0))
 
+    reference = [t for t, _, _ in reference]
     ours = [i["t"] for i in result.impacts]
     fine_times = [i["t"] for i in fine_result.impacts]
     n = min(len(ours), len(reference))

@@ -1,6 +1,7 @@
 """An independent reference for the lumped harvester: scipy's solve_ivp with events.
 
-Written from DESIGN.md's equations, not from piezofmu.physics, for benchmarks:
+Written from DESIGN.md's equations, not from piezofmu.physics, for the tests and the
+benchmarks (``benchmarks/model1_speed.py`` imports it from here):
     m_d zd'' + c_d (zd' - zb') + k_d (zd - zb) = -F,       zb = Q sin(2 pi f t)
     m_p zp'' + c_p zp' + k_p zp + theta v = F,  C_p v' + v / R = theta zp'
 with Newton restitution at g = zp - zd + delta = 0. No sticking: valid until chatter.
@@ -11,9 +12,33 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 
-def impact_times(p: dict, stop_time: float, rtol: float = 1e-12, atol: float = 1e-15,
-                 method: str = "DOP853") -> list[float]:
-    """Impact times (s) of the bounce harvester with parameters ``p`` (SI, see keys)."""
+def lumped_parameters(config: dict, models: dict | None = None) -> dict:
+    """The reference's parameters from a config: lumped values as given, or (for a piezo
+    from geometry) the lumped values of ``piezofmu.harvester.build_models``."""
+    d, p, ex, c = (config[s] for s in ("driving_beam", "piezo", "excitation", "contact"))
+    if p["parameters_from"] == "values" and d["parameters_from"] == "values":
+        mp, kp, theta, cp = (p["mass_kg"], p["stiffness_n_per_m"], p["coupling_n_per_v"],
+                             p["capacitance_f"])
+        md, kd = d["mass_kg"], d["stiffness_n_per_m"]
+    else:
+        from piezofmu.harvester import build_models
+        models = models or build_models(config)
+        dm, pm = models["driving"].model, models["piezo"].model
+        md, kd, mp, kp = dm.mass_q, dm.stiffness_q, pm.mass_q, pm.stiffness_q
+        theta, cp = pm.electrical.theta, pm.electrical.capacitance
+    ini = config["initial"]
+    return dict(md=md, kd=kd, zeta_d=d["damping_ratio"], mp=mp, kp=kp,
+                zeta_p=p["damping_ratio"], theta=theta, cp=cp, r=p["resistance_ohm"],
+                Q=ex["amplitude_m"], f=ex["frequency_hz"], delta=c["gap_m"],
+                e=c["restitution"],
+                y0=[ini["driving_z_m"], ini["driving_zdot_m_per_s"], ini["piezo_z_m"],
+                    ini["piezo_zdot_m_per_s"], ini["voltage_v"]])
+
+
+def impact_times(p: dict, stop_time: float, rtol: float = 1e-12, atol: float = 1e-16,
+                 method: str = "DOP853", max_impacts: int | None = None) -> list[tuple]:
+    """Impacts (t, vd_before, vp_before) of the bounce harvester with parameters ``p`` (SI,
+    keys of ``lumped_parameters``) up to ``stop_time`` or ``max_impacts``."""
     md, kd, zeta_d = p["md"], p["kd"], p["zeta_d"]
     mp, kp, zeta_p = p["mp"], p["kp"], p["zeta_p"]
     theta, cp, r = p["theta"], p["cp"], p["r"]
@@ -31,19 +56,16 @@ def impact_times(p: dict, stop_time: float, rtol: float = 1e-12, atol: float = 1
         return y[2] - y[0] + delta
     gap.terminal, gap.direction = True, -1
 
-    t, y, times = 0.0, np.array(p.get("y0", [0.0] * 5), float), []
-    while t < stop_time:
+    t, y, impacts = 0.0, np.array(p.get("y0", [0.0] * 5), float), []
+    while t < stop_time and (max_impacts is None or len(impacts) < max_impacts):
         sol = solve_ivp(rhs, (t, stop_time), y, method=method, rtol=rtol, atol=atol,
                         events=gap)
         if sol.status != 1:
             break
         t, y = sol.t_events[0][0], sol.y_events[0][0].copy()
         u = y[1] - y[3]
+        impacts.append((t, y[1], y[3]))
         j = (1 + e) * u / (1 / md + 1 / mp)
         y[1] -= j / md
         y[3] += j / mp
-        times.append(t)
-        # restart just past the surface: solve_ivp would re-detect the event at once
-        sol = solve_ivp(rhs, (t, t + 1e-9), y, method=method, rtol=rtol, atol=atol)
-        t, y = sol.t[-1], sol.y[:, -1]
-    return times
+    return impacts

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from solve_ivp_reference import impact_times, lumped_parameters
 from scipy.integrate import solve_ivp
 
 from piezofmu.config import load_config
@@ -240,42 +241,10 @@ def test_energy_balance_with_impact_losses(fmu_dir, many_run):
 # --- 4. impact times against an independent solution ----------------------------------------
 
 def reference_impacts(config, n):
-    """First n impacts of the two lumped oscillators, by solve_ivp with a terminal gap event
-    and a Newton restitution restart (the same equations, integrated independently)."""
-    d, p, ex, c = (config[s] for s in ("driving_beam", "piezo", "excitation", "contact"))
-    m_d, k_d = d["mass_kg"], d["stiffness_n_per_m"]
-    c_d = 2.0 * d["damping_ratio"] * math.sqrt(k_d * m_d)
-    m_p, k_p = p["mass_kg"], p["stiffness_n_per_m"]
-    c_p = 2.0 * p["damping_ratio"] * math.sqrt(k_p * m_p)
-    theta, cap, res = p["coupling_n_per_v"], p["capacitance_f"], p["resistance_ohm"]
-    q, w = ex["amplitude_m"], 2.0 * math.pi * ex["frequency_hz"]
-    e, delta = c["restitution"], c["gap_m"]
-
-    def rhs(t, y):
-        zd, vd, zp, vp, v = y
-        zb, zbd = q * math.sin(w * t), q * w * math.cos(w * t)
-        return [vd, (-c_d * (vd - zbd) - k_d * (zd - zb)) / m_d,
-                vp, (-c_p * vp - k_p * zp - theta * v) / m_p,
-                (theta * vp - v / res) / cap]
-
-    def closing(t, y):
-        return y[2] - y[0] + delta
-    closing.terminal, closing.direction = True, -1
-
-    ini = config["initial"]
-    t, y = 0.0, np.array([ini["driving_z_m"], ini["driving_zdot_m_per_s"], ini["piezo_z_m"],
-                          ini["piezo_zdot_m_per_s"], ini["voltage_v"]], dtype=float)
-    out = []
-    while len(out) < n:
-        sol = solve_ivp(rhs, (t, t + 1.0), y, method="DOP853", rtol=1e-12, atol=1e-16,
-                        events=closing)
-        assert sol.status == 1, "no impact within 1 s"
-        t, y = sol.t_events[0][0], sol.y_events[0][0].copy()
-        u = y[1] - y[3]
-        out.append((t, y[1], y[3]))
-        impulse = (1.0 + e) * u / (1.0 / m_d + 1.0 / m_p)
-        y[1] -= impulse / m_d
-        y[3] += impulse / m_p
+    """First n impacts (t, vd, vp) of the two lumped oscillators, by solve_ivp with a
+    terminal gap event and a Newton restitution restart (tests/solve_ivp_reference.py)."""
+    out = impact_times(lumped_parameters(config), 1e3, max_impacts=n)
+    assert len(out) == n, "fewer impacts than asked for"
     return out
 
 
