@@ -126,7 +126,7 @@ def parser():
                        help="controlled vs uncontrolled vs directly excited, with plots")
     m.add_argument("--out", type=Path, default=Path("out/demo"))
     m.add_argument("--config", type=Path, default=None,
-                   help="harvester config (default examples/model2_controlled.toml)")
+                   help="harvester config (default examples/model2_low_frequency.toml)")
     m.set_defaults(run=cmd_demo)
 
     d = sub.add_parser("direct", parents=[common],

@@ -9,7 +9,7 @@ from .config import load_config
 from .harvester import fmu_parameters
 from .simulate import ensure_fmus, simulate
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "examples" / "model2_controlled.toml"
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "examples" / "model2_low_frequency.toml"
 SPAN = (0.85, 0.92, 1.0, 1.08, 1.15)   # frequencies of the power curve, times the config's
 
 
@@ -63,14 +63,15 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
     plots.impact_map(controlled, f0, figures)
     curves = {"controlled impact": ([], []), "no controller": ([], []),
               "directly excited": ([], [])}
+    stop = 0.5 * controlled_cfg["simulation"]["stop_time_s"]   # shorter runs for the curve
     for factor in SPAN:
         f = f0 * factor
-        shifted = {**overrides, "excitation.frequency_hz": f}
+        shifted = {**overrides, "excitation.frequency_hz": f, "simulation.stop_time_s": stop}
         for label, mode in (("controlled impact", "controlled"), ("no controller", "bounce")):
             r = simulate(load_config(config_path, {**shifted, "contact.mode": mode}), None,
                          fmu_dir, progress, f"{label} {f:.3g} Hz")
             curves[label][0].append(f)
-            curves[label][1].append(r.average_power_after(settle))
+            curves[label][1].append(r.average_power_after(0.5 * stop))
         curves["directly excited"][0].append(f)
         curves["directly excited"][1].append(_direct(fmu_dir, controlled_cfg, f)["average_power_w"])
     plots.power_versus_frequency(curves, figures)
