@@ -564,3 +564,25 @@ def test_master_couples_two_driving_beam_fmus(fmu_dir):
     losses = sum(0.5 * mu * (i["vd_before"] - i["vp_before"])**2 * (1 - e**2)
                  for i in recorder.impacts)
     assert -contact == pytest.approx(losses, rel=1e-6)
+
+
+def test_touch_and_return_inside_one_step_is_found(fmu_dir):
+    """An undamped driving beam that just reaches the bimorph's tip: the tips touch and
+    part within 1.8 ms, inside one 10 ms communication step whose ends both have g > 0.
+    The impact time is the analytic zero of g = z_p - (v0/w) sin(w t) + delta."""
+    m, k, delta = 0.5e-3, 1.25, 1.0e-3
+    w = math.sqrt(k / m)
+    v0 = 1.001 * delta * w                    # amplitude 1.001 delta
+    t_star = math.asin(delta * w / v0) / w    # 0.0305 s, in the step [0.03, 0.04]
+    config = load_config(BOUNCE, {
+        "excitation.amplitude_m": 0.0, "driving_beam.damping_ratio": 0.0,
+        "driving_beam.mass_kg": m, "driving_beam.stiffness_n_per_m": k,
+        "contact.gap_m": delta, "initial.driving_zdot_m_per_s": v0,
+        "simulation.stop_time_s": 0.05, "simulation.output_interval_s": 0.01,
+        "simulation.max_step_s": 0.01})
+    gap_at = [v0 / w * math.sin(w * t) for t in (0.03, 0.04)]
+    assert all(z < delta for z in gap_at)      # g > 0 at both ends of the step
+    result = simulate(config, fmu_dir=fmu_dir, progress=False)
+    assert result.impacts, "the touch inside the step was missed"
+    assert result.impacts[0]["t"] == pytest.approx(t_star, abs=1e-11)
+    assert result.impacts[0]["vd_before"] == pytest.approx(v0 * math.cos(w * t_star), rel=1e-6)
