@@ -8,7 +8,9 @@ enables contact (controlled impact); ``connections`` copy outputs to inputs afte
 Every FMU steps exactly, so communication steps can be long. Between communication points
 the gap g = z_upper - z_lower + rest_gap is searched for zeros: a sign change brackets one; a
 touch-and-return inside a step is excluded with a bound on |g''| (the largest relative
-acceleration seen so far, doubled), else the step is halved and searched again. A zero is
+acceleration seen so far, from a probe step at the start and every step since, doubled:
+an estimate, as the master knows nothing of the FMUs' equations), else the step is halved
+and searched again. A zero is
 located by rollback (get/set FMU state) and safeguarded Newton on g with the exact rate g'
 to ``event_tolerance`` seconds.
 """
@@ -162,6 +164,7 @@ class Master:
         start = wallclock.perf_counter()
         start_time = self.time
         self.recorder.row(self, "output")
+        self._probe_acceleration(min(self.s.max_step, self.s.output_interval) / 16)
         try:
             outputs = 1
             while self.time < stop_time - 1e-13:
@@ -182,6 +185,17 @@ class Master:
                     outputs += 1
         finally:
             self.stats.wall_time_s += wallclock.perf_counter() - start
+
+    def _probe_acceleration(self, h: float):
+        """Seed the bound on |g''| before the first step (it then grows with what the steps
+        show): a trial step of length h, rolled back."""
+        t0, saved = self.time, self._save()
+        _, r0 = self._signed()
+        self._advance(h)
+        _, r1 = self._signed()
+        self._go(saved, t0, 0.0)
+        self._free(saved)
+        self.accel_bound = max(self.accel_bound, abs(r1 - r0) / h)
 
     def _regular(self, h: float) -> float:
         """Snap a grid step to the nominal length it differs from only by rounding, so that
