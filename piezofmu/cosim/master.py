@@ -6,13 +6,20 @@ beam), ``upper`` the struck one; an optional ``gate`` FMU with a Boolean output 
 enables contact (controlled impact); ``connections`` copy outputs to inputs after every step.
 
 Every FMU steps exactly, so communication steps can be long. Between communication points
-the gap g = z_upper - z_lower + rest_gap is searched for zeros: a sign change brackets one; a
-touch-and-return inside a step is excluded with a bound on |g''| (the largest relative
-acceleration seen so far, from a probe step at the start and every step since, doubled:
-an estimate, as the master knows nothing of the FMUs' equations), else the step is halved
-and searched again. A zero is
-located by rollback (get/set FMU state) and safeguarded Newton on g with the exact rate g'
-to ``event_tolerance`` seconds.
+the gap g = z_upper - z_lower + rest_gap is searched for zeros: a sign change brackets one;
+a touch-and-return inside a step is excluded with a bound on |g''|, else the step is halved
+and searched again. The bound is the largest relative acceleration seen so far (a probe
+step at the start, then every step), doubled: an estimate, as the master knows nothing of
+the FMUs' equations. A zero is located by rollback (get/set FMU state) and safeguarded
+Newton on g with the exact rate g' to ``event_tolerance`` seconds.
+
+Impacts exchange the Newton restitution impulse through the FMUs' ``impulse`` inputs.
+Chatter predicted to accumulate within ``chatter_time``, or an impact slower than
+``stick_velocity``, ends in sticking: the force that keeps the gap closed over a step is
+found from trial steps (g is affine in a held force), and the tips are released where that
+force reaches zero. Modes: ``bounce``; ``controlled`` (contact only while the gate is
+engaged); ``pluck`` (the lower tip passes the upper one, plucking it in its stroke
+direction; contact re-arms when its stroke reverses).
 """
 import math
 import time as wallclock
