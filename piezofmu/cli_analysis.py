@@ -1,0 +1,176 @@
+"""The analysis commands of the CLI: ``periodic`` and ``bifurcation``.
+
+``add_commands(subparsers)`` registers them on the main parser (``piezofmu.cli``); ``main``
+runs them on their own (``python -m piezofmu.cli_analysis periodic ...``). Exit codes:
+0 success, 2 bad input or no orbit found (one line on stderr), 1 a failed run.
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .config import ConfigError, load_config
+
+
+def _overrides(pairs):
+    from .cli import _overrides as parse   # the main CLI's --set syntax
+    return parse(pairs)
+
+
+def _positive(name, value):
+    if value is None or not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    return value
+
+
+def _orbit_json(orbit, direct=None) -> dict:
+    import numpy as np
+    data = {"frequency_hz": orbit.frequency, "period": orbit.n, "impacts": orbit.m,
+            "switching_points": orbit.switching_points(),
+            "eigenvalues": [{"re": float(np.real(v)), "im": float(np.imag(v))}
+                            for v in orbit.eigenvalues],
+            "max_abs_multiplier": float(np.max(np.abs(orbit.eigenvalues))),
+            "stability": orbit.stability, "admissible": bool(orbit.admissible),
+            "reason": orbit.reason, "average_power_w": orbit.power,
+            "post_impact_states": orbit.after.tolist(),
+            "state_names": ["q_d", "q_d'", "q_p", "q_p'", "v", "s", "c"]}
+    if direct is not None:
+        data["direct_power_w"] = direct
+    return data
+
+
+def cmd_periodic(args):
+    from .analysis import power, verify
+    from .analysis.diagram import find_start
+    config = load_config(args.config, _overrides(args.set))
+    _positive("--frequency", args.frequency)
+    _positive("--period", args.period)
+    if args.impacts is not None:
+        _positive("--impacts", args.impacts)
+    orbit = find_start(config, args.frequency, args.period, args.impacts)
+    direct = power.direct_power(orbit.system)
+    if not getattr(args, "quiet", False):
+        print(orbit.describe())
+        print(f"  directly excited bimorph at the same frequency: {direct:.6g} W "
+              f"(ratio {orbit.power / direct:.4g})")
+    data = _orbit_json(orbit, direct)
+    if args.verify:
+        report = verify.cosimulate(orbit, args.verify_periods, fmu_dir=args.fmu_dir)
+        rep = {k: v for k, v in report.items() if k != "result"}
+        data["verify"] = rep
+        print(f"co-simulation ({args.verify_periods} periods through the FMUs): "
+              f"{rep['impacts']} impacts (orbit: {rep['expected_impacts']}); largest deviation "
+              f"of impact times {rep['time_deviation_periods']:.3g} T, of after-impact "
+              f"velocities {rep['velocity_deviation_relative']:.3g} (relative)")
+        if rep.get("warning"):
+            print(f"  note: {rep['warning']}")
+        if rep.get("error"):
+            print(f"piezofmu: error: co-simulation failed: {rep['error']}", file=sys.stderr)
+            return 1
+    if args.json:
+        Path(args.json).write_text(json.dumps(data, indent=2))
+        if not getattr(args, "quiet", False):
+            print(f"written {args.json}")
+    return 0
+
+
+def cmd_bifurcation(args):
+    from .analysis import diagram
+    config = load_config(args.config, _overrides(args.set))
+    f0, f1 = _positive("--from", args.f_from), _positive("--to", args.f_to)
+    if f0 == f1:
+        raise ValueError("--from and --to must differ")
+    _positive("--period", args.period)
+    if args.impacts is not None:
+        _positive("--impacts", args.impacts)
+    _positive("--max-points", args.max_points)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = (lambda *a: None) if getattr(args, "quiet", False) else print
+    branches = diagram.bifurcation_diagram(config, f0, f1, args.period, args.impacts,
+                                           max_points=args.max_points,
+                                           switch=not args.no_switch, log=log)
+    csv_path = diagram.write_csv(branches, out / "branches.csv")
+    files = [csv_path]
+    if not args.no_plots:
+        files += diagram.plot(branches, out, config, (min(f0, f1), max(f0, f1)))
+    if not getattr(args, "quiet", False):
+        for line in diagram.summary(branches):
+            print(line)
+        for path in files:
+            print(f"written {path}")
+    return 0
+
+
+def add_commands(subparsers):
+    """Register ``periodic`` and ``bifurcation`` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "periodic", help="a periodic impact orbit: switching points, stability, power")
+    p.add_argument("config", type=Path)
+    p.add_argument("--frequency", type=float, required=True, help="excitation frequency, Hz")
+    p.add_argument("--period", type=int, default=1, help="n: excitation periods (default 1)")
+    p.add_argument("--impacts", type=int, default=None,
+                   help="m: impacts per n periods (default n; 2n in pluck mode)")
+    p.add_argument("--json", type=Path, default=None, help="write the orbit as JSON")
+    p.add_argument("--verify", action="store_true",
+                   help="co-simulate the FMUs from the orbit and report the deviations")
+    p.add_argument("--verify-periods", type=int, default=20)
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a config value (repeatable)")
+    p.add_argument("--fmu-dir", type=Path, default=None)
+    p.set_defaults(run=cmd_periodic)
+    b = subparsers.add_parser(
+        "bifurcation", help="continuation in frequency, bifurcations, branches.csv and plots")
+    b.add_argument("config", type=Path)
+    b.add_argument("--from", dest="f_from", type=float, required=True, help="start, Hz")
+    b.add_argument("--to", dest="f_to", type=float, required=True, help="end, Hz")
+    b.add_argument("--out", type=Path, default=Path("bifurcation"), help="output folder")
+    b.add_argument("--period", type=int, default=1)
+    b.add_argument("--impacts", type=int, default=None)
+    b.add_argument("--max-points", type=int, default=400, help="per branch")
+    b.add_argument("--no-switch", action="store_true", help="no branch switching at PD")
+    b.add_argument("--no-plots", action="store_true")
+    b.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    b.set_defaults(run=cmd_bifurcation)
+    for sub in (p, b):
+        sub.set_defaults(run_analysis=True)
+    return subparsers
+
+
+def _guarded(run):
+    """Bad input and 'no orbit found' -> one line on stderr, exit 2."""
+    def wrapped(args):
+        try:
+            return run(args)
+        except ConfigError as error:
+            print(f"piezofmu: error: {error}", file=sys.stderr)
+            return 2
+        except ValueError as error:
+            print(f"piezofmu: error: {error}", file=sys.stderr)
+            return 2
+    wrapped.__name__ = run.__name__
+    return wrapped
+
+
+cmd_periodic = _guarded(cmd_periodic)
+cmd_bifurcation = _guarded(cmd_bifurcation)
+
+
+def parser():
+    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__)
+    p.add_argument("-q", "--quiet", action="store_true")
+    add_commands(p.add_subparsers(dest="command", required=True))
+    return p
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except Exception as error:      # pragma: no cover - an unexpected failure
+        print(f"piezofmu: run failed: {type(error).__name__}: {error}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
