@@ -102,10 +102,23 @@ def cmd_bifurcation(args):
     return 0
 
 
-def add_commands(subparsers):
-    """Register ``periodic`` and ``bifurcation`` on an argparse subparsers object."""
+def _has(parents, option):
+    return any(option in action.option_strings for parent in parents
+               for action in parent._actions)
+
+
+def add_commands(subparsers, parents=None):
+    """Register ``periodic`` and ``bifurcation`` on an argparse subparsers object.
+
+    ``parents``: parent parsers with options every command takes (the main CLI passes its
+    -q/--quiet and --set); the options they do not provide are added here.
+    """
+    parents = list(parents or [])
+    own_set = not _has(parents, "--set")
+    own_quiet = not _has(parents, "--quiet")
     p = subparsers.add_parser(
-        "periodic", help="a periodic impact orbit: switching points, stability, power")
+        "periodic", parents=parents,
+        help="a periodic impact orbit: switching points, stability, power")
     p.add_argument("config", type=Path)
     p.add_argument("--frequency", type=float, required=True, help="excitation frequency, Hz")
     p.add_argument("--period", type=int, default=1, help="n: excitation periods (default 1)")
@@ -115,12 +128,11 @@ def add_commands(subparsers):
     p.add_argument("--verify", action="store_true",
                    help="co-simulate the FMUs from the orbit and report the deviations")
     p.add_argument("--verify-periods", type=int, default=20)
-    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                   help="override a config value (repeatable)")
     p.add_argument("--fmu-dir", type=Path, default=None)
     p.set_defaults(run=cmd_periodic)
     b = subparsers.add_parser(
-        "bifurcation", help="continuation in frequency, bifurcations, branches.csv and plots")
+        "bifurcation", parents=parents,
+        help="continuation in frequency, bifurcations, branches.csv and plots")
     b.add_argument("config", type=Path)
     b.add_argument("--from", dest="f_from", type=float, required=True, help="start, Hz")
     b.add_argument("--to", dest="f_to", type=float, required=True, help="end, Hz")
@@ -130,10 +142,14 @@ def add_commands(subparsers):
     b.add_argument("--max-points", type=int, default=400, help="per branch")
     b.add_argument("--no-switch", action="store_true", help="no branch switching at PD")
     b.add_argument("--no-plots", action="store_true")
-    b.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
     b.set_defaults(run=cmd_bifurcation)
     for sub in (p, b):
-        sub.set_defaults(run_analysis=True)
+        if own_set:
+            sub.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                             help="override a config value (repeatable)")
+        if own_quiet:
+            sub.add_argument("-q", "--quiet", action="store_true", default=None,
+                             help="print only errors")
     return subparsers
 
 
@@ -158,7 +174,6 @@ cmd_bifurcation = _guarded(cmd_bifurcation)
 
 def parser():
     p = argparse.ArgumentParser(prog="piezofmu", description=__doc__)
-    p.add_argument("-q", "--quiet", action="store_true")
     add_commands(p.add_subparsers(dest="command", required=True))
     return p
 

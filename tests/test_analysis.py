@@ -309,6 +309,15 @@ def test_add_commands_registers_both():
     assert (args.f_from, args.f_to) == (3.0, 4.0)
 
 
+def test_main_cli_runs_the_analysis_commands(tmp_path, capsys):
+    from piezofmu import cli
+    code = cli.main(["periodic", str(MODEL1), "--frequency", "7.96", "--set",
+                     "contact.restitution=0.7", "--json", str(tmp_path / "o.json")])
+    assert code == 0 and "P-1 orbit" in capsys.readouterr().out
+    assert cli.main(["periodic", str(MODEL1), "--frequency", "7.0"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
 def test_saltation_is_the_finite_difference_jacobian(orbit_796):
     """The stroboscopic Jacobian from saltation matrices equals finite differences of the
     exact event-driven simulation over one period."""

@@ -104,7 +104,8 @@ class Continuation:
         w = 2.0 * math.pi * f
         return f, np.concatenate([u[:self.m] / w, u[self.m:-1] * self.xscale])
 
-    def G(self, u, jacobian=True):
+    def G(self, u, jacobian=True, f_column=None):
+        """Scaled residual and Jacobian in u; ``f_column`` reuses a d/df column (chord)."""
         f, x = self.unpack(u)
         system = self.systems(f)
         with np.errstate(all="ignore"):
@@ -116,6 +117,9 @@ class Continuation:
         ju = np.empty((len(res), len(u)))
         ju[:, :self.m] = jac[:, :self.m] / w / self.fscale[:, None]
         ju[:, self.m:-1] = jac[:, self.m:] * self.xscale[None, :] / self.fscale[:, None]
+        if f_column is not None:
+            ju[:, -1] = f_column
+            return res, ju
         h = self.rel_df
         up, um = np.array(u), np.array(u)
         up[-1] += h
@@ -140,9 +144,12 @@ class Continuation:
         """Newton on [G; t.(u - u_pred)] = 0; returns (u, Jacobian of G, iterations)."""
         u = np.array(u_pred)
         limit = 0.5                # a corrector step this large has lost the branch
+        column = None
         try:
             for it in range(1, max_iter + 1):
-                g, ju = self.G(u)
+                # d/df from the predictor on (a chord in that one column); exact at the end
+                g, ju = self.G(u, f_column=column)
+                column = ju[:, -1]
                 a = np.vstack([ju, t])
                 rhs = np.concatenate([g, [t @ (u - u_pred)]])
                 du = -np.linalg.solve(a, rhs)

@@ -322,13 +322,13 @@ def simulate_to_steady(system: CoupledSystem, n: int, m: int, y0=None, t0=0.0,
     sim = EventSimulation(system)
     if y0 is None:
         y0 = system.from_tips(t0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    y, t, impacts = np.array(y0, dtype=float), float(t0), []
+    y, t, impacts, state = np.array(y0, dtype=float), float(t0), [], None
     span = n * system.period
     done = 0
     while done < periods:
-        run = sim.run(y, t, t + chunk * system.period)
+        run = sim.run(y, t, t + chunk * system.period, state=state)
         impacts.extend(i for i in run.impacts if not i["stick"])
-        y, t = run.y_end, run.t_end
+        y, t, state = run.y_end, run.t_end, run.state
         done += chunk
         if run.status != "ok":
             break

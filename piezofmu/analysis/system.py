@@ -15,7 +15,6 @@ Gap (see ``cosim.master.Master.gap``): g = z_p - z_d + delta, delta = contact.ga
 in stroke direction sigma (+1 up, -1 down; pluck mode only uses -1) is a zero of sigma g
 with approach speed u = sigma (zd_d - zd_p) > 0.
 """
-import copy
 import math
 from dataclasses import dataclass
 
@@ -61,12 +60,16 @@ class Flow:
     def __init__(self, matrix, forms):
         self.matrix = np.asarray(matrix, dtype=float)
         self.lti = ExactLTI(self.matrix, forms)
+        self._spectral = None     # the sampler's eigendecomposition, made when first needed
+        self._ready = False
+
+    def _prepare(self):
         _, (scale, _) = matrix_balance(self.matrix, permute=False, separate=True)
         balanced = self.matrix / scale[:, None] * scale[None, :]
         values, vectors = np.linalg.eig(balanced)
-        self._spectral = None
         if np.linalg.cond(vectors) < 1e7:
             self._spectral = (scale, values, vectors, np.linalg.inv(vectors))
+        self._ready = True
 
     def transition(self, h: float) -> np.ndarray:
         return self.lti.transition(float(h))
@@ -80,6 +83,8 @@ class Flow:
     def sample(self, y0, taus) -> np.ndarray:
         """y(tau) for every tau in ``taus`` (rows), from y(0) = y0."""
         taus = np.asarray(taus, dtype=float)
+        if not self._ready:
+            self._prepare()
         if self._spectral is None:
             # defective matrix (e.g. the stuck flow): march with one transition per spacing
             out = np.empty((len(taus), len(y0)))
@@ -114,7 +119,8 @@ class CoupledSystem:
     """
 
     def __init__(self, config: dict, frequency: float | None = None):
-        config = copy.deepcopy(config)
+        # a new top level and excitation section; the other sections are only read
+        config = dict(config, excitation=dict(config["excitation"]))
         if frequency is not None:
             config["excitation"]["frequency_hz"] = float(frequency)
         self.config = config

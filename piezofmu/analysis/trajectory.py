@@ -147,6 +147,7 @@ class Trajectory:
     events: dict = field(default_factory=dict)
     status: str = "ok"
     stuck_time: float = 0.0
+    state: dict | None = None      #: contact state at t_end, to continue with run(state=)
 
 
 class EventSimulation:
@@ -166,7 +167,11 @@ class EventSimulation:
         y[QP1] += (outcome.vp_after - outcome.vp_before) / self.sys.piezo.model.tip_gain
         return y
 
-    def run(self, y0, t0: float, t_end: float, max_impacts: int | None = None) -> Trajectory:
+    def run(self, y0, t0: float, t_end: float, max_impacts: int | None = None,
+            state: dict | None = None) -> Trajectory:
+        """Run from y0 at t0 to t_end. ``state`` (a previous Trajectory.state) continues a
+        run with its contact state (stuck, armed, ...); without it the state is inferred
+        from y0 as the master does at its start."""
         s = self.sys
         out = Trajectory(events={"impact": 0, "grazing": 0, "stick": 0, "release": 0,
                                  "engage": 0, "disengage": 0, "wrong_side_engage": 0})
@@ -181,6 +186,9 @@ class EventSimulation:
         engaged = s.engaged(t)
         if s.mode == "controlled" and engaged and s.gap(y) < 0.0:
             wrong_side = True
+        if state is not None:         # continue a previous run where it stopped
+            stuck, wrong_side, contact = state["stuck"], state["wrong_side"], state["contact"]
+            stroke, armed, engaged = state["stroke"], state["armed"], state["engaged"]
         fast_impacts = 0
         count = 0
         while t < t_end - 1e-15 * max(1.0, abs(t_end)):
@@ -292,6 +300,8 @@ class EventSimulation:
                     g = s.gap_rate(y)         # at contact: the side it is moving to
                 armed = stroke * g > 0.0
         out.t_end, out.y_end = t, y
+        out.state = {"stuck": stuck, "wrong_side": wrong_side, "contact": contact,
+                     "stroke": stroke, "armed": armed, "engaged": engaged}
         return out
 
     # --- helpers -----------------------------------------------------------------------
@@ -333,12 +343,3 @@ class EventSimulation:
                             best = (tau, on)
         return best
 
-
-def steady_impacts(system: CoupledSystem, periods: int = 300, y0=None, t0: float = 0.0,
-                   n: int = 1):
-    """Simulate ``periods`` excitation periods from y0 (default: rest) and return the
-    Trajectory; the last impacts approximate the attractor."""
-    if y0 is None:
-        y0 = system.augment(np.zeros(5), t0)
-    sim = EventSimulation(system)
-    return sim.run(y0, t0, t0 + periods * system.period)

@@ -1,0 +1,243 @@
+"""The dissertation's claims (DESIGN.md, end) measured with piezofmu's analysis and FMUs.
+
+    python examples/analysis_claims.py [FIGURE_DIR]     (default: examples/figures)
+
+Parameters (all from the example configs in this folder; nothing is fitted):
+  * models I/II: examples/model1_bounce.toml, model2_controlled.toml,
+    model2_low_frequency.toml (lumped beams: driving beam m_eq = 0.5 g, k_eq = 1.25 N/m,
+    f_n = 7.96 Hz, zeta = 0.02; PZT-5A/brass bimorph of Erturk and Inman's geometry, f_sc =
+    120 Hz, zeta = 0.01, R = 33 kOhm; gap 1 mm);
+  * model III: examples/model3_pluck.toml (first-mode Euler-Bernoulli beams, e = 0.2);
+  * claim 3 uses model I with e = 0.9, where its P-1 branch has period doublings.
+
+Claim 1: the directly excited bimorph (the piezo model of each config with its clamp on
+the shaker, exact periodic steady state) at 1.6 Hz, Q = 20 mm (Fig. 3.A1) against the
+impact-driven harvesters at the same excitation: model III's P-1 plucking orbit (Newton,
+checked through the FMUs) and model I (not periodic there: the exact event-driven
+simulation, rules of the co-simulation master, averaged over 10 periods after 20), and
+model I's P-1 orbit at 7.96 Hz, Q = 2 mm.
+Claim 2: model II with and without the controller (contact.mode = controlled / bounce, the
+same excitation and initial conditions: model2_low_frequency.toml at 3 Hz, Q = 2 mm),
+FMU co-simulation for 4 s, peak voltage and average power over the last 2 s; and the
+controlled harvester at 15.12 Hz, Q = 50 mm (pinion radius scaled to Q / (pi/2), the
+controller's own rule) against the directly excited bimorph.
+Claim 3: on model I (e = 0.9) the P-2 branches born at period doublings of the P-1 branch,
+against the P-1 orbit at the same frequency (Newton), average power ratio P-1 / P-2.
+
+Prints a table of what was measured and whether the claim is reproduced; writes
+claim1_power.png/svg, claim2_voltage.png/svg and claim3_p1_p2.png/svg.
+"""
+import math
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from piezofmu.analysis import diagram, orbits, power, verify  # noqa: E402
+from piezofmu.analysis.system import CoupledSystem  # noqa: E402
+from piezofmu.analysis.trajectory import EventSimulation  # noqa: E402
+from piezofmu.config import load_config  # noqa: E402
+from piezofmu.simulate import simulate  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+ROWS = []
+
+
+def record(claim, dissertation, measured, reproduced, note=""):
+    ROWS.append((claim, dissertation, measured, reproduced, note))
+
+
+def save(fig, out, name):
+    for ext in ("png", "svg"):
+        fig.savefig(out / f"{name}.{ext}", dpi=130)
+    plt.close(fig)
+
+
+def averaged_run(config, transient=20, periods=10, samples=200):
+    """(average power (W), impacts, peak |voltage| (V)) of the exact event-driven run over
+    ``periods`` after ``transient`` (voltage sampled ``samples`` times per period)."""
+    s = CoupledSystem(config)
+    sim = EventSimulation(s)
+    run = sim.run(s.from_tips(0, 0, 0, 0, 0, 0), 0.0, transient * s.period)
+    y, t, state = run.y_end, run.t_end, run.state
+    energy, impacts, peak = 0.0, 0, 0.0
+    for k in range(periods * samples):
+        step = sim.run(y, t, run.t_end + (k + 1) * s.period / samples, state=state)
+        energy += step.energy
+        impacts += len(step.impacts)
+        y, t, state = step.y_end, step.t_end, step.state
+        peak = max(peak, abs(y[4]))
+    return energy / (periods * s.period), impacts, peak
+
+
+def claim1(out):
+    low = {"excitation.frequency_hz": 1.6, "excitation.amplitude_m": 0.02}
+    m1 = load_config(HERE / "model1_bounce.toml", low)
+    m3 = load_config(HERE / "model3_pluck.toml", low)
+    _, p_d1, v_d1 = power.direct_steady_state(CoupledSystem(m1))
+    _, p_d3, v_d3 = power.direct_steady_state(CoupledSystem(m3))
+    record("1a directly excited PEH, 1.6 Hz, Q = 20 mm", "< 1 mV, < 1 nW",
+           f"{v_d1 * 1e3:.2f} mV, {p_d1 * 1e9:.3f} nW (lumped); {v_d3 * 1e3:.2f} mV, "
+           f"{p_d3 * 1e9:.3f} nW (modal)", "power yes; voltage 3-4x above 1 mV",
+           "exact periodic steady state of the base-excited bimorph")
+    pluck = orbits.find_orbit(CoupledSystem(m3), 1)
+    check = verify.cosimulate(pluck, periods=6)
+    p_i1, impacts, _ = averaged_run(m1)
+    record("1b impact-driven at the same excitation", "orders of magnitude more",
+           f"model III P-1 (2 plucks/cycle, {pluck.stability}): {pluck.power:.3g} W = "
+           f"{pluck.power / p_d3:.3g} x direct; model I (bounce, {impacts} impacts in 10 "
+           f"periods): {p_i1:.3g} W = {p_i1 / p_d1:.3g} x direct",
+           "yes" if min(pluck.power / p_d3, p_i1 / p_d1) > 100 else "no",
+           f"model III orbit reproduced by the FMUs to "
+           f"{check['time_deviation_periods']:.1e} T")
+    m1r = load_config(HERE / "model1_bounce.toml")
+    o = orbits.find_orbit(CoupledSystem(m1r, 7.96), 1)
+    p_dr = power.direct_power(o.system)
+    record("1c model I P-1 at 7.96 Hz, Q = 2 mm", "(impact-driven >> direct)",
+           f"{o.power:.3g} W vs direct {p_dr:.3g} W: {o.power / p_dr:.3g} x",
+           "yes" if o.power / p_dr > 100 else "no")
+    # figure: the P-1 branch of model I against the direct bimorph, and the 1.6 Hz points
+    branches = diagram.bifurcation_diagram(m1r, 7.96, 14.0, switch=False, log=lambda *a: None)
+    down = diagram.bifurcation_diagram(m1r, 7.96, 5.0, switch=False, log=lambda *a: None)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for b in branches + down:
+        for stable, run in diagram._runs(b.points):
+            ax.semilogy([p.frequency for p in run], [p.orbit.power for p in run],
+                        "-" if stable else "--", color="tab:blue")
+    grid = np.linspace(1.0, 14.0, 200)
+    ax.semilogy(grid, [power.direct_power(CoupledSystem(m1r, f)) for f in grid], color="0.4",
+                label="directly excited bimorph, Q = 2 mm")
+    ax.semilogy(grid, [power.direct_power(CoupledSystem(m1, f)) for f in grid], ":",
+                color="0.4", label="directly excited bimorph, Q = 20 mm")
+    ax.semilogy([1.6], [p_i1], "o", color="tab:orange", label="model I, 1.6 Hz, Q = 20 mm")
+    ax.semilogy([1.6], [pluck.power], "s", color="tab:green",
+                label="model III P-1, 1.6 Hz, Q = 20 mm")
+    ax.plot([], [], "-", color="tab:blue", label="model I P-1 orbits, Q = 2 mm (stable)")
+    ax.plot([], [], "--", color="tab:blue", label="(unstable)")
+    ax.set_xlabel("excitation frequency (Hz)")
+    ax.set_ylabel("average harvested power (W)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save(fig, out, "claim1_power")
+
+
+def _window(result, start):
+    t = np.array([r["time"] for r in result.rows])
+    v = np.array([r["piezo.voltage"] for r in result.rows])
+    e = np.array([r["piezo.energy"] for r in result.rows])
+    keep = t >= start
+    return t, v, float(np.max(np.abs(v[keep]))), \
+        float((e[-1] - e[keep][0]) / (t[-1] - t[keep][0]))
+
+
+def claim2(out):
+    runs = {}
+    for mode in ("controlled", "bounce"):
+        config = load_config(HERE / "model2_low_frequency.toml", {"contact.mode": mode})
+        runs[mode] = _window(simulate(config), 2.0)
+    (_, _, vc, pc), (_, _, vb, pb) = runs["controlled"], runs["bounce"]
+    rv, rp = vc / vb, pc / pb
+    record("2a controlled vs uncontrolled (3 Hz, Q = 2 mm)", "~3x voltage, ~10x power",
+           f"peak {vc:.3g} V vs {vb:.3g} V: {rv:.2g}x; power {pc:.3g} W vs {pb:.3g} W: "
+           f"{rp:.2g}x", "direction yes, factors smaller" if rv > 1 and rp > 1 else "no",
+           "FMU co-simulation, last 2 s of 4 s")
+    q = 0.05
+    over = {"excitation.frequency_hz": 15.12, "excitation.amplitude_m": q,
+            "controller.pinion_radius_m": q / (math.pi / 2)}
+    cfg = load_config(HERE / "model2_controlled.toml", over)
+    p_c, hits, v_c = averaged_run(cfg)
+    s = CoupledSystem(cfg)
+    y, p_dir, v_dir = power.direct_steady_state(s)
+    record("2b controlled vs direct, 15.12 Hz, Q = 50 mm", "~15x voltage, > 200x power",
+           f"controlled {p_c:.3g} W, peak {v_c:.3g} V ({hits} impacts in 10 periods) vs "
+           f"direct {p_dir:.3g} W, {v_dir:.3g} V: {v_c / v_dir:.2g}x voltage, "
+           f"{p_c / p_dir:.2g}x power", "yes" if p_c / p_dir > 200 else "no",
+           "the controller defaults are tuned for one impact per cycle at Q = 2 mm; the "
+           f"direct bimorph here sees {q * (2 * math.pi * 15.12) ** 2 / 9.81:.0f} g")
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for ax, mode in zip(axes, ("bounce", "controlled")):
+        t, v, _, _ = runs[mode]
+        ax.plot(t, v, lw=0.7)
+        ax.set_ylabel("voltage (V)")
+        ax.set_title(f"model II, 3 Hz, Q = 2 mm: contact.mode = {mode}", fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    save(fig, out, "claim2_voltage")
+
+
+def claim3(out):
+    config = load_config(HERE / "model1_bounce.toml", {"contact.restitution": 0.9})
+    branches = diagram.bifurcation_diagram(config, 7.96, 11.0, log=lambda *a: None)
+    p1 = branches[0]
+    fig, ax = plt.subplots(figsize=(8, 5))
+    ratios, where = [], []
+    for b in branches[1:]:
+        f2, pw2, pw1 = [], [], []
+        for p in b.points[1:-1]:
+            # the P-1 orbit at the same frequency, by Newton from the nearest branch point
+            near = min(p1.points, key=lambda q: abs(q.frequency - p.frequency)).orbit
+            system = CoupledSystem(config, p.frequency)
+            guess = orbits.Guess(1, near.times * near.frequency / p.frequency, near.after,
+                                 near.directions)
+            try:
+                o1 = orbits.analyse(orbits.solve(system, guess))
+            except ValueError:
+                continue
+            f2.append(p.frequency)
+            pw2.append(p.orbit.power)
+            pw1.append(o1.power)
+        ax.plot(f2, np.array(pw2) * 1e6, "-", label=b.name)
+        ratios += list(np.array(pw1) / np.array(pw2))
+        where += f2
+    for stable, run in diagram._runs([p for p in p1.points if 8.5 < p.frequency < 10.5]):
+        ax.plot([p.frequency for p in run], [p.orbit.power * 1e6 for p in run],
+                "-" if stable else "--", color="k", lw=1)
+    ax.plot([], [], "k-", label="P-1 (dashed: unstable)")
+    ax.set_xlabel("excitation frequency (Hz)")
+    ax.set_ylabel("average harvested power (uW)")
+    ax.set_title("model I, e = 0.9: P-1 and the P-2 branches born at its period doublings",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save(fig, out, "claim3_p1_p2")
+    if ratios:
+        lo, hi = min(ratios), max(ratios)
+        record("3 P-1 vs P-2 power at the same frequency", "P-1 ~4x P-2 (model I)",
+               f"P-1/P-2 = {lo:.3f} ... {hi:.3f} over {len(ratios)} frequencies "
+               f"({min(where):.3f}-{max(where):.3f} Hz, {len(branches) - 1} P-2 branches)",
+               "yes" if lo > 2 else "no",
+               "P-2 orbits exist only between close PD pairs, where they stay near P-1")
+    else:
+        record("3 P-1 vs P-2 power at the same frequency", "P-1 ~4x P-2 (model I)",
+               "no P-2 branch found", "no")
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    out = Path(argv[0]) if argv else HERE / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    claim1(out)
+    claim2(out)
+    claim3(out)
+    widths = (44, 26)
+    print(f"{'claim':{widths[0]}s} | {'dissertation':{widths[1]}s} | measured | reproduced")
+    print("-" * 110)
+    for claim, diss, measured, ok, note in ROWS:
+        print(f"{claim:{widths[0]}s} | {diss:{widths[1]}s} | {measured} | {ok}")
+        if note:
+            print(f"{'':{widths[0]}s} | {'':{widths[1]}s} |   ({note})")
+    print(f"\nfigures in {out} ({time.perf_counter() - start:.1f} s)")
+    return ROWS
+
+
+if __name__ == "__main__":
+    main()
