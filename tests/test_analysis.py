@@ -80,8 +80,10 @@ def test_stable_p1_orbit_is_the_cosimulation_attractor(orbit_796, fmu_dir):
         assert _relative(impact["z"], ref["z"]) < 1e-6 or abs(impact["z"] - ref["z"]) < 1e-12
 
 
-@pytest.mark.parametrize("example, frequency, m", [("model2_controlled.toml", 7.96, 1),
-                                                   ("model3_pluck.toml", 3.3, 2)])
+@pytest.mark.parametrize("example, frequency, m", [
+    ("model2_controlled.toml", 7.96, 1),
+    ("model2_low_frequency.toml", 3.0, 1),    # engages once a cycle on the wrong side
+    ("model3_pluck.toml", 3.3, 2)])
 def test_models_ii_and_iii_orbits_reproduced_by_the_fmus(example, frequency, m, fmu_dir):
     config = load_config(EXAMPLES / example)
     orbit = orbits.find_orbit(CoupledSystem(config, frequency), 1)

@@ -7,7 +7,9 @@ minima refined with Newton on g' = 0), with the rules of ``cosim.master``:
 * bounce: g > 0 strictly between impacts (else 'gap negative'; a minimum at 0 within
   ``GRAZE_TOL`` is 'grazing');
 * controlled: every impact happens while engaged, and g > 0 on every engaged stretch
-  between impacts (a crossing while engaged is a violation);
+  between impacts where contact is enabled (a crossing while engaged is a violation;
+  engaging with the tips on the wrong side, g < 0, disables contact until the gap opens,
+  as in the master);
 * pluck (crossing rule): after impact k the contact is disarmed; at each reversal of the
   lower tip's stroke it re-arms if the tip is on the approach side (stroke * g > 0); once
   armed with stroke sigma, sigma g > 0 until impact k+1, which must have direction sigma.
@@ -27,16 +29,17 @@ from .trajectory import first_crossing, interior_minima
 GRAZE_TOL = 1e-12     # m: a gap minimum this close to 0 counts as grazing
 
 
-def _segment_minimum(system, y0, duration, sign, start=0.0, end=None, scan=None):
+def _segment_minimum(system, y0, duration, sign, start=0.0, end=None, scan=None,
+                     include_start=True):
     """Smallest value of sign * g over [start, end] of a segment (interior minima and the
-    ends that are not impacts)."""
+    ends that are not impacts; the start also not when ``include_start`` is False)."""
     flow = system.flow
     end = duration if end is None else end
     ya = flow(y0, start)
     mins, (fa, fb) = interior_minima(flow, ya, end - start, sign * system.gap_row,
                                      sign * system.rest_gap, scan)
     values = [(start + t, f) for t, f in mins]
-    if start > 0.0:
+    if start > 0.0 and include_start:
         values.append((start, fa))
     if end < duration:
         values.append((end, fb))
@@ -78,11 +81,7 @@ def check(orbit):
             value, where = _segment_minimum(s, y0, dt, 1.0, scan=scan)
             stretch = "between impacts"
         elif s.mode == "controlled":
-            value, where = math.inf, None
-            for a, b in s.engaged_intervals(t0, t0 + dt):
-                v, w = _segment_minimum(s, y0, dt, 1.0, a - t0, b - t0, scan)
-                if v < value:
-                    value, where = v, w
+            value, where = _controlled_segment(s, y0, t0, dt, scan)
             stretch = "while engaged"
         else:
             value, where, problem = _pluck_segment(s, orbit, k, scan)
@@ -97,6 +96,25 @@ def check(orbit):
             reasons.append(f"grazing: the gap touches zero {stretch} at "
                            f"t = {t0 + where:.9g} s (segment {k + 1})")
     return not reasons, "; ".join(reasons), margins
+
+
+def _controlled_segment(s, y0, t0, dt, scan):
+    """Smallest gap on the stretches of a segment where contact is enabled: engaged, except
+    that engaging while the tips overlap the wrong way (g < 0) disables contact until the
+    gap opens (the master's wrong-side rule)."""
+    value, where = math.inf, None
+    for a, b in s.engaged_intervals(t0, t0 + dt):
+        start, end, include = a - t0, b - t0, True
+        if start > 0.0 and s.gap(s.flow(y0, start)) < 0.0:
+            ya = s.flow(y0, start)
+            opens = first_crossing(s.flow, ya, end - start, -s.gap_row, -s.rest_gap, scan)
+            if opens is None:
+                continue                  # stays on the wrong side while engaged
+            start, include = start + opens, False
+        v, w = _segment_minimum(s, y0, dt, 1.0, start, end, scan, include)
+        if v < value:
+            value, where = v, w
+    return value, where
 
 
 def _pluck_segment(s, orbit, k, scan):
