@@ -137,12 +137,13 @@ def test_momentum_and_restitution_at_every_impact(request, case):
     assert result.impacts
     check_impact_laws(result.impacts, m_d, m_p, config["contact"]["restitution"], plastic)
     if case == "chatter_run":
-        # a stick starts at a plastic impact, or at a grazing contact (no approach speed,
-        # tips pressing on: no impulse and no impact row)
+        # a stick starts at a plastic impact, or at a grazing contact where the tips press
+        # on (no approach speed: no impulse and no impact row); a grazing touch where they
+        # part is no contact at all
         at_impacts = plastic & {imp["t"] for imp in result.impacts}
         events = result.summary["statistics"]["events"]
         assert at_impacts
-        assert len(plastic - at_impacts) == events["grazing"]
+        assert len(plastic - at_impacts) <= events["grazing"]
         assert len(plastic) == events["stick"]
     else:
         assert not plastic

@@ -33,6 +33,8 @@ _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resol
 _ACCEL_PROBE = 1e-4           # s: trial step that measures the free relative acceleration
 _RELEASE_TOLERANCE = 1e-8     # s: a predicted release this close is taken
 _RELEASE_PROBE = 1e-7         # s: step over which the force at a release is checked
+_FIT_MIN_STEP = 1e-6          # s: below this the force's sign is read directly, not fitted
+_GRAZE_CLEARANCE = 1e-10      # m: after a grazing touch, contact returns beyond this gap
 
 
 @dataclass
@@ -79,11 +81,13 @@ class Master:
         self.wrong_side = False     # controlled: engaged while the tips overlapped wrongly
         self.stroke = 1.0           # pluck: direction of the lower tip's stroke
         self.armed = True
+        self.grazed = False         # just touched without approach speed and parted
         self.log: list[str] = []
         self._pending_rate = None   # g' after impulses that the next doStep applies
         self.pending_velocities = None  # (lower, upper) tip velocities after those impulses
         self._stick_limit = math.inf    # s: shorter stick steps while homing in on a release
         self._held_force = 0.0      # f_contact currently set in the FMUs
+        self._gap_per_force = {}    # step length -> dg/dF of a force held over it
         self._propagate()
         if self.s.mode == "pluck":
             self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
@@ -158,6 +162,8 @@ class Master:
         return bool(self.gate.get("engaged")) if self.gate is not None else True
 
     def _contact_enabled(self) -> bool:
+        if self.grazed:
+            return False
         if self.s.mode == "pluck":
             return self.armed
         return self._engaged() and not self.wrong_side
@@ -244,6 +250,8 @@ class Master:
 
     def _after_free_step(self):
         g, _ = self._signed()
+        if self.grazed and (g > _GRAZE_CLEARANCE or g < -_GRAZE_CLEARANCE):
+            self.grazed = False     # opened (or closed for real: the next step impacts)
         if self.s.mode == "controlled" and self.wrong_side and self.gap() > 0.0:
             self.wrong_side = False
             self._note("tips back on the right side: contact enabled")
@@ -369,10 +377,15 @@ class Master:
             if self.s.mode == "pluck":
                 self._note("grazing crossing (no approach speed): no impulse")
                 return
-            # the tips met without approach speed and press on: they move together
-            self.stuck = True
-            self.stats.events["stick"] += 1
-            self.recorder.row(self, "stick")
+            if self._still_pressing():
+                # the tips met without approach speed and press on: they move together
+                self.stuck = True
+                self.stats.events["stick"] += 1
+                self.recorder.row(self, "stick")
+            else:
+                # touching at rounding level and parting: not a contact; ignore the gap
+                # until it has opened (or truly closes)
+                self.grazed = True
             return
         e = self.s.restitution
         stick = self.s.mode != "pluck" and (e * u < self.s.stick_velocity
@@ -405,12 +418,21 @@ class Master:
 
     # --- sticking --------------------------------------------------------------------
     def _stick_force(self, saved, t0, h) -> float:
-        """Force held over [t0, t0+h] that closes the gap at t0+h (g is affine in it)."""
+        """Force held over [t0, t0+h] that closes the gap at t0+h.
+
+        g(t0 + h) is affine in the held force: g_free + F dg/dF. For FMUs that are linear
+        and time-invariant in the force (the contact interface's premise) dg/dF depends on
+        h alone, so it is measured once per step length by a second trial step and kept.
+        """
         self._go(saved, t0, h, 0.0)
         g_free = self.gap()
-        probe = 1.0
-        self._go(saved, t0, h, probe)
-        slope = (self.gap() - g_free) / probe
+        slope = self._gap_per_force.get(h)
+        if slope is None:
+            probe = 1.0
+            self._go(saved, t0, h, probe)
+            slope = self._gap_per_force[h] = (self.gap() - g_free) / probe
+            if len(self._gap_per_force) > 256:
+                self._gap_per_force.clear()
         return -g_free / slope
 
     def _stick_step(self, h: float):
@@ -432,6 +454,18 @@ class Master:
                 self.force = force
                 return self._on_switch(False)
         h = min(h, self._stick_limit)
+        if h <= _FIT_MIN_STEP:
+            # close to a release: the sign of the force held over this short step decides
+            force = self._stick_force(saved, t0, h)
+            if force <= 0.0:
+                self._go(saved, t0, 0.0)
+                self._free(saved)
+                return self._release("contact force reached zero")
+            self._stick_limit = 2.0 * h        # still pressing: lengthen the steps again
+            self._go(saved, t0, h, force)
+            self._free(saved)
+            self.force = force
+            return self._equalise_velocities()
         lengths = (h, 0.5 * h, 0.25 * h)
         held = [self._stick_force(saved, t0, length) for length in lengths]
         a, b, c = np.linalg.solve([[1.0, L / 3.0, L * L / 6.0] for L in lengths], held)
@@ -440,20 +474,16 @@ class Master:
             release = 0.0
         if release is not None:
             self.stats.root_iterations += 1
-            if release > _RELEASE_TOLERANCE:
-                # home in: stay stuck for most of the way, then fit again on a short step
-                h, self._stick_limit = 0.8 * release, 0.4 * release
-                held = [self._stick_force(saved, t0, h)]
-            else:
-                force = max(self._stick_force(saved, t0, release), 0.0) if release else 0.0
-                self._go(saved, t0, release, force)
+            # home in: stay stuck for most of the way, then look again on a shorter step
+            self._stick_limit = max(0.4 * release, _RELEASE_PROBE)
+            if release <= _RELEASE_TOLERANCE:
+                self._go(saved, t0, 0.0)
                 self._free(saved)
-                self.force = force
-                self._equalise_velocities()     # free flight starts from grazing
-                if self._still_pressing():
-                    self._stick_limit = 4 * _RELEASE_PROBE
-                    return
-                return self._release("contact force reached zero")
+                return self._stick_step(self._stick_limit)
+            h = 0.8 * release
+            held = [self._stick_force(saved, t0, h)]
+        else:
+            self._stick_limit = math.inf
         self._go(saved, t0, h, held[0])
         self._free(saved)
         self.force = held[0]
