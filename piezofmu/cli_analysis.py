@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from .config import ConfigError, load_config
+from .config import load_config
 
 
 def _overrides(pairs):
@@ -158,10 +158,7 @@ def _guarded(run):
     def wrapped(args):
         try:
             return run(args)
-        except ConfigError as error:
-            print(f"piezofmu: error: {error}", file=sys.stderr)
-            return 2
-        except ValueError as error:
+        except ValueError as error:      # ConfigError is a ValueError
             print(f"piezofmu: error: {error}", file=sys.stderr)
             return 2
     wrapped.__name__ = run.__name__

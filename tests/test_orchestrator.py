@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from solve_ivp_reference import impact_times, lumped_parameters
-from scipy.integrate import solve_ivp
 
 from piezofmu.config import load_config
 from piezofmu.cosim.instance import FmuError, FmuInstance

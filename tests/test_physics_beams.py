@@ -72,7 +72,7 @@ def newton_crossings(inst, h, n):
     crossings = []
     for _ in range(n):
         state = inst.get_state()
-        t0, z0, v0 = inst.time, *inst.get("z", "zdot")
+        t0, z0 = inst.time, inst.get("z")
         inst.step(h)
         z1 = inst.get("z")
         if z0 * z1 < 0.0:
