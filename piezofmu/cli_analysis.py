@@ -86,10 +86,20 @@ def cmd_bifurcation(args):
     _positive("--max-points", args.max_points)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    log = (lambda *a: None) if getattr(args, "quiet", False) else print
-    branches = diagram.bifurcation_diagram(config, f0, f1, args.period, args.impacts,
-                                           max_points=args.max_points,
-                                           switch=not args.no_switch, log=log)
+    quiet = getattr(args, "quiet", False)
+    log = (lambda *a: None) if quiet else print
+    bar = None
+    if not quiet and sys.stderr.isatty():      # a counter of continuation points
+        from tqdm import tqdm
+        bar = tqdm(delay=1.0, desc="continuation", unit=" points")
+    try:
+        branches = diagram.bifurcation_diagram(
+            config, f0, f1, args.period, args.impacts, max_points=args.max_points,
+            switch=not args.no_switch, log=log,
+            on_point=(lambda orbit: bar.update(1)) if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
     csv_path = diagram.write_csv(branches, out / "branches.csv")
     files = [csv_path]
     if not args.no_plots:

@@ -218,13 +218,14 @@ class Continuation:
     # --- the branch --------------------------------------------------------------------
     def run(self, orbit: PeriodicOrbit, f_stop: float, max_points: int = 400,
             name: str = "", stop_at_grazing: bool = True, f_range=None, direction=None,
-            stop=None) -> Branch:
+            stop=None, on_point=None) -> Branch:
         """Continue from ``orbit`` towards ``f_stop`` (Hz).
 
         ``f_range`` (lo, hi): the branch also ends where it leaves this range (default:
         between the start and f_stop). ``direction``: a vector in u whose dot product with
         the initial tangent must be positive (default: towards f_stop). ``stop(orbit)``
-        returns a reason to end the branch at an orbit, or ''.
+        returns a reason to end the branch at an orbit, or ''. ``on_point(orbit)`` is
+        called for every regular point (progress reporting).
         """
         branch = Branch(self.n, self.m, name=name)
         lo, hi = f_range if f_range is not None else sorted((orbit.frequency, f_stop))
@@ -306,6 +307,8 @@ class Continuation:
                 break
             point = BranchPoint(new_orbit, "", tests)
             branch.points.append(point)
+            if on_point is not None:
+                on_point(new_orbit)
             reason = stop(new_orbit) if stop else ""
             if reason:
                 point.label = "end"

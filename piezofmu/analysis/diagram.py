@@ -53,7 +53,7 @@ def repeats(orbit, tol: float = 1e-6) -> int:
 
 def bifurcation_diagram(config, f_from: float, f_to: float, n: int = 1, m: int | None = None,
                         max_points: int = 400, switch: bool = True, max_branches: int = 12,
-                        restarts: int = 4, log=print) -> list:
+                        restarts: int = 4, log=print, on_point=None) -> list:
     """Branches (list of Branch) over [f_from, f_to]; raises ValueError when no orbit is
     found at f_from."""
     lo, hi = sorted((f_from, f_to))
@@ -65,6 +65,7 @@ def bifurcation_diagram(config, f_from: float, f_to: float, n: int = 1, m: int |
         start, target = queue.pop(0)
         cont = Continuation(config, start, ds_max=0.05)
         branch = cont.run(start, target, max_points, name=f"P-{start.n} #{len(branches) + 1}",
+                          on_point=on_point,
                           f_range=(lo, hi))
         branches.append(branch)
         log(f"{branch.name}: {len(branch.points)} points, {branch.points[0].frequency:.6g} -> "
@@ -94,7 +95,7 @@ def bifurcation_diagram(config, f_from: float, f_to: float, n: int = 1, m: int |
                     break
                 if any(abs(point.frequency - f) <= 1e-7 * f for f in done):
                     continue
-                sub = _switch(config, point, lo, hi, max_points)
+                sub = _switch(config, point, lo, hi, max_points, on_point)
                 if sub is not None:
                     branches.append(sub)
                     done += [sub.points[0].frequency, sub.points[-1].frequency]
@@ -103,13 +104,13 @@ def bifurcation_diagram(config, f_from: float, f_to: float, n: int = 1, m: int |
     return branches
 
 
-def _switch(config, point: BranchPoint, lo, hi, max_points):
+def _switch(config, point: BranchPoint, lo, hi, max_points, on_point=None):
     found = switch_period_doubling(config, point.orbit)
     if found is None:
         return None
     p2, cont, direction = found
     branch = cont.run(p2, hi, max_points, name=f"P-{p2.n} from PD at {point.frequency:.6g} Hz",
-                      f_range=(lo, hi), direction=direction,
+                      f_range=(lo, hi), direction=direction, on_point=on_point,
                       stop=lambda o: "merged with the P-%d branch (PD)" % (o.n // 2)
                       if halves_distance(o) < 1e-4 else "")
     seed = orbits._orbit(point.orbit.system, p2.n, p2.directions,
