@@ -199,15 +199,20 @@ class Master:
         finally:
             self.stats.wall_time_s += wallclock.perf_counter() - start
 
-    def _probe_acceleration(self, h: float):
-        """Seed the bound on |g''| before the first step (it then grows with what the steps
-        show): a trial step of length h, rolled back."""
+    def _trial(self, h: float):
+        """(g, g') now and after a free trial step of length h, which is rolled back."""
         t0, saved = self.time, self._save()
-        _, r0 = self._signed()
+        g0, r0 = self._signed()
         self._advance(h)
-        _, r1 = self._signed()
+        g1, r1 = self._signed()
         self._go(saved, t0, 0.0)
         self._free(saved)
+        return g0, r0, g1, r1
+
+    def _probe_acceleration(self, h: float):
+        """Seed the bound on |g''| before the first step (it then grows with what the steps
+        show)."""
+        _, r0, _, r1 = self._trial(h)
         self.accel_bound = max(self.accel_bound, abs(r1 - r0) / h)
 
     def _regular(self, h: float) -> float:
@@ -407,12 +412,7 @@ class Master:
         if e >= 1.0 or accumulation_time(e, u, -(2 * self.accel_bound + 1e-9)) \
                 > self.s.chatter_time:
             return False    # even the largest pressing acceleration is too slow
-        t0, saved = self.time, self._save()
-        g0, r0 = self._signed()
-        self._advance(_ACCEL_PROBE)
-        g1, _ = self._signed()
-        self._go(saved, t0, 0.0)
-        self._free(saved)
+        g0, r0, g1, _ = self._trial(_ACCEL_PROBE)
         accel = 2.0 * (g1 - g0 - r0 * _ACCEL_PROBE) / _ACCEL_PROBE**2
         return accumulation_time(e, u, accel) <= self.s.chatter_time
 
