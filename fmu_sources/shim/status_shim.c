@@ -372,61 +372,25 @@ fmi2Status fmi2Reset(fmi2Component c)
     return s->api.Reset(s->inner);
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       fmi2Real value[])
-{
-    SHIM_OR_ERROR(c);
-    return s->api.GetReal(s->inner, vr, nvr, value);
-}
+/* Get/Set of variable values: plain forwarding, one definition per FMI type. */
+#define FORWARD_VALUES(Type)                                                              \
+    fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                             fmi2##Type value[])                                        \
+    {                                                                                   \
+        SHIM_OR_ERROR(c);                                                               \
+        return s->api.Get##Type(s->inner, vr, nvr, value);                              \
+    }                                                                                   \
+    fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                             const fmi2##Type value[])                                  \
+    {                                                                                   \
+        SHIM_OR_ERROR(c);                                                               \
+        return s->api.Set##Type(s->inner, vr, nvr, value);                              \
+    }
 
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[])
-{
-    SHIM_OR_ERROR(c);
-    return s->api.GetInteger(s->inner, vr, nvr, value);
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[])
-{
-    SHIM_OR_ERROR(c);
-    return s->api.GetBoolean(s->inner, vr, nvr, value);
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[])
-{
-    SHIM_OR_ERROR(c);
-    return s->api.GetString(s->inner, vr, nvr, value);
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[])
-{
-    SHIM_OR_ERROR(c);
-    return s->api.SetReal(s->inner, vr, nvr, value);
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[])
-{
-    SHIM_OR_ERROR(c);
-    return s->api.SetInteger(s->inner, vr, nvr, value);
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[])
-{
-    SHIM_OR_ERROR(c);
-    return s->api.SetBoolean(s->inner, vr, nvr, value);
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[])
-{
-    SHIM_OR_ERROR(c);
-    return s->api.SetString(s->inner, vr, nvr, value);
-}
+FORWARD_VALUES(Real)
+FORWARD_VALUES(Integer)
+FORWARD_VALUES(Boolean)
+FORWARD_VALUES(String)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
