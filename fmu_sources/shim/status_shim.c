@@ -473,32 +473,16 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return s->api.CancelStep(s->inner);
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Status *value)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.GetStatus(s->inner, kind, value);
-}
+/* Status inquiries: fmi2GetStatus, fmi2GetRealStatus, ... forwarded as they are. */
+#define FORWARD_STATUS(Name, Type)                                                     \
+    fmi2Status fmi2Get##Name(fmi2Component c, const fmi2StatusKind kind, Type *value) \
+    {                                                                                  \
+        SHIM_OR_ERROR(c);                                                              \
+        return s->api.Get##Name(s->inner, kind, value);                                \
+    }
 
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.GetRealStatus(s->inner, kind, value);
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Integer *value)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.GetIntegerStatus(s->inner, kind, value);
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.GetBooleanStatus(s->inner, kind, value);
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind kind, fmi2String *value)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.GetStringStatus(s->inner, kind, value);
-}
+FORWARD_STATUS(Status, fmi2Status)
+FORWARD_STATUS(RealStatus, fmi2Real)
+FORWARD_STATUS(IntegerStatus, fmi2Integer)
+FORWARD_STATUS(BooleanStatus, fmi2Boolean)
+FORWARD_STATUS(StringStatus, fmi2String)
