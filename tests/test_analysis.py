@@ -83,6 +83,7 @@ def test_stable_p1_orbit_is_the_cosimulation_attractor(orbit_796, fmu_dir):
 @pytest.mark.parametrize("example, frequency, m", [
     ("model2_controlled.toml", 7.96, 1),
     ("model2_low_frequency.toml", 3.0, 1),    # engages once a cycle on the wrong side
+    ("model2_large_stroke.toml", 15.12, 1),
     ("model3_pluck.toml", 3.3, 2)])
 def test_models_ii_and_iii_orbits_reproduced_by_the_fmus(example, frequency, m, fmu_dir):
     config = load_config(EXAMPLES / example)
@@ -94,6 +95,19 @@ def test_models_ii_and_iii_orbits_reproduced_by_the_fmus(example, frequency, m, 
     assert report["impacts"] == report["expected_impacts"]
     assert report["time_deviation_periods"] < 1e-8
     assert report["velocity_deviation_relative"] < 1e-8
+
+
+def test_newton_scales_do_not_shrink_with_a_zero_voltage_guess(orbit_796):
+    """A guess whose impacts see no voltage (bimorph at rest) keeps the electric rows'
+    weight at the open-circuit voltage of a bimorph displacement, not 1e-12 V (which made
+    Newton stall at the rounding floor, 'line search failed' with |F| ~ 1e-13)."""
+    system = orbit_796.system
+    states = np.array(orbit_796.after, dtype=float)[:, :5]
+    states[:, 4] = 0.0
+    unknown, residual = orbits.scales(system, 1, states)
+    el = system.piezo.model.electrical
+    floor = abs(el.theta) * unknown[1 + 2] / el.capacitance
+    assert unknown[1 + 4] >= floor > 1e-3 and residual[1 + 4] == unknown[1 + 4]
 
 
 # --- multipliers against measured contraction -------------------------------------------
@@ -211,6 +225,17 @@ def test_p1_harvests_more_than_p2_is_a_measurement(pd_case):
     """The power of both orbits is computed (P-1 unstable, P-2 stable at 8.72 Hz)."""
     _, pd, p2 = pd_case
     assert p2.power > 0.0 and pd.power > 0.0
+
+
+def test_controlled_large_stroke_orbit_beats_the_directly_excited_bimorph():
+    """DESIGN.md's claim at 15.12 Hz, Q = 5 cm (examples/model2_large_stroke.toml): the
+    controlled P-1 orbit harvests over 200x the power of the bimorph on the shaker, and its
+    peak voltage is over 15x the bimorph's steady amplitude."""
+    config = load_config(EXAMPLES / "model2_large_stroke.toml")
+    orbit = orbits.find_orbit(CoupledSystem(config), 1)
+    _, p_direct, v_direct = power.direct_steady_state(orbit.system)
+    assert orbit.stability == "stable" and orbit.m == 1
+    assert orbit.power / p_direct > 200.0 and orbit.peak_voltage() / v_direct > 15.0
 
 
 # --- admissibility ----------------------------------------------------------------------

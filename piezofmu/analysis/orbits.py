@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .system import NX, CoupledSystem
+from .system import NX, V, CoupledSystem
 from .trajectory import EventSimulation
 
 
@@ -119,6 +119,12 @@ class PeriodicOrbit:
         k = max(k, 0)
         return self.system.flow(self.after[k], local - self.times[k])
 
+    def peak_voltage(self, samples: int = 400) -> float:
+        """Largest |v| (V) along the orbit, sampled ``samples`` times on each free flight."""
+        flow = self.system.flow
+        return max(float(np.max(np.abs(flow.sample(y, np.linspace(0.0, dt, samples))[:, V])))
+                   for y, dt in zip(self.after, self.intervals))
+
     def describe(self) -> str:
         lines = [f"P-{self.n} orbit with {self.m} impact(s) per {self.n} period(s) at "
                  f"{self.frequency:.6g} Hz"]
@@ -135,7 +141,8 @@ class PeriodicOrbit:
         if self.admissible is not None:
             lines.append("  admissible" if self.admissible else f"  NOT admissible: {self.reason}")
         if self.power is not None:
-            lines.append(f"  average power: {self.power:.6g} W")
+            lines.append(f"  average power: {self.power:.6g} W, peak voltage "
+                         f"{self.peak_voltage():.6g} V")
         return "\n".join(lines)
 
 
@@ -204,7 +211,10 @@ def scales(system: CoupledSystem, n: int, states):
     x[0] = max(mag[0], x[1] / wd)
     x[3] = mag[3] + 1e-12
     x[2] = max(mag[2], x[3] / wp)
-    x[4] = mag[4] + 1e-12
+    # a voltage near zero at the guess's impacts must not weigh the electric rows by 1e12:
+    # floor at the open-circuit voltage of a displacement of the bimorph's scale
+    el = system.piezo.model.electrical
+    x[4] = max(mag[4], abs(el.theta) * x[2] / el.capacitance) + 1e-12
     tscale = system.period / (2.0 * math.pi)
     gscale = system.rest_gap + system.amplitude
     unknown = np.concatenate([np.full(m, tscale), np.tile(x, m)])
