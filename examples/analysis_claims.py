@@ -6,7 +6,8 @@ Parameters (all from the example configs in this folder; nothing is fitted):
   * models I/II: examples/model1_bounce.toml, model2_controlled.toml,
     model2_low_frequency.toml (lumped beams: driving beam m_eq = 0.5 g, k_eq = 1.25 N/m,
     f_n = 7.96 Hz, zeta = 0.02; PZT-5A/brass bimorph of Erturk and Inman's geometry, f_sc =
-    120 Hz, zeta = 0.01, R = 33 kOhm; gap 1 mm);
+    120 Hz, zeta = 0.01, R = 33 kOhm; gap 1 mm) and model2_large_stroke.toml (the same
+    with k_eq = 4.51 N/m, f_n = 15.12 Hz);
   * model III: examples/model3_pluck.toml (first-mode Euler-Bernoulli beams, e = 0.2);
   * claim 3 uses model I with e = 0.9, where its P-1 branch has period doublings.
 
@@ -18,16 +19,16 @@ simulation, rules of the co-simulation master, averaged over 10 periods after 20
 model I's P-1 orbit at 7.96 Hz, Q = 2 mm.
 Claim 2: model II with and without the controller (contact.mode = controlled / bounce, the
 same excitation and initial conditions: model2_low_frequency.toml at 3 Hz, Q = 2 mm),
-FMU co-simulation for 4 s, peak voltage and average power over the last 2 s; and the
-controlled harvester at 15.12 Hz, Q = 50 mm (pinion radius scaled to Q / (pi/2), the
-controller's own rule) against the directly excited bimorph.
+FMU co-simulation for 4 s, peak voltage and average power over the last 2 s; and at
+15.12 Hz, Q = 50 mm (Figs. A22-A23), the controlled P-1 orbit of model2_large_stroke.toml
+(the same harvester re-tuned to that excitation: driving beam at 15.12 Hz, pinion radius
+Q / (pi/2)) against the directly excited bimorph.
 Claim 3: on model I (e = 0.9) the P-2 branches born at period doublings of the P-1 branch,
 against the P-1 orbit at the same frequency (Newton), average power ratio P-1 / P-2.
 
 Prints a table of what was measured and whether the claim is reproduced; writes
 claim1_power.png/svg, claim2_voltage.png/svg and claim3_p1_p2.png/svg.
 """
-import math
 import sys
 import time
 from pathlib import Path
@@ -147,19 +148,21 @@ def claim2(out):
            f"peak {vc:.3g} V vs {vb:.3g} V: {rv:.2g}x; power {pc:.3g} W vs {pb:.3g} W: "
            f"{rp:.2g}x", "direction yes, factors smaller" if rv > 1 and rp > 1 else "no",
            "FMU co-simulation, last 2 s of 4 s")
-    q = 0.05
-    over = {"excitation.frequency_hz": 15.12, "excitation.amplitude_m": q,
-            "controller.pinion_radius_m": q / (math.pi / 2)}
-    cfg = load_config(HERE / "model2_controlled.toml", over)
-    p_c, hits, v_c = averaged_run(cfg)
-    s = CoupledSystem(cfg)
-    y, p_dir, v_dir = power.direct_steady_state(s)
+    large = load_config(HERE / "model2_large_stroke.toml")
+    orbit = orbits.find_orbit(CoupledSystem(large), 1)
+    check = verify.cosimulate(orbit, periods=20)
+    _, p_dir, v_dir = power.direct_steady_state(orbit.system)
+    v_c = orbit.peak_voltage()
+    hit = orbit.switching_points()[0]
     record("2b controlled vs direct, 15.12 Hz, Q = 50 mm", "~15x voltage, > 200x power",
-           f"controlled {p_c:.3g} W, peak {v_c:.3g} V ({hits} impacts in 10 periods) vs "
-           f"direct {p_dir:.3g} W, {v_dir:.3g} V: {v_c / v_dir:.2g}x voltage, "
-           f"{p_c / p_dir:.2g}x power", "yes" if p_c / p_dir > 200 else "no",
-           "the controller defaults are tuned for one impact per cycle at Q = 2 mm; the "
-           f"direct bimorph here sees {q * (2 * math.pi * 15.12) ** 2 / 9.81:.0f} g")
+           f"controlled P-1 ({orbit.stability}, impact at {hit['vd_before']:.3g} m/s): "
+           f"{orbit.power:.3g} W, peak {v_c:.3g} V vs direct {p_dir:.3g} W, {v_dir:.3g} V: "
+           f"{v_c / v_dir:.2g}x voltage, {orbit.power / p_dir:.3g}x power",
+           ("yes" if orbit.power / p_dir > 200 and v_c / v_dir > 10 else "no")
+           + (f" (voltage factor {v_c / v_dir / 15:.1f}x the dissertation's)"
+              if v_c / v_dir > 20 else ""),
+           "model2_large_stroke.toml (driving beam tuned to 15.12 Hz); the FMUs reproduce "
+           f"the orbit over 20 periods to {check['time_deviation_periods']:.1e} T")
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, mode in zip(axes, ("bounce", "controlled")):
         t, v, _, _ = runs[mode]
