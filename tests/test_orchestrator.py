@@ -22,6 +22,8 @@ import numpy as np
 import pytest
 from solve_ivp_reference import impact_times, lumped_parameters
 
+from piezofmu.analysis.system import CoupledSystem
+from piezofmu.analysis.trajectory import EventSimulation
 from piezofmu.config import load_config
 from piezofmu.cosim.instance import FmuError, FmuInstance
 from piezofmu.cosim.master import Master, Settings
@@ -431,6 +433,22 @@ def test_pluck_two_plucks_per_cycle(pluck_run):
             assert imp["impulse"] != 0.0
     signs = [math.copysign(1, imp["impulse"]) for imp in result.impacts if imp["t"] * f >= 2]
     assert all(a != b for a, b in zip(signs, signs[1:])), signs
+
+
+def test_pluck_rearms_at_the_stroke_reversal_inside_a_long_step(fmu_dir):
+    """With 40 ms communication steps (0.28 T) the driving tip reverses and crosses the
+    bimorph again within one step: the reversal is located inside the step, so no pluck
+    is lost (re-arming at step ends lost 3 of 14), and the plucks are those of the exact
+    event-driven run."""
+    config, result = run(fmu_dir, PLUCK, {"simulation.stop_time_s": 1.0,
+                                          "simulation.output_interval_s": 0.04,
+                                          "simulation.max_step_s": 0.04})
+    system = CoupledSystem(config)
+    exact = EventSimulation(system).run(system.from_tips(0, 0, 0, 0, 0, 0), 0.0, 1.0)
+    assert len(result.impacts) == len(exact.impacts) == 14
+    times = np.array([imp["t"] for imp in result.impacts])
+    assert np.max(np.abs(times - [imp["t"] for imp in exact.impacts])) < 1e-10
+    assert result.summary["statistics"]["events"]["reversal"] >= 13
 
 
 # --- 7. failures mid-run --------------------------------------------------------------------

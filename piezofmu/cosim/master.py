@@ -19,7 +19,10 @@ Chatter predicted to accumulate within ``chatter_time``, or an impact slower tha
 found from trial steps (g is affine in a held force), and the tips are released where that
 force reaches zero. Modes: ``bounce``; ``controlled`` (contact only while the gate is
 engaged); ``pluck`` (the lower tip passes the upper one, plucking it in its stroke
-direction; contact re-arms when its stroke reverses).
+direction; contact re-arms when its stroke reverses: a sign change of its velocity across a
+step is bisected to ``switch_tolerance``, and ends the step, so a reversal and the crossing
+after it inside one step are both seen; two reversals inside one step, which take a step
+longer than half the lower beam's period, are not).
 """
 import math
 import time as wallclock
@@ -60,7 +63,8 @@ class Stats:
     events: dict = field(default_factory=lambda: {"impact": 0, "pluck": 0, "stick": 0,
                                                   "release": 0, "grazing": 0,
                                                   "engage": 0, "disengage": 0,
-                                                  "wrong_side_engage": 0})
+                                                  "wrong_side_engage": 0,
+                                                  "reversal": 0})
     wall_time_s: float = 0.0
 
 
@@ -235,6 +239,11 @@ class Master:
         self._advance(h)
         g1, r1 = self._signed()
         self.accel_bound = max(self.accel_bound, abs(r1 - r0) / h)
+        if self.s.mode == "pluck" and not self.armed and self._reversed():
+            # disarmed: no contact can occur before the reversal, which ends the step
+            self._locate_reversal(saved, t0, h)
+            self._free(saved)
+            return self._rearm()
         if self.gate is not None and self._engaged() != engaged0:
             switch = self._locate_switch(saved, t0, h, engaged0)
             if enabled0:
@@ -260,14 +269,6 @@ class Master:
         if self.s.mode == "controlled" and self.wrong_side and self.gap() > 0.0:
             self.wrong_side = False
             self._note("tips back on the right side: contact enabled")
-        if self.s.mode == "pluck" and not self.armed:
-            # Re-arm when the lower tip's stroke reverses, for the new direction, if the
-            # tip is on the approach side for it; otherwise (it fell back without passing)
-            # wait for the next reversal.
-            stroke = math.copysign(1.0, self.lower.get("zdot"))
-            if stroke != self.stroke:
-                self.stroke = stroke
-                self.armed = stroke * self.gap() > 0.0
 
     def _dip_possible(self, ga, ra, gb, rb, h) -> bool:
         """Can g, known at both ends of an interval of length h, reach 0 inside it?"""
@@ -355,6 +356,31 @@ class Master:
                 hi = mid
         self._go(saved, t0, hi - t0)
         return hi
+
+    def _reversed(self) -> bool:
+        """Pluck: does the lower tip now move against the stroke it was disarmed in?"""
+        return math.copysign(1.0, self.lower.get("zdot")) != self.stroke
+
+    def _locate_reversal(self, saved, t0, h):
+        """Bisect the lower tip's stroke reversal in (t0, t0 + h] to the switch tolerance
+        (it decides arming only: no state jumps there); FMUs left just past it."""
+        lo, hi = t0, t0 + h
+        while hi - lo > self.s.switch_tolerance:
+            mid = 0.5 * (lo + hi)
+            self._go(saved, t0, mid - t0)
+            self.stats.root_iterations += 1
+            if self._reversed():
+                hi = mid
+            else:
+                lo = mid
+        self._go(saved, t0, hi - t0)
+
+    def _rearm(self):
+        """At a stroke reversal: re-arm for the new direction if the lower tip is on the
+        approach side for it; otherwise (it fell back without passing) wait for the next."""
+        self.stroke = -self.stroke
+        self.armed = self.stroke * self.gap() > 0.0
+        self.stats.events["reversal"] += 1
 
     def _on_switch(self, engaged: bool):
         if engaged:
