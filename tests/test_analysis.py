@@ -238,6 +238,20 @@ def test_controlled_large_stroke_orbit_beats_the_directly_excited_bimorph():
     assert orbit.power / p_direct > 200.0 and orbit.peak_voltage() / v_direct > 15.0
 
 
+def test_an_impact_at_zero_approach_speed_has_no_multipliers(orbit_796):
+    """At grazing (h f- = 0) the saltation matrix is infinite: the orbit is marked so, with
+    NaN multipliers, and continuation treats it as a point it cannot pass (it used to end
+    in numpy's LinAlgError on the P-2 branches of model I with e = 0.9, gap 4 mm)."""
+    orbit = copy.copy(orbit_796)
+    before = np.array(orbit_796.before)
+    before[0] = 0.0           # at rest: g' = h f- = 0 exactly
+    assert orbit.system.gap_rate(before[0]) == 0.0
+    orbit.before = before
+    stability.attach(orbit)
+    assert orbit.stability == stability.GRAZING
+    assert np.all(np.isnan(orbit.eigenvalues))
+
+
 # --- admissibility ----------------------------------------------------------------------
 @pytest.mark.parametrize("frequency, reason", [(6.0, "gap negative"), (7.0, "grazing")])
 def test_inadmissible_solutions_are_rejected(model1, frequency, reason):

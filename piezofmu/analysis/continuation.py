@@ -169,8 +169,11 @@ class Continuation:
     def orbit_at(self, u) -> PeriodicOrbit:
         f, x = self.unpack(u)
         system = self.systems(f)
-        orbit = orbits._orbit(system, self.n, self.dirs, x)
-        return orbits.analyse(orbit)
+        orbit = orbits.analyse(orbits._orbit(system, self.n, self.dirs, x))
+        if orbit.stability == stability.GRAZING:
+            # no multipliers, no monitors: the branch cannot be followed through here
+            raise NoOrbitFound("an impact at zero approach speed (grazing)")
+        return orbit
 
     # --- monitoring --------------------------------------------------------------------
     @staticmethod

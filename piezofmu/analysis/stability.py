@@ -23,11 +23,16 @@ UNIT_TOL = 1e-6
 
 
 def saltation(system, y_minus, direction) -> np.ndarray:
+    """Saltation matrix of an impact; infinite at zero approach speed (h f- = 0, grazing),
+    where the impact map is not differentiable."""
     reset = system.reset(direction).matrix
     f_minus = system.matrix @ y_minus
     f_plus = system.matrix @ (reset @ y_minus)
     h = system.gap_row
-    return reset + np.outer(f_plus - reset @ f_minus, h) / float(h @ f_minus)
+    rate = float(h @ f_minus)
+    if rate == 0.0:
+        return np.full_like(reset, np.inf)
+    return reset + np.outer(f_plus - reset @ f_minus, h) / rate
 
 
 def monodromy(orbit) -> np.ndarray:
@@ -42,8 +47,12 @@ def monodromy(orbit) -> np.ndarray:
 
 
 def multipliers(orbit):
-    """(nontrivial eigenvalues sorted by decreasing modulus, 7x7 monodromy)."""
-    p = monodromy(orbit)
+    """(nontrivial eigenvalues sorted by decreasing modulus, 7x7 monodromy); NaN
+    eigenvalues where the monodromy is not finite (an impact at zero approach speed)."""
+    with np.errstate(all="ignore"):
+        p = monodromy(orbit)
+    if not np.all(np.isfinite(p)):
+        return np.full(NX, np.nan, dtype=complex), p
     values = np.linalg.eigvals(p[:NX, :NX])
     order = np.argsort(-np.abs(values))
     return values[order], p
@@ -74,10 +83,13 @@ def test_functions(values) -> dict:
             "NS": float(np.prod(pairs).real) if pairs else 1.0}
 
 
+GRAZING = "undefined (an impact at zero approach speed: grazing)"
+
+
 def attach(orbit):
     values, p = multipliers(orbit)
     orbit.eigenvalues, orbit.monodromy = values, p
-    orbit.stability = classify(values)
+    orbit.stability = classify(values) if np.all(np.isfinite(values)) else GRAZING
     return orbit
 
 
