@@ -38,7 +38,8 @@ def orbit_796(model1):
 
 @pytest.fixture(scope="module")
 def pd_case():
-    """(config, PD orbit, P-2 orbit at 8.72 Hz) for model I with e = 0.9."""
+    """(config, PD orbit, P-2 orbit at 8.72 Hz, P-2 orbit where branch switching landed)
+    for model I with e = 0.9."""
     config = load_config(MODEL1, {"contact.restitution": 0.9})
     start = orbits.find_orbit(CoupledSystem(config, 8.5), 1)
     branch = continuation.continue_orbit(config, start, 8.75, max_points=200)
@@ -51,7 +52,7 @@ def pd_case():
     p2_branch = cont.run(p2, 8.72, f_range=(8.6, 8.72), direction=direction)
     end = p2_branch.points[-1]
     assert end.label == "end" and end.frequency == pytest.approx(8.72, rel=1e-12)
-    return config, pd, end.orbit
+    return config, pd, end.orbit, p2
 
 
 def _relative(a, b):
@@ -190,7 +191,7 @@ def test_rigid_stop_limit_matches_shaw_holmes(model1, frequency, restitution):
 
 # --- period doubling and branch switching -----------------------------------------------
 def test_period_doubling_and_the_p2_attractor(pd_case, fmu_dir):
-    config, pd, p2 = pd_case
+    config, pd, p2, _ = pd_case
     # at the located PD point one multiplier is -1
     assert np.min(np.abs(pd.eigenvalues + 1.0)) < 1e-6
     assert pd.frequency == pytest.approx(8.672, abs=2e-3)
@@ -221,10 +222,14 @@ def test_period_doubling_and_the_p2_attractor(pd_case, fmu_dir):
     assert report["last"]["velocity_deviation_relative"] < 1e-6
 
 
-def test_p1_harvests_more_than_p2_is_a_measurement(pd_case):
-    """The power of both orbits is computed (P-1 unstable, P-2 stable at 8.72 Hz)."""
-    _, pd, p2 = pd_case
-    assert p2.power > 0.0 and pd.power > 0.0
+def test_the_p2_branch_starts_with_the_power_of_the_p1_orbit_at_the_pd(pd_case):
+    """Branch switching lands on the P-2 orbit born at the PD: within 1e-3 Hz of it, that
+    orbit is the P-1 orbit traversed twice up to the perturbation, so it harvests the
+    same power (to first order in the distance); by 8.72 Hz the two differ."""
+    _, pd, p2_end, p2_start = pd_case
+    assert abs(p2_start.frequency - pd.frequency) < 1e-3
+    assert abs(p2_start.power / pd.power - 1.0) < 5e-3
+    assert abs(p2_end.power / pd.power - 1.0) > 2e-2
 
 
 def test_controlled_large_stroke_orbit_beats_the_directly_excited_bimorph():
