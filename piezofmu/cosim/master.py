@@ -241,7 +241,7 @@ class Master:
         self.accel_bound = max(self.accel_bound, abs(r1 - r0) / h)
         if self.s.mode == "pluck" and not self.armed and self._reversed():
             # disarmed: no contact can occur before the reversal, which ends the step
-            self._locate_reversal(saved, t0, h)
+            self._bisect(saved, t0, h, self._reversed)
             self._free(saved)
             return self._rearm()
         if self.gate is not None and self._engaged() != engaged0:
@@ -343,37 +343,29 @@ class Master:
                 return tau
             tau = tau - g / r if r != 0.0 else 0.5 * (lo + hi)
 
-    def _locate_switch(self, saved, t0, h, before: bool) -> float:
-        """Time at which ``engaged`` leaves the value ``before``; FMUs left at h."""
+    def _bisect(self, saved, t0, h, passed) -> float:
+        """Time in (t0, t0 + h] at which ``passed()`` turns true, bisected to the switch
+        tolerance (for switches that decide what comes next, not jumps of the state); FMUs
+        left just past it."""
         lo, hi = t0, t0 + h
         while hi - lo > self.s.switch_tolerance:
             mid = 0.5 * (lo + hi)
             self._go(saved, t0, mid - t0)
             self.stats.root_iterations += 1
-            if self._engaged() == before:
-                lo = mid
-            else:
+            if passed():
                 hi = mid
+            else:
+                lo = mid
         self._go(saved, t0, hi - t0)
         return hi
+
+    def _locate_switch(self, saved, t0, h, before: bool) -> float:
+        """Time at which ``engaged`` leaves the value ``before``; FMUs left there."""
+        return self._bisect(saved, t0, h, lambda: self._engaged() != before)
 
     def _reversed(self) -> bool:
         """Pluck: does the lower tip now move against the stroke it was disarmed in?"""
         return math.copysign(1.0, self.lower.get("zdot")) != self.stroke
-
-    def _locate_reversal(self, saved, t0, h):
-        """Bisect the lower tip's stroke reversal in (t0, t0 + h] to the switch tolerance
-        (it decides arming only: no state jumps there); FMUs left just past it."""
-        lo, hi = t0, t0 + h
-        while hi - lo > self.s.switch_tolerance:
-            mid = 0.5 * (lo + hi)
-            self._go(saved, t0, mid - t0)
-            self.stats.root_iterations += 1
-            if self._reversed():
-                hi = mid
-            else:
-                lo = mid
-        self._go(saved, t0, hi - t0)
 
     def _rearm(self):
         """At a stroke reversal: re-arm for the new direction if the lower tip is on the
