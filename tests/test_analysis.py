@@ -11,12 +11,13 @@ import csv
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from piezofmu import cli_analysis
-from piezofmu.analysis import continuation, orbits, power, stability, verify
+from piezofmu.analysis import continuation, diagram, orbits, power, stability, verify
 from piezofmu.analysis.orbits import InadmissibleOrbit
 from piezofmu.analysis.system import CoupledSystem
 from piezofmu.analysis.trajectory import EventSimulation
@@ -255,6 +256,18 @@ def test_an_impact_at_zero_approach_speed_has_no_multipliers(orbit_796):
     stability.attach(orbit)
     assert orbit.stability == stability.GRAZING
     assert np.all(np.isnan(orbit.eigenvalues))
+
+
+def test_stability_runs_split_at_the_located_bifurcation_point():
+    """Solid/dashed runs of a diagram change at the PD point itself, not at the next
+    sampled point (which drew an unstable stretch as stable)."""
+    def point(f, modulus, label=""):
+        return SimpleNamespace(frequency=f, label=label,
+                               orbit=SimpleNamespace(eigenvalues=np.array([modulus])))
+    points = [point(1.0, 0.5), point(2.0, 0.9), point(2.5, 1.0 - 1e-9, "PD"),
+              point(4.0, 1.5), point(5.0, 1.8)]
+    runs = [(stable, [p.frequency for p in run]) for stable, run in diagram.stability_runs(points)]
+    assert runs == [(True, [1.0, 2.0, 2.5]), (False, [2.5, 4.0, 5.0])]
 
 
 # --- admissibility ----------------------------------------------------------------------

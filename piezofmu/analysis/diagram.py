@@ -180,11 +180,17 @@ _MARKERS = {"SN": ("s", "tab:red"), "PD": ("D", "tab:purple"), "NS": ("o", "tab:
             "grazing": ("x", "k"), "engagement boundary": ("+", "k")}
 
 
-def _runs(points):
-    """Consecutive runs of equal stability (boundary points shared)."""
+def stability_runs(points):
+    """Consecutive runs of equal stability (boundary points shared). A located SN, PD or
+    NS point is the boundary, whichever side of |lambda| = 1 rounding put it on."""
     out, current, flag = [], [], None
     for p in points:
         s = bool(np.max(np.abs(p.orbit.eigenvalues)) < 1.0)
+        if p.label in ("SN", "PD", "NS") and current:
+            current.append(p)
+            out.append((s if flag is None else flag, current))
+            current, flag = [p], None
+            continue
         if flag is None or s == flag:
             current.append(p)
         else:
@@ -213,7 +219,7 @@ def plot(branches, out_dir, config=None, f_range=None) -> list:
     for ax, (title, get) in zip(axes.ravel(), quantities):
         for bi, b in enumerate(branches):
             color = colors[bi % len(colors)]
-            for ri, (stable, run) in enumerate(_runs(b.points)):
+            for ri, (stable, run) in enumerate(stability_runs(b.points)):
                 f = [p.frequency for p in run]
                 for k in range(b.points[0].orbit.m):
                     vals = [get(p.orbit, p.orbit.switching_points()[k]) for p in run]
@@ -245,7 +251,7 @@ def plot(branches, out_dir, config=None, f_range=None) -> list:
     fig, ax = plt.subplots(figsize=(8, 5))
     for bi, b in enumerate(branches):
         color = colors[bi % len(colors)]
-        for ri, (stable, run) in enumerate(_runs(b.points)):
+        for ri, (stable, run) in enumerate(stability_runs(b.points)):
             ax.semilogy([p.frequency for p in run], [max(p.orbit.power, 1e-300) for p in run],
                         "-" if stable else "--", color=color,
                         label=b.name if ri == 0 else None)
