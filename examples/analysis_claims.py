@@ -9,7 +9,9 @@ Parameters (all from the example configs in this folder; nothing is fitted):
     120 Hz, zeta = 0.01, R = 33 kOhm; gap 1 mm) and model2_large_stroke.toml (the same
     with k_eq = 4.51 N/m, f_n = 15.12 Hz);
   * model III: examples/model3_pluck.toml (first-mode Euler-Bernoulli beams, e = 0.2);
-  * claim 3 uses model I with e = 0.9, where its P-1 branch has period doublings.
+  * claim 3 uses model I with e = 0.9, where its P-1 branch has period doublings, and
+    examples/model1_light_load.toml (2 g driving tip, e = 0.8, bimorph zeta = 0.013 on
+    1 kOhm), where the bimorph still rings at the next impact.
 
 Claim 1: the directly excited bimorph (the piezo model of each config with its clamp on
 the shaker, exact periodic steady state) at 1.6 Hz, Q = 20 mm (Fig. 3.A1) against the
@@ -24,7 +26,9 @@ FMU co-simulation for 4 s, peak voltage and average power over the last 2 s; and
 (the same harvester re-tuned to that excitation: driving beam at 15.12 Hz, pinion radius
 Q / (pi/2)) against the directly excited bimorph.
 Claim 3: on model I (e = 0.9) the P-2 branches born at period doublings of the P-1 branch,
-against the P-1 orbit at the same frequency (Newton), average power ratio P-1 / P-2.
+against the P-1 orbit at the same frequency (Newton), average power ratio P-1 / P-2; and
+the same on the light-load variant, whose P-1 branch folds near 14.2 Hz with a stable P-2
+branch between two period doublings.
 
 Prints a table of what was measured and whether the claim is reproduced; writes
 claim1_power.png/svg, claim2_voltage.png/svg and claim3_p1_p2.png/svg.
@@ -107,7 +111,7 @@ def claim1(out):
     down = diagram.bifurcation_diagram(m1r, 7.96, 5.0, switch=False, log=lambda *a: None)
     fig, ax = plt.subplots(figsize=(8, 5))
     for b in branches + down:
-        for stable, run in diagram._runs(b.points):
+        for stable, run in diagram.stability_runs(b.points):
             ax.semilogy([p.frequency for p in run], [p.orbit.power for p in run],
                         "-" if stable else "--", color="tab:blue")
     grid = np.linspace(1.0, 14.0, 200)
@@ -175,52 +179,102 @@ def claim2(out):
     save(fig, out, "claim2_voltage")
 
 
+def p1_at(system, near):
+    """The P-1 orbit at ``system``'s frequency by Newton from a nearby branch orbit."""
+    guess = orbits.Guess(1, near.times * near.frequency / system.frequency, near.after,
+                         near.directions)
+    return orbits.analyse(orbits.solve(system, guess))
+
+
+def p2_against_p1(config, p1_points, p2_points, stable_only=False):
+    """[(f, P-2 power, P-1 power)] for the P-2 branch points, the P-1 orbit at the same
+    frequency from the nearest of ``p1_points``."""
+    rows = []
+    for p in p2_points:
+        if stable_only and p.orbit.stability != "stable":
+            continue
+        near = min(p1_points, key=lambda q: abs(q.frequency - p.frequency)).orbit
+        try:
+            o1 = p1_at(CoupledSystem(config, p.frequency), near)
+        except ValueError:
+            continue
+        rows.append((p.frequency, p.orbit.power, o1.power))
+    return rows
+
+
 def claim3(out):
+    fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(12, 5))
+    # (a) the documented model I (e = 0.9): P-2 branches born at period doublings
     config = load_config(HERE / "model1_bounce.toml", {"contact.restitution": 0.9})
     branches = diagram.bifurcation_diagram(config, 7.96, 11.0, log=lambda *a: None)
     p1 = branches[0]
-    fig, ax = plt.subplots(figsize=(8, 5))
     ratios, where = [], []
     for b in branches[1:]:
-        f2, pw2, pw1 = [], [], []
-        for p in b.points[1:-1]:
-            # the P-1 orbit at the same frequency, by Newton from the nearest branch point
-            near = min(p1.points, key=lambda q: abs(q.frequency - p.frequency)).orbit
-            system = CoupledSystem(config, p.frequency)
-            guess = orbits.Guess(1, near.times * near.frequency / p.frequency, near.after,
-                                 near.directions)
-            try:
-                o1 = orbits.analyse(orbits.solve(system, guess))
-            except ValueError:
-                continue
-            f2.append(p.frequency)
-            pw2.append(p.orbit.power)
-            pw1.append(o1.power)
-        ax.plot(f2, np.array(pw2) * 1e6, "-", label=b.name)
-        ratios += list(np.array(pw1) / np.array(pw2))
-        where += f2
-    for stable, run in diagram._runs([p for p in p1.points if 8.5 < p.frequency < 10.5]):
-        ax.plot([p.frequency for p in run], [p.orbit.power * 1e6 for p in run],
-                "-" if stable else "--", color="k", lw=1)
-    ax.plot([], [], "k-", label="P-1 (dashed: unstable)")
-    ax.set_xlabel("excitation frequency (Hz)")
-    ax.set_ylabel("average harvested power (uW)")
-    ax.set_title("model I, e = 0.9: P-1 and the P-2 branches born at its period doublings",
-                 fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+        rows = p2_against_p1(config, p1.points, b.points[1:-1])
+        if rows:
+            f2, pw2, pw1 = map(np.array, zip(*rows))
+            ax_a.plot(f2, pw2 * 1e6, "-", label=b.name)
+            ratios += list(pw1 / pw2)
+            where += list(f2)
+    for stable, run in diagram.stability_runs([p for p in p1.points if 8.5 < p.frequency < 10.5]):
+        ax_a.plot([p.frequency for p in run], [p.orbit.power * 1e6 for p in run],
+                  "-" if stable else "--", color="k", lw=1)
+    ax_a.set_title("model1_bounce.toml, e = 0.9", fontsize=10)
+    if ratios:
+        record("3a P-1 vs P-2 power, documented model I", "P-1 ~4x P-2 (model I)",
+               f"P-1/P-2 = {min(ratios):.3f} ... {max(ratios):.3f} over {len(ratios)} "
+               f"frequencies ({min(where):.3f}-{max(where):.3f} Hz, {len(branches) - 1} P-2 "
+               "branches)", "yes" if min(ratios) > 2 else "no",
+               "P-2 orbits exist only between close PD pairs, where they stay near P-1; "
+               "the bimorph rings down between impacts, so the energy goes as the sum of "
+               "the squared velocity jumps, which a P-2 does not make smaller")
+    else:
+        record("3a P-1 vs P-2 power, documented model I", "P-1 ~4x P-2 (model I)",
+               "no P-2 branch found", "no")
+    # (b) the light-load variant: the bimorph still rings at the next impact
+    light = load_config(HERE / "model1_light_load.toml")
+    branches = diagram.bifurcation_diagram(light, 14.0, 14.35, log=lambda *a: None)
+    p1, p2 = branches[0], branches[1]
+    fold = next(i for i, p in enumerate(p1.points) if p.label == "SN")
+    parent = p1.points[:fold]                 # the part the P-2 branch is born from
+    rows = p2_against_p1(light, parent, p2.points[1:-1], stable_only=True)
+    f2, pw2, pw1 = map(np.array, zip(*rows))
+    ratio = pw1 / pw2
+    for stable, run in diagram.stability_runs(p1.points):
+        ax_b.plot([p.frequency for p in run], [p.orbit.power * 1e6 for p in run],
+                  "-" if stable else "--", color="k", lw=1)
+    for stable, run in diagram.stability_runs(p2.points):
+        ax_b.plot([p.frequency for p in run], [p.orbit.power * 1e6 for p in run],
+                  "-" if stable else "--", color="tab:green", lw=1.5)
+    ax_b.plot([], [], "-", color="tab:green", label=p2.name)
+    ax_b.set_xlim(14.19, 14.29)
+    ax_b.set_title("model1_light_load.toml (R = 1 kOhm, zeta_p = 0.013)", fontsize=10)
+    at = light["excitation"]["frequency_hz"]
+    system = CoupledSystem(light, at)
+    near2 = min(p2.points[1:-1], key=lambda p: abs(p.frequency - at)).orbit
+    orbit2 = orbits.analyse(orbits.solve(system, orbits.Guess(
+        2, near2.times * near2.frequency / at, near2.after, near2.directions)))
+    others = [p1_at(system, min(seg, key=lambda q: abs(q.frequency - at)).orbit)
+              for seg in (parent, p1.points[fold:])]
+    record("3b P-1 vs P-2 power, light-load variant", "P-1 ~4x P-2 (model I)",
+           f"stable P-2 ({f2.min():.4f}-{f2.max():.4f} Hz): the parent P-1 harvests "
+           f"{ratio.min():.2f} ... {ratio.max():.2f}x; at {at:g} Hz P-2 "
+           f"{orbit2.power:.3g} W (|l| {np.max(np.abs(orbit2.eigenvalues)):.3f}), parent "
+           f"P-1 {others[0].power:.3g} W ({others[0].stability}), other P-1 "
+           f"{others[1].power:.3g} W ({others[1].stability}): "
+           f"{others[0].power / orbit2.power:.2f}x and {others[1].power / orbit2.power:.2f}x",
+           "partly" if ratio.max() > 2 else "no",
+           "in a window of a few hundredths of a Hz, against the P-1 orbit the P-2 branch is "
+           "born from (unstable there); the other P-1 orbit at that frequency harvests less")
+    for ax in (ax_a, ax_b):
+        ax.plot([], [], "k-", label="P-1 (dashed: unstable)")
+        ax.set_xlabel("excitation frequency (Hz)")
+        ax.set_ylabel("average harvested power (uW)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("model I: P-1 and the P-2 branches born at its period doublings", fontsize=11)
     fig.tight_layout()
     save(fig, out, "claim3_p1_p2")
-    if ratios:
-        lo, hi = min(ratios), max(ratios)
-        record("3 P-1 vs P-2 power at the same frequency", "P-1 ~4x P-2 (model I)",
-               f"P-1/P-2 = {lo:.3f} ... {hi:.3f} over {len(ratios)} frequencies "
-               f"({min(where):.3f}-{max(where):.3f} Hz, {len(branches) - 1} P-2 branches)",
-               "yes" if lo > 2 else "no",
-               "P-2 orbits exist only between close PD pairs, where they stay near P-1")
-    else:
-        record("3 P-1 vs P-2 power at the same frequency", "P-1 ~4x P-2 (model I)",
-               "no P-2 branch found", "no")
 
 
 def main(argv=None):

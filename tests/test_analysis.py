@@ -233,6 +233,24 @@ def test_the_p2_branch_starts_with_the_power_of_the_p1_orbit_at_the_pd(pd_case):
     assert abs(p2_end.power / pd.power - 1.0) > 2e-2
 
 
+def test_light_load_p2_harvests_a_quarter_of_its_parent_p1():
+    """DESIGN.md's claim 3 where it holds (examples/model1_light_load.toml): the stable P-2
+    orbit born at the PD near 14.2106 Hz harvests, at 14.227 Hz, about a quarter of the
+    P-1 orbit it was born from (unstable there): 4.09 uW against 17.2 uW."""
+    config = load_config(EXAMPLES / "model1_light_load.toml")
+    start = orbits.find_orbit(CoupledSystem(config, 14.0), 1)
+    branch = continuation.continue_orbit(config, start, 14.227, max_points=100)
+    pd = next(p for p in branch.points if p.label == "PD").orbit
+    p1 = branch.points[-1].orbit
+    assert branch.points[-1].label == "end" and p1.frequency == pytest.approx(14.227)
+    p2, cont, direction = continuation.switch_period_doubling(config, pd)
+    end = cont.run(p2, 14.227, f_range=(pd.frequency, 14.227), direction=direction).points[-1]
+    assert end.label == "end" and end.frequency == pytest.approx(14.227)
+    assert end.orbit.stability == "stable" and p1.stability == "unstable"
+    assert end.orbit.admissible and p1.admissible
+    assert 3.5 < p1.power / end.orbit.power < 5.0
+
+
 def test_controlled_large_stroke_orbit_beats_the_directly_excited_bimorph():
     """DESIGN.md's claim at 15.12 Hz, Q = 5 cm (examples/model2_large_stroke.toml): the
     controlled P-1 orbit harvests over 200x the power of the bimorph on the shaker, and its
