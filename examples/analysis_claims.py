@@ -179,11 +179,9 @@ def claim2(out):
     save(fig, out, "claim2_voltage")
 
 
-def p1_at(system, near):
-    """The P-1 orbit at ``system``'s frequency by Newton from a nearby branch orbit."""
-    guess = orbits.Guess(1, near.times * near.frequency / system.frequency, near.after,
-                         near.directions)
-    return orbits.analyse(orbits.solve(system, guess))
+def orbit_near(system, near):
+    """The orbit of ``near``'s kind at ``system``'s frequency, by Newton from ``near``."""
+    return orbits.analyse(orbits.solve(system, orbits.guess_at(near, system.frequency)))
 
 
 def p2_against_p1(config, p1_points, p2_points, stable_only=False):
@@ -195,7 +193,7 @@ def p2_against_p1(config, p1_points, p2_points, stable_only=False):
             continue
         near = min(p1_points, key=lambda q: abs(q.frequency - p.frequency)).orbit
         try:
-            o1 = p1_at(CoupledSystem(config, p.frequency), near)
+            o1 = orbit_near(CoupledSystem(config, p.frequency), near)
         except ValueError:
             continue
         rows.append((p.frequency, p.orbit.power, o1.power))
@@ -251,10 +249,8 @@ def claim3(out):
     ax_b.set_title("model1_light_load.toml (R = 1 kOhm, zeta_p = 0.013)", fontsize=10)
     at = light["excitation"]["frequency_hz"]
     system = CoupledSystem(light, at)
-    near2 = min(p2.points[1:-1], key=lambda p: abs(p.frequency - at)).orbit
-    orbit2 = orbits.analyse(orbits.solve(system, orbits.Guess(
-        2, near2.times * near2.frequency / at, near2.after, near2.directions)))
-    others = [p1_at(system, min(seg, key=lambda q: abs(q.frequency - at)).orbit)
+    orbit2 = orbit_near(system, min(p2.points[1:-1], key=lambda p: abs(p.frequency - at)).orbit)
+    others = [orbit_near(system, min(seg, key=lambda q: abs(q.frequency - at)).orbit)
               for seg in (parent, p1.points[fold:])]
     record("3b P-1 vs P-2 power, light-load variant", "P-1 ~4x P-2 (model I)",
            f"stable P-2 ({f2.min():.4f}-{f2.max():.4f} Hz): the parent P-1 harvests "

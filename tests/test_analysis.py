@@ -200,8 +200,7 @@ def test_period_doubling_and_the_p2_attractor(pd_case, fmu_dir):
     assert continuation.halves_distance(p2) > 1e-2
     # just past it the P-1 orbit is unstable ...
     s = p2.system
-    p1 = orbits.find_orbit(s, 1, guess=orbits.Guess(1, pd.times * pd.frequency / 8.72,
-                                                      pd.after, pd.directions))
+    p1 = orbits.find_orbit(s, 1, guess=orbits.guess_at(pd, 8.72))
     assert np.max(np.abs(p1.eigenvalues)) > 1.0
     # ... and the exact simulation from it, nudged, settles on the P-2 orbit
     y = p1.after[0].copy()

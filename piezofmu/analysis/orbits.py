@@ -315,6 +315,13 @@ def default_impacts(system: CoupledSystem, n: int) -> int:
     return 2 * n if system.mode == "pluck" else n
 
 
+def guess_at(orbit: PeriodicOrbit, frequency: float) -> Guess:
+    """A guess at ``frequency`` (Hz) from an orbit found at a nearby one: the same impact
+    phases and post-impact states."""
+    return Guess(orbit.n, orbit.times * orbit.frequency / frequency, orbit.after,
+                 orbit.directions)
+
+
 def guess_from_impacts(system: CoupledSystem, impacts: list, n: int, m: int) -> Guess:
     """The last m impacts of a run (dicts with t, y_after, direction)."""
     if len(impacts) < m:
