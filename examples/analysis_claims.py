@@ -238,32 +238,43 @@ def claim3(out):
     rows = p2_against_p1(light, parent, p2.points[1:-1], stable_only=True)
     f2, pw2, pw1 = map(np.array, zip(*rows))
     ratio = pw1 / pw2
+    # the stable P-1 motion with two impacts per period (where the motion from rest goes)
+    double = diagram.bifurcation_diagram(light, 14.0, 14.35, n=1, m=2, switch=False,
+                                         log=lambda *a: None)[0]
+    rows = p2_against_p1(light, double.points, p2.points[1:-1], stable_only=True)
+    ratio_double = np.array([r[2] / r[1] for r in rows])
     for stable, run in diagram.stability_runs(p1.points):
         ax_b.plot([p.frequency for p in run], [p.orbit.power * 1e6 for p in run],
                   "-" if stable else "--", color="k", lw=1)
+    for stable, run in diagram.stability_runs(double.points):
+        ax_b.plot([p.frequency for p in run], [p.orbit.power * 1e6 for p in run],
+                  "-" if stable else "--", color="tab:blue", lw=1)
+    ax_b.plot([], [], "-", color="tab:blue", label="P-1, 2 impacts per period")
     for stable, run in diagram.stability_runs(p2.points):
         ax_b.plot([p.frequency for p in run], [p.orbit.power * 1e6 for p in run],
                   "-" if stable else "--", color="tab:green", lw=1.5)
     ax_b.plot([], [], "-", color="tab:green", label=p2.name)
     ax_b.set_xlim(14.19, 14.29)
+    ax_b.set_yscale("log")
     ax_b.set_title("model1_light_load.toml (R = 1 kOhm, zeta_p = 0.013)", fontsize=10)
     at = light["excitation"]["frequency_hz"]
     system = CoupledSystem(light, at)
     orbit2 = orbit_near(system, min(p2.points[1:-1], key=lambda p: abs(p.frequency - at)).orbit)
     others = [orbit_near(system, min(seg, key=lambda q: abs(q.frequency - at)).orbit)
-              for seg in (parent, p1.points[fold:])]
+              for seg in (parent, p1.points[fold:], double.points)]
     record("3b P-1 vs P-2 power, light-load variant", "P-1 ~4x P-2 (model I)",
-           f"stable P-2 ({f2.min():.4f}-{f2.max():.4f} Hz): the parent P-1 harvests "
-           f"{ratio.min():.2f} ... {ratio.max():.2f}x; at {at:g} Hz P-2 "
-           f"{orbit2.power:.3g} W (|l| {np.max(np.abs(orbit2.eigenvalues)):.3f}), parent "
-           f"P-1 {others[0].power:.3g} W ({others[0].stability}), other P-1 "
-           f"{others[1].power:.3g} W ({others[1].stability}): "
-           f"{others[0].power / orbit2.power:.2f}x and {others[1].power / orbit2.power:.2f}x",
-           "partly" if ratio.max() > 2 else "no",
-           "in a window of a few hundredths of a Hz, against the P-1 orbit the P-2 branch is "
-           "born from (unstable there); the other P-1 orbit at that frequency harvests less")
-    for ax in (ax_a, ax_b):
-        ax.plot([], [], "k-", label="P-1 (dashed: unstable)")
+           f"stable P-2 ({f2.min():.4f}-{f2.max():.4f} Hz): the stable P-1 motion with 2 "
+           f"impacts per period harvests {ratio_double.min():.1f} ... "
+           f"{ratio_double.max():.1f}x as much, the (unstable) 1-impact P-1 it is born from "
+           f"{ratio.min():.2f} ... {ratio.max():.2f}x; at {at:g} Hz: P-2 {orbit2.power:.3g} W "
+           f"(|l| {np.max(np.abs(orbit2.eigenvalues)):.3f}); P-1 2-impact "
+           f"{others[2].power:.3g} W ({others[2].stability}), 1-impact {others[0].power:.3g} W "
+           f"({others[0].stability}) and {others[1].power:.3g} W ({others[1].stability})",
+           "yes, in a narrow window" if ratio_double.min() > 2 else "partly",
+           "the P-2 is stable over 17 mHz only; the 1-impact P-1 on the other side of the fold "
+           "harvests less than it")
+    for ax, p1_label in ((ax_a, "P-1"), (ax_b, "P-1, 1 impact per period")):
+        ax.plot([], [], "k-", label=f"{p1_label} (dashed: unstable)")
         ax.set_xlabel("excitation frequency (Hz)")
         ax.set_ylabel("average harvested power (uW)")
         ax.grid(alpha=0.3)

@@ -232,10 +232,11 @@ def test_the_p2_branch_starts_with_the_power_of_the_p1_orbit_at_the_pd(pd_case):
     assert abs(p2_end.power / pd.power - 1.0) > 2e-2
 
 
-def test_light_load_p2_harvests_a_quarter_of_its_parent_p1():
+def test_light_load_p2_harvests_less_than_the_p1_motions():
     """DESIGN.md's claim 3 where it holds (examples/model1_light_load.toml): the stable P-2
     orbit born at the PD near 14.2106 Hz harvests, at 14.227 Hz, about a quarter of the
-    P-1 orbit it was born from (unstable there): 4.09 uW against 17.2 uW."""
+    1-impact P-1 orbit it was born from (unstable there), 4.09 uW against 17.2 uW, and a
+    tenth of the stable 2-impact P-1 motion, 40.1 uW."""
     config = load_config(EXAMPLES / "model1_light_load.toml")
     start = orbits.find_orbit(CoupledSystem(config, 14.0), 1)
     branch = continuation.continue_orbit(config, start, 14.227, max_points=100)
@@ -248,6 +249,11 @@ def test_light_load_p2_harvests_a_quarter_of_its_parent_p1():
     assert end.orbit.stability == "stable" and p1.stability == "unstable"
     assert end.orbit.admissible and p1.admissible
     assert 3.5 < p1.power / end.orbit.power < 5.0
+    # the stable P-1 motion with two impacts per period, where the run from rest goes,
+    # coexists with the P-2 and harvests about ten times as much
+    double = orbits.find_orbit(end.orbit.system, 1, 2)
+    assert double.stability == "stable" and double.admissible
+    assert 8.0 < double.power / end.orbit.power < 12.0
 
 
 def test_controlled_large_stroke_orbit_beats_the_directly_excited_bimorph():
