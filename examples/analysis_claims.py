@@ -21,7 +21,8 @@ simulation, rules of the co-simulation master, averaged over 10 periods after 20
 model I's P-1 orbit at 7.96 Hz, Q = 2 mm.
 Claim 2: model II with and without the controller (contact.mode = controlled / bounce, the
 same excitation and initial conditions: model2_low_frequency.toml at 3 Hz, Q = 2 mm),
-FMU co-simulation for 4 s, peak voltage and average power over the last 2 s; and at
+FMU co-simulation for 4 s, peak voltage and average power over the last 2 s (also with
+the bimorph lightly damped, zeta = 0.003 on 3.3 kOhm); and at
 15.12 Hz, Q = 50 mm (Figs. A22-A23), the controlled P-1 orbit of model2_large_stroke.toml
 (the same harvester re-tuned to that excitation: driving beam at 15.12 Hz, pinion radius
 Q / (pi/2)) against the directly excited bimorph.
@@ -141,17 +142,37 @@ def _window(result, start):
         float((e[-1] - e[keep][0]) / (t[-1] - t[keep][0]))
 
 
+# the bimorph of model2_low_frequency.toml lightly damped on a lighter load
+LIGHT_BIMORPH = {"piezo.damping_ratio": 0.003, "piezo.resistance_ohm": 3.3e3}
+
+
+def controller_gain(overrides):
+    """{mode: (t, v, peak |v|, power)} over the last 2 s of 4 s of FMU co-simulation of
+    model2_low_frequency.toml with ``overrides``, with and without the controller."""
+    return {mode: _window(simulate(load_config(HERE / "model2_low_frequency.toml",
+                                               dict(overrides, **{"contact.mode": mode}))),
+                          2.0)
+            for mode in ("controlled", "bounce")}
+
+
 def claim2(out):
-    runs = {}
-    for mode in ("controlled", "bounce"):
-        config = load_config(HERE / "model2_low_frequency.toml", {"contact.mode": mode})
-        runs[mode] = _window(simulate(config), 2.0)
-    (_, _, vc, pc), (_, _, vb, pb) = runs["controlled"], runs["bounce"]
-    rv, rp = vc / vb, pc / pb
-    record("2a controlled vs uncontrolled (3 Hz, Q = 2 mm)", "~3x voltage, ~10x power",
-           f"peak {vc:.3g} V vs {vb:.3g} V: {rv:.2g}x; power {pc:.3g} W vs {pb:.3g} W: "
-           f"{rp:.2g}x", "direction yes, factors smaller" if rv > 1 and rp > 1 else "no",
-           "FMU co-simulation, last 2 s of 4 s")
+    for label, overrides, note in (
+            ("2a controlled vs uncontrolled (3 Hz, Q = 2 mm)", {},
+             "FMU co-simulation, last 2 s of 4 s"),
+            ("2a' the same, bimorph zeta 0.003 on 3.3 kOhm", LIGHT_BIMORPH,
+             "a lightly damped bimorph rings longer after the one controlled impact")):
+        runs = controller_gain(overrides)
+        if not overrides:
+            shown = runs
+        (_, _, vc, pc), (_, _, vb, pb) = runs["controlled"], runs["bounce"]
+        rv, rp = vc / vb, pc / pb
+        verdict = {(True, True): "yes", (False, True): "power yes, voltage factor smaller",
+                   (True, False): "voltage yes, power factor smaller",
+                   (False, False): "direction yes, factors smaller"}[(rv > 2.5, rp > 7.0)]
+        record(label, "~3x voltage, ~10x power",
+               f"peak {vc:.3g} V vs {vb:.3g} V: {rv:.2g}x; power {pc:.3g} W vs {pb:.3g} W: "
+               f"{rp:.2g}x", verdict if rv > 1 and rp > 1 else "no", note)
+    runs = shown
     large = load_config(HERE / "model2_large_stroke.toml")
     orbit = orbits.find_orbit(CoupledSystem(large), 1)
     check = verify.cosimulate(orbit, periods=20)
