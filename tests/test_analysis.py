@@ -256,6 +256,29 @@ def test_light_load_p2_harvests_less_than_the_p1_motions():
     assert 8.0 < double.power / end.orbit.power < 12.0
 
 
+def _power_after(config, settle, span):
+    """Average harvested power (W) over [settle, settle + span] s of the exact event-driven
+    run from rest."""
+    s = CoupledSystem(config)
+    sim = EventSimulation(s)
+    first = sim.run(s.from_tips(0, 0, 0, 0, 0, 0), 0.0, settle)
+    return sim.run(first.y_end, settle, settle + span, state=first.state).energy / span
+
+
+@pytest.mark.parametrize("overrides, factor", [({}, 4.0),
+                                               ({"piezo.damping_ratio": 0.003,
+                                                 "piezo.resistance_ohm": 3.3e3}, 8.0)])
+def test_the_controller_multiplies_the_power_at_3_hz(overrides, factor):
+    """DESIGN.md's claim 2 (examples/model2_low_frequency.toml, the demo's config): one
+    controlled impact per cycle instead of bounce, chatter and stick harvests several
+    times the power (5.1x; 11x with a lightly damped bimorph)."""
+    power = {mode: _power_after(load_config(EXAMPLES / "model2_low_frequency.toml",
+                                            dict(overrides, **{"contact.mode": mode})),
+                                2.0, 2.0)
+             for mode in ("controlled", "bounce")}
+    assert power["controlled"] > factor * power["bounce"]
+
+
 def test_controlled_large_stroke_orbit_beats_the_directly_excited_bimorph():
     """DESIGN.md's claim at 15.12 Hz, Q = 5 cm (examples/model2_large_stroke.toml): the
     controlled P-1 orbit harvests over 200x the power of the bimorph on the shaker, and its
