@@ -156,14 +156,12 @@ def controller_gain(overrides):
 
 
 def claim2(out):
-    for label, overrides, note in (
-            ("2a controlled vs uncontrolled (3 Hz, Q = 2 mm)", {},
+    documented = controller_gain({})
+    for label, runs, note in (
+            ("2a controlled vs uncontrolled (3 Hz, Q = 2 mm)", documented,
              "FMU co-simulation, last 2 s of 4 s"),
-            ("2a' the same, bimorph zeta 0.003 on 3.3 kOhm", LIGHT_BIMORPH,
+            ("2a' the same, bimorph zeta 0.003 on 3.3 kOhm", controller_gain(LIGHT_BIMORPH),
              "a lightly damped bimorph rings longer after the one controlled impact")):
-        runs = controller_gain(overrides)
-        if not overrides:
-            shown = runs
         (_, _, vc, pc), (_, _, vb, pb) = runs["controlled"], runs["bounce"]
         rv, rp = vc / vb, pc / pb
         verdict = {(True, True): "yes", (False, True): "power yes, voltage factor smaller",
@@ -172,7 +170,6 @@ def claim2(out):
         record(label, "~3x voltage, ~10x power",
                f"peak {vc:.3g} V vs {vb:.3g} V: {rv:.2g}x; power {pc:.3g} W vs {pb:.3g} W: "
                f"{rp:.2g}x", verdict if rv > 1 and rp > 1 else "no", note)
-    runs = shown
     large = load_config(HERE / "model2_large_stroke.toml")
     orbit = orbits.find_orbit(CoupledSystem(large), 1)
     check = verify.cosimulate(orbit, periods=20)
@@ -190,7 +187,7 @@ def claim2(out):
            f"the orbit over 20 periods to {check['time_deviation_periods']:.1e} T")
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, mode in zip(axes, ("bounce", "controlled")):
-        t, v, _, _ = runs[mode]
+        t, v, _, _ = documented[mode]
         ax.plot(t, v, lw=0.7)
         ax.set_ylabel("voltage (V)")
         ax.set_title(f"model II, 3 Hz, Q = 2 mm: contact.mode = {mode}", fontsize=10)
