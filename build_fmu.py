@@ -2,7 +2,7 @@
 """Build the three FMUs: ``python build_fmu.py [--out DIR]`` (default build/fmus).
 
 Each FMU is a pythonfmu build of a script in ``fmu_sources/``, finished here so that it is
-valid and self-contained (the reasons are in ``piezofmu/fmu_build.py``).
+valid and self-contained (the reasons are in ``piezofmu/packaging/build.py``).
 """
 import argparse
 import sys
@@ -10,7 +10,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from piezofmu.fmu_build import DEFAULT_OUT, build_all  # noqa: E402
+from piezofmu.packaging.build import DEFAULT_OUT, build_all  # noqa: E402
 
 
 def main(argv=None) -> int:

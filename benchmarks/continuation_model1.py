@@ -15,7 +15,7 @@ from pathlib import Path
 
 from piezofmu.analysis import continuation, orbits
 from piezofmu.analysis.system import CoupledSystem
-from piezofmu.config import load_config
+from piezofmu.run.config import load_config
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
 

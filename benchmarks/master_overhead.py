@@ -9,10 +9,11 @@ event search or recording. Best of three runs each, in this one process.
 import time
 from pathlib import Path
 
-from piezofmu.config import load_config
+from piezofmu.run.config import load_config
 from piezofmu.cosim.instance import FmuInstance
-from piezofmu.harvester import fmu_parameters
-from piezofmu.simulate import ensure_fmus, simulate
+from piezofmu.run.wiring import fmu_parameters
+from piezofmu.packaging.cache import ensure_fmus
+from piezofmu.run.simulation import simulate
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
 

@@ -17,8 +17,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from solve_ivp_reference import impact_times, lumped_parameters  # noqa: E402
 
-from piezofmu.config import load_config  # noqa: E402
-from piezofmu.simulate import ensure_fmus, simulate  # noqa: E402
+from piezofmu.run.config import load_config  # noqa: E402
+from piezofmu.packaging.cache import ensure_fmus
+from piezofmu.run.simulation import simulate  # noqa: E402
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
 

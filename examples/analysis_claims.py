@@ -1,4 +1,4 @@
-"""The dissertation's claims (DESIGN.md, end) measured with piezofmu's analysis and FMUs.
+"""The dissertation's claims (docs/design.md, end) measured with piezofmu's analysis and FMUs.
 
     python examples/analysis_claims.py [FIGURE_DIR]     (default: examples/figures)
 
@@ -47,8 +47,8 @@ import numpy as np  # noqa: E402
 from piezofmu.analysis import diagram, orbits, power, verify  # noqa: E402
 from piezofmu.analysis.system import CoupledSystem  # noqa: E402
 from piezofmu.analysis.trajectory import EventSimulation  # noqa: E402
-from piezofmu.config import load_config  # noqa: E402
-from piezofmu.simulate import simulate  # noqa: E402
+from piezofmu.run.config import load_config  # noqa: E402
+from piezofmu.run.simulation import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 ROWS = []

@@ -1,7 +1,7 @@
 """ContactForce FMU: compliant (Hunt-Crossley) contact between the two tips.
 
 For co-simulation tools without master-level impact events (the SSP export,
-``piezofmu.ssp``): the contact is a stiff, damped spring F = k_c d^n (1 + chi d') between
+``piezofmu.packaging.ssp``): the contact is a stiff, damped spring F = k_c d^n (1 + chi d') between
 the lower (driving) and upper (piezo) tip, chi = alpha(e) / u0 from the configured
 restitution and the approach speed u0 latched at contact onset. The equations are in
 ``piezofmu.physics.compliant_contact``.

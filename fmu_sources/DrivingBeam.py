@@ -1,4 +1,4 @@
-"""DrivingBeam FMU: the soft driving beam under base motion (DESIGN.md, Eq. 3.9 / 4.9).
+"""DrivingBeam FMU: the soft driving beam under base motion (docs/design.md, Eq. 3.9 / 4.9).
 
 A thin wrapper: the equations live in ``piezofmu.physics``, which build_fmu.py bundles into
 the FMU under a unique package name (it rewrites the ``piezofmu`` imports below).

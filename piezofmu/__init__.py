@@ -1,8 +1,18 @@
 """piezofmu: impact-driven piezoelectric energy harvesters as FMI 2.0 co-simulations.
 
-``piezofmu.physics`` holds the equations (shared by the FMUs, the orchestrator and the
-analyses); ``build_fmu.py`` / ``piezofmu.fmu_build`` make the FMUs; ``piezofmu.cosim``
-runs them on fmpy.
+The public API::
+
+    import piezofmu
+    result = piezofmu.simulate("examples/model1_bounce.toml", out_dir="out/model1")
+    orbit = piezofmu.periodic_orbit("examples/model1_bounce.toml", frequency_hz=7.96)
+    branches = piezofmu.bifurcation_diagram(piezofmu.load_config(path), 7.0, 9.0)
+
+The rooms (docs/design.md has the equations and conventions): ``physics`` (the equations,
+once, shared by the FMUs, the master and the analyses), ``fmi`` (the FMU interfaces and slave
+behaviour, bundled into every FMU), ``packaging`` (build, cache, SSP export), ``cosim`` (the
+master on fmpy), ``run`` (config, wiring, one simulation and its outputs), ``analysis``
+(periodic orbits, stability, continuation), ``studies`` (demo, directly excited bimorph,
+sweeps) and ``cli``.
 """
 __version__ = "0.1.0"
 import os as _os
@@ -12,3 +22,13 @@ import os as _os
 # OpenBLAS's thread shutdown, about 1 run in 7 here; never with one thread). Must be set
 # before numpy is first imported.
 _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from .analysis import periodic_orbit  # noqa: E402
+from .analysis.continuation import continue_orbit  # noqa: E402
+from .analysis.diagram import bifurcation_diagram  # noqa: E402
+from .packaging.cache import build_fmus  # noqa: E402
+from .run.config import ConfigError, load_config  # noqa: E402
+from .run.simulation import Result, simulate  # noqa: E402
+
+__all__ = ["simulate", "Result", "load_config", "ConfigError", "build_fmus",
+           "periodic_orbit", "continue_orbit", "bifurcation_diagram", "__version__"]

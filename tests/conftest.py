@@ -3,7 +3,7 @@ import piezofmu  # noqa: F401  (first: it limits BLAS threads before numpy loads
 import pytest
 
 from piezofmu.cosim.instance import FmuInstance
-from piezofmu.fmu_build import build_all
+from piezofmu.packaging.build import build_all
 
 
 @pytest.fixture(scope="session")

@@ -1,6 +1,6 @@
 """An independent reference for the lumped harvester: scipy's solve_ivp with events.
 
-Written from DESIGN.md's equations, not from piezofmu.physics, for the tests and the
+Written from docs/design.md's equations, not from piezofmu.physics, for the tests and the
 benchmarks (``benchmarks/model1_speed.py`` imports it from here):
     m_d zd'' + c_d (zd' - zb') + k_d (zd - zb) = -F,       zb = Q sin(2 pi f t)
     m_p zp'' + c_p zp' + k_p zp + theta v = F,  C_p v' + v / R = theta zp'
@@ -14,14 +14,14 @@ from scipy.integrate import solve_ivp
 
 def lumped_parameters(config: dict, models: dict | None = None) -> dict:
     """The reference's parameters from a config: lumped values as given, or (for a piezo
-    from geometry) the lumped values of ``piezofmu.harvester.build_models``."""
+    from geometry) the lumped values of ``piezofmu.run.wiring.build_models``."""
     d, p, ex, c = (config[s] for s in ("driving_beam", "piezo", "excitation", "contact"))
     if p["parameters_from"] == "values" and d["parameters_from"] == "values":
         mp, kp, theta, cp = (p["mass_kg"], p["stiffness_n_per_m"], p["coupling_n_per_v"],
                              p["capacitance_f"])
         md, kd = d["mass_kg"], d["stiffness_n_per_m"]
     else:
-        from piezofmu.harvester import build_models
+        from piezofmu.run.wiring import build_models
         models = models or build_models(config)
         dm, pm = models["driving"].model, models["piezo"].model
         md, kd, mp, kp = dm.mass_q, dm.stiffness_q, pm.mass_q, pm.stiffness_q

@@ -21,7 +21,7 @@ from piezofmu.analysis import continuation, diagram, orbits, power, stability, v
 from piezofmu.analysis.orbits import InadmissibleOrbit
 from piezofmu.analysis.system import CoupledSystem
 from piezofmu.analysis.trajectory import EventSimulation
-from piezofmu.config import load_config, validate
+from piezofmu.run.config import load_config, validate
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 MODEL1 = EXAMPLES / "model1_bounce.toml"
@@ -233,7 +233,7 @@ def test_the_p2_branch_starts_with_the_power_of_the_p1_orbit_at_the_pd(pd_case):
 
 
 def test_light_load_p2_harvests_less_than_the_p1_motions():
-    """DESIGN.md's claim 3 where it holds (examples/model1_light_load.toml): the stable P-2
+    """docs/design.md's claim 3 where it holds (examples/model1_light_load.toml): the stable P-2
     orbit born at the PD near 14.2106 Hz harvests, at 14.227 Hz, about a quarter of the
     1-impact P-1 orbit it was born from (unstable there), 4.09 uW against 17.2 uW, and a
     tenth of the stable 2-impact P-1 motion, 40.1 uW."""
@@ -269,7 +269,7 @@ def _power_after(config, settle, span):
                                                ({"piezo.damping_ratio": 0.003,
                                                  "piezo.resistance_ohm": 3.3e3}, 8.0)])
 def test_the_controller_multiplies_the_power_at_3_hz(overrides, factor):
-    """DESIGN.md's claim 2 (examples/model2_low_frequency.toml, the demo's config): one
+    """docs/design.md's claim 2 (examples/model2_low_frequency.toml, the demo's config): one
     controlled impact per cycle instead of bounce, chatter and stick harvests several
     times the power (5.1x; 11x with a lightly damped bimorph)."""
     power = {mode: _power_after(load_config(EXAMPLES / "model2_low_frequency.toml",
@@ -280,7 +280,7 @@ def test_the_controller_multiplies_the_power_at_3_hz(overrides, factor):
 
 
 def test_controlled_large_stroke_orbit_beats_the_directly_excited_bimorph():
-    """DESIGN.md's claim at 15.12 Hz, Q = 5 cm (examples/model2_large_stroke.toml): the
+    """docs/design.md's claim at 15.12 Hz, Q = 5 cm (examples/model2_large_stroke.toml): the
     controlled P-1 orbit harvests over 200x the power of the bimorph on the shaker, and its
     peak voltage is over 15x the bimorph's steady amplitude."""
     config = load_config(EXAMPLES / "model2_large_stroke.toml")

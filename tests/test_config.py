@@ -1,11 +1,11 @@
-"""Configuration loading and validation (``piezofmu.config``): every example loads; bad
+"""Configuration loading and validation (``piezofmu.run.config``): every example loads; bad
 sections, keys, types and values raise ConfigError naming the dotted key."""
 from pathlib import Path
 
 import pytest
 
-from piezofmu.config import ConfigError, load_config, tomllib, validate
-from piezofmu.harvester import build_models
+from piezofmu.run.config import ConfigError, load_config, tomllib, validate
+from piezofmu.run.wiring import build_models
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))

@@ -29,7 +29,7 @@ from fmpy.validation import validate_fmu
 
 from piezofmu.cosim.instance import FmuError
 from piezofmu.fmi.variables import FMUS, UNITS
-from piezofmu.fmu_build import build_all
+from piezofmu.packaging.build import build_all
 from piezofmu.physics import SliderCrank
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -7,7 +7,7 @@ the controlled and pluck modes, failures mid-run (an extra FMU that errors, the 
 master coupling two FMUs of the user's choice.
 
 Sign conventions: g = piezo.z - driving.z + gap_m (the driving tip rests gap_m below the
-piezo tip; DESIGN.md's "- delta" is a typo); the sticking force lambda > 0 is compressive
+piezo tip; the dissertation's "- delta" is a typo); the sticking force lambda > 0 is compressive
 (it pushes the piezo tip up and the driving tip down).
 """
 import csv
@@ -24,12 +24,12 @@ from solve_ivp_reference import impact_times, lumped_parameters
 
 from piezofmu.analysis.system import CoupledSystem
 from piezofmu.analysis.trajectory import EventSimulation
-from piezofmu.config import load_config
+from piezofmu.run.config import load_config
 from piezofmu.cosim.instance import FmuError, FmuInstance
 from piezofmu.cosim.master import Master, Settings
 from piezofmu.cosim.record import Recorder
-from piezofmu.harvester import build_models, fmu_parameters
-from piezofmu.simulate import simulate
+from piezofmu.run.wiring import build_models, fmu_parameters
+from piezofmu.run.simulation import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 BOUNCE = ROOT / "examples" / "model1_bounce.toml"
@@ -363,7 +363,7 @@ def test_release_where_contact_force_crosses_zero(chatter_run):
 
 
 def test_release_starts_free_flight_from_grazing(chatter_run):
-    """DESIGN.md: after the release free flight starts from g = 0, g' = 0."""
+    """docs/design.md: after the release free flight starts from g = 0, g' = 0."""
     config, result = chatter_run
     releases = [row for row in result.rows if row["event"] == "release"]
     assert releases

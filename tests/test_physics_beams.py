@@ -1,7 +1,7 @@
 """Physics of the two beam FMUs against closed forms written out here.
 
 Every expected value in this file comes from a formula in the test (damped oscillator,
-frequency response functions, Simpson integrals, hand arithmetic of DESIGN.md's lumped
+frequency response functions, Simpson integrals, hand arithmetic of docs/design.md's lumped
 formulas), never from piezofmu code. The FMUs are driven through fmpy (FmuInstance).
 """
 import math
@@ -532,7 +532,7 @@ REFERENCE_BIMORPH = dict(length=50.8e-3, width=31.8e-3, piezo_thickness=0.26e-3,
 
 
 def hand_bimorph():
-    """DESIGN.md formulas with the numbers written out (Erturk & Inman 2009 bimorph)."""
+    """docs/design.md formulas with the numbers written out (Erturk & Inman 2009 bimorph)."""
     # k_p = b [Y_s t_s^3 + Y_p (8 t_p^3 + 12 t_p^2 t_s + 6 t_s^2 t_p)] / (4 L^3)
     substrate = 105e9 * 0.14e-3**3                                   # 0.28812
     piezo = 66e9 * (8 * 0.26e-3**3 + 12 * 0.26e-3**2 * 0.14e-3 + 6 * 0.14e-3**2 * 0.26e-3)

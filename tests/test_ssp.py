@@ -3,9 +3,9 @@
 * The force law, its gate and latched approach speed, through the FMU alone.
 * The restitution of one compliant collision of two free masses equals the configured e:
   solve_ivp on the physics module's force law, and the FMU coupled to the two masses.
-* The SSP archive (piezofmu.ssp) loads in libcosim with every parameter binding applied
+* The SSP archive (piezofmu.packaging.ssp) loads in libcosim with every parameter binding applied
   (Reals, Booleans, Strings), and as the contact stiffness grows its impact times and
-  harvested power converge to the event-exact orchestrator's (piezofmu.simulate).
+  harvested power converge to the event-exact orchestrator's (piezofmu.run.simulation).
 
 libcosim runs the Python FMUs in this process, some 200 us per communication step for the
 four FMUs: the convergence runs take about 130 000 steps in all.
@@ -20,13 +20,13 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from piezofmu.config import load_config
+from piezofmu.run.config import load_config
 from piezofmu.cosim.instance import FmuError
-from piezofmu.harvester import fmu_parameters
+from piezofmu.run.wiring import fmu_parameters
 from piezofmu.physics import (CompliantContact, ContactPoint, hunt_crossley_restitution,
                               hysteresis_factor)
-from piezofmu.simulate import simulate
-from piezofmu.ssp import COMPONENTS, SSC, SSD, SSV, contact_parameters, export_ssp
+from piezofmu.run.simulation import simulate
+from piezofmu.packaging.ssp import COMPONENTS, SSC, SSD, SSV, contact_parameters, export_ssp
 
 ROOT = Path(__file__).resolve().parent.parent
 FMI2_ERROR = 3

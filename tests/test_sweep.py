@@ -11,10 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from piezofmu import sweep
-from piezofmu.config import ConfigError, load_config
-from piezofmu.simulate import simulate
-from piezofmu.sweep import axis_values, plot_sweep, run_sweep
+from piezofmu.cli import sweep as sweep_cli
+from piezofmu.studies import sweep
+from piezofmu.studies.sweep import runners
+from piezofmu.run.config import ConfigError, load_config
+from piezofmu.run.simulation import simulate
+from piezofmu.studies.sweep import axis_values, plot_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "examples" / "model1_bounce.toml"
@@ -77,7 +79,7 @@ def test_killed_then_resumed_equals_uninterrupted(fmu_dir, tmp_path):
     values = axis_values(5.0, 10.0, points)
     overrides = {"simulation.stop_time_s": 1.5}
     killed = tmp_path / "killed"
-    command = [sys.executable, "-m", "piezofmu.sweep", str(CONFIG),
+    command = [sys.executable, "-m", "piezofmu.cli.sweep", str(CONFIG),
                "--param", "excitation.frequency_hz", "--from", "5", "--to", "10",
                "--points", str(points), "--set", "simulation.stop_time_s=1.5",
                "--workers", "1", "--fmu-dir", str(fmu_dir), "--out", str(killed)]
@@ -176,7 +178,7 @@ def test_bad_key_or_range_fails_before_any_work(tmp_path, monkeypatch):
         raise AssertionError("work started before validation")
     monkeypatch.setattr(sweep, "_run_local", no_work)
     monkeypatch.setattr(sweep, "_run_dask", no_work)
-    monkeypatch.setattr("piezofmu.simulate.ensure_fmus", no_work)
+    monkeypatch.setattr("piezofmu.packaging.cache.ensure_fmus", no_work)
     results = tmp_path / "sweep.csv"
     cases = [([("excitation.freq_hz", [5.0, 6.0])], "excitation.freq_hz"),
              ([("nosection.gap_m", [5.0])], "nosection.gap_m"),
@@ -195,7 +197,7 @@ def test_bad_key_or_range_fails_before_any_work(tmp_path, monkeypatch):
     assert not results.exists()
 
     def cli(*extra):
-        return sweep.main([str(CONFIG), "--out", str(tmp_path / "cli"), *extra])
+        return sweep_cli.main([str(CONFIG), "--out", str(tmp_path / "cli"), *extra])
     assert cli("--param", "excitation.frequency", "--from", "1", "--to", "2",
                "--points", "3") == 2
     assert cli("--param", "excitation.frequency_hz", "--from", "-1", "--to", "2",
@@ -226,20 +228,20 @@ def test_axis_values():
 def test_failed_point_is_recorded_not_raised(fmu_dir):
     config = load_config(CONFIG, SHORT)
     broken = {k: v for k, v in config.items() if k != "contact"}
-    spec = sweep._fmu_spec(Path(fmu_dir))
-    out = sweep.run_point(broken, spec)
+    spec = runners._fmu_spec(Path(fmu_dir))
+    out = runners.run_point(broken, spec)
     assert out["error"] and out["average_power_w"] is None and "\n" not in out["error"]
-    good = sweep.run_point(config, spec)
+    good = runners.run_point(config, spec)
     assert good["error"] is None and good["average_power_w"] > 0
 
 
 def test_worker_without_the_folder_uses_sent_fmu_bytes(fmu_dir, tmp_path, monkeypatch):
-    monkeypatch.setattr(sweep.tempfile, "gettempdir", lambda: str(tmp_path))
-    monkeypatch.setattr(sweep, "_local_fmus", {})
-    spec = {**sweep._fmu_spec(Path(fmu_dir)), "dir": str(tmp_path / "not-here")}
+    monkeypatch.setattr(runners.tempfile, "gettempdir", lambda: str(tmp_path))
+    monkeypatch.setattr(runners, "_local_fmus", {})
+    spec = {**runners._fmu_spec(Path(fmu_dir)), "dir": str(tmp_path / "not-here")}
     with pytest.raises(RuntimeError, match="not visible"):
-        sweep._worker_fmu_dir(spec, None)
-    folder = Path(sweep._worker_fmu_dir(spec, sweep._fmu_bytes(Path(fmu_dir))))
+        runners._worker_fmu_dir(spec, None)
+    folder = Path(runners._worker_fmu_dir(spec, runners._fmu_bytes(Path(fmu_dir))))
     assert folder.parent == tmp_path
     for name in ("DrivingBeam", "PiezoBimorph", "ImpactController"):
         assert (folder / f"{name}.fmu").read_bytes() == (Path(fmu_dir) / f"{name}.fmu") \

@@ -10,7 +10,7 @@
  * whose inner status is OK, Warning or Discard, it reads error_flag through the inner
  * fmi2GetBoolean and returns fmi2Error when it is set.
  *
- * How: piezofmu/fmu_build.py compiles this file into binaries/linux64/<modelIdentifier>.so
+ * How: piezofmu/packaging/build.py compiles this file into binaries/linux64/<modelIdentifier>.so
  * and stores pythonfmu's own library next to it as binaries/linux64/pythonfmu-export.so.
  * On fmi2Instantiate the shim finds its own file (dladdr), dlopens pythonfmu-export.so from
  * the same folder (RTLD_NOW | RTLD_LOCAL), resolves every FMI 2.0 co-simulation function

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.linalg import matrix_balance
 
 from ..cosim.contact import restitution_impulse
-from ..harvester import build_models
+from ..run.wiring import build_models
 from ..physics import ExactLTI
 
 QD0, QD1, QP0, QP1, V, S, C = range(7)

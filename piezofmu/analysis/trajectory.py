@@ -13,7 +13,7 @@ end in sticking: the tips move together under the contact force that keeps g'' =
 release when it reaches zero (``CoupledSystem.stuck_flow``).
 
 This is faster than the FMU co-simulation and is used for initial guesses and perturbation
-measurements; the FMU co-simulation (``piezofmu.simulate``) stays the reference.
+measurements; the FMU co-simulation (``piezofmu.run.simulation``) stays the reference.
 """
 import math
 from dataclasses import dataclass, field

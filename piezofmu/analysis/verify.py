@@ -1,4 +1,4 @@
-"""Check an orbit against the FMU co-simulation (``piezofmu.simulate``).
+"""Check an orbit against the FMU co-simulation (``piezofmu.run.simulation``).
 
 The co-simulation starts at t = 0 with base phase 0, so the orbit's state is taken at
 t = nT (the first multiple of nT after t_1; the orbit repeats with nT and the base phase
@@ -107,7 +107,7 @@ def cosimulate(orbit, periods: int = 20, fmu_dir=None, perturbation: float = 0.0
     'velocity_deviation_relative', 'last': (the same over the last ``last_periods``),
     'result': simulate.Result}.
     """
-    from ..simulate import simulate
+    from ..run.simulation import simulate
     config = cosim_config(orbit, periods, perturbation)
     result = simulate(config, fmu_dir=fmu_dir)
     report = compare(orbit, result.impacts)

@@ -1,4 +1,4 @@
-"""Contact rules at the master level (DESIGN.md, "Contact"): Newton restitution between
+"""Contact rules at the master level (docs/design.md, "Contact"): Newton restitution between
 two effective tip masses, and the sticking force of two bodies held together."""
 from dataclasses import dataclass
 

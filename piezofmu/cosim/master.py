@@ -144,7 +144,7 @@ class Master:
         """g = z_upper - z_lower + rest_gap (m).
 
         Each z is measured from its own tip's rest position and the lower tip rests
-        rest_gap below the upper one, so its position is z_lower - rest_gap. DESIGN.md
+        rest_gap below the upper one, so its position is z_lower - rest_gap. docs/design.md
         writes "- delta", which would make the rest gap negative; the sign is fixed here.
         """
         return self.upper.get("z") - self.lower.get("z") + self.s.rest_gap

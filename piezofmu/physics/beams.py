@@ -1,6 +1,6 @@
 """Build the two beams' structural models from geometry and materials or from lumped values.
 
-Formulas (DESIGN.md, SI units): lumped stiffness k = 3 YI / L^3 and Rayleigh mass
+Formulas (docs/design.md, SI units): lumped stiffness k = 3 YI / L^3 and Rayleigh mass
 m_eq = (33/140) m L (Eqs. 3.6, 3.8); bimorph stiffness with Y_p restored in Eq. 3.6b;
 e31 = d31 Y_p and eps33S = eps33T - d31^2 Y_p (Eq. 2.10); series bimorph coupling
 theta = e31 b (t_s + t_p) / 2 * shape'(L), which is 3 e31 b (t_s + t_p) / (4 L) for the

@@ -1,7 +1,7 @@
 """Compliant contact between the two tips: the Hunt-Crossley force law.
 
 The orchestrator treats a contact as an instantaneous impact (Newton restitution at the
-master level, DESIGN.md "Contact"). Co-simulation tools without master-level events need a
+master level, docs/design.md "Contact"). Co-simulation tools without master-level events need a
 contact *force* instead, computed from the tip motions by its own FMU (``ContactForce``).
 
 Geometry (the sign convention of ``cosim.master``): each tip displacement z is measured

@@ -1,4 +1,4 @@
-"""First bending mode of a uniform Euler-Bernoulli cantilever (DESIGN.md, Eqs. 4.7-4.11).
+"""First bending mode of a uniform Euler-Bernoulli cantilever (docs/design.md, Eqs. 4.7-4.11).
 
 Phi(x) = C [cosh(b x/L) - cos(b x/L) - lam (sinh(b x/L) - sin(b x/L))], mass normalised
 (int_0^L m Phi^2 dx = 1), which gives C = 1/sqrt(m L) and Phi(L) = 2/sqrt(m L).

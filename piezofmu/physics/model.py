@@ -12,7 +12,7 @@ m_q = I_q = m_eq, T = 1. Euler-Bernoulli first mode (Eq. 4.9): q = eta, m_q = 1,
 k_q = omega_1^2, I_q = I_1, T = Phi(L). A tip force enters the mechanics with the same gain
 T that maps q to the tip (virtual work), so the effective tip mass is m_q / T^2.
 
-theta_m equals theta with backward coupling and 0 without it (DESIGN.md switch).
+theta_m equals theta with backward coupling and 0 without it (docs/design.md switch).
 """
 from dataclasses import dataclass
 

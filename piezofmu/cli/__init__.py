@@ -1,16 +1,15 @@
 """The ``piezofmu`` command line. Exit codes: 0 success, 2 bad input, 1 failed run."""
 import argparse
-import inspect
 import json
 import sys
 from pathlib import Path
 
-from .config import ConfigError, load_config
+from ..run.config import ConfigError, load_config
 
 
 def _overrides(pairs):
     """--set section.key=value (value parsed as TOML: numbers, true/false, "strings")."""
-    from .config import tomllib
+    from ..run.config import tomllib
     out = {}
     for pair in pairs or []:
         key, sep, value = pair.partition("=")
@@ -24,15 +23,14 @@ def _overrides(pairs):
 
 
 def cmd_build(args):
-    from .fmu_build import build_all
-    from .simulate import fmu_cache_dir
-    for path in build_all(args.out or fmu_cache_dir()):
+    from ..packaging.cache import build_fmus
+    for path in build_fmus(args.out):
         print(path)
     return 0
 
 
 def cmd_simulate(args):
-    from .simulate import simulate
+    from ..run.simulation import simulate
     config = load_config(args.config, _overrides(args.set))
     result = simulate(config, out_dir=args.out, fmu_dir=args.fmu_dir,
                       progress=False if args.quiet else None)
@@ -52,8 +50,8 @@ def cmd_direct(args):
     """With no --frequency: the dissertation's case (1.6 Hz, Q = 20 mm, Fig. 3.A1) and the
     bimorph's resonance under a 1 m/s^2 (0.1 g) base acceleration."""
     import math
-    from . import direct
-    from .simulate import ensure_fmus
+    from ..studies import direct
+    from ..packaging.cache import ensure_fmus
     fmu = ensure_fmus(args.fmu_dir) / "PiezoBimorph.fmu"
     if args.frequency:
         cases = [(args.frequency, args.amplitude or 0.02)]
@@ -66,7 +64,7 @@ def cmd_direct(args):
 
 
 def cmd_demo(args):
-    from . import demo
+    from ..studies import demo
     config = args.config or demo.DEFAULT_CONFIG
     demo.run(args.out, config, _overrides(args.set), progress=False if args.quiet else None,
              echo=(lambda *a, **k: None) if args.quiet else print)
@@ -74,7 +72,7 @@ def cmd_demo(args):
 
 
 def cmd_export_ssp(args):
-    from . import ssp
+    from ..packaging import ssp
     config = load_config(args.config, _overrides(args.set))
     try:
         path = ssp.export_ssp(config, args.out, fmu_dir=args.fmu_dir,
@@ -139,7 +137,7 @@ def parser():
     d.add_argument("--fmu-dir", type=Path, default=None)
     d.set_defaults(run=cmd_direct)
 
-    from .ssp import DEFAULT_CONTACT_STIFFNESS
+    from ..packaging.ssp import DEFAULT_CONTACT_STIFFNESS
     x = sub.add_parser("export-ssp", parents=[common, config],
                        help="SSP 1.0 archive with a compliant ContactForce FMU, for other tools")
     x.add_argument("config", type=Path)
@@ -151,15 +149,10 @@ def parser():
     x.add_argument("--fmu-dir", type=Path, default=None)
     x.set_defaults(run=cmd_export_ssp)
 
-    for module, function in (("cli_analysis", "add_commands"), ("sweep", "add_sweep_command")):
-        try:
-            register = getattr(__import__(f"piezofmu.{module}", fromlist=[function]), function)
-        except (ImportError, AttributeError):
-            continue
-        if "parents" in inspect.signature(register).parameters:
-            register(sub, parents=[common, config])
-        else:
-            register(sub)
+    from .analysis import add_commands
+    from .sweep import add_sweep_command
+    for register in (add_commands, add_sweep_command):
+        register(sub, parents=[common, config])
     return p
 
 
@@ -171,7 +164,7 @@ def main(argv=None) -> int:
         print(f"piezofmu: error: {error}", file=sys.stderr)
         return 2
     except Exception as error:  # an FMU that failed to load or instantiate, and the like
-        from .cosim.instance import FmuError
+        from ..cosim.instance import FmuError
         if isinstance(error, FmuError):
             print(f"piezofmu: error: {error}", file=sys.stderr)
             return 2

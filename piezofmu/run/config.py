@@ -166,7 +166,7 @@ def validate(raw: dict) -> dict:
 
 def _check_physics(config: dict):
     """Run the physics constructors once so that their range errors surface at load."""
-    from .harvester import build_models
+    from .wiring import build_models
     try:
         build_models(config)
     except ValueError as error:

@@ -2,33 +2,17 @@
 import csv
 import json
 import math
-import os
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from . import fmu_build, phases
+from . import phases
+from ..packaging.cache import ensure_fmus
 from .config import load_config
-from .cosim.instance import FmuError, FmuInstance
-from .cosim.master import Master, Settings
-from .cosim.record import Recorder
-from .harvester import build_models, fmu_parameters
-
-
-def fmu_cache_dir() -> Path:
-    """Where built FMUs are kept: $PIEZOFMU_FMU_DIR, else a per-source-hash user cache."""
-    if os.environ.get("PIEZOFMU_FMU_DIR"):
-        return Path(os.environ["PIEZOFMU_FMU_DIR"])
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return base / "piezofmu" / "fmus" / fmu_build.source_hash()
-
-
-def ensure_fmus(fmu_dir: Path | None = None) -> Path:
-    """Build the FMUs into ``fmu_dir`` (default: the cache) unless they are there."""
-    fmu_dir = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
-    if not all((fmu_dir / f"{name}.fmu").exists() for name in fmu_build.FMUS):
-        fmu_build.build_all(fmu_dir)
-    return fmu_dir
+from ..cosim.instance import FmuError, FmuInstance
+from ..cosim.master import Master, Settings
+from ..cosim.record import Recorder
+from .wiring import build_models, fmu_parameters
 
 
 @dataclass

@@ -38,8 +38,8 @@ def describe(r: dict) -> str:
 
 def natural_frequency_hz(parameters: dict | None = None) -> float:
     """Short-circuit natural frequency of the default (reference) bimorph, from physics."""
-    from .fmi.beam_slave import piezo_bimorph_from
-    from .fmi.variables import PIEZO_BIMORPH
+    from ..fmi.beam_slave import piezo_bimorph_from
+    from ..fmi.variables import PIEZO_BIMORPH
     values = {v.name: v.start for v in PIEZO_BIMORPH if v.causality == "parameter"}
     values.update(parameters_from="geometry", **(parameters or {}))
     return piezo_bimorph_from(values).model.natural_frequency / (2 * math.pi)

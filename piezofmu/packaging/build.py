@@ -23,11 +23,11 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .fmi.variables import FEEDTHROUGH, FMUS, UNITS
+from ..fmi.variables import FEEDTHROUGH, FMUS, UNITS
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SOURCES = ROOT / "fmu_sources"
-PACKAGE = Path(__file__).resolve().parent
+PACKAGE = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = Path("build/fmus")
 REQUIREMENTS = "numpy>=1.24\nscipy>=1.10\n"
 _BUNDLED = ("physics", "fmi")

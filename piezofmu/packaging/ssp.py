@@ -13,7 +13,7 @@
 Other tools have no master-level impact events, so the contact is the ``ContactForce``
 FMU: a compliant Hunt-Crossley contact (``piezofmu.physics.compliant_contact``) whose
 stiffness k_c is the export's ``contact_stiffness``. As k_c grows, impact times and
-harvested power converge to those of the event-exact orchestrator (``piezofmu.simulate``);
+harvested power converge to those of the event-exact orchestrator (``piezofmu.run.simulation``);
 the contact then lasts about pi sqrt(mu / k_c) for n = 1 (``CompliantContact.
 contact_duration`` in general), and a fixed-step master needs tens of steps per contact.
 
@@ -42,12 +42,12 @@ import math
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .config import load_config
-from .fmi.variables import CONTACT_FORCE, FMUS, UNITS
-from .fmu_build import write_deterministic_zip
-from .harvester import build_models, fmu_parameters
-from .physics import CompliantContact
-from .simulate import ensure_fmus
+from ..run.config import load_config
+from ..fmi.variables import CONTACT_FORCE, FMUS, UNITS
+from .build import write_deterministic_zip
+from ..run.wiring import build_models, fmu_parameters
+from ..physics import CompliantContact
+from .cache import ensure_fmus
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -121,7 +121,7 @@ def export_ssp(config, path, fmu_dir=None, contact_stiffness: float = DEFAULT_CO
                stop_time: float | None = None, worker_threads: int | None = 1) -> Path:
     """Write the SSP archive of ``config`` (dict or TOML path) to ``path``; return it.
 
-    ``fmu_dir``: where the built FMUs are (default: the cache of ``piezofmu.simulate``,
+    ``fmu_dir``: where the built FMUs are (default: the cache of ``piezofmu.run.simulation``,
     built there if missing). ``contact_stiffness`` k_c (N/m^n) and ``contact_exponent`` n
     of the compliant contact. ``step_size`` (s) for the OSP fixed-step annotation; default
     ``default_step_size``. ``stop_time`` (s): the DefaultExperiment's, default the
@@ -177,7 +177,7 @@ def system_structure(parameters: dict, connections: list, step_size: float, stop
     root = ET.Element("ssd:SystemStructureDescription", {
         "xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV, "xmlns:osp": OSP,
         "version": "1.0", "name": name,
-        "generationTool": "piezofmu.ssp"})
+        "generationTool": "piezofmu.packaging.ssp"})
     system = ET.SubElement(root, "ssd:System", {
         "name": "harvester",
         "description": "Impact-driven piezoelectric energy harvester with a compliant contact"})

@@ -4,12 +4,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import direct, plots
-from .config import load_config
-from .harvester import fmu_parameters
-from .simulate import ensure_fmus, simulate
+from . import direct
+from ..run import figures as plots
+from ..run.config import load_config
+from ..run.wiring import fmu_parameters
+from ..packaging.cache import ensure_fmus
+from ..run.simulation import simulate
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "examples" / "model2_low_frequency.toml"
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "examples" / "model2_low_frequency.toml"
 SPAN = (0.85, 0.92, 1.0, 1.08, 1.15)   # frequencies of the power curve, times the config's
 
 

@@ -3,7 +3,7 @@
 This is the default wiring of the general master (``cosim.master``): two beam FMUs that
 follow the contact interface, and the impact controller in ``controlled`` mode.
 """
-from . import physics
+from .. import physics
 
 _BEAM_KEYS = {"model": "model", "parameters_from": "parameters_from", "mass_kg": "mass",
               "stiffness_n_per_m": "stiffness", "damping_ratio": "damping_ratio",
@@ -40,7 +40,7 @@ def fmu_parameters(config: dict) -> dict:
 
 def build_models(config: dict) -> dict:
     """The physics objects of a config (the same factories the FMUs use)."""
-    from .fmi.beam_slave import driving_beam_from, piezo_bimorph_from
+    from ..fmi.beam_slave import driving_beam_from, piezo_bimorph_from
     params = fmu_parameters(config)
     return {"driving": driving_beam_from(params["driving"]),
             "piezo": piezo_bimorph_from(params["piezo"]),

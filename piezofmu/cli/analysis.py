@@ -1,7 +1,7 @@
 """The analysis commands of the CLI: ``periodic`` and ``bifurcation``.
 
 ``add_commands(subparsers)`` registers them on the main parser (``piezofmu.cli``); ``main``
-runs them on their own (``python -m piezofmu.cli_analysis periodic ...``). Exit codes:
+runs them on their own (``python -m piezofmu.cli.analysis periodic ...``). Exit codes:
 0 success, 2 bad input or no orbit found (one line on stderr), 1 a failed run.
 """
 import argparse
@@ -9,11 +9,11 @@ import json
 import sys
 from pathlib import Path
 
-from .config import load_config
+from ..run.config import load_config
 
 
 def _overrides(pairs):
-    from .cli import _overrides as parse   # the main CLI's --set syntax
+    from . import _overrides as parse   # the main CLI's --set syntax
     return parse(pairs)
 
 
@@ -40,8 +40,8 @@ def _orbit_json(orbit, direct=None) -> dict:
 
 
 def cmd_periodic(args):
-    from .analysis import power, verify
-    from .analysis.diagram import find_start
+    from ..analysis import power, verify
+    from ..analysis.diagram import find_start
     config = load_config(args.config, _overrides(args.set))
     _positive("--frequency", args.frequency)
     _positive("--period", args.period)
@@ -75,7 +75,7 @@ def cmd_periodic(args):
 
 
 def cmd_bifurcation(args):
-    from .analysis import diagram
+    from ..analysis import diagram
     config = load_config(args.config, _overrides(args.set))
     f0, f1 = _positive("--from", args.f_from), _positive("--to", args.f_to)
     if f0 == f1:

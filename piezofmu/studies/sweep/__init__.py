@@ -1,0 +1,136 @@
+"""Parameter sweeps: one co-simulation per grid point, in parallel, resumable.
+
+``run_sweep(config_path, axes, results_path)`` runs the config once for every point of the
+grid spanned by ``axes`` (a list of ``(dotted_key, values)``; the product of the axes, the
+first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])``).
+
+* Every point's config is validated before any work, so a bad key or value fails at once
+  with the ``ConfigError`` naming the key.
+* Points run on local worker processes (``ProcessPoolExecutor``, 'spawn' context: never
+  threads, FMUs in one process share its interpreter, and never a fork of a process that
+  loaded pythonfmu FMUs), or on an existing Dask cluster (``scheduler='tcp://HOST:PORT'``).
+  The FMUs are built once (``ensure_fmus``) before dispatching. Dask workers use the FMU
+  folder when they see it with the same bytes; otherwise the FMU files are broadcast to the
+  workers, which write them into a local temporary folder. Dask workers must have piezofmu
+  (same version) and its dependencies installed, and should run one thread each
+  (``nthreads=1``); simulations inside one worker process are serialized by a lock anyway.
+* Every finished point is appended to the results CSV at once (flushed, fsync), so an
+  interrupted sweep loses nothing. ``resume=True`` keeps the rows already in the file and
+  computes only the missing points; the file's sidecar ``<results>.meta.json`` holds the
+  sweep signature (config file hash, overrides, axes, FMU hash) and a resume of a different
+  sweep is refused. Failed points (an FMU error or an exception) are recorded with their
+  error text and count as done: resuming does not retry them (delete their rows to retry).
+* At the end the file is rewritten sorted by point index; floats are written with ``repr``,
+  so an interrupted-then-resumed sweep gives the same bytes as an uninterrupted one.
+
+Columns: ``index``, the axis keys, ``average_power_w``, ``energy_j``, ``impacts``,
+``peak_voltage_v`` (max |piezo.voltage| over the run's recorded rows) and ``error`` (empty
+when the point ran to the end). Values of a failed run are what was simulated until the
+failure (empty when nothing was).
+"""
+import json
+import os
+import sys
+from pathlib import Path
+
+from ...run.config import ConfigError, load_config
+from .grid import _check_key, _plain, axis_values, grid_points, normalize_axes
+from .plots import plot_sweep
+from .runners import RESULT_COLUMNS, SweepError, _fmu_spec, _run_dask, _run_local, run_point
+from .store import (META_VERSION, SweepMismatch, _atomic_write, _header, _line, _meta_path,
+                    _read_existing, _row_fields, _signature)
+
+__all__ = ["run_sweep", "axis_values", "grid_points", "normalize_axes", "plot_sweep",
+           "run_point", "RESULT_COLUMNS", "SweepError", "SweepMismatch", "META_VERSION"]
+
+
+def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
+              scheduler=None, resume=False, progress=True, fmu_dir=None) -> list[dict]:
+    """Run the config at every point of the grid of ``axes``; rows sorted by index.
+
+    ``axes``: ``[(dotted_key, values), ...]`` (any key of the config schema); ``overrides``:
+    ``{dotted_key: value}`` for every point. ``workers``: local processes (default the
+    number of CPUs); ``scheduler``: a Dask scheduler address (or a ``distributed.Client``)
+    to run on instead. ``resume``: keep the rows already in ``results_path`` (refused when
+    it belongs to another sweep); without it an existing file is replaced. ``progress``: a
+    tqdm bar over the points when stderr is a terminal.
+
+    Each row: ``index``, the axis keys with their values, ``average_power_w``, ``energy_j``,
+    ``impacts``, ``peak_voltage_v`` and ``error`` (None when the point ran to the end).
+    Raises ConfigError (a bad key or value, naming it; a resume of another sweep) before
+    any point runs; SweepError when a local worker process dies.
+    """
+    from ...packaging.cache import ensure_fmus
+    config_path, results_path = Path(config_path), Path(results_path)
+    overrides = {key: _plain(value) for key, value in (overrides or {}).items()}
+    for key in overrides:
+        _check_key(key, "an override")
+    axes = normalize_axes(axes)
+    swept = {key for key, _ in axes} & set(overrides)
+    if swept:
+        raise ConfigError(f"{sorted(swept)[0]} is both swept and overridden")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
+    points = grid_points(axes)
+    configs = [load_config(config_path, {**overrides, **point}) for point in points]
+
+    fmu_dir = ensure_fmus(fmu_dir)
+    spec = _fmu_spec(fmu_dir)
+    signature = _signature(config_path, axes, overrides, spec)
+    meta_path = _meta_path(results_path)
+    results_path.parent.mkdir(parents=True, exist_ok=True)
+    done = {}
+    if resume and results_path.exists():
+        done = _read_existing(results_path, axes, points, signature)
+        meta = json.loads(meta_path.read_text())
+    else:
+        meta = {"version": META_VERSION, "config": str(config_path), "signature": signature,
+                "points": len(points), "history": []}
+    # the file as it stands (whole rows only), then appends
+    _atomic_write(results_path, "".join(_line(f) for f in
+                                        [_header(axes), *(_row_fields(done[i], axes)
+                                                          for i in sorted(done))]))
+    meta["history"].append({"skipped": len(done), "computed": 0, "complete": False})
+    _atomic_write(meta_path, json.dumps(meta, indent=2) + "\n")
+
+    jobs = [(i, configs[i]) for i in range(len(points)) if i not in done]
+    bar = None
+    if progress and jobs and sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(total=len(points), initial=len(done), unit="point", desc="sweep",
+                   file=sys.stderr)
+    handle = open(results_path, "a", newline="")
+    computed = 0
+
+    def on_result(index, outcome):
+        nonlocal computed
+        row = {"index": index, **points[index], **outcome}
+        handle.write(_line(_row_fields(row, axes)))
+        handle.flush()
+        os.fsync(handle.fileno())
+        done[index] = row
+        computed += 1
+        if bar is not None:
+            bar.update(1)
+            if row["error"]:
+                bar.write(f"point {index}: {row['error']}")
+
+    try:
+        if jobs and scheduler is None:
+            _run_local(jobs, spec, workers, on_result)
+        elif jobs:
+            _run_dask(jobs, spec, scheduler, fmu_dir, on_result)
+    finally:
+        handle.close()
+        if bar is not None:
+            bar.close()
+        meta["history"][-1]["computed"] = computed
+        _atomic_write(meta_path, json.dumps(meta, indent=2) + "\n")
+
+    rows = [done[i] for i in sorted(done)]
+    _atomic_write(results_path, "".join(_line(f) for f in
+                                        [_header(axes), *(_row_fields(r, axes) for r in rows)]))
+    meta["history"][-1]["complete"] = len(rows) == len(points)
+    _atomic_write(meta_path, json.dumps(meta, indent=2) + "\n")
+    return rows

@@ -1,0 +1,170 @@
+"""Where sweep points run: local worker processes or a Dask cluster, each with its FMUs."""
+import hashlib
+import json
+import os
+import tempfile
+import threading
+from pathlib import Path
+
+from ...run.config import ConfigError
+
+RESULT_COLUMNS = ("average_power_w", "energy_j", "impacts", "peak_voltage_v", "error")
+
+
+class SweepError(RuntimeError):
+    """The sweep could not go on (a worker process died)."""
+
+
+_local_fmus: dict = {}          # per process: spec digest -> usable folder
+_sim_lock = threading.Lock()    # one simulation at a time per process
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _fmu_names() -> list[str]:
+    from ...fmi.variables import FMUS
+    return list(FMUS)
+
+
+def _fmu_spec(fmu_dir: Path) -> dict:
+    """The FMU folder and the hashes of its FMUs (what a worker checks it sees)."""
+    fmu_dir = Path(fmu_dir)
+    hashes = {name: _sha256(fmu_dir / f"{name}.fmu") for name in _fmu_names()}
+    digest = hashlib.sha256(json.dumps(hashes, sort_keys=True).encode()).hexdigest()
+    return {"dir": str(fmu_dir), "hashes": hashes, "digest": digest}
+
+
+def _fmu_bytes(fmu_dir: Path) -> dict:
+    return {name: (Path(fmu_dir) / f"{name}.fmu").read_bytes() for name in _fmu_names()}
+
+
+def _worker_fmu_dir(spec: dict, blobs: dict | None) -> str:
+    """The FMU folder on this worker: the master's when visible with the same bytes, else
+    the broadcast bytes written once into a local temporary folder."""
+    digest = spec["digest"]
+    if digest in _local_fmus:
+        return _local_fmus[digest]
+    folder = Path(spec["dir"])
+    try:
+        visible = all(_sha256(folder / f"{name}.fmu") == sha
+                      for name, sha in spec["hashes"].items())
+    except OSError:
+        visible = False
+    if not visible:
+        if not blobs:
+            raise RuntimeError(f"the FMU folder {folder} is not visible on this worker")
+        folder = Path(tempfile.gettempdir()) / f"piezofmu-fmus-{digest[:16]}"
+        if not all((folder / f"{n}.fmu").is_file() and _sha256(folder / f"{n}.fmu") == sha
+                   for n, sha in spec["hashes"].items()):
+            folder.mkdir(parents=True, exist_ok=True)
+            for name, data in blobs.items():
+                part = folder / f"{name}.fmu.{os.getpid()}.part"
+                part.write_bytes(data)
+                os.replace(part, folder / f"{name}.fmu")
+    _local_fmus[digest] = str(folder)
+    return str(folder)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def run_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None) -> dict:
+    """Simulate one validated config; never raises: failures come back as ``error``."""
+    out = dict.fromkeys(RESULT_COLUMNS)
+    try:
+        from ...run.simulation import simulate
+        fmu_dir = _worker_fmu_dir(fmu_spec, fmu_blobs)
+        with _sim_lock:
+            result = simulate(config, fmu_dir=fmu_dir, progress=False)
+        s = result.summary
+        out["average_power_w"] = float(s["average_power_w"])
+        out["energy_j"] = float(s["energy_j"])
+        out["impacts"] = int(s["impacts"])
+        volts = [abs(row["piezo.voltage"]) for row in result.rows if "piezo.voltage" in row]
+        out["peak_voltage_v"] = float(max(volts)) if volts else None
+        out["error"] = _one_line(result.error) if result.error else None
+    except BaseException as failure:  # noqa: BLE001 - recorded, the sweep goes on
+        if isinstance(failure, (KeyboardInterrupt, SystemExit)):
+            raise
+        out["error"] = _one_line(f"{type(failure).__name__}: {failure}") or "failed"
+    return out
+
+
+def _ignore_sigint():
+    """Worker initializer: Ctrl-C is the master's to handle (it stops the workers)."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_workers(pool):
+    stop = getattr(pool, "terminate_workers", None)     # Python >= 3.14
+    if stop is not None:
+        stop()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.terminate()
+
+
+def _run_local(jobs, spec, workers, on_result):
+    """On fresh local processes ('spawn': nothing of this process, FMUs included, is
+    inherited)."""
+    import concurrent.futures as cf
+    import multiprocessing
+    workers = max(1, min(int(workers or os.cpu_count() or 1), len(jobs)))
+    pool = cf.ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint,
+                                  mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures = {pool.submit(run_point, config, spec): index for index, config in jobs}
+        for future in cf.as_completed(futures):
+            try:
+                outcome = future.result()
+            except cf.process.BrokenProcessPool:
+                raise SweepError("a sweep worker process died (a crash inside an FMU?); the "
+                                 "finished points are saved: rerun with resume to go on") \
+                    from None
+            on_result(futures[future], outcome)
+    except BaseException:        # Ctrl-C and the like: the running points are abandoned
+        _stop_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_dask(jobs, spec, scheduler, fmu_dir, on_result):
+    """On a Dask cluster: ``scheduler`` is its address (or a ``distributed.Client``)."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ConfigError("a scheduler needs dask.distributed: pip install "
+                          "'piezofmu[dask]'") from None
+    own = not hasattr(scheduler, "submit")
+    try:
+        client = Client(scheduler, timeout=30) if own else scheduler
+    except (OSError, ValueError, TypeError) as error:
+        raise ConfigError(f"cannot connect to the dask scheduler {scheduler!r}: "
+                          f"{_one_line(error)}") from None
+    futures = []
+    try:
+        # one copy of the FMU files per worker, used only where the folder is not visible
+        blobs = client.scatter([_fmu_bytes(fmu_dir)], broadcast=True)[0]
+        index_of = {}
+        for index, config in jobs:
+            future = client.submit(run_point, config, spec, blobs, pure=False,
+                                   key=f"piezofmu-point-{index}-{os.urandom(6).hex()}")
+            index_of[future.key] = index
+            futures.append(future)
+        for future in as_completed(futures):
+            try:
+                outcome = future.result()
+            except Exception as failure:  # the worker died while running it, and the like
+                outcome = dict.fromkeys(RESULT_COLUMNS)
+                outcome["error"] = _one_line(f"{type(failure).__name__}: {failure}")
+            on_result(index_of[future.key], outcome)
+    finally:
+        if futures:
+            client.cancel(futures)
+        if own:
+            client.close()
