@@ -36,9 +36,12 @@ def lumped_parameters(config: dict, models: dict | None = None) -> dict:
 
 
 def impact_times(p: dict, stop_time: float, rtol: float = 1e-12, atol: float = 1e-16,
-                 method: str = "DOP853", max_impacts: int | None = None) -> list[tuple]:
+                 method: str = "DOP853", max_impacts: int | None = None,
+                 t_eval=None) -> list[tuple]:
     """Impacts (t, vd_before, vp_before) of the bounce harvester with parameters ``p`` (SI,
-    keys of ``lumped_parameters``) up to ``stop_time`` or ``max_impacts``."""
+    keys of ``lumped_parameters``) up to ``stop_time`` or ``max_impacts``. ``t_eval``: an
+    output grid (s) the solver also evaluates its solution on, as a run with output rows
+    would (benchmarks); the values are not returned."""
     md, kd, zeta_d = p["md"], p["kd"], p["zeta_d"]
     mp, kp, zeta_p = p["mp"], p["kp"], p["zeta_p"]
     theta, cp, r = p["theta"], p["cp"], p["r"]
@@ -58,8 +61,9 @@ def impact_times(p: dict, stop_time: float, rtol: float = 1e-12, atol: float = 1
 
     t, y, impacts = 0.0, np.array(p.get("y0", [0.0] * 5), float), []
     while t < stop_time and (max_impacts is None or len(impacts) < max_impacts):
+        grid = None if t_eval is None else t_eval[(t_eval >= t) & (t_eval <= stop_time)]
         sol = solve_ivp(rhs, (t, stop_time), y, method=method, rtol=rtol, atol=atol,
-                        events=gap)
+                        events=gap, t_eval=grid)
         if sol.status != 1:
             break
         t, y = sol.t_events[0][0], sol.y_events[0][0].copy()

@@ -2,17 +2,27 @@
 
 Errors from the FMU (status worse than warning) are raised as ``FmuError`` carrying the
 messages the FMU logged, so callers can report the cause in one line.
+
+Cost: a master calls doStep and reads outputs thousands of times per simulated second, so
+the hot calls (doStep, the output reads, getFMUstate/setFMUstate/freeFMUstate) go straight
+to the ctypes functions fmpy loaded, with preallocated argument arrays, instead of through
+fmpy's per-call wrappers; and all Real (and Boolean) outputs are read in one call per
+communication point and kept until the FMU is stepped, set or restored.
 """
+import ctypes
 import itertools
 from pathlib import Path
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE)
+from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2CallbackAllocateMemoryTYPE, fmi2FMUstate, fmi2Real,
+                       fmi2ValueReference)
 from fmpy import calloc, free
 
 _counter = itertools.count()
+_WARNING = 1          # fmi2Warning: worse statuses are errors
 _extracted: dict = {}
 
 
@@ -60,6 +70,7 @@ class FmuInstance:
                              instanceName=self.name)
         self._call("instantiate", lambda: self.fmu.instantiate(callbacks=self._callbacks,
                                                                loggingOn=True))
+        self._bind_fast_calls()
         self.time = float(start_time)
         try:
             self.set(**(parameters or {}))
@@ -69,6 +80,45 @@ class FmuInstance:
         except BaseException:
             self.close()
             raise
+
+    def _bind_fast_calls(self):
+        """The ctypes functions and argument arrays of the hot calls (see the module doc)."""
+        functions, self._component = self.fmu._functions, self.fmu.component
+        self._do_step = functions["fmi2DoStep"]
+        self._get_real = functions["fmi2GetReal"]
+        self._get_boolean = functions["fmi2GetBoolean"]
+        self._get_state = functions["fmi2GetFMUstate"]
+        self._set_state = functions["fmi2SetFMUstate"]
+        self._free_state = functions["fmi2FreeFMUstate"]
+        outputs = [v for v in self.description.modelVariables if v.causality == "output"]
+        self._batches = []        # (getter, names, vr array, value array)
+        for kind, getter, ctype in (("Real", self._get_real, fmi2Real),
+                                    ("Boolean", self._get_boolean, fmi2Boolean)):
+            names = [v.name for v in outputs if v.type == kind]
+            if names:
+                vrs = (fmi2ValueReference * len(names))(*(self.vr(n) for n in names))
+                self._batches.append((getter, names, vrs, (ctype * len(names))()))
+        self._outputs = None      # {name: value} of the outputs now, None when unknown
+
+    def _check(self, what: str, status: int, start: int):
+        if status > _WARNING:
+            raise FmuError(self.name, what, self.messages[start:] or [f"status {status}"])
+
+    def outputs(self) -> dict:
+        """All outputs now, {name: value}: one getReal (and one getBoolean) per
+        communication point, kept until the next step, set or state restore."""
+        if self._outputs is None:
+            values = {}
+            for getter, names, vrs, buffer in self._batches:
+                start = len(self.messages)
+                self._check("get outputs", getter(self._component, vrs, len(names), buffer),
+                            start)
+                values.update(zip(names, buffer))
+            for getter, names, _, _ in self._batches:
+                if getter is self._get_boolean:
+                    values.update((n, bool(values[n])) for n in names)
+            self._outputs = values
+        return self._outputs
 
     def _log(self, env, instance, status, category, message):
         self.messages.append(message.decode("utf-8", "replace") if message else "")
@@ -88,6 +138,7 @@ class FmuInstance:
 
     def set(self, **values):
         """Set variables by name; the FMI type follows the model description."""
+        self._outputs = None      # outputs may depend on inputs (direct feedthrough)
         for name, value in values.items():
             kind = self.variables[name].type if name in self.variables else None
             vr = [self.vr(name)]
@@ -100,7 +151,11 @@ class FmuInstance:
                 self._call(f"setReal({name})", lambda: self.fmu.setReal(vr, [float(value)]))
 
     def get(self, *names):
-        """Values by name (a single value for one name); all Reals in one getReal call."""
+        """Values by name (a single value for one name); outputs from ``outputs()``, the
+        other Reals in one getReal call."""
+        outputs = self.outputs()
+        if all(n in outputs for n in names):
+            return outputs[names[0]] if len(names) == 1 else [outputs[n] for n in names]
         reals = [n for n in names if self.variables[n].type == "Real"]
         values = dict(zip(reals, self.fmu.getReal([self.vr(n) for n in reals]))) if reals else {}
         for name in names:
@@ -114,25 +169,34 @@ class FmuInstance:
 
     def step(self, h: float):
         """doStep from the current time by h (s), allowing later rollback."""
-        self._call("doStep", lambda: self.fmu.doStep(self.time, h,
-                                                     noSetFMUStatePriorToCurrentPoint=False))
+        self._outputs = None
+        start = len(self.messages)
+        self._check("doStep", self._do_step(self._component, self.time, h, 0), start)
         self.time += h
 
     def get_state(self):
         """(FMU state handle, time); free it with ``free_state``."""
-        return self._call("getFMUstate", self.fmu.getFMUstate), self.time
+        handle, start = fmi2FMUstate(), len(self.messages)
+        self._check("getFMUstate", self._get_state(self._component, ctypes.byref(handle)),
+                    start)
+        return handle, self.time
 
     def set_state(self, state):
         handle, self.time = state
-        self._call("setFMUstate", lambda: self.fmu.setFMUstate(handle))
+        self._outputs = None
+        start = len(self.messages)
+        self._check("setFMUstate", self._set_state(self._component, handle), start)
 
     def free_state(self, state):
-        self._call("freeFMUstate", lambda: self.fmu.freeFMUstate(state[0]))
+        start = len(self.messages)
+        self._check("freeFMUstate", self._free_state(self._component, ctypes.byref(state[0])),
+                    start)
 
     def serialize(self, state) -> bytes:
         return bytes(self._call("serializeFMUstate", lambda: self.fmu.serializeFMUstate(state[0])))
 
     def deserialize(self, data: bytes, time: float):
+        self._outputs = None
         return self._call("deSerializeFMUstate", lambda: self.fmu.deSerializeFMUstate(data)), time
 
     def close(self):

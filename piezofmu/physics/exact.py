@@ -15,6 +15,12 @@ Two ways to evaluate both, same results to rounding:
   * block exponential, when V is ill-conditioned (an undamped beam driven at resonance is
     defective): Van Loan's block exponential on a short step, then doubled,
     G(2h) = G(h) + Phi(h)^T G(h) Phi(h), which stays accurate where expm(-M^T h) overflows.
+
+Cost (an FMU steps thousands of times per simulated second, event location asks for new
+lengths): the forms are evaluated as one stack, and each cached length keeps one matrix in
+physical coordinates, [Phi, 0; 0, vec(G_1); ...] over [y, vec(y y^T)], so that a step is
+one product. The balancing scale is a power of two, so leaving the balanced coordinates
+there changes no bit.
 """
 from collections import OrderedDict
 
@@ -49,38 +55,46 @@ class ExactLTI:
             qs = np.asarray(q, dtype=float) * scale[:, None] * scale[None, :]
             factor = np.linalg.norm(qs, 1) / max(self._norm, 1e-300) or 1.0
             self._forms[name] = (qs / factor, factor)
+        self.form_names = tuple(self._forms)
+        n = self._matrix.shape[0]
+        self._factors = np.array([f for _, f in self._forms.values()]).reshape(-1, 1, 1)
+        # y^T G y = (G / (scale scale^T)) . (y y^T) in physical coordinates
+        self._unscale = 1.0 / (scale[:, None] * scale[None, :])
         self._cache = OrderedDict()
         self._spectral = None
         values, vectors = np.linalg.eig(self._matrix)
         if np.linalg.cond(vectors) < self._MAX_CONDITION:
             inverse = np.linalg.inv(vectors)
-            self._spectral = (values, vectors, inverse,
-                              {name: (vectors.T @ q @ vectors, factor)
-                               for name, (q, factor) in self._forms.items()})
+            stack = np.array([q for q, _ in self._forms.values()]).reshape(-1, n, n)
+            self._spectral = (values, vectors, inverse, vectors.T @ stack @ vectors,
+                              (values[:, None] + values[None, :]))
 
     def _propagator(self, h: float):
-        """(Phi, {name: G}) of a step h in balanced coordinates, cached by h."""
+        """(Phi, (k, N, N) stack of G, fused step matrix) of a step h, cached by h; Phi and
+        G in balanced coordinates, the fused matrix in physical ones."""
         hit = self._cache.get(h)
         if hit is not None:
             self._cache.move_to_end(h)
             return hit
-        result = self._spectral_propagator(h) if self._spectral else self._block_propagator(h)
-        self._cache[h] = result
+        phi, grams = (self._spectral_propagator(h) if self._spectral
+                      else self._block_propagator(h))
+        n, k = phi.shape[0], grams.shape[0]
+        fused = np.zeros((n + k, n + n * n))
+        fused[:n, :n] = phi * self._scale[:, None] / self._scale[None, :]
+        fused[n:, n:] = (grams * self._unscale).reshape(k, n * n)
+        result = self._cache[h] = (phi, grams, fused)
         if len(self._cache) > self._CACHE_SIZE:
             self._cache.popitem(last=False)
         return result
 
     def _spectral_propagator(self, h: float):
-        values, vectors, inverse, forms = self._spectral
+        values, vectors, inverse, stack, sums = self._spectral
         phi = ((vectors * np.exp(values * h)) @ inverse).real
-        z = (values[:, None] + values[None, :]) * h
+        z = sums * h
         safe = np.where(z == 0, 1.0, z)
         weights = np.where(z == 0, h, np.expm1(safe) / safe * h)
-        grams = {}
-        for name, (qv, factor) in forms.items():
-            g = (inverse.T @ (qv * weights) @ inverse).real
-            grams[name] = factor * 0.5 * (g + g.T)
-        return phi, grams
+        g = (inverse.T @ (stack * weights) @ inverse).real * self._factors
+        return phi, 0.5 * (g + g.transpose(0, 2, 1))
 
     def _block_propagator(self, h: float):
         n = self._matrix.shape[0]
@@ -98,18 +112,24 @@ class ExactLTI:
         for _ in range(doublings):
             grams = {name: g + phi.T @ g @ phi for name, g in grams.items()}
             phi = phi @ phi
-        return phi, {name: 0.5 * (g + g.T) for name, g in grams.items()}
+        stack = np.array([grams[name] for name in self.form_names]).reshape(-1, n, n)
+        return phi, 0.5 * (stack + stack.transpose(0, 2, 1))
 
     def transition(self, h: float) -> np.ndarray:
         """State transition matrix expm(M h) in physical coordinates."""
-        phi, _ = self._propagator(h)
-        return phi * self._scale[:, None] / self._scale[None, :]
+        return self._propagator(h)[2][:self._scale.size, :self._scale.size].copy()
+
+    def advance(self, y: np.ndarray, h: float):
+        """Advance y by h (s): (y(t+h), array of int_t^{t+h} y^T Q y dt in the order of
+        ``form_names``), with one matrix product."""
+        n = self._scale.size
+        if h == 0.0:
+            return np.array(y, dtype=float), np.zeros(len(self.form_names))
+        y = np.asarray(y, dtype=float)
+        out = self._propagator(h)[2] @ np.concatenate((y, np.outer(y, y).ravel()))
+        return out[:n], out[n:]
 
     def step(self, y: np.ndarray, h: float):
         """Advance y by h (s). Returns (y(t+h), {name: int_t^{t+h} y^T Q y dt})."""
-        if h == 0.0:
-            return np.array(y, dtype=float), {name: 0.0 for name in self._forms}
-        phi, grams = self._propagator(h)
-        ys = np.asarray(y, dtype=float) / self._scale
-        increments = {name: float(ys @ g @ ys) for name, g in grams.items()}
-        return (phi @ ys) * self._scale, increments
+        y1, increments = self.advance(y, h)
+        return y1, dict(zip(self.form_names, increments.tolist()))

@@ -116,13 +116,15 @@ class BeamSubsystem:
 
     @property
     def z(self) -> float:
-        """Absolute tip position (m)."""
-        return float(self.tip_position_row() @ self.augmented())
+        """Absolute tip position (m): ``tip_position_row`` over y, in scalars (hot path)."""
+        return self.model.tip_gain * float(self.x[Q_]) + float(self.model.base_excited) * \
+            self.amplitude * math.sin(self.omega * self.time)
 
     @property
     def zdot(self) -> float:
-        """Absolute tip velocity (m/s)."""
-        return float(self.tip_velocity_row() @ self.augmented())
+        """Absolute tip velocity (m/s): ``tip_velocity_row`` over y, in scalars."""
+        return self.model.tip_gain * float(self.x[QD]) + float(self.model.base_excited) * \
+            self.amplitude * self.omega * math.cos(self.omega * self.time)
 
     @property
     def voltage(self) -> float:
@@ -163,11 +165,12 @@ class BeamSubsystem:
 
     def step(self, h: float, force: float = 0.0):
         """Advance exactly by h (s) with the tip force ``force`` (N) held over the step."""
-        y, increments = self.lti.step(self.augmented(force), h)
+        y, increments = self.lti.advance(self.augmented(force), h)
         self.x = y[:3]
         self.time += h
-        for name, value in increments.items():
-            self.ledger[name] += value
+        ledger = self.ledger
+        for name, value in zip(self.lti.form_names, increments.tolist()):
+            ledger[name] += value
 
     def get_state(self) -> dict:
         """Everything that evolves, as JSON-safe Python floats (for FMU state handling)."""

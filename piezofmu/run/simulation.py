@@ -81,21 +81,26 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     params = fmu_parameters(config)
     c, sim = config["contact"], config["simulation"]
     instances = {}
+    # the controller only where it gates contact: an FMU nobody reads is not stepped
+    used = (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"))
+    if c["mode"] == "controlled":
+        used += (("controller", "ImpactController"),)
     try:
-        for key, fmu in (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"),
-                         ("controller", "ImpactController")):
+        for key, fmu in used:
             instances[key] = FmuInstance(fmu_dir / f"{fmu}.fmu", key, params[key])
-        probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()}
+        probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()
+                  if i in instances}
         recorder = Recorder(out_dir, probes)
         settings = Settings(mode=c["mode"], restitution=c["restitution"], rest_gap=c["gap_m"],
                             stick_velocity=c["stick_velocity_m_per_s"],
                             event_tolerance=sim["event_tolerance_s"],
                             max_step=min(sim["max_step_s"], sim["output_interval_s"]),
                             output_interval=sim["output_interval_s"])
-        controller = instances["controller"]
+        controller = instances.get("controller")
         master = Master(instances["driving"], instances["piezo"], settings, recorder,
-                        gate=controller if c["mode"] == "controlled" else None,
-                        connections=[(instances["driving"], "z_base", controller, "z_base")])
+                        gate=controller,
+                        connections=[(instances["driving"], "z_base", controller, "z_base")]
+                        if controller else [])
         error = None
         bar = _Progress(progress, 0.0, sim["stop_time_s"], label)
         try:

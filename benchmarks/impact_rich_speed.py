@@ -1,0 +1,83 @@
+"""Issue 13's impact-rich run of model I: co-simulation vs solve_ivp, and impact accuracy.
+
+    python benchmarks/impact_rich_speed.py [--interval 1e-3] [--repeat 3]
+
+The run (benchmarks/impact_rich.toml): f = 14 Hz, Q = 4 mm, a 2 g / 12 N/m driving beam on
+a 1 g / 400 N/m bimorph (theta 1e-4 N/V, Cp 20 nF, R 50 kOhm), gap 2 mm, e = 0.8, 2 s,
+about 89 impacts. Baseline: scipy solve_ivp (DOP853, rtol 1e-12, atol 1e-14) with a
+terminal gap event and a restitution restart at each impact, output on the same grid
+(t_eval), written from docs/design.md's equations (tests/solve_ivp_reference.py). Exact
+reference for the impact times: ``analysis.trajectory.EventSimulation`` (matrix
+exponentials of the coupled flow, the gap's zeros found on that analytic function). Each
+wall time is the best of ``--repeat`` runs in this one process; the ratio compares the two
+measured here.
+"""
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+from solve_ivp_reference import impact_times, lumped_parameters  # noqa: E402
+
+from piezofmu.analysis.system import CoupledSystem  # noqa: E402
+from piezofmu.analysis.trajectory import EventSimulation  # noqa: E402
+from piezofmu.packaging.cache import ensure_fmus  # noqa: E402
+from piezofmu.run.config import load_config  # noqa: E402
+from piezofmu.run.simulation import simulate  # noqa: E402
+
+CONFIG = HERE / "impact_rich.toml"
+
+
+def best_of(runs, fn):
+    best, value = float("inf"), None
+    for _ in range(runs):
+        start = time.perf_counter()
+        value = fn()
+        best = min(best, time.perf_counter() - start)
+    return best, value
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--interval", type=float, default=1e-3, help="output interval (s)")
+    p.add_argument("--repeat", type=int, default=3)
+    args = p.parse_args(argv)
+    ensure_fmus()
+    config = load_config(CONFIG, {"simulation.output_interval_s": args.interval,
+                                  "simulation.max_step_s": args.interval})
+    stop = config["simulation"]["stop_time_s"]
+    simulate(config, progress=False)                        # warm: FMUs extracted, imported
+    cosim_wall, result = best_of(args.repeat, lambda: simulate(config, progress=False))
+    grid = np.arange(0.0, stop + 0.5 * args.interval, args.interval)
+    params = lumped_parameters(config)
+    ivp_wall, ivp = best_of(args.repeat, lambda: impact_times(params, stop, atol=1e-14,
+                                                              t_eval=grid))
+    system = CoupledSystem(config)
+    exact = EventSimulation(system).run(system.from_tips(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                                        0.0, stop)
+    ours = np.array([i["t"] for i in result.impacts])
+    ref = np.array([i["t"] for i in exact.impacts])
+    ivp_t = np.array([t for t, _, _ in ivp])
+    n = 10
+    stats = result.summary["statistics"]
+    print(f"co-simulation, {args.interval * 1e3:g} ms output: {cosim_wall:.3f} s wall, "
+          f"{len(result.rows)} rows, {len(ours)} impacts, {stats['communication_steps']} "
+          f"steps, {stats['rollbacks']} rollbacks, {stats['root_iterations']} root iterations")
+    print(f"solve_ivp DOP853 rtol 1e-12 atol 1e-14 (t_eval on the same grid): "
+          f"{ivp_wall:.3f} s wall, {len(ivp_t)} impacts")
+    print(f"speed ratio solve_ivp / co-simulation: {ivp_wall / cosim_wall:.1f}x")
+    print(f"first {n} impact times, co-simulation vs exact event-driven reference: largest "
+          f"difference {np.max(np.abs(ours[:n] - ref[:n])):.1e} s "
+          f"(solve_ivp: {np.max(np.abs(ivp_t[:n] - ref[:n])):.1e} s)")
+    common = min(len(ours), len(ref))
+    print(f"all {common} impacts vs the exact reference ({len(ref)} impacts): largest "
+          f"difference {np.max(np.abs(ours[:common] - ref[:common])):.1e} s")
+    return ivp_wall / cosim_wall
+
+
+if __name__ == "__main__":
+    main()
