@@ -1,52 +1,67 @@
 """Master overhead: wall time of the co-simulation over a bare loop of the same doSteps.
 
-    python benchmarks/master_overhead.py
+    python benchmarks/master_overhead.py [--repeat 5]
 
-The bare loop instantiates the same three FMUs and calls doStep on the two beams at the
-same communication points (and copies z_base to the controller), with no state saving,
-event search or recording. Best of three runs each, in this one process.
+The bare loop instantiates the same FMUs the run uses (the two beams; bounce mode has no
+controller) and calls doStep on them at the same communication points through the same
+``FmuInstance``, with no state saving, event search, output reads or recording. Runs:
+model I (examples/model1_bounce.toml, 2 s, 17 impacts) at 10 ms and 0.5 ms steps, and
+issue 13's impact-rich run (benchmarks/impact_rich.toml, 89 impacts) at 1 ms. Each figure
+is the best of ``--repeat`` runs in this one process (the machine is shared: the ratio of
+two figures measured side by side is what counts).
 """
+import argparse
 import time
 from pathlib import Path
 
-from piezofmu.run.config import load_config
 from piezofmu.cosim.instance import FmuInstance
-from piezofmu.run.wiring import fmu_parameters
 from piezofmu.packaging.cache import ensure_fmus
+from piezofmu.run.config import load_config
 from piezofmu.run.simulation import simulate
+from piezofmu.run.wiring import fmu_parameters
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
+HERE = Path(__file__).resolve().parent
+MODEL1 = HERE.parent / "examples" / "model1_bounce.toml"
+IMPACT_RICH = HERE / "impact_rich.toml"
+RUNS = ((MODEL1, 0.01, "model I"), (MODEL1, 5e-4, "model I"),
+        (IMPACT_RICH, 1e-3, "impact-rich"))
 
 
 def bare_loop(fmu_dir, config, steps: int, h: float) -> float:
     params = fmu_parameters(config)
-    fmus = {k: FmuInstance(fmu_dir / f"{n}.fmu", k, params[k]) for k, n in
-            (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"),
-             ("controller", "ImpactController"))}
+    fmus = [FmuInstance(fmu_dir / f"{n}.fmu", k, params[k]) for k, n in
+            (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"))]
     start = time.perf_counter()
     for _ in range(steps):
-        fmus["driving"].step(h)
-        fmus["piezo"].step(h)
-        fmus["controller"].set(z_base=fmus["driving"].get("z_base"))
+        for fmu in fmus:
+            fmu.step(h)
     wall = time.perf_counter() - start
-    for fmu in fmus.values():
+    for fmu in fmus:
         fmu.close()
     return wall
 
 
-def main():
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=5)
+    args = p.parse_args(argv)
     fmu_dir = ensure_fmus()
-    for h in (0.01, 5e-4):
-        config = load_config(EXAMPLE, {"simulation.stop_time_s": 2.0,
-                                       "simulation.output_interval_s": h,
-                                       "simulation.max_step_s": h})
-        master = min(simulate(config).summary["statistics"]["wall_time_s"] for _ in range(3))
-        stats = simulate(config).summary["statistics"]
+    ratios = []
+    for path, h, label in RUNS:
+        config = load_config(path, {"simulation.stop_time_s": 2.0,
+                                    "simulation.output_interval_s": h,
+                                    "simulation.max_step_s": h})
+        stats = simulate(config, progress=False).summary["statistics"]
+        master = min(simulate(config, progress=False).summary["statistics"]["wall_time_s"]
+                     for _ in range(args.repeat))
         bare = min(bare_loop(fmu_dir, config, stats["communication_steps"], h)
-                   for _ in range(3))
-        print(f"step {h * 1e3:g} ms: master {master:.3f} s ({stats['communication_steps']} "
-              f"steps, {stats['rollbacks']} rollbacks, {stats['root_iterations']} root "
-              f"iterations), bare doStep loop {bare:.3f} s, ratio {master / bare:.2f}")
+                   for _ in range(args.repeat))
+        ratios.append(master / bare)
+        print(f"{label}, step {h * 1e3:g} ms: master {master:.3f} s "
+              f"({stats['communication_steps']} steps, {sum(stats['events'].values())} events, "
+              f"{stats['rollbacks']} rollbacks, {stats['root_iterations']} root iterations), "
+              f"bare doStep loop {bare:.3f} s, ratio {master / bare:.2f}")
+    return ratios
 
 
 if __name__ == "__main__":

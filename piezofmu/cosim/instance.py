@@ -7,7 +7,8 @@ Cost: a master calls doStep and reads outputs thousands of times per simulated s
 the hot calls (doStep, the output reads, getFMUstate/setFMUstate/freeFMUstate) go straight
 to the ctypes functions fmpy loaded, with preallocated argument arrays, instead of through
 fmpy's per-call wrappers; and all Real (and Boolean) outputs are read in one call per
-communication point and kept until the FMU is stepped, set or restored.
+communication point and kept until the FMU is stepped, set or restored (the outputs read
+so far: the batch grows with the first read of another output).
 """
 import ctypes
 import itertools
@@ -90,33 +91,41 @@ class FmuInstance:
         self._get_state = functions["fmi2GetFMUstate"]
         self._set_state = functions["fmi2SetFMUstate"]
         self._free_state = functions["fmi2FreeFMUstate"]
-        outputs = [v for v in self.description.modelVariables if v.causality == "output"]
-        self._batches = []        # (getter, names, vr array, value array)
-        for kind, getter, ctype in (("Real", self._get_real, fmi2Real),
-                                    ("Boolean", self._get_boolean, fmi2Boolean)):
-            names = [v.name for v in outputs if v.type == kind]
-            if names:
-                vrs = (fmi2ValueReference * len(names))(*(self.vr(n) for n in names))
-                self._batches.append((getter, names, vrs, (ctype * len(names))()))
-        self._outputs = None      # {name: value} of the outputs now, None when unknown
+        self._outputs = {}        # {name: value} of the batched outputs now, {} when unknown
+        self._batch = {"Real": [], "Boolean": []}
+        self._arrays = {}         # kind -> (getter, vr array, value array)
+
+    def _watch(self, names):
+        """Add outputs to the batch read by ``outputs()``."""
+        for name in names:
+            var = self.variables.get(name)
+            if var is None or var.causality != "output" or var.type not in self._batch \
+                    or name in self._batch[var.type]:
+                continue
+            self._batch[var.type].append(name)
+            batch = self._batch[var.type]
+            ctype, getter = ((fmi2Real, self._get_real) if var.type == "Real"
+                             else (fmi2Boolean, self._get_boolean))
+            self._arrays[var.type] = (getter, (fmi2ValueReference * len(batch))(
+                *(self.vr(n) for n in batch)), (ctype * len(batch))())
+        self._outputs = {}
 
     def _check(self, what: str, status: int, start: int):
         if status > _WARNING:
             raise FmuError(self.name, what, self.messages[start:] or [f"status {status}"])
 
     def outputs(self) -> dict:
-        """All outputs now, {name: value}: one getReal (and one getBoolean) per
+        """The batched outputs now, {name: value}: one getReal (and one getBoolean) per
         communication point, kept until the next step, set or state restore."""
-        if self._outputs is None:
+        if not self._outputs:
             values = {}
-            for getter, names, vrs, buffer in self._batches:
+            for kind, (getter, vrs, buffer) in self._arrays.items():
                 start = len(self.messages)
-                self._check("get outputs", getter(self._component, vrs, len(names), buffer),
+                self._check("get outputs", getter(self._component, vrs, len(vrs), buffer),
                             start)
-                values.update(zip(names, buffer))
-            for getter, names, _, _ in self._batches:
-                if getter is self._get_boolean:
-                    values.update((n, bool(values[n])) for n in names)
+                batch = self._batch[kind]
+                values.update(zip(batch, buffer) if kind == "Real"
+                              else ((n, bool(v)) for n, v in zip(batch, buffer)))
             self._outputs = values
         return self._outputs
 
@@ -138,7 +147,7 @@ class FmuInstance:
 
     def set(self, **values):
         """Set variables by name; the FMI type follows the model description."""
-        self._outputs = None      # outputs may depend on inputs (direct feedthrough)
+        self._outputs = {}        # outputs may depend on inputs (direct feedthrough)
         for name, value in values.items():
             kind = self.variables[name].type if name in self.variables else None
             vr = [self.vr(name)]
@@ -154,8 +163,13 @@ class FmuInstance:
         """Values by name (a single value for one name); outputs from ``outputs()``, the
         other Reals in one getReal call."""
         outputs = self.outputs()
-        if all(n in outputs for n in names):
+        try:
             return outputs[names[0]] if len(names) == 1 else [outputs[n] for n in names]
+        except KeyError:
+            if any(n not in self._batch.get(self.variables[n].type, ()) for n in names
+                   if n in self.variables and self.variables[n].causality == "output"):
+                self._watch(names)
+                return self.get(*names)
         reals = [n for n in names if self.variables[n].type == "Real"]
         values = dict(zip(reals, self.fmu.getReal([self.vr(n) for n in reals]))) if reals else {}
         for name in names:
@@ -169,7 +183,7 @@ class FmuInstance:
 
     def step(self, h: float):
         """doStep from the current time by h (s), allowing later rollback."""
-        self._outputs = None
+        self._outputs = {}
         start = len(self.messages)
         self._check("doStep", self._do_step(self._component, self.time, h, 0), start)
         self.time += h
@@ -183,7 +197,7 @@ class FmuInstance:
 
     def set_state(self, state):
         handle, self.time = state
-        self._outputs = None
+        self._outputs = {}
         start = len(self.messages)
         self._check("setFMUstate", self._set_state(self._component, handle), start)
 
@@ -196,7 +210,7 @@ class FmuInstance:
         return bytes(self._call("serializeFMUstate", lambda: self.fmu.serializeFMUstate(state[0])))
 
     def deserialize(self, data: bytes, time: float):
-        self._outputs = None
+        self._outputs = {}
         return self._call("deSerializeFMUstate", lambda: self.fmu.deSerializeFMUstate(data)), time
 
     def close(self):

@@ -40,6 +40,37 @@ _FIT_MIN_STEP = 1e-6          # s: below this the force's sign is read directly,
 _GRAZE_CLEARANCE = 1e-10      # m: after a grazing touch, contact returns beyond this gap
 
 
+def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
+    """Zero in (lo, hi) of the cubic Hermite interpolant of g, g' (g(lo) > 0 >= g(hi)),
+    by bisection-safeguarded Newton on the cubic; the midpoint if the data do not bracket."""
+    h = hi - lo
+    if not h > 0.0:
+        return lo
+
+    def cubic(s):      # value and slope at lo + s h (s in [0, 1]), slopes scaled by h
+        s2, s3 = s * s, s * s * s
+        value = ((2 * s3 - 3 * s2 + 1) * glo + (s3 - 2 * s2 + s) * h * rlo
+                 + (-2 * s3 + 3 * s2) * ghi + (s3 - s2) * h * rhi)
+        slope = ((6 * s2 - 6 * s) * glo + (3 * s2 - 4 * s + 1) * h * rlo
+                 + (-6 * s2 + 6 * s) * ghi + (3 * s2 - 2 * s) * h * rhi)
+        return value, slope
+    a, b = 0.0, 1.0
+    s = glo / (glo - ghi) if glo > ghi else 0.5
+    for _ in range(30):
+        value, slope = cubic(s)
+        if value > 0.0:
+            a = s
+        else:
+            b = s
+        nxt = s - value / slope if slope != 0.0 else 0.5 * (a + b)
+        if not a < nxt < b:
+            nxt = 0.5 * (a + b)
+        if abs(nxt - s) < 1e-15:
+            break
+        s = nxt
+    return lo + s * h
+
+
 @dataclass
 class Settings:
     mode: str                   # bounce | controlled | pluck
@@ -326,9 +357,18 @@ class Master:
         return self._search(saved, t0, tp, gp, rp, tb, gb, rb)
 
     def _locate(self, saved, t0, lo, glo, rlo, hi, ghi, rhi):
-        """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi))."""
+        """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi)).
+
+        The first guess is the zero of the cubic Hermite interpolant of g and g' at both
+        ends. Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
+        (with the acceleration bound): once that is below a thousandth of the tolerance,
+        the last step is taken without another evaluation, so impact times are far inside
+        the tolerance (a time error grows from impact to impact) at no extra iteration.
+        """
         tol = self.s.event_tolerance
-        tau = lo - glo / rlo if rlo < 0.0 else 0.5 * (lo + hi)
+        polish = 1e-3 * tol
+        curvature = 2.0 * self.accel_bound + 1e-9
+        tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
         while True:
             if not lo < tau < hi:
                 tau = 0.5 * (lo + hi)
@@ -339,9 +379,15 @@ class Master:
                 lo = tau
             else:
                 hi = tau
-            if hi - lo <= tol or abs(g) <= abs(r) * tol:
+            if hi - lo <= tol or r == 0.0:
                 return tau
-            tau = tau - g / r if r != 0.0 else 0.5 * (lo + hi)
+            step = -g / r
+            if abs(step) <= polish:
+                return tau
+            if curvature * step * step <= 2.0 * abs(r) * polish and lo < tau + step < hi:
+                self._go(saved, t0, tau + step - t0)
+                return tau + step
+            tau += step
 
     def _bisect(self, saved, t0, h, passed) -> float:
         """Time in (t0, t0 + h] at which ``passed()`` turns true, bisected to the switch

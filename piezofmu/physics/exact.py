@@ -17,10 +17,12 @@ Two ways to evaluate both, same results to rounding:
     G(2h) = G(h) + Phi(h)^T G(h) Phi(h), which stays accurate where expm(-M^T h) overflows.
 
 Cost (an FMU steps thousands of times per simulated second, event location asks for new
-lengths): the forms are evaluated as one stack, and each cached length keeps one matrix in
-physical coordinates, [Phi, 0; 0, vec(G_1); ...] over [y, vec(y y^T)], so that a step is
-one product. The balancing scale is a power of two, so leaving the balanced coordinates
-there changes no bit.
+lengths): a length used again keeps one matrix in physical coordinates,
+[Phi, 0; 0, vec(G_1); ...] over [y, vec(y y^T)], so that its steps are one product (the
+balancing scale is a power of two: leaving the balanced coordinates changes no bit). A
+length seen for the first time is evaluated on the state alone, spectrally: with
+w = V^-1 y, y(h) = V (exp(l h) w) and int y^T Q y = sum_ij w_i w_j (V^T Q V)_ij
+(exp((l_i + l_j) h) - 1) / (l_i + l_j), a few vector operations instead of the matrices.
 """
 from collections import OrderedDict
 
@@ -61,6 +63,7 @@ class ExactLTI:
         # y^T G y = (G / (scale scale^T)) . (y y^T) in physical coordinates
         self._unscale = 1.0 / (scale[:, None] * scale[None, :])
         self._cache = OrderedDict()
+        self._seen = OrderedDict()     # lengths used once (not yet worth a matrix)
         self._spectral = None
         values, vectors = np.linalg.eig(self._matrix)
         if np.linalg.cond(vectors) < self._MAX_CONDITION:
@@ -87,14 +90,27 @@ class ExactLTI:
             self._cache.popitem(last=False)
         return result
 
-    def _spectral_propagator(self, h: float):
-        values, vectors, inverse, stack, sums = self._spectral
-        phi = ((vectors * np.exp(values * h)) @ inverse).real
-        z = sums * h
+    def _weights(self, h: float) -> np.ndarray:
+        """(exp((l_i + l_j) h) - 1) / (l_i + l_j), h where l_i + l_j = 0."""
+        z = self._spectral[4] * h
         safe = np.where(z == 0, 1.0, z)
-        weights = np.where(z == 0, h, np.expm1(safe) / safe * h)
-        g = (inverse.T @ (stack * weights) @ inverse).real * self._factors
+        return np.where(z == 0, h, np.expm1(safe) / safe * h)
+
+    def _spectral_propagator(self, h: float):
+        values, vectors, inverse, stack, _ = self._spectral
+        phi = ((vectors * np.exp(values * h)) @ inverse).real
+        g = (inverse.T @ (stack * self._weights(h)) @ inverse).real * self._factors
         return phi, 0.5 * (g + g.transpose(0, 2, 1))
+
+    def _spectral_step(self, y: np.ndarray, h: float):
+        """One step of a length not seen before, on the state alone (module doc)."""
+        values, vectors, inverse, stack, _ = self._spectral
+        w = inverse @ (y / self._scale)
+        y1 = (vectors @ (np.exp(values * h) * w)).real * self._scale
+        quadratic = (w[:, None] * w * self._weights(h)).ravel()
+        k = stack.shape[0]
+        increments = (stack.reshape(k, -1) @ quadratic).real * self._factors.ravel()
+        return y1, increments
 
     def _block_propagator(self, h: float):
         n = self._matrix.shape[0]
@@ -126,7 +142,12 @@ class ExactLTI:
         if h == 0.0:
             return np.array(y, dtype=float), np.zeros(len(self.form_names))
         y = np.asarray(y, dtype=float)
-        out = self._propagator(h)[2] @ np.concatenate((y, np.outer(y, y).ravel()))
+        if h not in self._cache and self._spectral is not None and h not in self._seen:
+            self._seen[h] = None
+            if len(self._seen) > self._CACHE_SIZE:
+                self._seen.popitem(last=False)
+            return self._spectral_step(y, h)
+        out = self._propagator(h)[2] @ np.concatenate((y, (y[:, None] * y).ravel()))
         return out[:n], out[n:]
 
     def step(self, y: np.ndarray, h: float):
