@@ -16,13 +16,15 @@ Two ways to evaluate both, same results to rounding:
     defective): Van Loan's block exponential on a short step, then doubled,
     G(2h) = G(h) + Phi(h)^T G(h) Phi(h), which stays accurate where expm(-M^T h) overflows.
 
-Cost (an FMU steps thousands of times per simulated second, event location asks for new
-lengths): a length used again keeps one matrix in physical coordinates,
-[Phi, 0; 0, vec(G_1); ...] over [y, vec(y y^T)], so that its steps are one product (the
-balancing scale is a power of two: leaving the balanced coordinates changes no bit). A
-length seen for the first time is evaluated on the state alone, spectrally: with
-w = V^-1 y, y(h) = V (exp(l h) w) and int y^T Q y = sum_ij w_i w_j (V^T Q V)_ij
-(exp((l_i + l_j) h) - 1) / (l_i + l_j), a few vector operations instead of the matrices.
+Cost (an FMU steps thousands of times per simulated second, and event location asks for
+new lengths): ``advance`` evaluates the spectral form on the state alone, with w = V^-1 y:
+y(h) = V (exp(l h) w) and int y^T Q y = sum_ij w_i w_j (V^T Q V)_ij
+(exp((l_i + l_j) h) - 1) / (l_i + l_j), all forms as one stack; only exp(l h) and the
+weights are kept per length. That is a few vector operations for a new length too, and a
+step's bits do not depend on which lengths came before (a state restored in another
+instance steps identically). The block exponential keeps one matrix per length in physical
+coordinates, [Phi, 0; 0, vec(G_1); ...] over [y, vec(y y^T)] (the balancing scale is a power
+of two: leaving the balanced coordinates changes no bit).
 """
 from collections import OrderedDict
 
@@ -62,8 +64,8 @@ class ExactLTI:
         self._factors = np.array([f for _, f in self._forms.values()]).reshape(-1, 1, 1)
         # y^T G y = (G / (scale scale^T)) . (y y^T) in physical coordinates
         self._unscale = 1.0 / (scale[:, None] * scale[None, :])
-        self._cache = OrderedDict()
-        self._seen = OrderedDict()     # lengths used once (not yet worth a matrix)
+        self._cache = OrderedDict()      # h -> (exp(l h), weights): spectral steps
+        self._matrices = OrderedDict()   # h -> (Phi, G stack, fused matrix)
         self._spectral = None
         values, vectors = np.linalg.eig(self._matrix)
         if np.linalg.cond(vectors) < self._MAX_CONDITION:
@@ -71,13 +73,18 @@ class ExactLTI:
             stack = np.array([q for q, _ in self._forms.values()]).reshape(-1, n, n)
             self._spectral = (values, vectors, inverse, vectors.T @ stack @ vectors,
                               (values[:, None] + values[None, :]))
+            # advance() in physical coordinates: w = V^-1 (y / scale), y1 = scale V (e w)
+            self._to_modal = inverse / scale[None, :]
+            self._from_modal = vectors * scale[:, None]
+            self._modal_forms = self._spectral[3].reshape(stack.shape[0], -1)
+            self._modal_factors = self._factors.ravel()
 
     def _propagator(self, h: float):
         """(Phi, (k, N, N) stack of G, fused step matrix) of a step h, cached by h; Phi and
         G in balanced coordinates, the fused matrix in physical ones."""
-        hit = self._cache.get(h)
+        hit = self._matrices.get(h)
         if hit is not None:
-            self._cache.move_to_end(h)
+            self._matrices.move_to_end(h)
             return hit
         phi, grams = (self._spectral_propagator(h) if self._spectral
                       else self._block_propagator(h))
@@ -85,9 +92,9 @@ class ExactLTI:
         fused = np.zeros((n + k, n + n * n))
         fused[:n, :n] = phi * self._scale[:, None] / self._scale[None, :]
         fused[n:, n:] = (grams * self._unscale).reshape(k, n * n)
-        result = self._cache[h] = (phi, grams, fused)
-        if len(self._cache) > self._CACHE_SIZE:
-            self._cache.popitem(last=False)
+        result = self._matrices[h] = (phi, grams, fused)
+        if len(self._matrices) > self._CACHE_SIZE:
+            self._matrices.popitem(last=False)
         return result
 
     def _weights(self, h: float) -> np.ndarray:
@@ -103,14 +110,17 @@ class ExactLTI:
         return phi, 0.5 * (g + g.transpose(0, 2, 1))
 
     def _spectral_step(self, y: np.ndarray, h: float):
-        """One step of a length not seen before, on the state alone (module doc)."""
-        values, vectors, inverse, stack, _ = self._spectral
-        w = inverse @ (y / self._scale)
-        y1 = (vectors @ (np.exp(values * h) * w)).real * self._scale
-        quadratic = (w[:, None] * w * self._weights(h)).ravel()
-        k = stack.shape[0]
-        increments = (stack.reshape(k, -1) @ quadratic).real * self._factors.ravel()
-        return y1, increments
+        """One step on the state alone (module doc); exp(l h) and the weights cached by h."""
+        hit = self._cache.get(h)
+        if hit is None:
+            hit = self._cache[h] = (np.exp(self._spectral[0] * h), self._weights(h))
+            if len(self._cache) > self._CACHE_SIZE:
+                self._cache.popitem(last=False)
+        growth, weights = hit
+        w = self._to_modal @ y
+        y1 = (self._from_modal @ (growth * w)).real
+        increments = (self._modal_forms @ (w[:, None] * w * weights).ravel()).real
+        return y1, increments * self._modal_factors
 
     def _block_propagator(self, h: float):
         n = self._matrix.shape[0]
@@ -142,10 +152,7 @@ class ExactLTI:
         if h == 0.0:
             return np.array(y, dtype=float), np.zeros(len(self.form_names))
         y = np.asarray(y, dtype=float)
-        if h not in self._cache and self._spectral is not None and h not in self._seen:
-            self._seen[h] = None
-            if len(self._seen) > self._CACHE_SIZE:
-                self._seen.popitem(last=False)
+        if self._spectral is not None:
             return self._spectral_step(y, h)
         out = self._propagator(h)[2] @ np.concatenate((y, (y[:, None] * y).ravel()))
         return out[:n], out[n:]
