@@ -111,8 +111,14 @@ class FmuInstance:
         self._outputs = {}
 
     def _check(self, what: str, status: int, start: int):
+        """Raise FmuError for a status worse than warning, in the context of fmpy's
+        FMICallException (as the calls through fmpy's wrappers do)."""
         if status > _WARNING:
-            raise FmuError(self.name, what, self.messages[start:] or [f"status {status}"])
+            try:
+                raise FMICallException(function=what, status=status)
+            except FMICallException as error:
+                raise FmuError(self.name, what, self.messages[start:] or [str(error)]) \
+                    from None
 
     def outputs(self) -> dict:
         """The batched outputs now, {name: value}: one getReal (and one getBoolean) per

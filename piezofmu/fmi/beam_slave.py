@@ -48,11 +48,27 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
     return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
 
 
+#: the outputs, each a function of the subsystem, evaluated when the output is read
+OUTPUTS = {
+    "z": lambda sub: sub.z, "zdot": lambda sub: sub.zdot,
+    "m_eff": lambda sub: sub.model.effective_tip_mass,
+    "z_base": lambda sub: sub.base_motion()[0], "zdot_base": lambda sub: sub.base_motion()[1],
+    "energy_stored": lambda sub: sub.stored_energy(),
+    "energy_dissipated": lambda sub: sub.ledger["energy_dissipated"],
+    "work_base": lambda sub: sub.ledger["work_base"],
+    "work_contact": lambda sub: sub.ledger["work_contact"],
+    "voltage": lambda sub: sub.voltage, "power": lambda sub: sub.power,
+    "energy": lambda sub: sub.ledger["energy_harvested"],
+}
+
+
 class BeamSlave:
     """Slave behaviour over a ``SlaveCore``: init, exact doStep, outputs, state."""
 
     def __init__(self, slave, variables, factory):
         self.core = SlaveCore(slave, variables)
+        self.core.computed = {name: OUTPUTS[name] for name in self.core.values
+                              if name in OUTPUTS}
         self.factory = factory
         self.start_time = 0.0
 
@@ -62,7 +78,6 @@ class BeamSlave:
     def exit_initialization_mode(self):
         v = self.core.values
         self.core.build(lambda: self._initialised(self.factory(v)))
-        self.publish()
 
     def _initialised(self, sub):
         v = self.core.values
@@ -81,22 +96,7 @@ class BeamSlave:
         impulse, v["impulse"] = float(v["impulse"]), 0.0
         sub.apply_impulse(impulse)
         sub.step(float(step_size), float(v["f_contact"]))
-        self.publish()
         return True
-
-    def publish(self):
-        """Copy the subsystem's outputs into the output variables."""
-        sub, v = self.core.model, self.core.values
-        if sub is None:
-            return
-        zb, zbd = sub.base_motion()
-        v.update(z=sub.z, zdot=sub.zdot, m_eff=sub.model.effective_tip_mass, z_base=zb,
-                 zdot_base=zbd, energy_stored=sub.stored_energy(),
-                 energy_dissipated=sub.ledger["energy_dissipated"],
-                 work_base=sub.ledger["work_base"], work_contact=sub.ledger["work_contact"])
-        if "voltage" in v:
-            v.update(voltage=sub.voltage, power=sub.power,
-                     energy=sub.ledger["energy_harvested"])
 
     def get_state(self) -> dict:
         sub = self.core.model

@@ -21,6 +21,9 @@ class SlaveCore:
         self.on_set = on_set       # called after any variable is set (direct feedthrough)
         self.values = {}
         self.model = None          # the physics object, built at exit_initialization_mode
+        # name -> function of the model: outputs computed when read (a master reads a few
+        # of them per step; none is copied at every doStep), once the model is built
+        self.computed = {}
         for var in variables:
             self.values[var.name] = var.start if var.start is not None else _zero(var.kind)
             kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
@@ -32,7 +35,12 @@ class SlaveCore:
             slave.register_variable(_TYPES[var.kind](var.name, **kwargs))
 
     def _getter(self, name):
-        return lambda: self.values[name]
+        def get_value():
+            compute = self.computed.get(name)
+            if compute is not None and self.model is not None:
+                return compute(self.model)
+            return self.values[name]
+        return get_value
 
     def _setter(self, name):
         def set_value(value):

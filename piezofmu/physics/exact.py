@@ -78,6 +78,9 @@ class ExactLTI:
             self._from_modal = vectors * scale[:, None]
             self._modal_forms = self._spectral[3].reshape(stack.shape[0], -1)
             self._modal_factors = self._factors.ravel()
+            sums = self._spectral[4]
+            self._zero_sums = (sums == 0).astype(float)
+            self._inverse_sums = np.where(sums == 0, 0.0, 1.0 / np.where(sums == 0, 1.0, sums))
 
     def _propagator(self, h: float):
         """(Phi, (k, N, N) stack of G, fused step matrix) of a step h, cached by h; Phi and
@@ -99,9 +102,8 @@ class ExactLTI:
 
     def _weights(self, h: float) -> np.ndarray:
         """(exp((l_i + l_j) h) - 1) / (l_i + l_j), h where l_i + l_j = 0."""
-        z = self._spectral[4] * h
-        safe = np.where(z == 0, 1.0, z)
-        return np.where(z == 0, h, np.expm1(safe) / safe * h)
+        sums, inverse_sums, zero = self._spectral[4], self._inverse_sums, self._zero_sums
+        return np.expm1(sums * h) * inverse_sums + h * zero
 
     def _spectral_propagator(self, h: float):
         values, vectors, inverse, stack, _ = self._spectral
