@@ -6,8 +6,9 @@
  * ordinary error (FMI 2.0: fmi2Error), so our slaves never raise; they log the message with
  * status error and set the Boolean local variable `error_flag` (value reference 0, always
  * the first registered variable). pythonfmu itself cannot return fmi2Error for that, so this
- * shim does it: after fmi2EnterInitializationMode, fmi2ExitInitializationMode and fmi2DoStep
- * whose inner status is OK, Warning or Discard, it reads error_flag through the inner
+ * shim does it: after fmi2EnterInitializationMode and fmi2ExitInitializationMode whose inner
+ * status is OK, Warning or Discard, and after fmi2DoStep whose inner status is Warning or
+ * Discard (a failing do_step returns False), it reads error_flag through the inner
  * fmi2GetBoolean and returns fmi2Error when it is set.
  *
  * How: piezofmu/packaging/build.py compiles this file into binaries/linux64/<modelIdentifier>.so
@@ -462,9 +463,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     SHIM_OR_ERROR(c);
-    return with_error_flag(s, s->api.DoStep(s->inner, currentCommunicationPoint,
-                                            communicationStepSize,
-                                            noSetFMUStatePriorToCurrentPoint));
+    fmi2Status status = s->api.DoStep(s->inner, currentCommunicationPoint,
+                                      communicationStepSize, noSetFMUStatePriorToCurrentPoint);
+    /* Our slaves' do_step returns False whenever it raises error_flag, which pythonfmu
+     * reports as a status other than OK: a step that returned OK needs no second call into
+     * Python to read the flag (a master calls doStep thousands of times a second). */
+    return status == fmi2OK ? status : with_error_flag(s, status);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)

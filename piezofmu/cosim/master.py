@@ -38,6 +38,8 @@ _RELEASE_TOLERANCE = 1e-8     # s: a predicted release this close is taken
 _RELEASE_PROBE = 1e-7         # s: step over which the force at a release is checked
 _FIT_MIN_STEP = 1e-6          # s: below this the force's sign is read directly, not fitted
 _GRAZE_CLEARANCE = 1e-10      # m: after a grazing touch, contact returns beyond this gap
+_ANCHOR_STEPS = 32            # clear steps taken from one saved state at most
+_CLEAR_MARGIN = 2.0           # a clear step's bound on |g''|: this times the search's
 
 
 def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
@@ -97,6 +99,8 @@ class Stats:
                                                   "wrong_side_engage": 0,
                                                   "reversal": 0})
     wall_time_s: float = 0.0
+    clear_steps: int = 0        # steps taken without their own saved state (clear of contact)
+    replays: int = 0            # of those, re-run from their anchor: the bound did not hold
 
 
 class Master:
@@ -123,6 +127,7 @@ class Master:
         self._stick_limit = math.inf    # s: shorter stick steps while homing in on a release
         self._held_force = 0.0      # f_contact currently set in the FMUs
         self._gap_per_force = {}    # step length -> dg/dF of a force held over it
+        self._anchor = None         # (saved state, [(start time, h)] of the clear steps since)
         self._propagate()
         if self.s.mode == "pluck":
             self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
@@ -220,8 +225,10 @@ class Master:
                 h = self._regular(min(self.s.max_step, target - self.time))
                 t_end = self.time + h
                 if self.stuck:
+                    self._drop_anchor()
                     self._stick_step(h)
-                else:
+                elif not self._clear_step(h):
+                    self._drop_anchor()
                     self._free_step(h)
                 self.stats.communication_steps += 1
                 if on_step is not None:
@@ -232,6 +239,7 @@ class Master:
                     self.recorder.row(self, "output")
                     outputs += 1
         finally:
+            self._drop_anchor()
             self.stats.wall_time_s += wallclock.perf_counter() - start
 
     def _trial(self, h: float):
@@ -259,6 +267,61 @@ class Master:
         return h
 
     # --- free flight -----------------------------------------------------------------
+    def _clear_step(self, h: float) -> bool:
+        """A free step that needs no state of its own to come back to: True when taken.
+
+        Saving the FMUs' state before every step costs as much as the step. When the bound
+        on |g''| (here twice the one the search uses) keeps g > 0 over the whole step from
+        its start, g(t0) + g'(t0) t - A t^2 / 2 > 0 on [0, h], the step is unlikely to
+        need a rollback, so up to ``_ANCHOR_STEPS`` such steps share the state saved before
+        the first (the anchor). The step's end is then judged exactly as ``_free_step``
+        judges it (a crossing, or a dip the updated bound allows); if it would search, the
+        FMUs are re-run from the anchor to the step's start, the same steps bit for bit
+        (each FMU is deterministic), and False lets the caller take the step with its own
+        saved state. A run gives the same numbers either way.
+        """
+        if self.gate is not None or (self.s.mode == "pluck" and not self.armed) \
+                or self._pending_rate is not None:
+            return False
+        t0, enabled = self.time, self._contact_enabled()
+        g0, r0 = self._signed()
+        wide = _CLEAR_MARGIN * (2.0 * self.accel_bound + 1e-9)
+        if enabled and not (g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0):
+            return False
+        if self._anchor is None or len(self._anchor[1]) >= _ANCHOR_STEPS:
+            self._drop_anchor()
+            self._anchor = (self._save(), [])
+        self._advance(h)
+        g1, r1 = self._signed()
+        bound, self.accel_bound = self.accel_bound, max(self.accel_bound, abs(r1 - r0) / h)
+        # what the search of a saved step would look at: a crossing, or a possible dip
+        if enabled and (g1 <= 0.0 or self._dip_possible(g0, r0, g1, r1, h)):
+            self.accel_bound = bound
+            self._replay(t0)
+            return False
+        self._anchor[1].append((t0, h))
+        self.stats.clear_steps += 1
+        self._after_free_step()
+        return True
+
+    def _replay(self, t0: float):
+        """Back to t0 through the anchor: restore it and re-run the clear steps since."""
+        saved, steps = self._anchor
+        self._restore(saved)
+        for start, h in steps:
+            for instance in self.instances:
+                instance.time = start
+            self._advance(h)
+        for instance in self.instances:
+            instance.time = t0
+        self.stats.replays += 1
+        self._drop_anchor()
+
+    def _drop_anchor(self):
+        if self._anchor is not None:
+            self._free(self._anchor[0])
+            self._anchor = None
+
     def _free_step(self, h: float):
         t0 = self.time
         saved = self._save()

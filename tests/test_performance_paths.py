@@ -1,0 +1,112 @@
+"""The fast paths of the master and the FMUs give the numbers of the plain paths.
+
+Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 15 impacts):
+  * clear steps (no saved state of their own, ``Master._clear_step``) and their re-runs from
+    the anchor give exactly, bit for bit, the run in which every step saves its state;
+  * impact times agree with the exact event-driven reference (matrix exponentials of the
+    coupled flow, ``analysis.trajectory.EventSimulation``) to 1e-13 s;
+  * batched output reads (``FmuInstance.outputs``) return what single getReal calls return,
+    and an FMU the configuration does not use (the controller in bounce mode) is absent;
+  * a beam FMU steps the same bits whatever step lengths came before (a state restored in
+    another instance continues identically).
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from piezofmu.analysis.system import CoupledSystem
+from piezofmu.analysis.trajectory import EventSimulation
+from piezofmu.cosim import master as master_module
+from piezofmu.cosim.master import Master
+from piezofmu.run.config import load_config
+from piezofmu.run.simulation import simulate
+from piezofmu.run.wiring import fmu_parameters
+
+IMPACT_RICH = Path(__file__).resolve().parent.parent / "benchmarks" / "impact_rich.toml"
+STOP = 0.4
+
+
+def short_config(**overrides):
+    return load_config(IMPACT_RICH, {"simulation.stop_time_s": STOP, **overrides})
+
+
+def run(fmu_dir, config):
+    result = simulate(config, fmu_dir=fmu_dir, progress=False)
+    assert result.error is None, result.error
+    return result
+
+
+def same_run(a, b):
+    assert [i["t"] for i in a.impacts] == [i["t"] for i in b.impacts]
+    assert a.impacts == b.impacts
+    assert a.rows == b.rows
+
+
+@pytest.fixture(scope="module")
+def saved_every_step(fmu_dir):
+    """The reference: every step saves its own state (the clear-step path switched off)."""
+    patch = pytest.MonkeyPatch()
+    patch.setattr(Master, "_clear_step", lambda self, h: False)
+    try:
+        return run(fmu_dir, short_config())
+    finally:
+        patch.undo()
+
+
+def test_clear_steps_give_the_run_of_saved_steps(fmu_dir, saved_every_step):
+    fast = run(fmu_dir, short_config())
+    stats = fast.summary["statistics"]
+    assert stats["clear_steps"] > 0.5 * stats["communication_steps"]
+    assert saved_every_step.summary["statistics"]["clear_steps"] == 0
+    same_run(fast, saved_every_step)
+
+
+def test_re_runs_from_the_anchor_give_the_same_run(fmu_dir, saved_every_step, monkeypatch):
+    """With no margin on the bound many clear steps find a possible contact at their end
+    and are re-run from their anchor: still the same numbers."""
+    monkeypatch.setattr(master_module, "_CLEAR_MARGIN", 0.0)
+    replayed = run(fmu_dir, short_config())
+    assert replayed.summary["statistics"]["replays"] >= 5
+    same_run(replayed, saved_every_step)
+
+
+def test_impact_times_match_the_exact_reference(saved_every_step):
+    config = short_config()
+    system = CoupledSystem(config)
+    exact = EventSimulation(system).run(system.from_tips(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                                        0.0, STOP)
+    ours = np.array([i["t"] for i in saved_every_step.impacts])
+    ref = np.array([i["t"] for i in exact.impacts])
+    assert len(ours) == len(ref) >= 10
+    assert np.max(np.abs(ours - ref)) < 1e-13      # measured: 2e-16 s
+
+
+def test_bounce_mode_has_no_controller(saved_every_step):
+    assert not any(column.startswith("controller.") for column in saved_every_step.rows[0])
+
+
+def test_batched_outputs_equal_single_reads(instantiate):
+    params = fmu_parameters(short_config())["piezo"]
+    piezo = instantiate("PiezoBimorph", **params)
+    piezo.set(impulse=1e-4)
+    piezo.step(1.3e-3)
+    names = ["z", "zdot", "voltage", "power", "energy", "energy_stored", "work_contact"]
+    batched = piezo.get(*names)
+    single = [piezo.fmu.getReal([piezo.vr(name)])[0] for name in names]
+    assert batched == single
+    assert piezo.get("zdot") != 0.0 and piezo.get("work_contact") > 0.0
+
+
+def test_step_bits_do_not_depend_on_earlier_step_lengths(instantiate):
+    params = fmu_parameters(short_config())["driving"]
+    seasoned, fresh = instantiate("DrivingBeam", **params), instantiate("DrivingBeam", **params)
+    for h in (1e-3, 1e-3, 3.7e-4, 1e-3):       # 1 ms known to one, new to the other
+        seasoned.step(h)
+    state = seasoned.get_state()
+    fresh.set_state(fresh.deserialize(seasoned.serialize(state), state[1]))
+    for instance in (seasoned, fresh):
+        instance.step(1e-3)
+    names = ("z", "zdot", "energy_stored", "energy_dissipated", "work_base")
+    assert seasoned.get(*names) == fresh.get(*names)
+    seasoned.free_state(state)
