@@ -134,9 +134,9 @@ def claim1(out):
 
 
 def _window(result, start):
-    t = np.array([r["time"] for r in result.rows])
-    v = np.array([r["piezo.voltage"] for r in result.rows])
-    e = np.array([r["piezo.energy"] for r in result.rows])
+    t = result.time
+    v = result.timeseries["piezo.voltage"]
+    e = result.timeseries["piezo.energy"]
     keep = t >= start
     return t, v, float(np.max(np.abs(v[keep]))), \
         float((e[-1] - e[keep][0]) / (t[-1] - t[keep][0]))

@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from piezofmu import cli_analysis
+from piezofmu.cli import analysis as cli_analysis
 from piezofmu.analysis import continuation, diagram, orbits, power, stability, verify
 from piezofmu.analysis.orbits import InadmissibleOrbit
 from piezofmu.analysis.system import CoupledSystem
@@ -344,7 +344,7 @@ def test_orbit_power_is_the_energy_per_period_of_the_simulation(orbit_796):
 
 
 def test_direct_power_matches_the_bimorph_fmu(fmu_dir):
-    from piezofmu import direct
+    from piezofmu.studies import direct
     config = load_config(MODEL1, {"excitation.frequency_hz": 100.0,
                                   "excitation.amplitude_m": 1e-5})
     s = CoupledSystem(config)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from records import rows
 from solve_ivp_reference import impact_times, lumped_parameters
 
 from piezofmu.analysis.system import CoupledSystem
@@ -102,7 +103,7 @@ def gap(config, row):
 
 
 def stick_times(result):
-    return {row["time"] for row in result.rows if row["event"] == "stick"}
+    return {row["time"] for row in rows(result) if row["event"] == "stick"}
 
 
 def check_impact_laws(impacts, m_d, m_p, restitution, plastic_times=frozenset()):
@@ -135,7 +136,7 @@ def test_momentum_and_restitution_at_every_impact(request, case):
     config, result = request.getfixturevalue(case)
     m_d, m_p = tip_masses(config)
     plastic = stick_times(result)
-    assert result.impacts
+    assert len(result.impacts)
     check_impact_laws(result.impacts, m_d, m_p, config["contact"]["restitution"], plastic)
     if case == "chatter_run":
         # a stick starts at a plastic impact, or at a grazing contact where the tips press
@@ -149,8 +150,8 @@ def test_momentum_and_restitution_at_every_impact(request, case):
     else:
         assert not plastic
     # the rows around each impact carry the same velocities as the impacts list
-    before = [r for r in result.rows if r["event"] == "before_impact"]
-    after = [r for r in result.rows if r["event"] == "after_impact"]
+    before = [r for r in rows(result) if r["event"] == "before_impact"]
+    after = [r for r in rows(result) if r["event"] == "after_impact"]
     assert len(before) == len(after) == len(result.impacts)
     for imp, b, a in zip(result.impacts, before, after):
         assert b["time"] == a["time"] == imp["t"]
@@ -164,20 +165,20 @@ def test_momentum_and_restitution_at_every_impact(request, case):
 @pytest.mark.parametrize("case", ["bounce_run", "many_run", "chatter_run"])
 def test_gap_never_negative_in_bounce_mode(request, case):
     config, result = request.getfixturevalue(case)
-    worst = min(gap(config, row) for row in result.rows)
+    worst = min(gap(config, row) for row in rows(result))
     assert worst >= GAP_FLOOR, f"gap reaches {worst:.3g} m"
 
 
 def test_gap_never_negative_while_engaged(controlled_run):
     config, result = controlled_run
     assert result.summary["statistics"]["events"]["wrong_side_engage"] == 0
-    engaged = [row for row in result.rows if row["controller.engaged"]]
-    assert engaged and result.impacts
+    engaged = [row for row in rows(result) if row["controller.engaged"]]
+    assert engaged and len(result.impacts)
     worst = min(gap(config, row) for row in engaged)
     assert worst >= GAP_FLOOR, f"gap reaches {worst:.3g} m while engaged"
     # and every impact happens while engaged
     for imp in result.impacts:
-        row = next(r for r in result.rows if r["event"] == "before_impact"
+        row = next(r for r in rows(result) if r["event"] == "before_impact"
                    and r["time"] == imp["t"])
         assert row["controller.engaged"]
 
@@ -203,7 +204,7 @@ def ledger_totals(fmu_dir, config, result):
     return {"work_base": both("work_base"), "work_contact": both("work_contact"),
             "dissipated": both("energy_dissipated"),
             "stored": both("energy_stored") - initial_stored(fmu_dir, config),
-            "harvested": result.rows[-1]["piezo.energy"] - result.rows[0]["piezo.energy"]}
+            "harvested": result.timeseries["piezo.energy"][-1] - result.timeseries["piezo.energy"][0]}
 
 
 def impact_losses(config, result):
@@ -293,7 +294,7 @@ def sticking_force(config, row, models=None):
 def stick_intervals(result):
     """[(stick row index, [inner row indices], release row index or None)]."""
     out, current = [], None
-    for i, row in enumerate(result.rows):
+    for i, row in enumerate(rows(result)):
         if row["event"] == "stick":
             current = (i, [])
         elif current is not None and row["event"] == "release":
@@ -314,14 +315,14 @@ def test_chatter_ends_in_sticking_in_bounded_time(chatter_run):
     assert 0 < stats["events"]["impact"] == len(result.impacts) < 2000
     assert stats["events"]["release"] in (stats["events"]["stick"],
                                           stats["events"]["stick"] - 1)
-    assert result.rows[-1]["time"] == pytest.approx(config["simulation"]["stop_time_s"],
+    assert rows(result)[-1]["time"] == pytest.approx(config["simulation"]["stop_time_s"],
                                                     abs=1e-12)
     names = {p["phase"] for p in result.phases}
     assert {"stick", "chattering"} <= names
     # while stuck the tips stay together
     for _, inner, _ in stick_intervals(result):
         for i in inner:
-            assert abs(gap(config, result.rows[i])) <= 1e-12
+            assert abs(gap(config, rows(result)[i])) <= 1e-12
 
 
 def test_sticking_force_positive_and_matches_contact_force(chatter_run):
@@ -329,33 +330,33 @@ def test_sticking_force_positive_and_matches_contact_force(chatter_run):
     force, equals the weighted mean of lambda over its step, (2/3) lambda(t0) + (1/3)
     lambda(t1) to first order (the master's own reading: lambda0 + lambda' h / 3)."""
     config, result = chatter_run
-    rows, worst, models = result.rows, 0.0, build_models(config)
+    table, worst, models = rows(result), 0.0, build_models(config)
     for start, inner, _ in stick_intervals(result):
-        lams = {i: sticking_force(config, rows[i], models) for i in [start, *inner]}
+        lams = {i: sticking_force(config, table[i], models) for i in [start, *inner]}
         peak = max(lams.values())
         for i, lam in lams.items():
-            assert lam > 0.0, f"lambda = {lam} at t = {rows[i]['time']} while stuck"
+            assert lam > 0.0, f"lambda = {lam} at t = {table[i]['time']} while stuck"
         for prev, i in zip(inner, inner[1:]):
             mean = (2.0 * lams[prev] + lams[i]) / 3.0
-            assert rows[i]["contact.force"] > 0.0
-            error = abs(rows[i]["contact.force"] - mean)
+            assert table[i]["contact.force"] > 0.0
+            error = abs(table[i]["contact.force"] - mean)
             worst = max(worst, error / peak)
-            assert error <= 0.03 * peak, (rows[i]["time"], rows[i]["contact.force"], mean)
+            assert error <= 0.03 * peak, (table[i]["time"], table[i]["contact.force"], mean)
             if mean > 0.25 * peak:     # a few percent of the local value away from zero
-                assert error <= 0.03 * mean, (rows[i]["time"], rows[i]["contact.force"], mean)
+                assert error <= 0.03 * mean, (table[i]["time"], table[i]["contact.force"], mean)
     assert 0.0 < worst     # measured: 3.5e-3 of the peak, 1.0e-2 of the local value
 
 
 def test_release_where_contact_force_crosses_zero(chatter_run):
     """At each release lambda (from the released state) is ~0 compared with its peak."""
     config, result = chatter_run
-    rows, ratios, models = result.rows, [], build_models(config)
+    table, ratios, models = rows(result), [], build_models(config)
     for start, inner, release in stick_intervals(result):
         if release is None:
             continue
-        peak = max(sticking_force(config, rows[i], models) for i in [start, *inner])
-        ratios.append((rows[release]["time"],
-                       sticking_force(config, rows[release], models) / peak))
+        peak = max(sticking_force(config, table[i], models) for i in [start, *inner])
+        ratios.append((table[release]["time"],
+                       sticking_force(config, table[release], models) / peak))
     assert ratios
     worst = max(ratios, key=lambda tr: abs(tr[1]))
     assert abs(worst[1]) < 1e-3, f"lambda/peak at release up to {worst[1]:.3g} (t = " \
@@ -365,7 +366,7 @@ def test_release_where_contact_force_crosses_zero(chatter_run):
 def test_release_starts_free_flight_from_grazing(chatter_run):
     """docs/design.md: after the release free flight starts from g = 0, g' = 0."""
     config, result = chatter_run
-    releases = [row for row in result.rows if row["event"] == "release"]
+    releases = [row for row in rows(result) if row["event"] == "release"]
     assert releases
     speeds = [(row["time"], row["piezo.zdot"] - row["driving.zdot"]) for row in releases]
     for row in releases:
@@ -380,11 +381,11 @@ def test_stick_row_shows_the_common_velocity(chatter_run):
     """The 'stick' row follows the plastic impact at the same time: both tips move with the
     common velocity of the after_impact row, not with their velocities before it."""
     _, result = chatter_run
-    rows = result.rows
-    for i, row in enumerate(rows):
+    table = rows(result)
+    for i, row in enumerate(table):
         if row["event"] != "stick":
             continue
-        after = rows[i - 1]
+        after = table[i - 1]
         assert after["event"] == "after_impact" and after["time"] == row["time"]
         assert after["driving.zdot"] == pytest.approx(after["piezo.zdot"], abs=1e-15)
         assert (row["driving.zdot"], row["piezo.zdot"]) == pytest.approx(
@@ -601,6 +602,6 @@ def test_touch_and_return_inside_one_step_is_found(fmu_dir):
     gap_at = [v0 / w * math.sin(w * t) for t in (0.03, 0.04)]
     assert all(z < delta for z in gap_at)      # g > 0 at both ends of the step
     result = simulate(config, fmu_dir=fmu_dir, progress=False)
-    assert result.impacts, "the touch inside the step was missed"
+    assert len(result.impacts), "the touch inside the step was missed"
     assert result.impacts[0]["t"] == pytest.approx(t_star, abs=1e-11)
     assert result.impacts[0]["vd_before"] == pytest.approx(v0 * math.cos(w * t_star), rel=1e-6)

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from piezofmu.cli import sweep as sweep_cli
@@ -43,7 +44,7 @@ def test_pool_sweep_equals_simulate(pool_sweep, fmu_dir):
         assert row["average_power_w"] == result.summary["average_power_w"]
         assert row["energy_j"] == result.summary["energy_j"]
         assert row["impacts"] == result.summary["impacts"]
-        assert row["peak_voltage_v"] == max(abs(r["piezo.voltage"]) for r in result.rows)
+        assert row["peak_voltage_v"] == np.max(np.abs(result.timeseries["piezo.voltage"]))
     lines = (out / "sweep.csv").read_text().splitlines()
     assert lines[0] == ("index,excitation.frequency_hz,average_power_w,energy_j,impacts,"
                         "peak_voltage_v,error")

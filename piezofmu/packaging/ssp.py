@@ -121,7 +121,7 @@ def export_ssp(config, path, fmu_dir=None, contact_stiffness: float = DEFAULT_CO
                stop_time: float | None = None, worker_threads: int | None = 1) -> Path:
     """Write the SSP archive of ``config`` (dict or TOML path) to ``path``; return it.
 
-    ``fmu_dir``: where the built FMUs are (default: the cache of ``piezofmu.run.simulation``,
+    ``fmu_dir``: where the built FMUs are (default: the cache of ``piezofmu.packaging.cache``,
     built there if missing). ``contact_stiffness`` k_c (N/m^n) and ``contact_exponent`` n
     of the compliant contact. ``step_size`` (s) for the OSP fixed-step annotation; default
     ``default_step_size``. ``stop_time`` (s): the DefaultExperiment's, default the

@@ -19,8 +19,8 @@ def _save(fig, out_dir, name) -> list[Path]:
     return paths
 
 
-def _columns(rows, *names):
-    return [np.array([r[n] for r in rows]) for n in names]
+def _columns(result, *names):
+    return [result.timeseries[n] for n in names]
 
 
 def tip_displacements(results: dict, out_dir, name="tip_displacements"):
@@ -29,13 +29,13 @@ def tip_displacements(results: dict, out_dir, name="tip_displacements"):
     fig, axes = plt.subplots(len(results), 1, figsize=(8, 2.6 * len(results)), sharex=True,
                              squeeze=False)
     for ax, (label, result) in zip(axes[:, 0], results.items()):
-        t, zd, zp = _columns(result.rows, "time", "driving.z", "piezo.z")
+        t, zd, zp = _columns(result, "time", "driving.z", "piezo.z")
         rest_gap = result.config["contact"]["gap_m"] if result.config else 0.0
         ax.plot(t, (zd - rest_gap) * 1e3, lw=0.8, label="driving beam")  # it rests below
         ax.plot(t, zp * 1e3, lw=0.8, label="piezo bimorph")
-        impacts = np.array([i["t"] for i in result.impacts])
+        impacts = result.impacts
         if len(impacts):
-            ax.plot(impacts, [i["z"] * 1e3 for i in result.impacts], "k.", ms=3, label="impacts")
+            ax.plot(impacts["t"], impacts["z"] * 1e3, "k.", ms=3, label="impacts")
         ax.set_ylabel("tip z (mm)")
         ax.set_title(label, fontsize=10)
         ax.legend(fontsize=8, loc="upper right")
@@ -47,7 +47,7 @@ def voltage_power(results: dict, out_dir, name="voltage_power"):
     """Load voltage (V) and harvested power (W) versus time."""
     fig, (av, ap) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for label, result in results.items():
-        t, v, p = _columns(result.rows, "time", "piezo.voltage", "piezo.power")
+        t, v, p = _columns(result, "time", "piezo.voltage", "piezo.power")
         av.plot(t, v, lw=0.8, label=label)
         ap.plot(t, p * 1e3, lw=0.8, label=label)
     av.set_ylabel("voltage (V)")
@@ -59,7 +59,7 @@ def voltage_power(results: dict, out_dir, name="voltage_power"):
 
 def phase_portrait(result, out_dir, name="phase_portrait"):
     """Bimorph tip velocity versus displacement."""
-    z, zd = _columns(result.rows, "piezo.z", "piezo.zdot")
+    z, zd = _columns(result, "piezo.z", "piezo.zdot")
     fig, ax = plt.subplots(figsize=(5, 4.5))
     ax.plot(z * 1e3, zd, lw=0.5)
     ax.set_xlabel("bimorph tip z (mm)")
@@ -71,9 +71,10 @@ def impact_map(result, frequency_hz: float, out_dir, name="impact_map"):
     """Impact phase (excitation cycles) versus the driving beam's approach velocity;
     consecutive impacts joined, so a period-n motion shows as n points."""
     fig, ax = plt.subplots(figsize=(5, 4.5))
-    if result.impacts:
-        phase = np.array([(i["t"] * frequency_hz) % 1.0 for i in result.impacts])
-        speed = np.array([i["vd_before"] - i["vp_before"] for i in result.impacts])
+    impacts = result.impacts
+    if len(impacts):
+        phase = (impacts["t"] * frequency_hz) % 1.0
+        speed = impacts["vd_before"] - impacts["vp_before"]
         ax.scatter(phase, speed, c=np.arange(len(phase)), s=8, cmap="viridis")
     ax.set_xlabel("impact phase (cycles of the base motion)")
     ax.set_ylabel("approach speed (m/s)")

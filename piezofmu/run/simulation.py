@@ -3,37 +3,17 @@ import csv
 import json
 import math
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 from . import phases
 from ..packaging.cache import ensure_fmus
 from .config import load_config
+from .result import Result, columns, impact_array, phase_array
 from ..cosim.instance import FmuError, FmuInstance
 from ..cosim.master import Master, Settings
 from ..cosim.record import Recorder
 from .wiring import build_models, fmu_parameters
-
-
-@dataclass
-class Result:
-    """What a run produced; the same data is in the files of ``out_dir``."""
-
-    summary: dict
-    rows: list = field(repr=False)
-    impacts: list = field(repr=False)
-    phases: list = field(repr=False)
-    log: list = field(repr=False)
-    error: str | None = None
-    config: dict = field(default_factory=dict, repr=False)
-
-    def average_power_after(self, time: float) -> float:
-        """Average harvested power (W) from ``time`` (s) to the end, skipping a transient."""
-        rows = [r for r in self.rows if r["time"] >= time]
-        if len(rows) < 2 or rows[-1]["time"] <= rows[0]["time"]:
-            return self.summary["average_power_w"]
-        return (rows[-1]["piezo.energy"] - rows[0]["piezo.energy"]) / (rows[-1]["time"]
-                                                                         - rows[0]["time"])
 
 
 PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
@@ -138,4 +118,5 @@ def _finish(config, master, recorder, ledger, error, out_dir) -> Result:
             writer.writeheader()
             writer.writerows(intervals)
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    return Result(summary, rows, recorder.impacts, intervals, master.log, error, config)
+    return Result(summary, columns(rows), impact_array(recorder.impacts),
+                  phase_array(intervals), error, config, out_dir)

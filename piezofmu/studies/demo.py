@@ -2,7 +2,6 @@
 controller, and the directly excited bimorph, at the config's frequency; a table and plots."""
 from pathlib import Path
 
-import numpy as np
 
 from . import direct
 from ..run import figures as plots
@@ -41,7 +40,7 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
     directly = _direct(fmu_dir, controlled_cfg, f0)
 
     def peak(result):
-        return float(np.max(np.abs([r["piezo.voltage"] for r in result.rows])))
+        return result.peak_voltage_after(0.0)
 
     table = [
         {"case": "controlled impact", "average_power_w": controlled.average_power_after(settle),

@@ -83,8 +83,7 @@ def run_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None) -> di
         out["average_power_w"] = float(s["average_power_w"])
         out["energy_j"] = float(s["energy_j"])
         out["impacts"] = int(s["impacts"])
-        volts = [abs(row["piezo.voltage"]) for row in result.rows if "piezo.voltage" in row]
-        out["peak_voltage_v"] = float(max(volts)) if volts else None
+        out["peak_voltage_v"] = result.peak_voltage_after(0.0)
         out["error"] = _one_line(result.error) if result.error else None
     except BaseException as failure:  # noqa: BLE001 - recorded, the sweep goes on
         if isinstance(failure, (KeyboardInterrupt, SystemExit)):
