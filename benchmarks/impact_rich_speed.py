@@ -9,8 +9,8 @@ terminal gap event and a restitution restart at each impact, output on the same 
 (t_eval), written from docs/design.md's equations (tests/solve_ivp_reference.py). Exact
 reference for the impact times: ``analysis.trajectory.EventSimulation`` (matrix
 exponentials of the coupled flow, the gap's zeros found on that analytic function). Each
-wall time is the best of ``--repeat`` runs in this one process; the ratio compares the two
-measured here.
+wall time is the best of ``--repeat`` rounds in this one process, the two alternating; the
+ratio compares the two measured here.
 """
 import argparse
 import sys
@@ -32,40 +32,44 @@ from piezofmu.run.simulation import simulate  # noqa: E402
 CONFIG = HERE / "impact_rich.toml"
 
 
-def best_of(runs, fn):
-    best, value = float("inf"), None
+def best_of_interleaved(runs, *fns):
+    """Best wall time of each function over ``runs`` rounds, the functions alternating
+    within each round (a shared machine's load then weighs on both alike); the values of
+    the last round."""
+    best, values = [float("inf")] * len(fns), [None] * len(fns)
     for _ in range(runs):
-        start = time.perf_counter()
-        value = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, value
+        for k, fn in enumerate(fns):
+            start = time.perf_counter()
+            values[k] = fn()
+            best[k] = min(best[k], time.perf_counter() - start)
+    return best, values
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--interval", type=float, default=1e-3, help="output interval (s)")
-    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--repeat", type=int, default=5)
     args = p.parse_args(argv)
     ensure_fmus()
     config = load_config(CONFIG, {"simulation.output_interval_s": args.interval,
                                   "simulation.max_step_s": args.interval})
     stop = config["simulation"]["stop_time_s"]
     simulate(config, progress=False)                        # warm: FMUs extracted, imported
-    cosim_wall, result = best_of(args.repeat, lambda: simulate(config, progress=False))
     grid = np.arange(0.0, stop + 0.5 * args.interval, args.interval)
     params = lumped_parameters(config)
-    ivp_wall, ivp = best_of(args.repeat, lambda: impact_times(params, stop, atol=1e-14,
-                                                              t_eval=grid))
+    (cosim_wall, ivp_wall), (result, ivp) = best_of_interleaved(
+        args.repeat, lambda: simulate(config, progress=False),
+        lambda: impact_times(params, stop, atol=1e-14, t_eval=grid))
     system = CoupledSystem(config)
     exact = EventSimulation(system).run(system.from_tips(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
                                         0.0, stop)
-    ours = np.array([i["t"] for i in result.impacts])
+    ours = result.impacts["t"]
     ref = np.array([i["t"] for i in exact.impacts])
     ivp_t = np.array([t for t, _, _ in ivp])
     n = 10
     stats = result.summary["statistics"]
     print(f"co-simulation, {args.interval * 1e3:g} ms output: {cosim_wall:.3f} s wall, "
-          f"{len(result.rows)} rows, {len(ours)} impacts, {stats['communication_steps']} "
+          f"{len(result.time)} rows, {len(ours)} impacts, {stats['communication_steps']} "
           f"steps, {stats['rollbacks']} rollbacks, {stats['root_iterations']} root iterations")
     print(f"solve_ivp DOP853 rtol 1e-12 atol 1e-14 (t_eval on the same grid): "
           f"{ivp_wall:.3f} s wall, {len(ivp_t)} impacts")

@@ -38,9 +38,10 @@ def run(fmu_dir, config):
 
 
 def same_run(a, b):
-    assert [i["t"] for i in a.impacts] == [i["t"] for i in b.impacts]
-    assert a.impacts == b.impacts
-    assert a.rows == b.rows
+    assert np.array_equal(a.impacts, b.impacts)
+    assert a.timeseries.keys() == b.timeseries.keys()
+    for column, values in a.timeseries.items():
+        assert np.array_equal(values, b.timeseries[column]), column
 
 
 @pytest.fixture(scope="module")
@@ -76,14 +77,14 @@ def test_impact_times_match_the_exact_reference(saved_every_step):
     system = CoupledSystem(config)
     exact = EventSimulation(system).run(system.from_tips(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
                                         0.0, STOP)
-    ours = np.array([i["t"] for i in saved_every_step.impacts])
+    ours = saved_every_step.impacts["t"]
     ref = np.array([i["t"] for i in exact.impacts])
     assert len(ours) == len(ref) >= 10
     assert np.max(np.abs(ours - ref)) < 1e-13      # measured: 2e-16 s
 
 
 def test_bounce_mode_has_no_controller(saved_every_step):
-    assert not any(column.startswith("controller.") for column in saved_every_step.rows[0])
+    assert not any(column.startswith("controller.") for column in saved_every_step.timeseries)
 
 
 def test_batched_outputs_equal_single_reads(instantiate):

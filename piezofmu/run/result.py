@@ -3,7 +3,8 @@
 ``result.time`` (s) and ``result.timeseries[column]`` are the recorded rows by column (the
 columns of ``timeseries.csv``: ``time``, ``event``, ``driving.z`` (m), ``driving.zdot`` (m/s),
 ``piezo.z``, ``piezo.zdot``, ``piezo.voltage`` (V), ``piezo.power`` (W), ``piezo.energy`` (J),
-``controller.x`` (m), ``controller.engaged``, ``contact.force`` (N)); ``result.impacts`` and
+``controller.x`` (m) and ``controller.engaged`` in controlled mode, ``contact.force`` (N));
+``result.impacts`` and
 ``result.phases`` are numpy structured arrays (fields as in ``impacts.csv`` and
 ``phases.csv``); ``result.summary`` is the dict of ``summary.json``, whose keys also read as
 attributes (``result.average_power_w``).
