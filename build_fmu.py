@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""Build the three FMUs: ``python build_fmu.py [--out DIR]`` (default build/fmus).
+"""Build the five FMUs: ``python build_fmu.py [--out DIR]`` (default build/fmus).
 
-Each FMU is a pythonfmu build of a script in ``fmu_sources/``, finished here so that it is
-valid and self-contained (the reasons are in ``piezofmu/packaging/build.py``).
+DrivingBeam, PiezoBimorph, ImpactController, ContactForce and BaseExcitation. Each FMU is
+a pythonfmu build of a script in ``fmu_sources/``, finished here so that it is valid and
+self-contained (the reasons are in ``piezofmu/packaging/build.py``).
 """
 import argparse
 import sys

@@ -441,12 +441,42 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
                                            dvKnown, dvUnknown);
 }
 
+/* Input and output derivatives (pythonfmu has none): forwarded to the inner fmi2SetReal /
+ * fmi2GetReal with the value reference encoded as vr + order * DERIVATIVE_VR_STRIDE (order
+ * 1..14; 15 for any other), which the slave decodes (piezofmu/fmi/derivatives.py) and
+ * rejects, through error_flag, where it has no such derivative. */
+#define DERIVATIVE_VR_STRIDE (1u << 28)
+#define DERIVATIVE_MAX_ORDER 14
+
+static fmi2Status encode_derivatives(const fmi2ValueReference vr[], size_t nvr,
+                                     const fmi2Integer order[], fmi2ValueReference *encoded)
+{
+    for (size_t i = 0; i < nvr; ++i) {
+        if (vr[i] >= DERIVATIVE_VR_STRIDE)
+            return fmi2Error;
+        fmi2Integer n = order[i];
+        unsigned int code = (n >= 1 && n <= DERIVATIVE_MAX_ORDER) ? (unsigned int)n
+                                                                  : DERIVATIVE_MAX_ORDER + 1;
+        encoded[i] = vr[i] + code * DERIVATIVE_VR_STRIDE;
+    }
+    return fmi2OK;
+}
+
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                        size_t nvr, const fmi2Integer order[],
                                        const fmi2Real value[])
 {
     SHIM_OR_ERROR(c);
-    return s->api.SetRealInputDerivatives(s->inner, vr, nvr, order, value);
+    if (nvr == 0)
+        return fmi2OK;
+    fmi2ValueReference *encoded = malloc(nvr * sizeof *encoded);
+    if (!encoded || encode_derivatives(vr, nvr, order, encoded) != fmi2OK) {
+        free(encoded);
+        return fmi2Error;
+    }
+    fmi2Status status = s->api.SetReal(s->inner, encoded, nvr, value);
+    free(encoded);
+    return with_error_flag(s, status);
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
@@ -454,7 +484,16 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         fmi2Real value[])
 {
     SHIM_OR_ERROR(c);
-    return s->api.GetRealOutputDerivatives(s->inner, vr, nvr, order, value);
+    if (nvr == 0)
+        return fmi2OK;
+    fmi2ValueReference *encoded = malloc(nvr * sizeof *encoded);
+    if (!encoded || encode_derivatives(vr, nvr, order, encoded) != fmi2OK) {
+        free(encoded);
+        return fmi2Error;
+    }
+    fmi2Status status = s->api.GetReal(s->inner, encoded, nvr, value);
+    free(encoded);
+    return with_error_flag(s, status);
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,

@@ -5,7 +5,9 @@ physics factory.
 """
 from pythonfmu import Fmi2Slave
 
-from ..physics import BeamGeometry, BimorphGeometry, BeamSubsystem, driving_beam, piezo_bimorph
+from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase,
+                       driving_beam, piezo_bimorph)
+from .derivatives import DerivativeChannel, derivative_key
 from .slave_support import SlaveCore, bool_param
 
 _SOURCES = ("values", "geometry")
@@ -18,6 +20,13 @@ def _source(values) -> str:
     return source
 
 
+def external_base_from(values):
+    """An ExternalBase when the parameter external_base is set, else None (internal sine)."""
+    if not bool_param(values.get("external_base", False)):
+        return None
+    return ExternalBase(values.get("z_base_start", 0.0), values.get("zdot_base_start", 0.0))
+
+
 def driving_beam_from(values) -> BeamSubsystem:
     """Build the driving beam subsystem from the FMU's parameter values."""
     v = values
@@ -28,7 +37,7 @@ def driving_beam_from(values) -> BeamSubsystem:
     model = driving_beam(v["model"], damping_ratio=v["damping_ratio"],
                          base_excited=bool_param(v["base_excited"]), mass=v["mass"],
                          stiffness=v["stiffness"], geometry=geometry)
-    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
+    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
 def piezo_bimorph_from(values) -> BeamSubsystem:
@@ -45,7 +54,7 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
                           backward_coupling=bool_param(v["backward_coupling"]), mass=v["mass"],
                           stiffness=v["stiffness"], coupling=v["coupling"],
                           capacitance=v["capacitance"], geometry=geometry)
-    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
+    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
 class BeamSlave:
@@ -79,6 +88,15 @@ class BeamSlave:
             return False
         sub.time = float(current_time)   # the master's clock is authoritative
         impulse, v["impulse"] = float(v["impulse"]), 0.0
+        if sub.base.external:
+            # the input polynomial of this step; its derivative applies to this step only
+            key = derivative_key("a_base")
+            slope, v[key] = float(v.get(key, 0.0)), 0.0
+            try:
+                sub.set_base_input(float(v["a_base"]), slope)
+            except ValueError as error:
+                self.core.fail(f"{self.core.slave.instance_name}: {error}")
+                return False
         sub.apply_impulse(impulse)
         sub.step(float(step_size), float(v["f_contact"]))
         self.publish()
@@ -108,15 +126,17 @@ class BeamSlave:
             self.core.model.set_state(physics)
 
 
-class BeamFmu(Fmi2Slave):
+class BeamFmu(DerivativeChannel, Fmi2Slave):
     """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
 
     VARIABLES = ()
     FACTORY = None
+    INTERPOLATED = ("a_base",)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.beam = BeamSlave(self, self.VARIABLES, self.FACTORY)
+        self.core = self.beam.core
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.beam.setup_experiment(start_time)

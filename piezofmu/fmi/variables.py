@@ -55,6 +55,19 @@ _EXCITATION = [
        min=0.0),
     _p("base_frequency", 0.0, "Hz", "Frequency f of the base motion", min=0.0),
 ]
+# --- base motion from outside (issue 9) ---------------------------------------------------
+#: external_base: the beam or controller integrates the input a_base instead of the sine.
+_EXTERNAL_BASE = [
+    _p("external_base", False, None, "True: the base follows the input a_base (integrated "
+       "from z_base_start, zdot_base_start); False: the internal sine base_amplitude, "
+       "base_frequency", "Boolean"),
+    _p("z_base_start", 0.0, "m", "External base: base displacement at the start time"),
+    _p("zdot_base_start", 0.0, "m/s", "External base: base velocity at the start time"),
+    Var("a_base", "Real", "input", "External base: base acceleration, held over each doStep, "
+        "or ramped with the first derivative set by fmi2SetRealInputDerivatives (that "
+        "derivative applies to the next doStep only)", 0.0, "m/s2"),
+]
+
 _BEAM_INPUTS = [
     Var("f_contact", "Real", "input", "Contact force on the tip, positive upward, held over "
         "the step", 0.0, "N"),
@@ -91,6 +104,7 @@ DRIVING_BEAM = [
     _p("youngs_modulus", 2.5e9, "Pa", "Young's modulus Y", min=0.0),
     _p("base_excited", True, None, "True: the clamp moves with the base motion", "Boolean"),
     *_EXCITATION,
+    *_EXTERNAL_BASE,
     _p("z_start", 0.0, "m", "Initial absolute tip displacement"),
     _p("zdot_start", 0.0, "m/s", "Initial absolute tip velocity"),
     *_BEAM_INPUTS, *_BEAM_OUTPUTS,
@@ -121,6 +135,7 @@ PIEZO_BIMORPH = [
     _p("backward_coupling", True, None, "True: the voltage acts back on the mechanics "
        "(theta v term)", "Boolean"),
     *_EXCITATION,
+    *_EXTERNAL_BASE,
     _p("z_start", 0.0, "m", "Initial absolute tip displacement"),
     _p("zdot_start", 0.0, "m/s", "Initial absolute tip velocity"),
     _p("voltage_start", 0.0, "V", "Initial voltage across the load"),
@@ -141,7 +156,9 @@ IMPACT_CONTROLLER = [
        "displacement"),
     _p("lever_gain", 2.0, "1", "Gain G of the lever between slider and piezo beam", min=0.0),
     _p("engage_offset", 3.0e-3, "m", "Longitudinal offset from which the tips overlap"),
-    Var("z_base", "Real", "input", "Base displacement driving the rack", 0.0, "m"),
+    Var("z_base", "Real", "input", "Base displacement driving the rack (external_base = "
+        "false)", 0.0, "m"),
+    *_EXTERNAL_BASE,
     Var("x", "Real", "output", "Longitudinal offset of the piezo beam", unit="m"),
     Var("engaged", "Boolean", "output", "True while the tips overlap (x >= engage_offset)"),
 ]
@@ -189,8 +206,57 @@ CONTACT_FORCE = [
         unit="m/s"),
 ]
 
+# --- BaseExcitation (issue 9): the base motion as an FMU of its own -----------------------
+BASE_EXCITATION = [
+    ERROR_FLAG,
+    _p("kind", "sine", None, "Base motion: 'sine', 'chirp', 'record' or 'random'", "String"),
+    _p("amplitude", 0.0, "m", "sine: amplitude Q; chirp with constant = 'displacement': "
+       "displacement amplitude", min=0.0),
+    _p("frequency", 0.0, "Hz", "sine: frequency f", min=0.0),
+    _p("start_hz", 1.0, "Hz", "chirp: instantaneous frequency at t = 0", min=0.0),
+    _p("stop_hz", 10.0, "Hz", "chirp: instantaneous frequency at t = duration (then held)",
+       min=0.0),
+    _p("duration", 1.0, "s", "chirp: sweep duration; random: length of the synthesized "
+       "record", min=0.0),
+    _p("sweep", "linear", None, "chirp: 'linear' or 'log' (logarithmic) sweep", "String"),
+    _p("constant", "displacement", None, "chirp: 'displacement' (amplitude held) or "
+       "'acceleration' (acceleration amplitude held)", "String"),
+    _p("acceleration", 0.0, "m/s2", "chirp with constant = 'acceleration': acceleration "
+       "amplitude", min=0.0),
+    _p("record_file", "", None, "record: CSV file (header row; '#' comment lines) of time "
+       "(s) and acceleration (m/s^2)", "String"),
+    _p("time_column", "time", None, "record: header (or 0-based index) of the time column",
+       "String"),
+    _p("acceleration_column", "acceleration", None, "record: header (or 0-based index) of "
+       "the acceleration column", "String"),
+    _p("scale", 1.0, "1", "record: factor on the acceleration samples"),
+    _p("psd", 0.0, "m2/s3", "random: one-sided acceleration PSD in the band, (m/s^2)^2/Hz",
+       min=0.0),
+    _p("band_lo", 0.0, "Hz", "random: lower band edge", min=0.0),
+    _p("band_hi", 0.0, "Hz", "random: upper band edge (> band_lo)", min=0.0),
+    _p("seed", 0.0, "1", "random: seed of the generator (a whole number)", min=0.0),
+    Var("a_base", "Real", "output", "Base acceleration (its time derivative: "
+        "fmi2GetRealOutputDerivatives, order 1)", unit="m/s2"),
+    Var("zdot_base", "Real", "output", "Base velocity", unit="m/s"),
+    Var("z_base", "Real", "output", "Base displacement", unit="m"),
+    Var("frequency_now", "Real", "output", "Instantaneous frequency (sine, chirp; 0 for "
+        "record and random)", unit="Hz"),
+    Var("next_breakpoint", "Real", "output", "Next time (s) where the acceleration's rate "
+        "jumps (record samples, end of a chirp); a first-order hold that ends its steps "
+        "there is exact for a record; 1e300 when there is none", unit="s"),
+]
+
+#: Inputs that take a first derivative (fmi2SetRealInputDerivatives): canInterpolateInputs.
+INTERPOLATED_INPUTS = {"DrivingBeam": ("a_base",), "PiezoBimorph": ("a_base",),
+                       "ImpactController": ("a_base",)}
+#: Outputs whose first derivative fmi2GetRealOutputDerivatives gives (name -> the output
+#: that is that derivative, or None for one computed): maxOutputDerivativeOrder = 1.
+OUTPUT_DERIVATIVES = {"BaseExcitation": {"z_base": "zdot_base", "zdot_base": "a_base",
+                                         "a_base": None}}
+
 FMUS = {"DrivingBeam": DRIVING_BEAM, "PiezoBimorph": PIEZO_BIMORPH,
-        "ImpactController": IMPACT_CONTROLLER, "ContactForce": CONTACT_FORCE}
+        "ImpactController": IMPACT_CONTROLLER, "ContactForce": CONTACT_FORCE,
+        "BaseExcitation": BASE_EXCITATION}
 
 #: Direct feedthrough, output -> the inputs it depends on at the same instant. The beams
 #: have none (their outputs at a communication point depend on the state; the inputs act
@@ -211,4 +277,5 @@ UNITS = {
     "N/V": {"s": 1, "A": 1, "m": -1}, "m/V": {"kg": -1, "m": -1, "s": 3, "A": 1},
     "F/m": {"kg": -1, "m": -3, "s": 4, "A": 2}, "Pa": {"kg": 1, "m": -1, "s": -2},
     "kg/m3": {"kg": 1, "m": -3}, "Hz": {"s": -1}, "rad": {"rad": 1}, "1": {},
+    "s": {"s": 1}, "m/s2": {"m": 1, "s": -2}, "m2/s3": {"m": 2, "s": -3},
 }

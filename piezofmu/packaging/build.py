@@ -23,7 +23,8 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from ..fmi.variables import FEEDTHROUGH, FMUS, UNITS
+from ..fmi.variables import (FEEDTHROUGH, FMUS, INTERPOLATED_INPUTS,
+                              OUTPUT_DERIVATIVES, UNITS)
 
 ROOT = Path(__file__).resolve().parents[2]
 SOURCES = ROOT / "fmu_sources"
@@ -125,6 +126,11 @@ def finish_model_description(xml: bytes, name: str) -> bytes:
     root.set("guid", "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, f"piezofmu/{name}/{source_hash()}"))
     root.attrib.pop("generationDateAndTime", None)
     root.set("generationTool", "piezofmu build_fmu.py (pythonfmu)")
+    # input/output derivatives: the shim's derivative channel (piezofmu/fmi/derivatives.py)
+    cosim = root.find("CoSimulation")
+    cosim.set("canInterpolateInputs", "true" if name in INTERPOLATED_INPUTS else "false")
+    if name in OUTPUT_DERIVATIVES:
+        cosim.set("maxOutputDerivativeOrder", "1")
 
     variables = root.find("ModelVariables")
     used_units = set()

@@ -9,9 +9,11 @@ from .compliant_contact import (CompliantContact, ContactPoint, hunt_crossley_re
 from .controller import SliderCrank
 from .exact import ExactLTI
 from .model import EULER_BERNOULLI, LUMPED, STRUCTURAL_MODELS, Electrical, StructuralModel
+from .base_motion import ExternalBase, SineBase
 from .subsystem import BeamSubsystem
 
 __all__ = ["BeamGeometry", "BimorphGeometry", "BeamSubsystem", "Electrical", "ExactLTI",
+           "ExternalBase", "SineBase",
            "SliderCrank", "StructuralModel", "CompliantContact", "ContactPoint",
            "hunt_crossley_restitution", "hysteresis_factor", "EULER_BERNOULLI", "LUMPED",
            "STRUCTURAL_MODELS",

@@ -4,65 +4,89 @@ The FMU sources wrap this class; the analysis code uses the same class (or its m
 so there is one implementation of the equations (see ``model.py`` for their form).
 
 State vector x = [q, q', v] (v = 0 and unused for a beam without electrics). The augmented
-state used for stepping is y = [q, q', v, F, s, c] with s = Q sin(Omega t), c = Q cos(Omega t).
+state used for stepping is y = [q, q', v, F, *generator] with the base generator of
+``base_motion``: [s, c] = Q [sin, cos](Omega t) for the internal sine, or [zb, zb', a, j] for
+a base that follows an input acceleration (held or first-order hold over the step).
 """
-import math
 
 import numpy as np
 
 from . import checks
+from .base_motion import ExternalBase, SineBase
 from .exact import ExactLTI
 from .model import StructuralModel
 
-Q_, QD, V, F, S, C = range(6)
+Q_, QD, V, F, S, C = range(6)    # S, C: the sine generator's states (internal base)
+BASE = 4                         # first generator state
 LEDGER = ("energy_harvested", "energy_dissipated", "work_base", "work_contact")
 
 
 class BeamSubsystem:
-    """One beam (optionally with its RC load) under base motion Q sin(2 pi f t).
+    """One beam (optionally with its RC load) under base motion.
 
     Parameters: ``model`` (StructuralModel), ``base_amplitude`` Q (m), ``base_frequency``
-    f (Hz). Positions and velocities in the public API are absolute tip values (m, m/s).
+    f (Hz) of the internal sine zb = Q sin(2 pi f t); or ``base``, a generator of
+    ``base_motion`` (``ExternalBase`` for a base that follows the input a_base). Positions
+    and velocities in the public API are absolute tip values (m, m/s).
     """
 
-    def __init__(self, model: StructuralModel, base_amplitude: float, base_frequency: float):
+    def __init__(self, model: StructuralModel, base_amplitude: float = 0.0,
+                 base_frequency: float = 0.0, base=None):
         self.model = model
-        self.amplitude = checks.non_negative("base_amplitude", base_amplitude)
-        self.omega = 2.0 * math.pi * checks.non_negative("base_frequency", base_frequency)
+        self.base = base if base is not None else SineBase(base_amplitude, base_frequency)
+        self.size = BASE + self.base.size
         self.lti = ExactLTI(self.state_matrix(), self.quadratic_forms())
         self.time = 0.0
         self.x = np.zeros(3)
         self.ledger = dict.fromkeys(LEDGER, 0.0)
 
     # --- equations -------------------------------------------------------------------
+    @property
+    def amplitude(self) -> float:
+        """Q (m) of the internal sine (0 for an external base)."""
+        return getattr(self.base, "amplitude", 0.0)
+
+    @property
+    def omega(self) -> float:
+        """Omega (rad/s) of the internal sine (0 for an external base)."""
+        return getattr(self.base, "omega", 0.0)
+
+    def base_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Base displacement, velocity and acceleration as rows over y."""
+        rows = []
+        for local in self.base.rows():
+            row = np.zeros(self.size)
+            row[BASE:] = local
+            rows.append(row)
+        return tuple(rows)
+
     def state_matrix(self) -> np.ndarray:
         """Augmented matrix M of y' = M y (the equations of ``model.py``)."""
-        m, be, el, w = self.model, float(self.model.base_excited), self.model.electrical, self.omega
-        a = np.zeros((6, 6))
+        m, be, el = self.model, float(self.model.base_excited), self.model.electrical
+        a = np.zeros((self.size, self.size))
         a[Q_, QD] = 1.0
         a[QD, Q_] = -m.stiffness_q / m.mass_q
         a[QD, QD] = -m.damping_q / m.mass_q
         a[QD, F] = m.tip_gain / m.mass_q
-        a[QD, S] = be * m.base_inertia * w**2 / m.mass_q      # -I_q zb'' with zb'' = -w^2 s
+        a[QD] -= be * m.base_inertia / m.mass_q * self.base_rows()[2]     # -I_q zb''
         if el is not None:
             if el.backward_coupling:
                 a[QD, V] = -el.theta / m.mass_q
             a[V, QD] = el.theta / el.capacitance
             a[V, V] = -1.0 / (el.resistance * el.capacitance)
-        a[S, C] = w
-        a[C, S] = -w
+        a[BASE:, BASE:] = self.base.block()
         return a
 
     def tip_position_row(self) -> np.ndarray:
-        """z = be s + T q, as a row over y."""
-        row = np.zeros(6)
-        row[Q_], row[S] = self.model.tip_gain, float(self.model.base_excited)
+        """z = be zb + T q, as a row over y."""
+        row = float(self.model.base_excited) * self.base_rows()[0]
+        row[Q_] = self.model.tip_gain
         return row
 
     def tip_velocity_row(self) -> np.ndarray:
-        """z' = be Omega c + T q', as a row over y."""
-        row = np.zeros(6)
-        row[QD], row[C] = self.model.tip_gain, float(self.model.base_excited) * self.omega
+        """z' = be zb' + T q', as a row over y."""
+        row = float(self.model.base_excited) * self.base_rows()[1]
+        row[QD] = self.model.tip_gain
         return row
 
     def quadratic_forms(self) -> dict:
@@ -72,18 +96,19 @@ class BeamSubsystem:
         = stored(t) - stored(0) + energy_dissipated + energy_harvested, with
         base power zb' (M_rigid zb'' + I_q q'' - F) (the root force times base velocity).
         """
-        m, el, w = self.model, self.model.electrical, self.omega
+        m, el = self.model, self.model.electrical
         be = float(m.base_excited)
 
         def sym(u, v):
             return 0.5 * (np.outer(u, v) + np.outer(v, u))
 
-        e = np.eye(6)
+        e = np.eye(self.size)
+        _, velocity, acceleration = self.base_rows()
         qdd = self.state_matrix()[QD]
-        base_force = m.rigid_mass * (-w**2) * e[S] + m.base_inertia * qdd - e[F]
+        base_force = m.rigid_mass * acceleration + m.base_inertia * qdd - e[F]
         forms = {
             "energy_dissipated": m.damping_q * np.outer(e[QD], e[QD]),
-            "work_base": be * sym(w * e[C], base_force),
+            "work_base": be * sym(velocity, base_force),
             "work_contact": sym(e[F], self.tip_velocity_row()),
         }
         if el is not None:
@@ -93,18 +118,20 @@ class BeamSubsystem:
     # --- state -----------------------------------------------------------------------
     def augmented(self, force: float = 0.0) -> np.ndarray:
         """y at the current time with tip force ``force`` (N)."""
-        wt = self.omega * self.time
-        return np.array([*self.x, force, self.amplitude * math.sin(wt),
-                         self.amplitude * math.cos(wt)])
+        return np.array([*self.x, force, *self.base.generator(self.time)])
 
     def base_motion(self) -> tuple[float, float]:
         """(zb (m), zb' (m/s)) at the current time."""
-        wt = self.omega * self.time
-        return self.amplitude * math.sin(wt), self.amplitude * self.omega * math.cos(wt)
+        return self.base.motion(self.time)
+
+    def set_base_input(self, acceleration: float, slope: float = 0.0):
+        """External base: a_base (m/s^2) at the start of the next step and its slope (m/s^3)."""
+        self.base.set_input(acceleration, slope)
 
     def set_initial(self, time: float, z: float, zdot: float, voltage: float = 0.0):
         """Set the state from the absolute tip position z (m), velocity (m/s) and voltage (V)."""
         self.time = checks.finite("start time", time)
+        self.base.start(self.time)
         zb, zbd = self.base_motion()
         be = float(self.model.base_excited)
         t = self.model.tip_gain
@@ -165,6 +192,7 @@ class BeamSubsystem:
         """Advance exactly by h (s) with the tip force ``force`` (N) held over the step."""
         y, increments = self.lti.step(self.augmented(force), h)
         self.x = y[:3]
+        self.base.advance(y[BASE:])
         self.time += h
         for name, value in increments.items():
             self.ledger[name] += value
@@ -173,7 +201,8 @@ class BeamSubsystem:
         """Everything that evolves, as JSON-safe Python floats (for FMU state handling)."""
         return {"time": float(self.time), "x": [float(v) for v in self.x],
                 "ledger": {k: float(v) for k, v in self.ledger.items()},
-                "initial_stored": float(self.initial_stored)}
+                "initial_stored": float(self.initial_stored),
+                "base": self.base.get_state()}
 
     def set_state(self, state: dict):
         """Restore a state made by ``get_state`` (copies, never references)."""
@@ -181,3 +210,4 @@ class BeamSubsystem:
         self.x = np.array(state["x"], dtype=float)
         self.ledger = {k: float(v) for k, v in state["ledger"].items()}
         self.initial_stored = float(state["initial_stored"])
+        self.base.set_state(state.get("base", {}))

@@ -1,0 +1,98 @@
+"""fmi2SetRealInputDerivatives and fmi2GetRealOutputDerivatives for pythonfmu slaves.
+
+pythonfmu 0.7 answers both with "FMI function not supported". The FMU's binary shim
+(``fmu_sources/shim``) implements them by forwarding to the inner fmi2SetReal / fmi2GetReal
+with the value reference encoded as ``vr + order * DERIVATIVE_VR_STRIDE`` (order 1..14;
+15 stands for any order outside that range). The mixin below decodes those references in
+``set_real`` / ``get_real``, which pythonfmu calls for every fmi2SetReal / fmi2GetReal, and
+never raises: an input without derivatives, an order other than 1 or a value that is not
+finite is logged with status error and sets ``error_flag``, which the shim turns into
+fmi2Error.
+
+Input derivatives are kept in the slave's values as ``der(<input>)`` (so that they are
+part of the FMU state) and apply to the next doStep only: the slave resets them after it.
+"""
+import math
+
+from pythonfmu import Fmi2Slave
+
+DERIVATIVE_VR_STRIDE = 1 << 28      # must equal DERIVATIVE_VR_STRIDE in status_shim.c
+_INVALID_ORDER = 15
+
+
+def derivative_key(name: str) -> str:
+    return f"der({name})"
+
+
+class DerivativeChannel:
+    """Mixin for an Fmi2Slave with a ``core`` (SlaveCore).
+
+    ``INTERPOLATED``: names of Real inputs that accept a first derivative. Subclasses that
+    give output derivatives override ``output_derivative(name, order)``.
+    """
+
+    INTERPOLATED = ()
+
+    def _split(self, vrs):
+        plain, encoded = [], []
+        for index, vr in enumerate(vrs):
+            (encoded if vr >= DERIVATIVE_VR_STRIDE else plain).append(index)
+        return plain, encoded
+
+    def _decode(self, vr):
+        order, target = divmod(int(vr), DERIVATIVE_VR_STRIDE)
+        var = self.vars.get(target)
+        return order, (var.name if var is not None else None)
+
+    def set_real(self, vrs, values):
+        plain, encoded = self._split(vrs)
+        if plain:
+            super().set_real([vrs[i] for i in plain], [values[i] for i in plain])
+        for i in encoded:
+            order, name = self._decode(vrs[i])
+            value = float(values[i])
+            if name not in self.INTERPOLATED:
+                accepted = ", ".join(self.INTERPOLATED) or "none"
+                self.core.fail(f"fmi2SetRealInputDerivatives: {self._label(vrs[i], name)} "
+                               f"takes no derivatives (inputs that do: {accepted})")
+            elif order != 1:
+                self.core.fail(f"fmi2SetRealInputDerivatives: {name}: only order 1 is "
+                               f"supported, got order {self._order(order)}")
+            elif not math.isfinite(value):
+                self.core.fail(f"fmi2SetRealInputDerivatives: {name}: derivative must be "
+                               f"finite, got {value!r}")
+            else:
+                self.core.values[derivative_key(name)] = value
+
+    def get_real(self, vrs, *args):
+        plain, encoded = self._split(vrs)
+        out = [0.0] * len(vrs)
+        if plain:
+            for i, value in zip(plain, super().get_real([vrs[i] for i in plain], *args)):
+                out[i] = value
+        for i in encoded:
+            order, name = self._decode(vrs[i])
+            value = self.output_derivative(name, order) if name is not None else None
+            if value is None:
+                self.core.fail(f"fmi2GetRealOutputDerivatives: no derivative of order "
+                               f"{self._order(order)} for {self._label(vrs[i], name)}")
+                value = 0.0
+            out[i] = float(value)
+        return out
+
+    @staticmethod
+    def _label(vr, name):
+        return name if name is not None else f"value reference {vr % DERIVATIVE_VR_STRIDE}"
+
+    @staticmethod
+    def _order(order):
+        return "out of 1..14" if order == _INVALID_ORDER else str(order)
+
+    def output_derivative(self, name: str, order: int):
+        """The order-th time derivative of output ``name`` now, or None if not given."""
+        return None
+
+
+class InterpolatingSlave(DerivativeChannel, Fmi2Slave):
+    """An Fmi2Slave with the derivative channel. FMU scripts import it as ``Fmi2Slave``:
+    pythonfmu's loader finds the model class by the text ``class X(Fmi2Slave)``."""
