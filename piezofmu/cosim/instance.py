@@ -112,6 +112,17 @@ class FmuInstance:
                 values[name] = value.decode() if isinstance(value, bytes) else value
         return values[names[0]] if len(names) == 1 else [values[n] for n in names]
 
+    def set_derivative(self, name: str, value: float):
+        """First time derivative of the Real input ``name`` over the next doStep
+        (fmi2SetRealInputDerivatives, order 1)."""
+        self._call(f"setRealInputDerivatives({name})",
+                   lambda: self.fmu.setRealInputDerivatives([self.vr(name)], [1], [float(value)]))
+
+    def get_derivative(self, name: str) -> float:
+        """First time derivative of the Real output ``name`` now (fmi2GetRealOutputDerivatives)."""
+        return self._call(f"getRealOutputDerivatives({name})",
+                          lambda: self.fmu.getRealOutputDerivatives([self.vr(name)], [1]))[0]
+
     def step(self, h: float):
         """doStep from the current time by h (s), allowing later rollback."""
         self._call("doStep", lambda: self.fmu.doStep(self.time, h,

@@ -3,7 +3,11 @@
 The master is general over FMUs that follow the contact interface (outputs ``z``, ``zdot``,
 ``m_eff``; inputs ``impulse``, ``f_contact``): ``lower`` is the striking tip (the driving
 beam), ``upper`` the struck one; an optional ``gate`` FMU with a Boolean output ``engaged``
-enables contact (controlled impact); ``connections`` copy outputs to inputs after every step.
+enables contact (controlled impact); ``connections`` copy outputs to inputs after every step;
+``held_slopes`` do so too and also pass the output's time derivative on as the input's
+(a first-order hold: fmi2GetRealOutputDerivatives -> fmi2SetRealInputDerivatives); with
+``breakpoints`` (an FMU with the output ``next_breakpoint``, s) no step crosses the next one,
+so a piecewise-linear input passed on that way stays exact.
 
 Every FMU steps exactly, so communication steps can be long. Between communication points
 the gap g = z_upper - z_lower + rest_gap is searched for zeros: a sign change brackets one;
@@ -72,11 +76,13 @@ class Master:
     """Couples ``lower`` and ``upper`` (FmuInstance) and records through ``recorder``."""
 
     def __init__(self, lower, upper, settings: Settings, recorder, gate=None,
-                 connections=(), others=()):
+                 connections=(), others=(), held_slopes=(), breakpoints=None):
         self.lower, self.upper, self.gate = lower, upper, gate
         self.s = settings
         self.recorder = recorder
         self.connections = list(connections)
+        self.held_slopes = list(held_slopes)
+        self.breakpoints = breakpoints
         self.instances = [lower, upper] + ([gate] if gate else []) + list(others)
         self.stats = Stats()
         self.stuck = False
@@ -105,6 +111,16 @@ class Master:
     def _propagate(self):
         for src, out, dst, inp in self.connections:
             dst.set(**{inp: src.get(out)})
+        for src, out, dst, inp in self.held_slopes:
+            dst.set(**{inp: src.get(out)})
+            dst.set_derivative(inp, src.get_derivative(out))
+
+    def _to_breakpoint(self, h: float) -> float:
+        """h, shortened to end at the next breakpoint of the input (if one is that close)."""
+        if self.breakpoints is None:
+            return h
+        ahead = self.breakpoints.get("next_breakpoint") - self.time
+        return ahead if 1e-9 * h < ahead < h else h
 
     def _advance(self, h: float, force: float = 0.0):
         self._pending_rate = self.pending_velocities = None
@@ -186,7 +202,8 @@ class Master:
             outputs = 1
             while self.time < stop_time - 1e-13:
                 target = min(start_time + outputs * self.s.output_interval, stop_time)
-                h = self._regular(min(self.s.max_step, target - self.time))
+                h = self._to_breakpoint(self._regular(min(self.s.max_step,
+                                                          target - self.time)))
                 t_end = self.time + h
                 if self.stuck:
                     self._stick_step(h)

@@ -15,16 +15,16 @@ Kinds:
     acceleration amplitude B: E = -B / (2 pi f(t))^2, so that a = B sin(phi) up to terms of
     relative size f'/f^2 (the sweep rate over the frequency squared; 1e-3 for 2 to 20 Hz over
     100 s); a stays the exact second derivative of z.
-  * ``RecordMotion``: acceleration samples (t_i, a_i), linear between them. Integration to
-    velocity and displacement (exact for the piecewise-linear a), with the drift removed
-    as follows (``drift_free``): the record's mean acceleration is subtracted (a sensor
-    offset), the initial velocity is the one that gives the velocity zero mean over the
-    record and the initial displacement the one that gives the displacement zero mean.
-    A vibration about a fixed point has zero mean acceleration, velocity and displacement
-    over whole cycles, so on such a record the method returns the true displacement (up
-    to the linear interpolation of the samples); over a window that is not a whole number
-    of cycles the error is of the order of the motion's amplitude divided by the number
-    of cycles. Drift from an offset that varies in time is not removed.
+  * ``RecordMotion``: acceleration samples (t_i, a_i), linear between them, integrated
+    exactly to velocity and displacement. Drift (``drift_free``): the record leaves a
+    sensor offset, the initial velocity and the initial displacement open; they are the
+    ones that minimise the Hann-weighted mean square displacement over the record (a
+    vibration about a fixed point). The corrected acceleration (record minus the offset)
+    is what the FMU outputs, so a, zdot and z stay consistent. On a sine of n cycles the
+    error is what a Hann window leaks, of relative order 1/n^3 (measured: 1.1e-2 of the
+    amplitude for 9.55 cycles, 2.5e-3 for 10, 2.4e-4 for 24, 1e-5 for 80), plus the
+    linear interpolation of the samples; drift from an offset that
+    varies in time is not removed.
   * ``random_record``: band-limited Gaussian acceleration with one-sided PSD S
     ((m/s^2)^2/Hz) in [f_lo, f_hi] and zero outside, sampled at 20 f_hi over the duration:
     white Gaussian samples of variance S fs / 2 (a one-sided PSD of S), band-passed by
@@ -152,14 +152,8 @@ class RecordMotion:
         check_samples(t, a)
         self.t, self.a_raw = t, a
         self.a, v0, z0 = drift_free(t, a)
-        dt = np.diff(t)
-        da = np.diff(self.a)
-        # exact integrals of the piecewise-linear a over each interval
-        dv = dt * (self.a[:-1] + 0.5 * da)
-        self.v = v0 + np.concatenate(([0.0], np.cumsum(dv)))
-        dz = dt * (self.v[:-1] + dt * (self.a[:-1] / 2.0 + da / 6.0))
-        self.z = z0 + np.concatenate(([0.0], np.cumsum(dz)))
-        self.slopes = da / dt
+        self.v, self.z = _integrals(t, self.a, v0, z0)
+        self.slopes = np.diff(self.a) / np.diff(t)
 
     @property
     def start(self) -> float:
@@ -189,32 +183,34 @@ class RecordMotion:
         return float(self.t[k]) if k < len(self.t) else math.inf
 
 
-def _mean(t: np.ndarray, y_at_samples: np.ndarray) -> float:
-    """Trapezoid mean of a piecewise-linear function over [t_0, t_last]."""
-    return float(np.trapezoid(y_at_samples, t) / (t[-1] - t[0]))
+def _integrals(t: np.ndarray, a: np.ndarray, v0: float = 0.0, z0: float = 0.0):
+    """(v, z) at the samples: exact integrals of the piecewise-linear a from v0, z0."""
+    dt, da = np.diff(t), np.diff(a)
+    v = v0 + np.concatenate(([0.0], np.cumsum(dt * (a[:-1] + 0.5 * da))))
+    z = z0 + np.concatenate(([0.0], np.cumsum(dt * (v[:-1] + dt * (a[:-1] / 2 + da / 6)))))
+    return v, z
 
 
 def drift_free(t: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """(corrected a, v0, z0): a minus its mean; v0 and z0 that give v and z zero mean.
+    """(corrected a, v0, z0) of a record (see the module docstring).
 
-    With a_c piecewise linear, v(t) = v0 + V(t) and z(t) = z0 + v0 (t - t0) + Z(t), where V
-    and Z are its exact integrals from t0; the means of V and Z are exact too (V is
-    piecewise quadratic, Z piecewise cubic: Simpson on each interval is exact for both).
+    An acceleration record leaves three constants open: a sensor offset b, the initial
+    velocity v0 and displacement z0; the displacement is z(t) = Z(t) + z0 + v0 tau - b
+    tau^2 / 2 (tau = t - t0, Z the double integral from rest). They are chosen to minimise
+    the Hann-weighted mean square displacement, int w(t) z(t)^2 dt with w = sin^2(pi tau /
+    T): a weighted least-squares fit of the quadratic -(z0 + v0 tau - b tau^2 / 2) to Z. The
+    weight vanishes smoothly at both ends, so the true displacement of an oscillation
+    leaks into the fit only as much as a Hann window leaks at its frequency, which falls
+    as the cube of the number of cycles in the record, whole or not.
     """
-    ac = a - _mean(t, a)
-    dt, da = np.diff(t), np.diff(ac)
-    big_v = np.concatenate(([0.0], np.cumsum(dt * (ac[:-1] + 0.5 * da))))
-    # V at interval midpoints: V_i + a_i h/2 + (da/h)(h/2)^2 / 2
-    v_mid = big_v[:-1] + ac[:-1] * dt / 2 + da * dt / 8
     span = t[-1] - t[0]
-    mean_v = float(np.sum(dt * (big_v[:-1] + 4 * v_mid + big_v[1:]) / 6) / span)
-    v0 = -mean_v
-    v = v0 + big_v
-    big_z = np.concatenate(([0.0], np.cumsum(dt * (v[:-1] + dt * (ac[:-1] / 2 + da / 6)))))
-    h2 = dt / 2
-    z_mid = big_z[:-1] + h2 * (v[:-1] + h2 * (ac[:-1] / 2 + (da / dt) * h2 / 6))
-    mean_z = float(np.sum(dt * (big_z[:-1] + 4 * z_mid + big_z[1:]) / 6) / span)
-    return ac, v0, -mean_z
+    tau = (t - t[0]) / span
+    _, big_z = _integrals(t, a)
+    weight = np.sqrt(np.sin(np.pi * tau) ** 2 * np.gradient(t))
+    basis = np.stack([np.ones_like(tau), tau, tau * tau], axis=1)
+    coef, *_ = np.linalg.lstsq(basis * weight[:, None], -big_z * weight, rcond=None)
+    z0, v0, half_b = coef[0], coef[1] / span, coef[2] / span**2
+    return a + 2.0 * half_b, float(v0), float(z0)
 
 
 def check_samples(t: np.ndarray, a: np.ndarray, name: str = "record_file"):

@@ -14,6 +14,8 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from . import excitation as exc
+
 REQUIRED = object()
 #: required when parameters_from = "values", ignored with "geometry"
 LUMPED_VALUE = object()
@@ -57,9 +59,23 @@ _BEAM_COMMON = {
 }
 
 SCHEMA = {
-    "excitation": {
-        "amplitude_m": Key(REQUIRED, float, 0.0, None, doc="base amplitude Q"),
-        "frequency_hz": _pos(REQUIRED, "base frequency f"),
+    "excitation": {   # per-kind requirements: run/excitation.py
+        "kind": Key("sine", str, choices=exc.KINDS, doc="base motion"),
+        "amplitude_m": Key(exc.BY_KIND, float, 0.0, None, doc="base amplitude Q"),
+        "frequency_hz": _pos(exc.BY_KIND, "base frequency f"),
+        "start_hz": _pos(exc.BY_KIND, "chirp: start frequency"),
+        "stop_hz": _pos(exc.BY_KIND, "chirp: stop frequency"),
+        "duration_s": _pos(exc.BY_KIND, "chirp: sweep time; random: record length"),
+        "sweep": Key("linear", str, choices=("linear", "log"), doc="chirp sweep law"),
+        "acceleration_m_per_s2": Key(exc.BY_KIND, float, 0.0, None,
+                                     doc="chirp: constant acceleration amplitude"),
+        "record_file": Key(exc.BY_KIND, str, doc="record: CSV, relative to the config"),
+        "time_column": Key("time", str, doc="record: header or 0-based index"),
+        "acceleration_column": Key("acceleration", str, doc="record: header or index"),
+        "scale": _any(1.0, "record: factor on the samples"),
+        "psd_m2_per_s4_per_hz": _pos(exc.BY_KIND, "random: one-sided acceleration PSD"),
+        "band_hz": Key(exc.BY_KIND, list, doc="random: [lo, hi]"),
+        "seed": Key(0, int, doc="random: generator seed, >= 0"),
     },
     "driving_beam": {
         **_BEAM_COMMON,
@@ -113,6 +129,14 @@ def _check(section: str, name: str, key: Key, value):
         if not isinstance(value, bool):
             raise ConfigError(f"{where} must be true or false, got {value!r}")
         return value
+    if key.kind is list:
+        return list(value) if isinstance(value, (list, tuple)) else value  # checked by kind
+    if key.kind is int:
+        return value                                                        # checked by kind
+    if key.kind is str and not key.choices:
+        if not isinstance(value, (str, int)) or isinstance(value, bool) or value == "":
+            raise ConfigError(f"{where} must be a non-empty string, got {value!r}")
+        return str(value)
     if key.kind is str:
         if value not in key.choices:
             raise ConfigError(f"{where} must be one of {', '.join(key.choices)}, got {value!r}")
@@ -133,8 +157,11 @@ def _check(section: str, name: str, key: Key, value):
     return value
 
 
-def validate(raw: dict) -> dict:
-    """Check ``raw`` (parsed TOML) against SCHEMA; return it with defaults filled in."""
+def validate(raw: dict, base_dir=None) -> dict:
+    """Check ``raw`` (parsed TOML) against SCHEMA; return it with defaults filled in.
+
+    ``base_dir``: the folder relative paths (excitation.record_file) are taken from.
+    """
     unknown = set(raw) - set(SCHEMA)
     if unknown:
         raise ConfigError(f"unknown section [{sorted(unknown)[0]}]; known: {', '.join(SCHEMA)}")
@@ -154,12 +181,20 @@ def validate(raw: dict) -> dict:
         by_values = given.get("parameters_from", "values") == "values"
         for name, key in keys.items():
             if name not in given:
+                if key.default is exc.BY_KIND:
+                    config[section][name] = None      # required or not: excitation.check
+                    continue
                 if key.default is REQUIRED or (key.default is LUMPED_VALUE and by_values):
                     raise ConfigError(f"missing key {section}.{name}")
                 # unused with geometry; 1.0 keeps the FMU's lumped parameters valid
                 config[section][name] = 1.0 if key.default is LUMPED_VALUE else key.default
             else:
                 config[section][name] = _check(section, name, key, given[name])
+    try:
+        exc.check(config["excitation"], raw["excitation"], base_dir,
+                  config["simulation"]["stop_time_s"])
+    except exc.ExcitationError as error:
+        raise ConfigError(str(error)) from None
     _check_physics(config)
     return config
 
@@ -177,7 +212,8 @@ def _check_physics(config: dict):
 
 
 def load_config(path, overrides: dict | None = None) -> dict:
-    """Load and validate a TOML config; ``overrides`` maps 'section.key' to values."""
+    """Load and validate a TOML config; ``overrides`` maps 'section.key' to values (None
+    removes the key)."""
     path = Path(path)
     try:
         raw = tomllib.loads(path.read_text())
@@ -187,5 +223,8 @@ def load_config(path, overrides: dict | None = None) -> dict:
         raise ConfigError(f"{path}: not valid TOML: {error}") from None
     for dotted, value in (overrides or {}).items():
         section, _, name = dotted.partition(".")
-        raw.setdefault(section, {})[name] = value
-    return validate(raw)
+        if value is None:       # None removes the key (e.g. amplitude_m when kind changes)
+            raw.get(section, {}).pop(name, None)
+        else:
+            raw.setdefault(section, {})[name] = value
+    return validate(raw, path.parent)

@@ -82,6 +82,13 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     c, sim = config["contact"], config["simulation"]
     instances = {}
     try:
+        external = "excitation" in params
+        if external:   # BaseExcitation drives the beams and the controller (a_base)
+            instances["excitation"] = FmuInstance(fmu_dir / "BaseExcitation.fmu", "excitation",
+                                                  params["excitation"])
+            zb, zbd = instances["excitation"].get("z_base", "zdot_base")
+            for key in ("driving", "piezo", "controller"):
+                params[key].update(z_base_start=zb, zdot_base_start=zbd)
         for key, fmu in (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"),
                          ("controller", "ImpactController")):
             instances[key] = FmuInstance(fmu_dir / f"{fmu}.fmu", key, params[key])
@@ -93,9 +100,18 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
                             max_step=min(sim["max_step_s"], sim["output_interval_s"]),
                             output_interval=sim["output_interval_s"])
         controller = instances["controller"]
+        source = instances.get("excitation")
+        gated = c["mode"] == "controlled"
         master = Master(instances["driving"], instances["piezo"], settings, recorder,
-                        gate=controller if c["mode"] == "controlled" else None,
-                        connections=[(instances["driving"], "z_base", controller, "z_base")])
+                        gate=controller if gated else None,
+                        connections=[] if external else
+                        [(instances["driving"], "z_base", controller, "z_base")],
+                        others=([source] + ([] if gated else [controller])) if external
+                        else [],
+                        held_slopes=[(source, "a_base", instances[k], "a_base")
+                                     for k in ("driving", "piezo", "controller")]
+                        if external else [],
+                        breakpoints=source)
         error = None
         bar = _Progress(progress, 0.0, sim["stop_time_s"], label)
         try:

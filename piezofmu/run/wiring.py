@@ -4,6 +4,7 @@ This is the default wiring of the general master (``cosim.master``): two beam FM
 follow the contact interface, and the impact controller in ``controlled`` mode.
 """
 from .. import physics
+from . import excitation
 
 _BEAM_KEYS = {"model": "model", "parameters_from": "parameters_from", "mass_kg": "mass",
               "stiffness_n_per_m": "stiffness", "damping_ratio": "damping_ratio",
@@ -28,14 +29,21 @@ CONTROLLER_KEYS = {"pinion_radius_m": "pinion_radius", "crank_radius_m": "crank_
 def fmu_parameters(config: dict) -> dict:
     """{'driving': {...}, 'piezo': {...}, 'controller': {...}} FMU start values."""
     exc, ini = config["excitation"], config["initial"]
-    base = {"base_amplitude": exc["amplitude_m"], "base_frequency": exc["frequency_hz"]}
+    if excitation.is_external(config):   # BaseExcitation drives a_base (simulation.py)
+        base = {"base_amplitude": 0.0, "base_frequency": 0.0, "external_base": True}
+    else:
+        base = {"base_amplitude": exc["amplitude_m"], "base_frequency": exc["frequency_hz"]}
     driving = {DRIVING_KEYS[k]: v for k, v in config["driving_beam"].items()}
     driving.update(base, z_start=ini["driving_z_m"], zdot_start=ini["driving_zdot_m_per_s"])
     piezo = {PIEZO_KEYS[k]: v for k, v in config["piezo"].items()}
     piezo.update(base, z_start=ini["piezo_z_m"], zdot_start=ini["piezo_zdot_m_per_s"],
                  voltage_start=ini["voltage_v"])
     controller = {CONTROLLER_KEYS[k]: v for k, v in config["controller"].items()}
-    return {"driving": driving, "piezo": piezo, "controller": controller}
+    params = {"driving": driving, "piezo": piezo, "controller": controller}
+    if excitation.is_external(config):
+        controller["external_base"] = True
+        params["excitation"] = excitation.fmu_parameters(exc)
+    return params
 
 
 def build_models(config: dict) -> dict:
@@ -44,4 +52,5 @@ def build_models(config: dict) -> dict:
     params = fmu_parameters(config)
     return {"driving": driving_beam_from(params["driving"]),
             "piezo": piezo_bimorph_from(params["piezo"]),
-            "controller": physics.SliderCrank(**params["controller"])}
+            "controller": physics.SliderCrank(**{k: params["controller"][k]
+                                                 for k in CONTROLLER_KEYS.values()})}
