@@ -22,6 +22,7 @@ import numpy as np
 from scipy.linalg import matrix_balance
 
 from ..cosim.contact import restitution_impulse
+from ..run.excitation import require_sine
 from ..run.wiring import build_models
 from ..physics import ExactLTI
 
@@ -119,6 +120,7 @@ class CoupledSystem:
     """
 
     def __init__(self, config: dict, frequency: float | None = None):
+        require_sine(config, "the periodic-orbit analysis")
         # a new top level and excitation section; the other sections are only read
         config = dict(config, excitation=dict(config["excitation"]))
         if frequency is not None:

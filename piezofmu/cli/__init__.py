@@ -81,7 +81,8 @@ def cmd_export_ssp(args):
     except ValueError as error:
         raise ConfigError(str(error)) from None
     if not args.quiet:
-        print(f"{path}: SSP 1.0 system of DrivingBeam, PiezoBimorph, ImpactController and "
+        extra = "" if config["excitation"]["kind"] == "sine" else ", BaseExcitation"
+        print(f"{path}: SSP 1.0 system of DrivingBeam, PiezoBimorph, ImpactController{extra} and "
               f"ContactForce (k_c = {args.contact_stiffness:g} N/m^1.5); run it with e.g. "
               f"libcosimpy CosimExecution.from_ssp_file")
     return 0

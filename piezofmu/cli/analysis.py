@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from ..run.config import load_config
+from ..run.excitation import require_sine
 
 
 def _overrides(pairs):
@@ -43,6 +44,7 @@ def cmd_periodic(args):
     from ..analysis import power, verify
     from ..analysis.diagram import find_start
     config = load_config(args.config, _overrides(args.set))
+    require_sine(config, "periodic")
     _positive("--frequency", args.frequency)
     _positive("--period", args.period)
     if args.impacts is not None:
@@ -77,6 +79,7 @@ def cmd_periodic(args):
 def cmd_bifurcation(args):
     from ..analysis import diagram
     config = load_config(args.config, _overrides(args.set))
+    require_sine(config, "bifurcation")
     f0, f1 = _positive("--from", args.f_from), _positive("--to", args.f_to)
     if f0 == f1:
         raise ValueError("--from and --to must differ")

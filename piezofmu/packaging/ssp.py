@@ -25,6 +25,14 @@ Connections (outputs to inputs):
   controller.engaged -> contact.engaged   (mode 'controlled' only; otherwise the gate
                                            stays at its start value true)
 
+With ``excitation.kind`` other than 'sine' the system has a fifth component,
+``excitation`` (``resources/BaseExcitation.fmu``), and the beams and the controller run
+with ``external_base``: excitation.a_base -> driving.a_base, piezo.a_base,
+controller.a_base replaces driving.z_base -> controller.z_base. A fixed-step host holds
+a_base over each step (libcosim sets no input derivatives), an error of O(step) in the
+base acceleration that the contact's short step keeps small. A record's ``record_file``
+is bound as the absolute path it had at export.
+
 ``ssd:DefaultExperiment`` has the config's stop time and, for libcosim (the Open
 Simulation Platform), the annotation ``com.opensimulationplatform`` with
 ``osp:Algorithm/osp:FixedStepAlgorithm baseStepSize``: libcosim's
@@ -45,6 +53,7 @@ from xml.etree import ElementTree as ET
 from ..run.config import load_config
 from ..fmi.variables import CONTACT_FORCE, FMUS, UNITS
 from .build import write_deterministic_zip
+from ..run import excitation
 from ..run.wiring import build_models, fmu_parameters
 from ..physics import CompliantContact
 from .cache import ensure_fmus
@@ -65,6 +74,9 @@ CONNECTIONS = [
     ("driving", "z_base", "controller", "z_base"),
 ]
 GATE = ("controller", "engaged", "contact", "engaged")
+EXCITATION = ("excitation", "BaseExcitation")
+EXCITATION_CONNECTIONS = [("excitation", "a_base", key, "a_base")
+                          for key in ("driving", "piezo", "controller")]
 DEFAULT_CONTACT_STIFFNESS = 1.0e8      # N/m^1.5 (Hertz): power within 0.1 % of the orchestrator's
                                        # for examples/model1_bounce.toml (tests/test_ssp.py)
 DEFAULT_EXPONENT = 1.5
@@ -146,14 +158,22 @@ def export_ssp(config, path, fmu_dir=None, contact_stiffness: float = DEFAULT_CO
 
     fmu_dir = ensure_fmus(fmu_dir)
     connections = CONNECTIONS + ([GATE] if mode == "controlled" else [])
+    components = dict(COMPONENTS)
+    if excitation.is_external(config):
+        components[EXCITATION[0]] = EXCITATION[1]
+        zb, zbd = excitation.start_motion(config["excitation"])
+        for key in ("driving", "piezo", "controller"):
+            parameters[key].update(z_base_start=zb, zdot_base_start=zbd)
+        connections = [c for c in connections if c[3] != "z_base"] + EXCITATION_CONNECTIONS
     # Without the gate nothing reads the controller: libcosim may step it rarely.
     hints = {} if mode == "controlled" else {
         "controller": max(step_size, config["simulation"]["max_step_s"])}
     files = {"SystemStructure.ssd": system_structure(parameters, connections, step_size,
                                                      stop_time, name=f"piezofmu_{mode}",
                                                      worker_threads=worker_threads,
-                                                     step_hints=hints)}
-    for model in COMPONENTS.values():
+                                                     step_hints=hints,
+                                                     components=components)}
+    for model in components.values():
         files[f"resources/{model}.fmu"] = (Path(fmu_dir) / f"{model}.fmu").read_bytes()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -167,13 +187,14 @@ def _format(value) -> str:
 
 def system_structure(parameters: dict, connections: list, step_size: float, stop_time: float,
                      name: str = "piezofmu", worker_threads: int | None = None,
-                     step_hints: dict | None = None) -> bytes:
+                     step_hints: dict | None = None, components: dict | None = None) -> bytes:
     """SystemStructure.ssd (bytes) for ``parameters`` {component: {variable: value}}.
 
     ``step_hints`` {component: step (s)}: OSP ``osp:StepSizeHint`` annotations (libcosim
     steps such a component every round(hint / step_size) base steps).
     """
     step_hints = step_hints or {}
+    components = COMPONENTS if components is None else components
     root = ET.Element("ssd:SystemStructureDescription", {
         "xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV, "xmlns:osp": OSP,
         "version": "1.0", "name": name,
@@ -183,7 +204,7 @@ def system_structure(parameters: dict, connections: list, step_size: float, stop
         "description": "Impact-driven piezoelectric energy harvester with a compliant contact"})
     elements = ET.SubElement(system, "ssd:Elements")
     used_units = set()
-    for component, model in COMPONENTS.items():
+    for component, model in components.items():
         element = ET.SubElement(elements, "ssd:Component", {
             "name": component, "type": "application/x-fmu-sharedlibrary",
             "source": f"resources/{model}.fmu"})

@@ -72,12 +72,11 @@ def check(section: dict, given: dict, base_dir: Path | None, stop_time: float):
             path = Path(base_dir) / path
         section["record_file"] = str(path.resolve())
     try:
-        params = fmu_parameters(section)
-        motion = motions.motion_from(params.pop("kind"), **params)
+        built = motion(section)
     except ValueError as error:
         raise ExcitationError(f"excitation: {error}") from None
-    if kind == "record" and not (motion.start <= 0.0 and motion.end >= stop_time):
-        raise ExcitationError(f"excitation.record_file covers [{motion.start!r}, {motion.end!r}] "
+    if kind == "record" and not (built.start <= 0.0 and built.end >= stop_time):
+        raise ExcitationError(f"excitation.record_file covers [{built.start!r}, {built.end!r}] "
                               f"s; it must cover [0, simulation.stop_time_s = {stop_time!r}]")
 
 
@@ -112,6 +111,18 @@ def fmu_parameters(section: dict) -> dict:
     if kind == "chirp":
         out["constant"] = "displacement" if "amplitude" in out else "acceleration"
     return out
+
+
+def motion(section: dict):
+    """The physics motion of a validated [excitation] section."""
+    params = fmu_parameters(section)
+    return motions.motion_from(params.pop("kind"), **params)
+
+
+def start_motion(section: dict) -> tuple[float, float]:
+    """(z_base (m), zdot_base (m/s)) at t = 0: the beams' z_base_start, zdot_base_start."""
+    z, zdot, _, _ = motion(section).at(0.0)
+    return z, zdot
 
 
 def is_external(config: dict) -> bool:

@@ -25,20 +25,38 @@ def _direct(fmu_dir, config, frequency):
                       parameters=keep)
 
 
+def _direct_external(fmu_dir, config, settle):
+    """The directly excited bimorph under the config's BaseExcitation motion."""
+    params = fmu_parameters(config)
+    piezo = {k: v for k, v in params["piezo"].items()
+             if k not in ("z_start", "zdot_start", "voltage_start", "base_excited")}
+    r = direct.run_with_excitation(fmu_dir, params["excitation"], piezo,
+                                   config["simulation"]["stop_time_s"],
+                                   config["simulation"]["max_step_s"], settle)
+    return {"average_power_w": r["average_power_w"], "voltage_amplitude_v": r["peak_voltage_v"]}
+
+
 def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo=print):
-    """Run the demo; returns the table rows (dicts) and writes the plots into ``out_dir``."""
+    """Run the demo; returns the table rows (dicts) and writes the plots into ``out_dir``.
+
+    With an excitation kind other than sine the three cases run under that motion (the
+    directly excited bimorph too, through BaseExcitation) and the frequency curve and the
+    impact map, which need one frequency, are left out.
+    """
     out = Path(out_dir)
     overrides = dict(overrides or {})
     overrides.setdefault("contact.mode", "controlled")
     controlled_cfg = load_config(config_path, overrides)
     bounce_cfg = load_config(config_path, {**overrides, "contact.mode": "bounce"})
     fmu_dir = ensure_fmus()
+    kind = controlled_cfg["excitation"]["kind"]
     f0 = controlled_cfg["excitation"]["frequency_hz"]
     settle = 0.5 * controlled_cfg["simulation"]["stop_time_s"]
 
     controlled = simulate(controlled_cfg, out / "controlled", fmu_dir, progress, "controlled")
     bounce = simulate(bounce_cfg, out / "uncontrolled", fmu_dir, progress, "uncontrolled")
-    directly = _direct(fmu_dir, controlled_cfg, f0)
+    directly = (_direct(fmu_dir, controlled_cfg, f0) if kind == "sine"
+                else _direct_external(fmu_dir, controlled_cfg, settle))
 
     def peak(result):
         return float(np.max(np.abs([r["piezo.voltage"] for r in result.rows])))
@@ -51,8 +69,12 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
         {"case": "directly excited bimorph", "average_power_w": directly["average_power_w"],
          "peak_voltage_v": directly["voltage_amplitude_v"], "impacts": 0},
     ]
-    echo(f"at {f0:g} Hz, base amplitude {controlled_cfg['excitation']['amplitude_m'] * 1e3:g} mm "
-         f"(average power over the second half of {2 * settle:g} s):")
+    if kind == "sine":
+        echo(f"at {f0:g} Hz, base amplitude {controlled_cfg['excitation']['amplitude_m'] * 1e3:g}"
+             f" mm (average power over the second half of {2 * settle:g} s):")
+    else:
+        echo(f"base motion: excitation.kind = {kind!r} (average power over the second half "
+             f"of {2 * settle:g} s, peak voltage over the whole run):")
     echo(f"{'case':<26}{'avg power (W)':>15}{'peak voltage (V)':>18}{'impacts':>9}")
     for row in table:
         echo(f"{row['case']:<26}{row['average_power_w']:>15.4g}{row['peak_voltage_v']:>18.4g}"
@@ -62,6 +84,9 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
     plots.tip_displacements({"controlled impact": controlled, "no controller": bounce}, figures)
     plots.voltage_power({"controlled impact": controlled, "no controller": bounce}, figures)
     plots.phase_portrait(controlled, figures)
+    if kind != "sine":
+        echo(f"figures in {figures}")
+        return table
     plots.impact_map(controlled, f0, figures)
     curves = {"controlled impact": ([], []), "no controller": ([], []),
               "directly excited": ([], [])}

@@ -4,9 +4,12 @@ Runs the FMU with fmpy's own ``simulate_fmu`` and reports the steady-state volta
 power; the baseline that impact-driven harvesting is compared with.
 """
 import math
+from pathlib import Path
 
 import numpy as np
 from fmpy import simulate_fmu
+
+from ..cosim.instance import FmuInstance
 
 
 def run(fmu_path, frequency_hz: float, amplitude_m: float, resistance_ohm: float,
@@ -43,3 +46,47 @@ def natural_frequency_hz(parameters: dict | None = None) -> float:
     values = {v.name: v.start for v in PIEZO_BIMORPH if v.causality == "parameter"}
     values.update(parameters_from="geometry", **(parameters or {}))
     return piezo_bimorph_from(values).model.natural_frequency / (2 * math.pi)
+
+
+def run_with_excitation(fmu_dir, excitation: dict, piezo: dict, stop_time: float,
+                        max_step: float, settle: float = 0.0) -> dict:
+    """The directly excited bimorph under a BaseExcitation motion (``excitation``: its FMU
+    parameters), coupled as the orchestrator couples it: a first-order hold of a_base with
+    its output derivative, steps ending at the motion's breakpoints. ``piezo``: PiezoBimorph
+    parameters (base_excited and external_base are set here). Returns the average power
+    (W) after ``settle`` (s), the peak voltage (V) over the whole run and the time series (time, voltage,
+    energy, frequency_now)."""
+    fmu_dir = Path(fmu_dir)
+    source = FmuInstance(fmu_dir / "BaseExcitation.fmu", "excitation", excitation)
+    beam = None
+    try:
+        zb, zbd = source.get("z_base", "zdot_base")
+        beam = FmuInstance(fmu_dir / "PiezoBimorph.fmu", "direct",
+                           {**piezo, "base_excited": True, "external_base": True,
+                            "z_base_start": zb, "zdot_base_start": zbd,
+                            "z_start": zb, "zdot_start": zbd})
+        rows = [(0.0, beam.get("voltage"), beam.get("energy"), source.get("frequency_now"))]
+        t = 0.0
+        while t < stop_time - 1e-12:
+            h = min(max_step, stop_time - t)
+            ahead = source.get("next_breakpoint") - t
+            if 1e-9 * h < ahead < h:
+                h = ahead
+            beam.set(a_base=source.get("a_base"))
+            beam.set_derivative("a_base", source.get_derivative("a_base"))
+            beam.step(h)
+            source.step(h)
+            t += h
+            rows.append((t, beam.get("voltage"), beam.get("energy"),
+                         source.get("frequency_now")))
+    finally:
+        for instance in (beam, source):
+            if instance is not None:
+                instance.close()
+    series = np.array(rows)
+    after = series[series[:, 0] >= settle]
+    span = after[-1, 0] - after[0, 0]
+    return {"average_power_w": float((after[-1, 2] - after[0, 2]) / span) if span > 0 else 0.0,
+            "peak_voltage_v": float(np.max(np.abs(series[:, 1]))),
+            "series": {"time": series[:, 0], "voltage": series[:, 1], "energy": series[:, 2],
+                       "frequency_hz": series[:, 3]}}
