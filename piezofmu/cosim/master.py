@@ -83,6 +83,7 @@ class Master:
         self.connections = list(connections)
         self.held_slopes = list(held_slopes)
         self.breakpoints = breakpoints
+        self._segment_lengths = []  # s: step lengths recently cut at a breakpoint
         self.instances = [lower, upper] + ([gate] if gate else []) + list(others)
         self.stats = Stats()
         self.stuck = False
@@ -116,11 +117,22 @@ class Master:
             dst.set_derivative(inp, src.get_derivative(out))
 
     def _to_breakpoint(self, h: float) -> float:
-        """h, shortened to end at the next breakpoint of the input (if one is that close)."""
+        """h, shortened to end at the next breakpoint of the input if one is that close.
+
+        With breakpoints, a length within 1e-9 of one taken before is snapped to it: the FMUs cache their
+        exact propagator per step length, and BaseExcitation takes a time within 1e-7 of
+        a sample interval from a sample as that sample.
+        """
         if self.breakpoints is None:
             return h
         ahead = self.breakpoints.get("next_breakpoint") - self.time
-        return ahead if 1e-9 * h < ahead < h else h
+        if 0.0 < ahead < h:
+            h = ahead
+        for length in self._segment_lengths:
+            if abs(h - length) <= 1e-9 * length:
+                return length
+        self._segment_lengths = [h] + self._segment_lengths[:15]
+        return h
 
     def _advance(self, h: float, force: float = 0.0):
         self._pending_rate = self.pending_velocities = None

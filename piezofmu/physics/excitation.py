@@ -154,6 +154,9 @@ class RecordMotion:
         self.a, v0, z0 = drift_free(t, a)
         self.v, self.z = _integrals(t, self.a, v0, z0)
         self.slopes = np.diff(self.a) / np.diff(t)
+        # a time this close to a sample counts as that sample (a host's clock that sums
+        # step lengths misses it by rounding; the wrong slope over a step would not)
+        self.tolerance = 1e-7 * float(np.min(np.diff(t)))
 
     @property
     def start(self) -> float:
@@ -164,8 +167,10 @@ class RecordMotion:
         return float(self.t[-1])
 
     def _segment(self, t: float) -> int:
-        """Index i of the interval [t_i, t_i+1) holding t (the last one at the end)."""
-        return int(min(max(np.searchsorted(self.t, t, side="right") - 1, 0), len(self.t) - 2))
+        """Index i of the interval [t_i, t_i+1) holding t (the last one at the end), t
+        within ``tolerance`` of a sample counting as that sample."""
+        return int(min(max(np.searchsorted(self.t, t + self.tolerance, side="right") - 1, 0),
+                       len(self.t) - 2))
 
     def at(self, t: float) -> tuple[float, float, float, float]:
         """(z, zdot, a, a') at t; a' is the slope of the interval t starts (right limit)."""
@@ -179,7 +184,7 @@ class RecordMotion:
                 float(self.v[i] + tau * (a0 + j * tau / 2)), float(a0 + j * tau), float(j))
 
     def next_breakpoint(self, t: float) -> float:
-        k = int(np.searchsorted(self.t, t, side="right"))
+        k = int(np.searchsorted(self.t, t + self.tolerance, side="right"))
         return float(self.t[k]) if k < len(self.t) else math.inf
 
 
