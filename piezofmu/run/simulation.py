@@ -66,6 +66,13 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     if c["mode"] == "controlled":
         used += (("controller", "ImpactController"),)
     try:
+        external = "excitation" in params
+        if external:   # BaseExcitation drives the beams and the controller (a_base)
+            instances["excitation"] = FmuInstance(fmu_dir / "BaseExcitation.fmu", "excitation",
+                                                  params["excitation"])
+            zb, zbd = instances["excitation"].get("z_base", "zdot_base")
+            for key in ("driving", "piezo", "controller"):
+                params[key].update(z_base_start=zb, zdot_base_start=zbd)
         for key, fmu in used:
             instances[key] = FmuInstance(fmu_dir / f"{fmu}.fmu", key, params[key])
         probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()
@@ -77,10 +84,16 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
                             max_step=min(sim["max_step_s"], sim["output_interval_s"]),
                             output_interval=sim["output_interval_s"])
         controller = instances.get("controller")
+        source = instances.get("excitation")
+        followers = [k for k in ("driving", "piezo", "controller") if k in instances]
         master = Master(instances["driving"], instances["piezo"], settings, recorder,
                         gate=controller,
-                        connections=[(instances["driving"], "z_base", controller, "z_base")]
-                        if controller else [])
+                        connections=[] if external or controller is None else
+                        [(instances["driving"], "z_base", controller, "z_base")],
+                        others=[source] if external else [],
+                        held_slopes=[(source, "a_base", instances[k], "a_base")
+                                     for k in followers] if external else [],
+                        breakpoints=source)
         error = None
         bar = _Progress(progress, 0.0, sim["stop_time_s"], label)
         try:
