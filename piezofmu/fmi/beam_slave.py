@@ -3,7 +3,7 @@
 The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variables and
 physics factory.
 """
-from pythonfmu import Fmi2Slave
+from pythonfmu import Fmi2Slave, Real
 
 from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase,
                        driving_beam, piezo_bimorph)
@@ -146,6 +146,19 @@ class BeamFmu(DerivativeChannel, Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         return self.beam.do_step(current_time, step_size)
+
+    def get_real(self, vrs, *args):
+        """pythonfmu's get_real without its per-variable type checks, for plain value
+        references of Real variables (a master reads outputs at every step); anything else
+        (derivatives, a wrong type) goes the checked way."""
+        getters = self.__dict__.get("_real_getters")
+        if getters is None:
+            getters = self._real_getters = {vr: var.getter for vr, var in self.vars.items()
+                                            if isinstance(var, Real)}
+        try:
+            return [float(getters[vr]()) for vr in vrs]
+        except KeyError:
+            return super().get_real(vrs, *args)
 
     def _get_fmu_state(self):
         return self.beam.get_state()
