@@ -118,7 +118,7 @@ class BeamSubsystem:
     # --- state -----------------------------------------------------------------------
     def augmented(self, force: float = 0.0) -> np.ndarray:
         """y at the current time with tip force ``force`` (N)."""
-        return np.array([*self.x, force, *self.base.generator(self.time)])
+        return np.concatenate((self.x, (force,), self.base.generator(self.time)))
 
     def base_motion(self) -> tuple[float, float]:
         """(zb (m), zb' (m/s)) at the current time."""
