@@ -61,8 +61,10 @@ def check(section: dict, given: dict, base_dir: Path | None, stop_time: float):
     if kind == "random":
         _check_band(section["band_hz"])
         seed = section["seed"]
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        whole = isinstance(seed, int) or (isinstance(seed, float) and seed.is_integer())
+        if isinstance(seed, bool) or not whole or seed < 0:
             raise ExcitationError(f"excitation.seed must be a whole number >= 0, got {seed!r}")
+        section["seed"] = int(seed)     # a sweep gives floats
         if section["duration_s"] < stop_time:
             raise ExcitationError(f"excitation.duration_s = {section['duration_s']!r} s must be "
                                   f">= simulation.stop_time_s = {stop_time!r} s")
