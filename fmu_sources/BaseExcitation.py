@@ -46,10 +46,7 @@ class BaseExcitation(Fmi2Slave):
                            seed=int(seed))
 
     def do_step(self, current_time, step_size):
-        if self.core.failed or self.core.model is None:
-            return False
-        if step_size < 0.0:
-            self.core.fail(f"communication step size must be >= 0, got {step_size!r}")
+        if not self.core.can_step(step_size):
             return False
         self.time = float(current_time) + float(step_size)
         return self._publish()

@@ -63,10 +63,7 @@ class ContactForce(Fmi2Slave):
         return CompliantContact(**{name: v[name] for name in _PARAMETERS})
 
     def do_step(self, current_time, step_size):
-        if self.core.failed or self.core.model is None:
-            return False
-        if step_size < 0.0:
-            self.core.fail(f"communication step size must be >= 0, got {step_size!r}")
+        if not self.core.can_step(step_size):
             return False
         self.time = float(current_time)
         self.latched = self._evaluate(self.time)[2]      # commit the contact state at t

@@ -127,6 +127,7 @@ SIMULATE_START = {
     "ImpactController": {"z_base": 0.8e-3},
     # the lower tip raised 1.2 mm: 0.2 mm into the upper one, which rests 1 mm above it
     "ContactForce": {"z_lower": 1.2e-3},
+    "BaseExcitation": {"kind": "sine", "amplitude": Q, "frequency": F},
 }
 
 
@@ -145,6 +146,11 @@ def test_simulate_fmu(fmu_dir, name):
         np.testing.assert_allclose(result["penetration"], 0.2e-3, rtol=1e-12)
         assert np.all(result["f_upper"] > 0.0)
         np.testing.assert_allclose(result["f_lower"], -result["f_upper"], rtol=1e-15)
+        return
+    if name == "BaseExcitation":     # the internal sine of the beams, and its acceleration
+        np.testing.assert_allclose(result["z_base"], base_motion(t), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(result["a_base"], -(2 * np.pi * F) ** 2 * base_motion(t),
+                                   rtol=0, atol=1e-12)
         return
     z = result["z"]
     assert np.all(np.isfinite(z)) and np.max(np.abs(z)) > 1e-5

@@ -462,11 +462,11 @@ static fmi2Status encode_derivatives(const fmi2ValueReference vr[], size_t nvr,
     return fmi2OK;
 }
 
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[])
+/* Encode, forward to the inner fmi2SetReal (set) or fmi2GetReal (get), check error_flag.
+ * `value` is only read when setting (the const is dropped to share this code). */
+static fmi2Status forward_derivatives(Shim *s, const fmi2ValueReference vr[], size_t nvr,
+                                      const fmi2Integer order[], fmi2Real value[], int set)
 {
-    SHIM_OR_ERROR(c);
     if (nvr == 0)
         return fmi2OK;
     fmi2ValueReference *encoded = malloc(nvr * sizeof *encoded);
@@ -474,9 +474,18 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
         free(encoded);
         return fmi2Error;
     }
-    fmi2Status status = s->api.SetReal(s->inner, encoded, nvr, value);
+    fmi2Status status = set ? s->api.SetReal(s->inner, encoded, nvr, value)
+                            : s->api.GetReal(s->inner, encoded, nvr, value);
     free(encoded);
     return with_error_flag(s, status);
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                       size_t nvr, const fmi2Integer order[],
+                                       const fmi2Real value[])
+{
+    SHIM_OR_ERROR(c);
+    return forward_derivatives(s, vr, nvr, order, (fmi2Real *)value, 1);
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
@@ -484,16 +493,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         fmi2Real value[])
 {
     SHIM_OR_ERROR(c);
-    if (nvr == 0)
-        return fmi2OK;
-    fmi2ValueReference *encoded = malloc(nvr * sizeof *encoded);
-    if (!encoded || encode_derivatives(vr, nvr, order, encoded) != fmi2OK) {
-        free(encoded);
-        return fmi2Error;
-    }
-    fmi2Status status = s->api.GetReal(s->inner, encoded, nvr, value);
-    free(encoded);
-    return with_error_flag(s, status);
+    return forward_derivatives(s, vr, nvr, order, value, 0);
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,

@@ -79,13 +79,9 @@ class BeamSlave:
         return sub
 
     def do_step(self, current_time, step_size) -> bool:
-        sub = self.core.model
-        if self.core.failed or sub is None:
+        if not self.core.can_step(step_size):
             return False
-        v = self.core.values
-        if step_size < 0.0:
-            self.core.fail(f"communication step size must be >= 0, got {step_size!r}")
-            return False
+        sub, v = self.core.model, self.core.values
         sub.time = float(current_time)   # the master's clock is authoritative
         impulse, v["impulse"] = float(v["impulse"]), 0.0
         if sub.base.external:

@@ -50,6 +50,15 @@ class SlaveCore:
     def failed(self) -> bool:
         return bool(self.values["error_flag"])
 
+    def can_step(self, step_size) -> bool:
+        """False (after logging why, for a negative step) unless a doStep may run."""
+        if self.failed or self.model is None:
+            return False
+        if step_size < 0.0:
+            self.fail(f"communication step size must be >= 0, got {step_size!r}")
+            return False
+        return True
+
     def build(self, factory):
         """Call ``factory()`` to build the physics; a ValueError becomes an FMU error."""
         try:

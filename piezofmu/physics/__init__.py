@@ -1,7 +1,7 @@
 """The physics of piezofmu, in one place: the FMUs bundle this package, and the
 orchestrator and the analyses import it. Only numpy, scipy and relative imports, so that
 ``build_fmu.py`` can vendor it into an FMU under a unique name."""
-from . import euler_bernoulli
+from . import euler_bernoulli, excitation  # excitation: eagerly, see fmi/__init__.py
 from .beams import BeamGeometry, BimorphGeometry, driving_beam, piezo_bimorph
 from .checks import damping_ratio, finite, non_negative, positive
 from .compliant_contact import (CompliantContact, ContactPoint, hunt_crossley_restitution,
@@ -17,5 +17,6 @@ __all__ = ["BeamGeometry", "BimorphGeometry", "BeamSubsystem", "Electrical", "Ex
            "SliderCrank", "StructuralModel", "CompliantContact", "ContactPoint",
            "hunt_crossley_restitution", "hysteresis_factor", "EULER_BERNOULLI", "LUMPED",
            "STRUCTURAL_MODELS",
-           "driving_beam", "piezo_bimorph", "euler_bernoulli", "damping_ratio", "finite",
+           "driving_beam", "piezo_bimorph", "euler_bernoulli", "excitation", "damping_ratio",
+           "finite",
            "non_negative", "positive"]
