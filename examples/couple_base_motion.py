@@ -33,7 +33,8 @@ SOURCE = {"kind": "chirp", "start_hz": 4.0, "stop_hz": 12.0, "duration": 2.0,
 BEAM = {"mass": 4e-4, "stiffness": 1.0, "damping_ratio": 0.02, "external_base": True}
 
 
-def with_fmpy(fmu_dir: Path, stop: float, step: float) -> float:
+def with_fmpy(fmu_dir: Path, stop: float, step: float, first_order: bool = True) -> float:
+    """Largest |z_base(beam) - z_base(source)| (m); ``first_order=False`` holds a_base."""
     source = FmuInstance(fmu_dir / "BaseExcitation.fmu", "source", SOURCE)
     zb, zbd = source.get("z_base", "zdot_base")
     beam = FmuInstance(fmu_dir / "DrivingBeam.fmu", "beam",
@@ -43,7 +44,8 @@ def with_fmpy(fmu_dir: Path, stop: float, step: float) -> float:
     try:
         for _ in range(int(round(stop / step))):
             beam.set(a_base=source.get("a_base"))
-            beam.set_derivative("a_base", source.get_derivative("a_base"))  # first-order hold
+            if first_order:
+                beam.set_derivative("a_base", source.get_derivative("a_base"))
             beam.step(step)
             source.step(step)
             worst = max(worst, abs(beam.get("z_base") - source.get("z_base")))
@@ -54,6 +56,7 @@ def with_fmpy(fmu_dir: Path, stop: float, step: float) -> float:
 
 
 def with_libcosim(fmu_dir: Path, stop: float, step: float) -> float:
+    """Largest |z_base(beam) - z_base(source)| (m) in libcosim (a_base held)."""
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -101,8 +104,10 @@ def main(argv=None) -> int:
     parser.add_argument("--stop", type=float, default=1.0, help="simulated time, s")
     args = parser.parse_args(argv)
     fmu_dir = ensure_fmus()
-    print(f"fmpy, first-order hold, 1 ms steps: largest |z_base(beam) - z_base(source)| = "
-          f"{with_fmpy(fmu_dir, args.stop, 1e-3):.3g} m")
+    for first_order, how in ((True, "first-order hold"), (False, "held input")):
+        worst = with_fmpy(fmu_dir, args.stop, 1e-3, first_order)
+        print(f"fmpy, {how}, 1 ms steps: largest |z_base(beam) - z_base(source)| = "
+              f"{worst:.3g} m")
     try:
         worst = with_libcosim(fmu_dir, args.stop, 1e-4)
     except ImportError:

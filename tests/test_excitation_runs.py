@@ -189,3 +189,56 @@ def test_ssp_with_a_chirp_runs_in_libcosim(fmu_dir, tmp_path):
     a_max, rate_max = A * (2 * math.pi * 12) ** 2, A * (2 * math.pi * 12) ** 3
     bound = 2 * (a_max * step * stop + rate_max * step * stop**2)
     assert np.max(np.abs(samples[("driving", "z_base")] - want)) < bound
+
+
+def _example(name):
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_coupling_example_first_order_hold_beats_holding(fmu_dir):
+    """examples/couple_base_motion.py: the beam's integrated base follows the source FMU;
+    passing the output derivative on (first-order hold) is much closer than holding a_base
+    (the hold's error is O(h) in the acceleration, the first-order hold's O(h^2))."""
+    example = _example("couple_base_motion")
+    first = example.with_fmpy(fmu_dir, 0.3, 1e-3, first_order=True)
+    held = example.with_fmpy(fmu_dir, 0.3, 1e-3, first_order=False)
+    assert first < 0.05 * held
+    assert first < 1e-3 * example.SOURCE["amplitude"]
+    assert example.with_libcosim(fmu_dir, 0.02, 1e-4) < 1e-6
+
+
+def test_demo_with_a_chirp(fmu_dir, tmp_path):
+    """demo --config with kind = chirp: the three cases under the same motion."""
+    from piezofmu.studies import demo
+    text = BOUNCE.read_text().replace(
+        "amplitude_m = 0.002          # base amplitude Q\nfrequency_hz = 7.96          # at "
+        "the driving beam's resonance",
+        'kind = "chirp"\nstart_hz = 6.0\nstop_hz = 9.0\nduration_s = 0.3\namplitude_m = 0.002')
+    (tmp_path / "c.toml").write_text(text)
+    lines = []
+    table = demo.run(tmp_path / "out", tmp_path / "c.toml", {"simulation.stop_time_s": 0.3},
+                     progress=False, echo=lines.append)
+    assert [row["case"] for row in table] == ["controlled impact", "impact, no controller",
+                                              "directly excited bimorph"]
+    assert all(row["average_power_w"] > 0.0 for row in table)
+    assert table[1]["average_power_w"] > table[2]["average_power_w"]
+    assert lines[0].startswith("base motion: excitation.kind = 'chirp'")
+
+
+def test_sweep_over_a_chirp_key(fmu_dir, tmp_path):
+    from piezofmu.studies.sweep import run_sweep
+    text = BOUNCE.read_text().replace(
+        "amplitude_m = 0.002          # base amplitude Q\nfrequency_hz = 7.96          # at "
+        "the driving beam's resonance",
+        'kind = "chirp"\nstart_hz = 6.0\nstop_hz = 9.0\nduration_s = 0.2\namplitude_m = 0.002')
+    (tmp_path / "c.toml").write_text(text)
+    rows = run_sweep(tmp_path / "c.toml", [("excitation.stop_hz", [8.0, 10.0])],
+                     tmp_path / "sweep.csv", overrides={"simulation.stop_time_s": 0.2},
+                     workers=1, progress=False, fmu_dir=fmu_dir)
+    assert [r["excitation.stop_hz"] for r in rows] == [8.0, 10.0]
+    assert all(r["error"] is None and r["average_power_w"] > 0.0 for r in rows)
+    assert rows[0]["average_power_w"] != rows[1]["average_power_w"]
