@@ -152,3 +152,26 @@ def test_controller_integrates_a_base(instantiate):
         z, v = z + v * h - h * h + 4 * h**3 / 6, v - 2 * h + 2 * h * h
     direct.set(z_base=z)
     assert ext.get("x") == pytest.approx(direct.get("x"), rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize("name", ["DrivingBeam", "ImpactController"])
+def test_state_with_an_external_base_round_trips(instantiate, name):
+    """Get/set and serialize the FMU state with the base states and a set input derivative:
+    a rollback repeats the ramped step exactly (what the master's event location needs)."""
+    fmu = instantiate(name, external_base=True, zdot_base_start=0.1)
+    out = "z" if name == "DrivingBeam" else "x"
+    fmu.set(a_base=-3.0)
+    fmu.set_derivative("a_base", 40.0)
+    saved = fmu.get_state()
+    data = fmu.serialize(saved)
+    fmu.step(0.05)
+    first = fmu.get(out)
+    fmu.set_state(saved)
+    fmu.step(0.05)
+    assert fmu.get(out) == first
+    restored = fmu.deserialize(data, 0.0)
+    fmu.set_state(restored)
+    fmu.step(0.05)
+    assert fmu.get(out) == first
+    fmu.free_state(saved)
+    fmu.free_state(restored)
