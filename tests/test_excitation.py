@@ -73,7 +73,8 @@ def test_chirp_crosses_zero_where_its_phase_says(sweep):
 @pytest.mark.parametrize("sweep", ["linear", "log"])
 def test_chirp_constant_acceleration_is_consistent(sweep):
     """Constant acceleration amplitude: a is z'' (central differences), and its amplitude
-    is B up to the documented relative sweep-rate terms f'/f^2."""
+    is B to second order in the documented quadrature term 3 f' / (2 pi f^2) (below 0.05
+    here, so 0.13 %; the sampling of the peaks misses them by at most 0.05 %)."""
     B, T = 5.0, 20.0
     chirp = ex.ChirpMotion(2.0, 20.0, T, sweep, acceleration=B)
     h = 1e-5
@@ -83,7 +84,7 @@ def test_chirp_constant_acceleration_is_consistent(sweep):
         assert (zp[1] - zm[1]) / (2 * h) == pytest.approx(z0[2], rel=1e-6, abs=1e-6 * B)
         assert (zp[2] - zm[2]) / (2 * h) == pytest.approx(z0[3], rel=1e-5, abs=1e-4 * B)
     peaks = [abs(chirp.at(t)[2]) for t in np.linspace(1.0, T, 40001)]
-    assert max(peaks) == pytest.approx(B, rel=2e-2)
+    assert max(peaks) == pytest.approx(B, rel=2e-3)
 
 
 def test_random_has_the_documented_psd():

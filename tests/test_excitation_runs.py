@@ -242,3 +242,30 @@ def test_sweep_over_a_chirp_key(fmu_dir, tmp_path):
     assert [r["excitation.stop_hz"] for r in rows] == [8.0, 10.0]
     assert all(r["error"] is None and r["average_power_w"] > 0.0 for r in rows)
     assert rows[0]["average_power_w"] != rows[1]["average_power_w"]
+
+
+def test_cli_switches_the_kind_with_empty_sets(tmp_path, capsys):
+    """--set key= removes a key: a sine config runs as a random one from the command line;
+    a missing record file is exit 2 naming excitation.record_file."""
+    code = main(["export-ssp", str(BOUNCE), "--out", str(tmp_path / "r.ssp"), "-q",
+                 "--set", 'excitation.kind="random"', "--set", "excitation.amplitude_m=",
+                 "--set", "excitation.frequency_hz=", "--set",
+                 "excitation.psd_m2_per_s4_per_hz=1.0", "--set", "excitation.band_hz=[2, 20]",
+                 "--set", "excitation.duration_s=2.0"])
+    assert code == 0 and (tmp_path / "r.ssp").exists()
+    code = main(["simulate", str(BOUNCE), "--out", str(tmp_path / "o"), "--set",
+                 'excitation.kind="record"', "--set", "excitation.amplitude_m=", "--set",
+                 "excitation.frequency_hz=", "--set", 'excitation.record_file="nope.csv"'])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert err[0].startswith("piezofmu: error: excitation: record_file ")
+    assert "nope.csv' cannot be read: No such file or directory" in err[0]
+
+
+@pytest.mark.parametrize("kind", ["sine", "chirp"])
+def test_a_validated_config_validates_again(kind):
+    from piezofmu.run.config import validate
+    overrides = {} if kind == "sine" else _kind("chirp", start_hz=2.0, stop_hz=9.0,
+                                                duration_s=1.0, amplitude_m=A)
+    config = load_config(BOUNCE, overrides)
+    assert validate(config) == config

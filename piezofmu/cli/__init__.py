@@ -8,13 +8,17 @@ from ..run.config import ConfigError, load_config
 
 
 def _overrides(pairs):
-    """--set section.key=value (value parsed as TOML: numbers, true/false, "strings")."""
+    """--set section.key=value (value parsed as TOML: numbers, true/false, "strings");
+    an empty value removes the key (to switch excitation.kind, say)."""
     from ..run.config import tomllib
     out = {}
     for pair in pairs or []:
         key, sep, value = pair.partition("=")
         if not sep or "." not in key:
             raise ConfigError(f"--set expects section.key=value, got {pair!r}")
+        if not value.strip():
+            out[key.strip()] = None        # load_config drops the key
+            continue
         try:
             out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
         except tomllib.TOMLDecodeError:

@@ -12,9 +12,10 @@ Kinds:
     swept from f0 to f1 over [0, T], then held at f1: linear, f = f0 + (f1 - f0) t / T,
     phi = 2 pi (f0 t + (f1 - f0) t^2 / (2 T)); or logarithmic, f = f0 k^(t/T), k = f1/f0,
     phi = 2 pi f0 T (k^(t/T) - 1) / ln k. Constant displacement amplitude: E = Q. Constant
-    acceleration amplitude B: E = -B / (2 pi f(t))^2, so that a = B sin(phi) up to terms of
-    relative size f'/f^2 (the sweep rate over the frequency squared; 1e-3 for 2 to 20 Hz over
-    100 s); a stays the exact second derivative of z.
+    acceleration amplitude B: E = -B / (2 pi f(t))^2, so that a = B sin(phi) plus a term
+    in quadrature, 3 f' / (2 pi f^2) B cos(phi) for a linear sweep, and smaller ones (that
+    ratio is 0.4 % at 10 Hz for 2 to 20 Hz in 20 s): the amplitude is B to second order in
+    it. a stays the exact second derivative of z.
   * ``RecordMotion``: acceleration samples (t_i, a_i), linear between them, integrated
     exactly to velocity and displacement. Drift (``drift_free``): the record leaves a
     sensor offset, the initial velocity and the initial displacement open; they are the
@@ -22,9 +23,9 @@ Kinds:
     vibration about a fixed point). The corrected acceleration (record minus the offset)
     is what the FMU outputs, so a, zdot and z stay consistent. On a sine of n cycles the
     error is what a Hann window leaks, of relative order 1/n^3 (measured: 1.1e-2 of the
-    amplitude for 9.55 cycles, 2.5e-3 for 10, 2.4e-4 for 24, 1e-5 for 80), plus the
-    linear interpolation of the samples; drift from an offset that
-    varies in time is not removed.
+    amplitude for 9.55 cycles, 2.5e-3 for 10, 2.4e-4 for 24, below 1e-5 for 80), plus the
+    linear interpolation of the samples; drift from an offset that varies in time is not
+    removed.
   * ``random_record``: band-limited Gaussian acceleration with one-sided PSD S
     ((m/s^2)^2/Hz) in [f_lo, f_hi] and zero outside, sampled at 20 f_hi over the duration:
     white Gaussian samples of variance S fs / 2 (a one-sided PSD of S), band-passed by

@@ -66,16 +66,19 @@ SCHEMA = {
         "start_hz": _pos(exc.BY_KIND, "chirp: start frequency"),
         "stop_hz": _pos(exc.BY_KIND, "chirp: stop frequency"),
         "duration_s": _pos(exc.BY_KIND, "chirp: sweep time; random: record length"),
-        "sweep": Key("linear", str, choices=("linear", "log"), doc="chirp sweep law"),
+        "sweep": Key(exc.DEFAULTS["sweep"], str, choices=("linear", "log"),
+                     doc="chirp sweep law"),
         "acceleration_m_per_s2": Key(exc.BY_KIND, float, 0.0, None,
                                      doc="chirp: constant acceleration amplitude"),
         "record_file": Key(exc.BY_KIND, str, doc="record: CSV, relative to the config"),
-        "time_column": Key("time", str, doc="record: header or 0-based index"),
-        "acceleration_column": Key("acceleration", str, doc="record: header or index"),
-        "scale": _any(1.0, "record: factor on the samples"),
+        "time_column": Key(exc.DEFAULTS["time_column"], str,
+                           doc="record: header or 0-based index"),
+        "acceleration_column": Key(exc.DEFAULTS["acceleration_column"], str,
+                                   doc="record: header or index"),
+        "scale": _any(exc.DEFAULTS["scale"], "record: factor on the samples"),
         "psd_m2_per_s4_per_hz": _pos(exc.BY_KIND, "random: one-sided acceleration PSD"),
         "band_hz": Key(exc.BY_KIND, list, doc="random: [lo, hi]"),
-        "seed": Key(0, int, doc="random: generator seed, >= 0"),
+        "seed": Key(exc.DEFAULTS["seed"], int, doc="random: generator seed, >= 0"),
     },
     "driving_beam": {
         **_BEAM_COMMON,
@@ -180,8 +183,8 @@ def validate(raw: dict, base_dir=None) -> dict:
         config[section] = {}
         by_values = given.get("parameters_from", "values") == "values"
         for name, key in keys.items():
-            if name not in given:
-                if key.default is exc.BY_KIND:
+            if name not in given or (given[name] is None and key.default is exc.BY_KIND):
+                if key.default is exc.BY_KIND:   # (None: a validated config, validated again)
                     config[section][name] = None      # required or not: excitation.check
                     continue
                 if key.default is REQUIRED or (key.default is LUMPED_VALUE and by_values):

@@ -27,7 +27,9 @@ USES = {
     "record": ("record_file", "time_column", "acceleration_column", "scale"),
     "random": ("psd_m2_per_s4_per_hz", "band_hz", "seed", "duration_s"),
 }
-_OPTIONAL = {"sweep", "time_column", "acceleration_column", "scale", "seed"}
+#: keys with a default (config.SCHEMA uses these); a key at its default is never "unused"
+DEFAULTS = {"sweep": "linear", "time_column": "time", "acceleration_column": "acceleration",
+            "scale": 1.0, "seed": 0}
 
 
 class ExcitationError(ValueError):
@@ -43,11 +45,12 @@ def check(section: dict, given: dict, base_dir: Path | None, stop_time: float):
     kind = section["kind"]
     uses = USES[kind]
     for name in sorted(given):
-        if name != "kind" and name not in uses:
+        if name != "kind" and name not in uses and given[name] is not None \
+                and not (name in DEFAULTS and given[name] == DEFAULTS[name]):
             raise ExcitationError(f"excitation.{name} is not used with kind = {kind!r} "
                                   f"(its keys: {', '.join(uses)})")
     for name in uses:
-        if section.get(name) is None and name not in _OPTIONAL:
+        if section.get(name) is None and name not in DEFAULTS:
             if kind == "chirp" and name in ("amplitude_m", "acceleration_m_per_s2"):
                 continue
             raise ExcitationError(f"missing key excitation.{name} (required with kind = "
