@@ -11,10 +11,9 @@ wrapper), the master's ``FmuInstance.step`` (fmpy's ctypes function called direc
 the Python physics alone in this process (``BeamSubsystem.step``), which the FMU call
 cannot go below.
 """
-import argparse
 import itertools
-import time
 
+import timing
 from piezofmu.cosim.instance import FmuInstance
 from piezofmu.packaging.cache import ensure_fmus
 from piezofmu.run.config import load_config
@@ -24,21 +23,8 @@ CONFIG = __import__("pathlib").Path(__file__).resolve().parent / "impact_rich.to
 H = 1e-3
 
 
-def best_us(fn, batch, repeat):
-    best = float("inf")
-    for _ in range(repeat):
-        start = time.perf_counter()
-        for _ in range(batch):
-            fn()
-        best = min(best, (time.perf_counter() - start) / batch)
-    return 1e6 * best
-
-
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--batch", type=int, default=200)
-    p.add_argument("--repeat", type=int, default=30)
-    args = p.parse_args(argv)
+    args = timing.arguments(__doc__, argv, batch=200, repeat=30)
     fmu_dir = ensure_fmus()
     config = load_config(CONFIG)
     params, models = fmu_parameters(config), build_models(config)
@@ -62,8 +48,8 @@ def main(argv=None):
                               lambda: sub.step(H * (1 + 1e-9 * next(fresh)))),
         }
         for path, (repeated, new) in row.items():
-            figures[(name, path)] = (best_us(repeated, args.batch, args.repeat),
-                                     best_us(new, args.batch, args.repeat))
+            figures[(name, path)] = (timing.best_batch_us(repeated, args.batch, args.repeat),
+                                     timing.best_batch_us(new, args.batch, args.repeat))
         inst.close()
     for (name, path), (repeated, new) in figures.items():
         print(f"{name}, {path}: repeated step length {repeated:.1f} us, new step length "

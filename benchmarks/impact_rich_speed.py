@@ -12,7 +12,6 @@ exponentials of the coupled flow, the gap's zeros found on that analytic functio
 wall time is the best of ``--repeat`` rounds in this one process, the two alternating; the
 ratio compares the two measured here.
 """
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -22,6 +21,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests"))
 from solve_ivp_reference import impact_times, lumped_parameters  # noqa: E402
+
+import timing  # noqa: E402
 
 from piezofmu.analysis.system import CoupledSystem  # noqa: E402
 from piezofmu.analysis.trajectory import EventSimulation  # noqa: E402
@@ -46,10 +47,7 @@ def best_of_interleaved(runs, *fns):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--interval", type=float, default=1e-3, help="output interval (s)")
-    p.add_argument("--repeat", type=int, default=5)
-    args = p.parse_args(argv)
+    args = timing.arguments(__doc__, argv, interval=1e-3, repeat=5)
     ensure_fmus()
     config = load_config(CONFIG, {"simulation.output_interval_s": args.interval,
                                   "simulation.max_step_s": args.interval})

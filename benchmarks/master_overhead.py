@@ -10,11 +10,9 @@ issue 13's impact-rich run (benchmarks/impact_rich.toml, 89 impacts) at 1 ms. Ea
 is the best of ``--repeat`` runs in this one process (the machine is shared: the ratio of
 two figures measured side by side is what counts).
 """
-import argparse
-import time
 from pathlib import Path
 
-from piezofmu.cosim.instance import FmuInstance
+import timing
 from piezofmu.packaging.cache import ensure_fmus
 from piezofmu.run.config import load_config
 from piezofmu.run.simulation import simulate
@@ -29,22 +27,13 @@ RUNS = ((MODEL1, 0.01, "model I"), (MODEL1, 5e-4, "model I"),
 
 def bare_loop(fmu_dir, config, steps: int, h: float) -> float:
     params = fmu_parameters(config)
-    fmus = [FmuInstance(fmu_dir / f"{n}.fmu", k, params[k]) for k, n in
-            (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"))]
-    start = time.perf_counter()
-    for _ in range(steps):
-        for fmu in fmus:
-            fmu.step(h)
-    wall = time.perf_counter() - start
-    for fmu in fmus:
-        fmu.close()
-    return wall
+    return timing.bare_loop(fmu_dir, [(name, key, params[key]) for key, name in
+                                      (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"))],
+                            steps, h)
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--repeat", type=int, default=5)
-    args = p.parse_args(argv)
+    args = timing.arguments(__doc__, argv, repeat=5)
     fmu_dir = ensure_fmus()
     ratios = []
     for path, h, label in RUNS:

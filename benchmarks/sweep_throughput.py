@@ -10,11 +10,11 @@ figure, as for a user); the Dask cluster (2 worker processes, 1 thread each) is 
 before the timing, as a long-lived cluster would be. The machine has 2 cores, shared: the
 ratio 2 workers / 1 worker is measured in this one run, and bounded by what else runs.
 """
-import argparse
 import tempfile
 import time
 from pathlib import Path
 
+import timing
 from piezofmu.packaging.cache import ensure_fmus
 from piezofmu.studies.sweep import axis_values, run_sweep
 
@@ -35,10 +35,7 @@ def timed_sweep(points: int, stop: float, **where) -> float:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--points", type=int, default=16)
-    p.add_argument("--stop", type=float, default=1.0, help="simulated time per point (s)")
-    args = p.parse_args(argv)
+    args = timing.arguments(__doc__, argv, points=16, stop=1.0)
     ensure_fmus()
     rates = {}
     for workers in (1, 2):

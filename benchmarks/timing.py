@@ -1,0 +1,42 @@
+"""What the benchmark scripts share: timing on a shared machine, and the bare doStep loop
+that a master's cost is compared with."""
+import time
+
+from piezofmu.cosim.instance import FmuInstance
+
+
+def best_batch_us(fn, batch: int, repeat: int) -> float:
+    """The best mean time (us) of one call of ``fn`` over ``repeat`` batches of ``batch``
+    calls (on a shared machine the best batch is the least disturbed)."""
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.perf_counter()
+        for _ in range(batch):
+            fn()
+        best = min(best, (time.perf_counter() - start) / batch)
+    return 1e6 * best
+
+
+def bare_loop(fmu_dir, fmus, steps: int, h: float) -> float:
+    """Wall time (s) of ``steps`` rounds of one doStep of length h on each FMU, nothing else:
+    no state saving, event search, output reads or recording. ``fmus``: (FMU name,
+    instance name, start values) triples, instantiated (and closed) outside the timing."""
+    instances = [FmuInstance(fmu_dir / f"{name}.fmu", instance, params)
+                 for name, instance, params in fmus]
+    start = time.perf_counter()
+    for _ in range(steps):
+        for instance in instances:
+            instance.step(h)
+    wall = time.perf_counter() - start
+    for instance in instances:
+        instance.close()
+    return wall
+
+
+def arguments(doc: str, argv=None, **defaults):
+    """The script's options ``--name value``, typed and defaulted by ``defaults``."""
+    import argparse
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    for name, default in defaults.items():
+        parser.add_argument(f"--{name}", type=type(default), default=default)
+    return parser.parse_args(argv)
