@@ -1,7 +1,7 @@
 """Sweep throughput: points per second on 1 and 2 local worker processes and on a Dask
 LocalCluster with 2 workers.
 
-    python benchmarks/sweep_throughput.py [--points 16] [--stop 1.0]
+    python benchmarks/sweep_throughput.py [--points 16] [--stop 2.0]
 
 A 1-D sweep of model I (examples/model1_bounce.toml, ``--stop`` s per point) over the
 excitation frequency from 6 to 10 Hz, ``run_sweep`` as ``piezofmu sweep`` runs it. Local
@@ -10,6 +10,7 @@ figure, as for a user); the Dask cluster (2 worker processes, 1 thread each) is 
 before the timing, as a long-lived cluster would be. The machine has 2 cores, shared: the
 ratio 2 workers / 1 worker is measured in this one run, and bounded by what else runs.
 """
+import logging
 import tempfile
 import time
 from pathlib import Path
@@ -35,7 +36,7 @@ def timed_sweep(points: int, stop: float, **where) -> float:
 
 
 def main(argv=None):
-    args = timing.arguments(__doc__, argv, points=16, stop=1.0)
+    args = timing.arguments(__doc__, argv, points=16, stop=2.0)
     ensure_fmus()
     rates = {}
     for workers in (1, 2):
@@ -43,7 +44,8 @@ def main(argv=None):
         rates[f"{workers} local worker{'s' if workers > 1 else ''}"] = args.points / wall
     from distributed import Client, LocalCluster
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=None, silence_logs=logging.CRITICAL) as cluster, \
+            Client(cluster) as client:
         client.run(lambda: None)                        # workers up before the timing
         wall = timed_sweep(args.points, args.stop, scheduler=client)
         rates["Dask LocalCluster, 2 workers"] = args.points / wall
