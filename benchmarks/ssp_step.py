@@ -25,23 +25,26 @@ STEP = 4e-6
 STIFFNESS = 1e8
 
 
-def libcosim_wall(path: Path, steps: int, repeat: int) -> float:
-    """Best wall time (s) of ``repeat`` runs of ``steps`` steps, one after the other in one
-    execution (one per process: with three executions of the same archive created and
-    deleted in turn, one run of this script ended in heap corruption at exit)."""
+def libcosim_wall(path: Path, steps: int, repeat: int) -> tuple[float, float]:
+    """Best wall time and best CPU time of this process (s) of ``repeat`` runs of ``steps``
+    steps, one after the other in one execution (one per process: with three executions of
+    the same archive created and deleted in turn, one run of this script ended in heap
+    corruption at exit). libcosim steps in its own threads: on a loaded machine the wall
+    time also counts their waits for a core, the CPU time does not."""
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     log_output_level(CosimLogLevel.WARNING)
     execution = CosimExecution.from_ssp_file(str(path))
     assert execution.step(1)                      # initialization outside the timing
-    best = float("inf")
+    best = cpu = float("inf")
     for _ in range(repeat):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         assert execution.step(steps)
         best = min(best, time.perf_counter() - start)
+        cpu = min(cpu, time.process_time() - start_cpu)
     del execution
     gc.collect()
-    return best
+    return best, cpu
 
 
 def bare_wall(fmu_dir: Path, steps: int) -> float:
@@ -58,11 +61,12 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         path = export_ssp(config, Path(tmp) / "model1.ssp", fmu_dir=fmu_dir,
                           contact_stiffness=STIFFNESS, step_size=STEP)
-        cosim = libcosim_wall(path, args.steps, args.repeat)
+        cosim, cpu = libcosim_wall(path, args.steps, args.repeat)
         bare = min(bare_wall(fmu_dir, args.steps) for _ in range(args.repeat))
     per_step, per_bare = 1e6 * cosim / args.steps, 1e6 * bare / args.steps
-    print(f"libcosim, SSP of model I (4 FMUs, {STEP * 1e6:g} us steps): {per_step:.0f} us per "
-          f"communication step over {args.steps} steps; the same four doSteps in a bare loop "
+    print(f"libcosim, SSP of model I (4 FMUs, {STEP * 1e6:g} us steps): {per_step:.0f} us wall "
+          f"({1e6 * cpu / args.steps:.0f} us CPU) per communication step over {args.steps} "
+          f"steps; the same four doSteps in a bare loop "
           f"{per_bare:.0f} us (libcosim {per_step / per_bare:.1f}x the bare loop)")
     return per_step
 
