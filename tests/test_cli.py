@@ -20,7 +20,8 @@ def built_fmus(fmu_dir, monkeypatch):
 def test_build_writes_the_fmus(tmp_path):
     assert main(["build", "--out", str(tmp_path), "-q"]) == 0
     assert sorted(p.name for p in tmp_path.glob("*.fmu")) == [
-        "ContactForce.fmu", "DrivingBeam.fmu", "ImpactController.fmu", "PiezoBimorph.fmu"]
+        "BaseExcitation.fmu", "ContactForce.fmu", "DrivingBeam.fmu", "ImpactController.fmu",
+        "PiezoBimorph.fmu"]
 
 
 @pytest.mark.parametrize("example", ["model1_bounce", "model2_controlled", "model3_pluck"])

@@ -269,3 +269,16 @@ def test_a_validated_config_validates_again(kind):
                                                 duration_s=1.0, amplitude_m=A)
     config = load_config(BOUNCE, overrides)
     assert validate(config) == config
+
+
+def test_direct_bimorph_through_base_excitation_matches_the_internal_sine(fmu_dir):
+    """studies.direct.run_with_excitation with kind = sine against the FMU's internal sine
+    (fmpy.simulate_fmu): the same average power up to the first-order hold's error,
+    (omega h)^2 / 2 = 0.2 % of the acceleration at 10 Hz and h = 1 ms."""
+    from piezofmu.studies import direct
+    f, q, r = 10.0, 2e-3, 33e3
+    internal = direct.run(fmu_dir / "PiezoBimorph.fmu", f, q, r, periods=40)
+    external = direct.run_with_excitation(
+        fmu_dir, {"kind": "sine", "amplitude": q, "frequency": f},
+        {"parameters_from": "geometry", "resistance": r}, 40 / f, 1e-3, settle=30 / f)
+    assert external["average_power_w"] == pytest.approx(internal["average_power_w"], rel=1e-2)

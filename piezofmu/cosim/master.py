@@ -119,9 +119,9 @@ class Master:
     def _to_breakpoint(self, h: float) -> float:
         """h, shortened to end at the next breakpoint of the input if one is that close.
 
-        With breakpoints, a length within 1e-9 of one taken before is snapped to it: the FMUs cache their
-        exact propagator per step length, and BaseExcitation takes a time within 1e-7 of
-        a sample interval from a sample as that sample.
+        With breakpoints, a length within 1e-9 of one taken before is snapped to it: the
+        FMUs cache their exact propagator per step length, and BaseExcitation takes a time
+        within 1e-7 of a sample interval from a sample as that sample.
         """
         if self.breakpoints is None:
             return h

@@ -54,8 +54,8 @@ def run_with_excitation(fmu_dir, excitation: dict, piezo: dict, stop_time: float
     parameters), coupled as the orchestrator couples it: a first-order hold of a_base with
     its output derivative, steps ending at the motion's breakpoints. ``piezo``: PiezoBimorph
     parameters (base_excited and external_base are set here). Returns the average power
-    (W) after ``settle`` (s), the peak voltage (V) over the whole run and the time series (time, voltage,
-    energy, frequency_now)."""
+    (W) after ``settle`` (s), the peak voltage (V) over the whole run and the time series
+    (time, voltage, energy, frequency_now)."""
     fmu_dir = Path(fmu_dir)
     source = FmuInstance(fmu_dir / "BaseExcitation.fmu", "excitation", excitation)
     beam = None
