@@ -23,6 +23,7 @@ class ImpactController(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.core = SlaveCore(self, IMPACT_CONTROLLER, on_set=self._publish)
+        self.declare_input_derivatives()
         self.base = None        # ExternalBase with external_base, else None
 
     def exit_initialization_mode(self):
@@ -41,7 +42,7 @@ class ImpactController(Fmi2Slave):
         if self.base is not None:
             v = self.core.values
             key = derivative_key("a_base")
-            slope, v[key] = float(v.get(key, 0.0)), 0.0
+            slope, v[key] = float(v[key]), 0.0
             try:
                 self.base.set_input(float(v["a_base"]), slope)
             except ValueError as error:

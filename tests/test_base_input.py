@@ -175,3 +175,15 @@ def test_state_with_an_external_base_round_trips(instantiate, name):
     assert fmu.get(out) == first
     fmu.free_state(saved)
     fmu.free_state(restored)
+
+
+def test_restoring_a_state_restores_its_input_derivative(instantiate):
+    """A state saved before fmi2SetRealInputDerivatives restores a held input."""
+    fmu = instantiate("DrivingBeam", external_base=True)
+    fmu.set(a_base=1.0)
+    saved = fmu.get_state()
+    fmu.set_derivative("a_base", 50.0)
+    fmu.set_state(saved)
+    fmu.step(0.1)
+    assert fmu.get("zdot_base") == pytest.approx(0.1, rel=1e-13)    # held: a * h
+    fmu.free_state(saved)

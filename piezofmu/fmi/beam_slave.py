@@ -87,7 +87,7 @@ class BeamSlave:
         if sub.base.external:
             # the input polynomial of this step; its derivative applies to this step only
             key = derivative_key("a_base")
-            slope, v[key] = float(v.get(key, 0.0)), 0.0
+            slope, v[key] = float(v[key]), 0.0
             try:
                 sub.set_base_input(float(v["a_base"]), slope)
             except ValueError as error:
@@ -133,6 +133,7 @@ class BeamFmu(DerivativeChannel, Fmi2Slave):
         super().__init__(**kwargs)
         self.beam = BeamSlave(self, self.VARIABLES, self.FACTORY)
         self.core = self.beam.core
+        self.declare_input_derivatives()
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.beam.setup_experiment(start_time)

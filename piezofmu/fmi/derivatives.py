@@ -33,6 +33,12 @@ class DerivativeChannel:
 
     INTERPOLATED = ()
 
+    def declare_input_derivatives(self):
+        """Give every interpolated input its derivative value 0 (held), so that the set of
+        values, and thus of the FMU state, is the same before and after one is set."""
+        for name in self.INTERPOLATED:
+            self.core.values[derivative_key(name)] = 0.0
+
     def _split(self, vrs):
         plain, encoded = [], []
         for index, vr in enumerate(vrs):
