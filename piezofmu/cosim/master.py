@@ -15,7 +15,9 @@ a touch-and-return inside a step is excluded with a bound on |g''|, else the ste
 and searched again. The bound is the largest relative acceleration seen so far (a probe
 step at the start, then every step), doubled: an estimate, as the master knows nothing of
 the FMUs' equations. A zero is located by rollback (get/set FMU state) and safeguarded
-Newton on g with the exact rate g' to ``event_tolerance`` seconds.
+Newton on g with the exact rate g', from the zero of the cubic Hermite interpolant, to far
+inside ``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
+saved state (``_clear_step``): saving the FMUs' state costs about as much as a step.
 
 Impacts exchange the Newton restitution impulse through the FMUs' ``impulse`` inputs.
 Chatter predicted to accumulate within ``chatter_time``, or an impact slower than
