@@ -436,6 +436,8 @@ class Master:
         The bound g >= g(ta) + g'(ta) t - a t^2 / 2 keeps the gap open up to the peak of
         the bound, t = g'/a; the search restarts from there, where g > 0.
         """
+        if gb > 0.0 and not self._dip_possible(ga, ra, gb, rb, tb - ta):
+            return None     # the bounds from both ends keep the gap open: no probe needed
         a = 2.0 * self.accel_bound + 1e-9
         step = min(ra / a, 0.5 * (tb - ta))
         while True:
