@@ -170,3 +170,12 @@ def test_record_shorter_than_the_run_is_fmi2error(instantiate, tmp_path):
     fmu.step(0.1)
     with pytest.raises(FmuError, match=r"doStep failed: .*record_file covers \[0.0, 0.1\] s"):
         fmu.step(0.05)
+
+
+def test_random_motion_shorter_than_the_run_is_fmi2error(instantiate):
+    fmu = instantiate("BaseExcitation", kind="random", psd=1.0, band_lo=1.0, band_hi=10.0,
+                      duration=0.2)
+    fmu.step(0.2)
+    with pytest.raises(FmuError, match=r"doStep failed: .*duration \(the random motion\) "
+                                       r"covers \[0.0, 0.2"):
+        fmu.step(0.01)

@@ -147,7 +147,8 @@ class RecordMotion:
     """Acceleration samples a_i (m/s^2) at strictly increasing times t_i (s), linear between
     them, integrated without drift (module docstring). Defined on [t_0, t_last]."""
 
-    def __init__(self, times, accelerations):
+    def __init__(self, times, accelerations, source: str = "record_file"):
+        self.source = source       # what the samples come from, for messages
         t = np.asarray(times, dtype=float)
         a = np.asarray(accelerations, dtype=float)
         check_samples(t, a)
@@ -176,7 +177,7 @@ class RecordMotion:
     def at(self, t: float) -> tuple[float, float, float, float]:
         """(z, zdot, a, a') at t; a' is the slope of the interval t starts (right limit)."""
         if not self.start <= t <= self.end * (1 + 1e-12) + 1e-12:
-            raise ValueError(f"record_file covers [{self.start!r}, {self.end!r}] s, "
+            raise ValueError(f"{self.source} covers [{self.start!r}, {self.end!r}] s, "
                              f"asked for t = {t!r} s")
         i = self._segment(t)
         tau, j = t - self.t[i], self.slopes[i]
@@ -317,5 +318,6 @@ def motion_from(kind: str, **p):
                                          p["acceleration_column"], p["scale"]))
     if kind == "random":
         return RecordMotion(*random_record(p["psd"], (p["band_lo"], p["band_hi"]),
-                                           p["duration"], p["seed"]))
+                                           p["duration"], p["seed"]),
+                            source="duration (the random motion)")
     raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
