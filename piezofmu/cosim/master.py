@@ -269,6 +269,9 @@ class Master:
                         instance.time = target        # steps (the FMUs take t from here)
                     self.recorder.row(self, "output")
                     outputs += 1
+        except BaseException:
+            self._anchor = None    # freeing could fail too and hide why: freeInstance frees it
+            raise
         finally:
             self._drop_anchor()
             self.stats.wall_time_s += wallclock.perf_counter() - start
