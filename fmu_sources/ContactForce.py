@@ -28,56 +28,44 @@ above the orchestrator's with the inputs held, 4 % with output_lead = 0, 0.04 % 
 State: whether a contact is in progress and its latched u0, taken at the start of each
 doStep from the inputs (extrapolated to that time, never ahead of it).
 """
-from pythonfmu import Fmi2Slave
-
-from piezofmu.fmi.slave_support import SlaveCore, bool_param
-from piezofmu.fmi.variables import CONTACT_FORCE
+from piezofmu.fmi.slave_support import FmiSlave as Fmi2Slave, bool_param  # the loader
+from piezofmu.fmi.variables import CONTACT_FORCE        # looks for "class X(Fmi2Slave)"
 from piezofmu.physics import CompliantContact, ContactPoint
 
 _PARAMETERS = ("stiffness", "exponent", "restitution", "rest_gap", "min_approach_speed")
+_EVOLVING = ("time", "input_time", "last_step", "latched")
 
 
 class ContactForce(Fmi2Slave):
     description = "Compliant Hunt-Crossley contact between the driving and the piezo tip"
+    VARIABLES = CONTACT_FORCE
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.core = SlaveCore(self, CONTACT_FORCE, on_set=self._inputs_set)
         self.time = 0.0          # the FMU's time: start time, then the end of each doStep
         self.input_time = 0.0    # when the inputs were last set
         self.last_step = 0.0     # length of the last doStep (s)
         self.latched = None      # u0 (m/s) of the contact in progress, None when apart
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.time = self.input_time = float(start_time)
-
-    def exit_initialization_mode(self):
+    def make_model(self):
         v = self.core.values
-        self.core.build(lambda: self._contact(v))
-        self._publish()
-
-    def _contact(self, v):
+        self.time = self.input_time = self.start_time
         lead = float(v["output_lead"])
         if not lead >= 0.0 or lead == float("inf"):
             raise ValueError(f"output_lead must be >= 0 (allowed range [0, inf)), got {lead!r}")
         return CompliantContact(**{name: v[name] for name in _PARAMETERS})
 
-    def do_step(self, current_time, step_size):
-        if self.core.failed or self.core.model is None:
-            return False
-        if step_size < 0.0:
-            self.core.fail(f"communication step size must be >= 0, got {step_size!r}")
-            return False
-        self.time = float(current_time)
+    def advance(self, current_time, step_size):
+        self.time = current_time
         self.latched = self._evaluate(self.time)[2]      # commit the contact state at t
-        self.time += float(step_size)
-        self.last_step = float(step_size)
-        self._publish()
-        return True
+        self.time += step_size
+        self.last_step = step_size
+        self.publish()
 
-    def _inputs_set(self):
+    def inputs_changed(self):
         self.input_time = self.time
-        self._publish()
+        if self.core.model is not None:
+            self.publish()
 
     def _point(self, time):
         """Penetration and rate at ``time``, extrapolated from the inputs' time."""
@@ -97,10 +85,8 @@ class ContactForce(Fmi2Slave):
         u0 = self.core.model.approach_speed(point, self.latched)
         return point, self.core.model.force(point, u0), u0
 
-    def _publish(self):
+    def publish(self):
         v = self.core.values
-        if self.core.model is None:
-            return
         lead = float(v["output_lead"]) * self.last_step if bool_param(v["extrapolate_inputs"]) \
             else 0.0
         point = self._point(self.time)
@@ -108,11 +94,9 @@ class ContactForce(Fmi2Slave):
         v.update(f_upper=force, f_lower=-force, penetration=point.penetration,
                  penetration_rate=point.rate)
 
-    def _get_fmu_state(self):
-        return self.core.get_state({"time": self.time, "input_time": self.input_time,
-                                    "last_step": self.last_step, "latched": self.latched})
+    def slave_state(self):
+        return {name: getattr(self, name) for name in _EVOLVING}
 
-    def _set_fmu_state(self, state):
-        physics = self.core.set_state(state)
-        self.time, self.input_time = physics["time"], physics["input_time"]
-        self.last_step, self.latched = physics["last_step"], physics["latched"]
+    def restore_slave_state(self, state):
+        for name in _EVOLVING:
+            setattr(self, name, state[name])

@@ -4,10 +4,8 @@ Input: the base displacement. Outputs: the piezo beam's longitudinal offset x an
 the tips overlap (``engaged``). Stateless, with direct feedthrough: the outputs follow
 the input as soon as it is set.
 """
-from pythonfmu import Fmi2Slave
-
-from piezofmu.fmi.slave_support import SlaveCore
-from piezofmu.fmi.variables import IMPACT_CONTROLLER
+from piezofmu.fmi.slave_support import FmiSlave as Fmi2Slave  # pythonfmu's loader looks
+from piezofmu.fmi.variables import IMPACT_CONTROLLER          # for "class X(Fmi2Slave)"
 from piezofmu.physics import SliderCrank
 
 _GEOMETRY = ("pinion_radius", "crank_radius", "rod_length", "crank_offset",
@@ -16,30 +14,25 @@ _GEOMETRY = ("pinion_radius", "crank_radius", "rod_length", "crank_offset",
 
 class ImpactController(Fmi2Slave):
     description = "Rack-pinion and in-line slider crank that gates the impacts"
+    VARIABLES = IMPACT_CONTROLLER
 
+    # pythonfmu 0.7's library crashes on the second instantiation of a slave whose
+    # __init__ is inherited from another module (seen here); defining it here avoids that.
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.core = SlaveCore(self, IMPACT_CONTROLLER, on_set=self._publish)
 
-    def exit_initialization_mode(self):
+    def make_model(self):
         v = self.core.values
-        self.core.build(lambda: SliderCrank(**{name: v[name] for name in _GEOMETRY}))
-        self._publish()
+        return SliderCrank(**{name: v[name] for name in _GEOMETRY})
 
-    def do_step(self, current_time, step_size):
-        if self.core.failed or self.core.model is None:
-            return False
-        self._publish()
-        return True
+    def advance(self, current_time, step_size):
+        self.publish()
 
-    def _publish(self):
+    def inputs_changed(self):
+        if self.core.model is not None:
+            self.publish()
+
+    def publish(self):
         crank, v = self.core.model, self.core.values
-        if crank is not None:
-            v["x"] = crank.offset(float(v["z_base"]))
-            v["engaged"] = crank.engaged(float(v["z_base"]))
-
-    def _get_fmu_state(self):
-        return self.core.get_state()
-
-    def _set_fmu_state(self, state):
-        self.core.set_state(state)
+        v["x"] = crank.offset(float(v["z_base"]))
+        v["engaged"] = crank.engaged(float(v["z_base"]))

@@ -1,26 +1,39 @@
 /*
  * status_shim.c - the Linux binary of the piezofmu FMUs: a thin layer over pythonfmu's.
  *
- * Why: pythonfmu 0.7 turns every Python exception into fmi2Fatal, which tells a master the
- * FMU is unusable and nothing more can be called on it. A parameter out of range is an
- * ordinary error (FMI 2.0: fmi2Error), so our slaves never raise; they log the message with
- * status error and set the Boolean local variable `error_flag` (value reference 0, always
- * the first registered variable). pythonfmu itself cannot return fmi2Error for that, so this
- * shim does it: after fmi2EnterInitializationMode, fmi2ExitInitializationMode and fmi2DoStep
- * whose inner status is OK, Warning or Discard, it reads error_flag through the inner
- * fmi2GetBoolean and returns fmi2Error when it is set.
+ * Why: pythonfmu 0.7 turns every Python exception into fmi2Fatal and has no way to return
+ * fmi2Error. The slaves (piezofmu/fmi/slave_support.py) never raise: a call that FMI 2.0
+ * forbids, a bad value or a rejected parameter is logged with status fmi2Error. This shim
+ * returns fmi2Error for every call during which the FMU logged an error, and fixes what
+ * pythonfmu's library gets wrong in a host:
  *
- * How: piezofmu/packaging/build.py compiles this file into binaries/linux64/<modelIdentifier>.so
- * and stores pythonfmu's own library next to it as binaries/linux64/pythonfmu-export.so.
- * On fmi2Instantiate the shim finds its own file (dladdr), dlopens pythonfmu-export.so from
- * the same folder (RTLD_NOW | RTLD_LOCAL), resolves every FMI 2.0 co-simulation function
- * with dlsym and creates the inner component. Every other fmi2* function forwards to it.
+ *   - Errors are always seen: the inner library is instantiated with logging on (it drops
+ *     every message otherwise), and the shim filters what reaches the host by the host's
+ *     loggingOn and fmi2SetDebugLogging categories; messages of status fmi2Error or worse
+ *     always reach it.
+ *   - fmi2Fatal is final: after it (a Python exception, a bug) pythonfmu has freed the
+ *     instance's Python objects and any further call would crash, so the shim answers
+ *     fmi2Fatal itself and fmi2FreeInstance releases only the shim's part.
+ *   - Serialized states carry a header with the FMU's GUID: bytes of another FMU, or bytes
+ *     that are no state, give fmi2Error at fmi2DeSerializeFMUstate.
+ *   - Clean process exit: pythonfmu's library keeps its interpreter guard in a static
+ *     std::shared_ptr that both its C++ static destructor and its ELF destructor release,
+ *     which is a double free at exit (glibc "corrupted double-linked list", exit 134). The
+ *     shim registers an atexit handler, after the inner library's static destructors, that
+ *     calls its finalizePythonInterpreter() first, and pins itself (RTLD_NODELETE) so the
+ *     handler stays registered when a host unloads the FMU's binary.
+ *
+ * How: piezofmu/packaging/build.py puts this file, compiled, into binaries/linux64/
+ * <modelIdentifier>.so and pythonfmu's own library next to it as binaries/linux64/
+ * pythonfmu-export.so. On fmi2Instantiate the shim finds its own file (dladdr), dlopens
+ * pythonfmu-export.so from the same folder (RTLD_NOW | RTLD_LOCAL), resolves every FMI 2.0
+ * co-simulation function with dlsym and creates the inner component.
  *
  *   - The inner library is never dlclosed: it holds the Python interpreter's objects, and
  *     unloading and reloading it in one process crashes.
  *   - Each FMU (each extracted copy) has its own shim file and thus its own inner library,
  *     and the function table lives in each instance, so several instances of the same or of
- *     different FMUs coexist in one process. There is no global mutable state.
+ *     different FMUs coexist in one process.
  *   - Everything except the exported fmi2* functions is static, and the shim locates itself
  *     with the address of a static object: if a host loads several of these FMUs with
  *     RTLD_GLOBAL, the shims' like-named exports cannot be mixed up.
@@ -74,7 +87,8 @@ typedef struct {
 /* ---- The inner (pythonfmu) library ------------------------------------------------------ */
 
 #define INNER_LIBRARY "pythonfmu-export.so"
-#define ERROR_FLAG_VR 0u /* value reference of the Boolean local `error_flag` */
+#define STATE_MAGIC "piezofmu FMU state 1\n" /* then the GUID, a newline, the inner bytes */
+#define MAX_CATEGORIES 16
 
 /* Function types of the FMI 2.0 co-simulation API. */
 typedef const char *GetTypesPlatformT(void);
@@ -154,14 +168,15 @@ typedef struct {
     GetStringStatusT *GetStringStatus;
 } InnerApi;
 
-/* What the host holds as fmi2Component. */
-typedef struct {
-    fmi2Component inner;
-    InnerApi api;
-} Shim;
-
 /* Any static object of this library: dladdr on its address names this file. */
 static const char shim_anchor = 0;
+
+/* Which source this binary was built from (piezofmu/packaging/build.py checks it). */
+#ifndef SHIM_SOURCE_SHA256
+#define SHIM_SOURCE_SHA256 "unknown"
+#endif
+__attribute__((used)) static const char shim_source[] =
+    "piezofmu status shim, source sha256 " SHIM_SOURCE_SHA256;
 
 /* dlopen pythonfmu-export.so from this library's folder; NULL (and why in `why`) on failure. */
 static void *open_inner_library(char *why, size_t why_size)
@@ -236,11 +251,45 @@ static const char *load_api(void *library, InnerApi *api)
     return NULL;
 }
 
-/* Report a failure of the shim itself through the host's logger. The message is passed as
- * the (printf-style) format with any '%' doubled: hosts that do not expand the format, such
- * as Python ones, then still show the text itself. */
-static void log_error(const fmi2CallbackFunctions *callbacks, fmi2String instance_name,
-                      const char *message)
+
+/* What the host holds as fmi2Component. */
+typedef struct {
+    fmi2Component inner;
+    InnerApi api;
+    fmi2CallbackFunctions host;  /* the host's callbacks (the struct may not outlive us) */
+    fmi2CallbackFunctions own;   /* what the inner library gets: our logger, env = this */
+    char name[256];              /* instance name and GUID, for messages and state headers */
+    char guid[128];
+    int logging_on;              /* the host's debug logging and its categories */
+    size_t n_categories;
+    char categories[MAX_CATEGORIES][64];
+    int errors;                  /* messages of status >= fmi2Error during the current call */
+    int fatal;                   /* the inner instance returned fmi2Fatal: it is gone */
+} Shim;
+
+/* The inner library's messages: count errors, pass on what the host asked for. pythonfmu
+ * passes the message as the format with no arguments; it is forwarded the same way. */
+static void shim_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+                        fmi2String category, fmi2String message, ...)
+{
+    Shim *s = (Shim *)env;
+    int wanted = status >= fmi2Error;
+    if (status >= fmi2Error)
+        s->errors++;
+    if (!wanted && s->logging_on) {
+        wanted = s->n_categories == 0;
+        for (size_t i = 0; i < s->n_categories && !wanted; ++i)
+            wanted = category && strcmp(category, s->categories[i]) == 0;
+    }
+    if (wanted && s->host.logger)
+        s->host.logger(s->host.componentEnvironment, instance, status, category, message);
+}
+
+/* Log a message of the shim itself. The message is passed as the (printf-style) format
+ * with any '%' doubled: hosts that do not expand the format, such as Python ones, then
+ * still show the text itself. */
+static void log_to(const fmi2CallbackFunctions *callbacks, fmi2String instance_name,
+                   fmi2Status status, const char *message)
 {
     char format[8192];
     size_t n = 0;
@@ -252,21 +301,25 @@ static void log_error(const fmi2CallbackFunctions *callbacks, fmi2String instanc
         format[n++] = *p;
     }
     format[n] = '\0';
-    callbacks->logger(callbacks->componentEnvironment, instance_name, fmi2Error,
-                      "logStatusError", format);
+    callbacks->logger(callbacks->componentEnvironment, instance_name, status,
+                      status >= fmi2Error ? "logStatusError" : "logAll", format);
 }
 
-/* The status to return after a call that may have rejected parameters or failed a step. */
-static fmi2Status with_error_flag(Shim *s, fmi2Status status)
+static fmi2Status shim_error(Shim *s, const char *message)
 {
-    if (status != fmi2OK && status != fmi2Warning && status != fmi2Discard)
-        return status;
-    const fmi2ValueReference vr = ERROR_FLAG_VR;
-    fmi2Boolean flag = fmi2False;
-    fmi2Status read = s->api.GetBoolean(s->inner, &vr, 1, &flag);
-    if (read != fmi2OK && read != fmi2Warning)
-        return read > status ? read : status;
-    return flag ? fmi2Error : status;
+    log_to(&s->host, s->name, fmi2Error, message);
+    return fmi2Error;
+}
+
+/* The status of a forwarded call: fmi2Error if the FMU logged an error during it. */
+static fmi2Status finish(Shim *s, fmi2Status status)
+{
+    if (status == fmi2Fatal)
+        s->fatal = 1;
+    if (s->errors && status < fmi2Error)
+        status = fmi2Error;
+    s->errors = 0;
+    return status;
 }
 
 /* The inner library's version of a component-less function, or `fallback`. */
@@ -280,10 +333,39 @@ static const char *inner_string(const char *symbol, const char *fallback)
     return fn ? fn() : fallback;
 }
 
+/* ---- Process exit ------------------------------------------------------------------------ */
+
+static void (*finalize_inner)(void) = NULL;
+
+static void finalize_at_exit(void)
+{
+    if (finalize_inner)
+        finalize_inner();
+}
+
+/* Once per loaded shim, after the inner library is loaded (so its static destructors were
+ * registered before this handler, and atexit runs it before them). */
+static void prepare_exit(void *library)
+{
+    Dl_info self;
+    if (finalize_inner)
+        return;
+    *(void **)(&finalize_inner) = dlsym(library, "finalizePythonInterpreter");
+    if (!finalize_inner)
+        return;
+    if (dladdr(&shim_anchor, &self) && self.dli_fname)
+        dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+    atexit(finalize_at_exit);
+}
+
+/* A call on a component: the shim, or fmi2Error for NULL and fmi2Fatal after fmi2Fatal. */
 #define SHIM_OR_ERROR(c)            \
     Shim *s = (Shim *)(c);          \
     if (!s)                         \
-        return fmi2Error
+        return fmi2Error;           \
+    if (s->fatal)                   \
+        return fmi2Fatal;           \
+    s->errors = 0
 
 /* ---- The FMI 2.0 co-simulation API ---------------------------------------------------- */
 
@@ -297,25 +379,40 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean loggingOn)
 {
     char why[4096];
-    void *library = open_inner_library(why, sizeof why);
-    if (!library) {
-        log_error(functions, instanceName, why);
+    if (!instanceName || !fmuGUID || !fmuResourceLocation || fmuType != fmi2CoSimulation) {
+        log_to(functions, instanceName, fmi2Error, "fmi2Instantiate: this FMU is a "
+               "co-simulation FMU and needs an instance name, its GUID and the resource "
+               "location");
         return NULL;
     }
+    void *library = open_inner_library(why, sizeof why);
+    if (!library) {
+        log_to(functions, instanceName, fmi2Error, why);
+        return NULL;
+    }
+    prepare_exit(library);
     Shim *s = calloc(1, sizeof *s);
     if (!s) {
-        log_error(functions, instanceName, "out of memory");
+        log_to(functions, instanceName, fmi2Error, "out of memory");
         return NULL;
     }
     const char *missing = load_api(library, &s->api);
     if (missing) {
         snprintf(why, sizeof why, "%s lacks %s", INNER_LIBRARY, missing);
-        log_error(functions, instanceName, why);
+        log_to(functions, instanceName, fmi2Error, why);
         free(s);
         return NULL;
     }
+    if (functions)
+        memcpy(&s->host, functions, sizeof s->host);
+    fmi2CallbackFunctions own = {shim_logger, s->host.allocateMemory, s->host.freeMemory,
+                                 s->host.stepFinished, s};
+    memcpy(&s->own, &own, sizeof own);
+    snprintf(s->name, sizeof s->name, "%s", instanceName);
+    snprintf(s->guid, sizeof s->guid, "%s", fmuGUID);
+    s->logging_on = loggingOn;
     s->inner = s->api.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
-                                  functions, visible, loggingOn);
+                                  &s->own, visible, fmi2True);
     if (!s->inner) { /* the inner library has logged why */
         free(s);
         return NULL;
@@ -328,7 +425,8 @@ void fmi2FreeInstance(fmi2Component c)
     Shim *s = (Shim *)c;
     if (!s)
         return;
-    s->api.FreeInstance(s->inner);
+    if (!s->fatal) /* after fmi2Fatal pythonfmu has released the instance's objects */
+        s->api.FreeInstance(s->inner);
     free(s);
 }
 
@@ -336,7 +434,14 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
                                const fmi2String categories[])
 {
     SHIM_OR_ERROR(c);
-    return s->api.SetDebugLogging(s->inner, loggingOn, nCategories, categories);
+    if (nCategories > MAX_CATEGORIES || (nCategories && !categories))
+        return shim_error(s, "fmi2SetDebugLogging: too many categories");
+    s->logging_on = loggingOn;
+    s->n_categories = nCategories;
+    for (size_t i = 0; i < nCategories; ++i)
+        snprintf(s->categories[i], sizeof s->categories[i], "%s",
+                 categories[i] ? categories[i] : "");
+    return fmi2OK;
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
@@ -344,47 +449,41 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
     SHIM_OR_ERROR(c);
-    return s->api.SetupExperiment(s->inner, toleranceDefined, tolerance, startTime,
-                                  stopTimeDefined, stopTime);
+    return finish(s, s->api.SetupExperiment(s->inner, toleranceDefined, tolerance, startTime,
+                                            stopTimeDefined, stopTime));
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return with_error_flag(s, s->api.EnterInitializationMode(s->inner));
-}
+/* Calls with the component as their only argument. */
+#define FORWARD_COMPONENT_ONLY(Name)                      \
+    fmi2Status fmi2##Name(fmi2Component c)                \
+    {                                                     \
+        SHIM_OR_ERROR(c);                                 \
+        return finish(s, s->api.Name(s->inner));          \
+    }
 
-fmi2Status fmi2ExitInitializationMode(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return with_error_flag(s, s->api.ExitInitializationMode(s->inner));
-}
+FORWARD_COMPONENT_ONLY(EnterInitializationMode)
+FORWARD_COMPONENT_ONLY(ExitInitializationMode)
+FORWARD_COMPONENT_ONLY(Terminate)
+FORWARD_COMPONENT_ONLY(Reset)
+FORWARD_COMPONENT_ONLY(CancelStep)
 
-fmi2Status fmi2Terminate(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.Terminate(s->inner);
-}
-
-fmi2Status fmi2Reset(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.Reset(s->inner);
-}
-
-/* Get/Set of variable values: plain forwarding, one definition per FMI type. */
+/* Get/Set of variable values, one definition per FMI type. */
 #define FORWARD_VALUES(Type)                                                              \
     fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
                              fmi2##Type value[])                                        \
     {                                                                                   \
         SHIM_OR_ERROR(c);                                                               \
-        return s->api.Get##Type(s->inner, vr, nvr, value);                              \
+        if (nvr && (!vr || !value))                                                     \
+            return shim_error(s, "fmi2Get" #Type ": NULL array");                       \
+        return finish(s, s->api.Get##Type(s->inner, vr, nvr, value));                   \
     }                                                                                   \
     fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
                              const fmi2##Type value[])                                  \
     {                                                                                   \
         SHIM_OR_ERROR(c);                                                               \
-        return s->api.Set##Type(s->inner, vr, nvr, value);                              \
+        if (nvr && (!vr || !value))                                                     \
+            return shim_error(s, "fmi2Set" #Type ": NULL array");                       \
+        return finish(s, s->api.Set##Type(s->inner, vr, nvr, value));                   \
     }
 
 FORWARD_VALUES(Real)
@@ -395,39 +494,76 @@ FORWARD_VALUES(String)
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     SHIM_OR_ERROR(c);
-    return s->api.GetFMUstate(s->inner, FMUstate);
+    if (!FMUstate)
+        return shim_error(s, "fmi2GetFMUstate: NULL state pointer");
+    return finish(s, s->api.GetFMUstate(s->inner, FMUstate));
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
     SHIM_OR_ERROR(c);
-    return s->api.SetFMUstate(s->inner, FMUstate);
+    if (!FMUstate)
+        return shim_error(s, "fmi2SetFMUstate: NULL state");
+    return finish(s, s->api.SetFMUstate(s->inner, FMUstate));
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     SHIM_OR_ERROR(c);
-    return s->api.FreeFMUstate(s->inner, FMUstate);
+    if (!FMUstate || !*FMUstate)
+        return fmi2OK; /* FMI 2.0: freeing NULL does nothing */
+    fmi2Status status = finish(s, s->api.FreeFMUstate(s->inner, FMUstate));
+    *FMUstate = NULL;
+    return status;
 }
+
+/* Serialized state: STATE_MAGIC, the GUID, '\n', then pythonfmu's bytes. */
+static size_t header_size(const Shim *s) { return strlen(STATE_MAGIC) + strlen(s->guid) + 1; }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     SHIM_OR_ERROR(c);
-    return s->api.SerializedFMUstateSize(s->inner, FMUstate, size);
+    size_t inner = 0;
+    if (!FMUstate || !size)
+        return shim_error(s, "fmi2SerializedFMUstateSize: NULL state or size");
+    fmi2Status status = finish(s, s->api.SerializedFMUstateSize(s->inner, FMUstate, &inner));
+    *size = inner + header_size(s);
+    return status;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
                                  fmi2Byte serializedState[], size_t size)
 {
     SHIM_OR_ERROR(c);
-    return s->api.SerializeFMUstate(s->inner, FMUstate, serializedState, size);
+    size_t head = header_size(s), inner = 0;
+    if (!FMUstate || !serializedState)
+        return shim_error(s, "fmi2SerializeFMUstate: NULL state or buffer");
+    fmi2Status status = finish(s, s->api.SerializedFMUstateSize(s->inner, FMUstate, &inner));
+    if (status >= fmi2Error)
+        return status;
+    if (size != head + inner)
+        return shim_error(s, "fmi2SerializeFMUstate: size is not fmi2SerializedFMUstateSize");
+    snprintf(serializedState, head + 1, "%s%s\n", STATE_MAGIC, s->guid);
+    return finish(s, s->api.SerializeFMUstate(s->inner, FMUstate, serializedState + head,
+                                              inner));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
                                    size_t size, fmi2FMUstate *FMUstate)
 {
     SHIM_OR_ERROR(c);
-    return s->api.DeSerializeFMUstate(s->inner, serializedState, size, FMUstate);
+    size_t magic = strlen(STATE_MAGIC), head = header_size(s);
+    if (!serializedState || !FMUstate)
+        return shim_error(s, "fmi2DeSerializeFMUstate: NULL bytes or state pointer");
+    if (size < head || memcmp(serializedState, STATE_MAGIC, magic) != 0)
+        return shim_error(s, "fmi2DeSerializeFMUstate: the bytes are no serialized state "
+                             "of a piezofmu FMU");
+    if (memcmp(serializedState + magic, s->guid, head - magic - 1) != 0 ||
+        serializedState[head - 1] != '\n')
+        return shim_error(s, "fmi2DeSerializeFMUstate: the state was serialized by another "
+                             "FMU (its GUID is not this FMU's)");
+    return finish(s, s->api.DeSerializeFMUstate(s->inner, serializedState + head,
+                                                size - head, FMUstate));
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
@@ -437,8 +573,8 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
                                         fmi2Real dvUnknown[])
 {
     SHIM_OR_ERROR(c);
-    return s->api.GetDirectionalDerivative(s->inner, vUnknown_ref, nUnknown, vKnown_ref, nKnown,
-                                           dvKnown, dvUnknown);
+    return finish(s, s->api.GetDirectionalDerivative(s->inner, vUnknown_ref, nUnknown,
+                                                     vKnown_ref, nKnown, dvKnown, dvUnknown));
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
@@ -446,7 +582,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
                                        const fmi2Real value[])
 {
     SHIM_OR_ERROR(c);
-    return s->api.SetRealInputDerivatives(s->inner, vr, nvr, order, value);
+    return finish(s, s->api.SetRealInputDerivatives(s->inner, vr, nvr, order, value));
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
@@ -454,7 +590,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         fmi2Real value[])
 {
     SHIM_OR_ERROR(c);
-    return s->api.GetRealOutputDerivatives(s->inner, vr, nvr, order, value);
+    return finish(s, s->api.GetRealOutputDerivatives(s->inner, vr, nvr, order, value));
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
@@ -462,15 +598,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     SHIM_OR_ERROR(c);
-    return with_error_flag(s, s->api.DoStep(s->inner, currentCommunicationPoint,
-                                            communicationStepSize,
-                                            noSetFMUStatePriorToCurrentPoint));
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.CancelStep(s->inner);
+    return finish(s, s->api.DoStep(s->inner, currentCommunicationPoint, communicationStepSize,
+                                   noSetFMUStatePriorToCurrentPoint));
 }
 
 /* Status inquiries: fmi2GetStatus, fmi2GetRealStatus, ... forwarded as they are. */
@@ -478,7 +607,7 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     fmi2Status fmi2Get##Name(fmi2Component c, const fmi2StatusKind kind, Type *value) \
     {                                                                                  \
         SHIM_OR_ERROR(c);                                                              \
-        return s->api.Get##Name(s->inner, kind, value);                                \
+        return finish(s, s->api.Get##Name(s->inner, kind, value));                     \
     }
 
 FORWARD_STATUS(Status, fmi2Status)

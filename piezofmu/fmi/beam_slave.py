@@ -3,10 +3,8 @@
 The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variables and
 physics factory.
 """
-from pythonfmu import Fmi2Slave
-
 from ..physics import BeamGeometry, BimorphGeometry, BeamSubsystem, driving_beam, piezo_bimorph
-from .slave_support import SlaveCore, bool_param
+from .slave_support import FmiSlave, bool_param
 
 _SOURCES = ("values", "geometry")
 
@@ -48,47 +46,29 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
     return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
 
 
-class BeamSlave:
-    """Slave behaviour over a ``SlaveCore``: init, exact doStep, outputs, state."""
+class BeamFmu(FmiSlave):
+    """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
 
-    def __init__(self, slave, variables, factory):
-        self.core = SlaveCore(slave, variables)
-        self.factory = factory
-        self.start_time = 0.0
+    VARIABLES = ()
+    FACTORY = None
 
-    def setup_experiment(self, start_time):
-        self.start_time = float(start_time)
-
-    def exit_initialization_mode(self):
+    def make_model(self):
         v = self.core.values
-        self.core.build(lambda: self._initialised(self.factory(v)))
-        self.publish()
-
-    def _initialised(self, sub):
-        v = self.core.values
+        sub = self.FACTORY(v)
         sub.set_initial(self.start_time, v["z_start"], v["zdot_start"], v.get("voltage_start", 0.0))
         return sub
 
-    def do_step(self, current_time, step_size) -> bool:
-        sub = self.core.model
-        if self.core.failed or sub is None:
-            return False
-        v = self.core.values
-        if step_size < 0.0:
-            self.core.fail(f"communication step size must be >= 0, got {step_size!r}")
-            return False
-        sub.time = float(current_time)   # the master's clock is authoritative
+    def advance(self, current_time, step_size):
+        sub, v = self.core.model, self.core.values
+        sub.time = current_time          # the master's clock is authoritative
         impulse, v["impulse"] = float(v["impulse"]), 0.0
         sub.apply_impulse(impulse)
-        sub.step(float(step_size), float(v["f_contact"]))
+        sub.step(step_size, float(v["f_contact"]))
         self.publish()
-        return True
 
     def publish(self):
         """Copy the subsystem's outputs into the output variables."""
         sub, v = self.core.model, self.core.values
-        if sub is None:
-            return
         zb, zbd = sub.base_motion()
         v.update(z=sub.z, zdot=sub.zdot, m_eff=sub.model.effective_tip_mass, z_base=zb,
                  zdot_base=zbd, energy_stored=sub.stored_energy(),
@@ -98,37 +78,8 @@ class BeamSlave:
             v.update(voltage=sub.voltage, power=sub.power,
                      energy=sub.ledger["energy_harvested"])
 
-    def get_state(self) -> dict:
-        sub = self.core.model
-        return self.core.get_state(sub.get_state() if sub is not None else None)
+    def slave_state(self) -> dict:
+        return self.core.model.get_state()
 
-    def set_state(self, state):
-        physics = self.core.set_state(state)
-        if physics is not None and self.core.model is not None:
-            self.core.model.set_state(physics)
-
-
-class BeamFmu(Fmi2Slave):
-    """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
-
-    VARIABLES = ()
-    FACTORY = None
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.beam = BeamSlave(self, self.VARIABLES, self.FACTORY)
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.beam.setup_experiment(start_time)
-
-    def exit_initialization_mode(self):
-        self.beam.exit_initialization_mode()
-
-    def do_step(self, current_time, step_size):
-        return self.beam.do_step(current_time, step_size)
-
-    def _get_fmu_state(self):
-        return self.beam.get_state()
-
-    def _set_fmu_state(self, state):
-        self.beam.set_state(state)
+    def restore_slave_state(self, state):
+        self.core.model.set_state(state)

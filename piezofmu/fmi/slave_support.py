@@ -1,25 +1,46 @@
-"""What the three pythonfmu slaves share: registering the declared variables, full and
-JSON-safe state handling, and turning bad parameters into an fmi2Error.
+"""What every piezofmu slave shares: the declared variables, the FMI 2.0 co-simulation
+calling sequence, the rules for setting variables, and full, checked state handling.
 
-pythonfmu maps any Python exception to fmi2Fatal, and its ``_get_fmu_state`` keeps
-references to registered variables only. The core below therefore never raises into the
-wrapper: a rejected parameter is logged with status error and sets ``error_flag``, which the
-FMU's binary shim (``fmu_sources/shim``) turns into fmi2Error; and the state it saves is a
-deep, JSON-safe copy of everything that evolves.
+pythonfmu maps any Python exception to fmi2Fatal (and frees the instance's Python objects,
+so the next call crashes). ``FmiSlave`` therefore never raises into the wrapper: a call
+that FMI 2.0 forbids, a value reference the FMU lacks, a NaN, or a rejected parameter is
+logged with status error and leaves the FMU as it was. The FMU's Linux binary (the shim in
+``fmu_sources/shim``) returns fmi2Error for every call during which an error was logged;
+without the shim (Windows) the message and ``error_flag`` say it.
+
+States (FMI 2.0, section 4.2.4): instantiated -> initializationMode -> stepComplete ->
+terminated; fmi2Reset goes back to instantiated (pythonfmu builds a new slave object). A
+failure of the model itself (parameters rejected at fmi2ExitInitializationMode) is state
+``error``: the FMU keeps its values for inspection, refuses to step, and sets ``error_flag``
+until fmi2Reset or fmi2SetFMUstate with a state saved before the failure.
 """
-from pythonfmu import Boolean, Real, String
+import json
+import math
+
+from pythonfmu import Boolean, Fmi2Slave, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
 _TYPES = {"Real": Real, "Boolean": Boolean, "String": String}
+_PYTHON = {"Real": (float, int), "Boolean": (bool, int), "String": (str,), "Integer": (int,)}
+
+INSTANTIATED, INITIALIZATION, STEPPING = "instantiated", "initializationMode", "stepComplete"
+TERMINATED, ERROR = "terminated", "error"
+#: causalities a master may set in each state (FMI 2.0, fmi2SetXXX footnotes: parameters
+#: are fixed with initial = exact, inputs have a start value)
+SETTABLE = {INSTANTIATED: ("parameter", "input"), INITIALIZATION: ("parameter", "input"),
+            STEPPING: ("input",), TERMINATED: (), ERROR: ()}
+#: states in which fmi2GetXXX may be called
+READABLE = (INITIALIZATION, STEPPING, TERMINATED, ERROR)
+STATE_FORMAT = 1
 
 
 class SlaveCore:
-    """Holds the values of the declared variables (``piezofmu.fmi.variables``) of a slave."""
+    """The values of the declared variables (``piezofmu.fmi.variables``) of a slave."""
 
-    def __init__(self, slave, variables, on_set=None):
+    def __init__(self, slave, variables):
         self.slave = slave
-        self.on_set = on_set       # called after any variable is set (direct feedthrough)
         self.values = {}
+        self.declared = {}         # value reference -> Var
         self.model = None          # the physics object, built at exit_initialization_mode
         for var in variables:
             self.values[var.name] = var.start if var.start is not None else _zero(var.kind)
@@ -30,6 +51,7 @@ class SlaveCore:
             if var.start is not None:
                 kwargs["start"] = var.start
             slave.register_variable(_TYPES[var.kind](var.name, **kwargs))
+            self.declared[len(self.declared)] = var
 
     def _getter(self, name):
         return lambda: self.values[name]
@@ -37,38 +59,230 @@ class SlaveCore:
     def _setter(self, name):
         def set_value(value):
             self.values[name] = value
-            if self.on_set is not None:
-                self.on_set()
         return set_value
 
+    def reject(self, message: str):
+        """Log an error for the current call (the shim returns fmi2Error for it)."""
+        self.slave.log(f"{self.slave.instance_name}: {message}", Fmi2Status.error)
+
     def fail(self, message: str):
-        """Record an error: log it with status error and raise the error flag."""
+        """The model failed: log it, enter state error and raise the error flag."""
         self.values["error_flag"] = True
-        self.slave.log(message, Fmi2Status.error)
+        self.slave.phase = ERROR
+        self.reject(message)
 
     @property
     def failed(self) -> bool:
         return bool(self.values["error_flag"])
 
     def build(self, factory):
-        """Call ``factory()`` to build the physics; a ValueError becomes an FMU error."""
+        """Call ``factory()`` to build the physics; a ValueError fails the FMU."""
         try:
             self.model = factory()
         except ValueError as error:
-            self.fail(f"{self.slave.instance_name}: invalid parameter: {error}")
+            self.fail(f"invalid parameter: {error}")
 
-    def get_state(self, physics_state=None) -> dict:
-        """JSON-safe copy of the variable values and the physics state.
 
-        The values are immutable scalars, so a shallow copy of the dict is a full copy;
-        ``physics_state`` must already be a fresh copy (BeamSubsystem.get_state makes one).
-        """
-        return {"values": dict(self.values), "physics": physics_state}
+class FmiSlave(Fmi2Slave):
+    """Base of the piezofmu slaves. Subclasses set ``VARIABLES`` and implement the hooks
+    ``make_model`` (the physics from ``self.core.values``; ValueError rejects the
+    parameters), ``advance(current_time, step_size)``, and where needed ``publish``,
+    ``inputs_changed``, ``slave_state``/``restore_slave_state`` (JSON-safe)."""
 
-    def set_state(self, state: dict):
-        """Restore the variable values; returns the physics part for the caller to restore."""
-        self.values = dict(state["values"])
-        return state["physics"]
+    VARIABLES = ()
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.core = SlaveCore(self, self.VARIABLES)
+        self.phase = INSTANTIATED
+        self.start_time = 0.0
+
+    # --- hooks ------------------------------------------------------------------------
+    def make_model(self):
+        raise NotImplementedError
+
+    def advance(self, current_time: float, step_size: float):
+        raise NotImplementedError
+
+    def publish(self):
+        """Copy the model's outputs into the output variables."""
+
+    def inputs_changed(self):
+        """Called after a master set variables (direct feedthrough slaves publish here)."""
+
+    def slave_state(self) -> dict:
+        return {}
+
+    def restore_slave_state(self, state: dict):
+        pass
+
+    # --- the calling sequence ---------------------------------------------------------
+    def _allowed(self, call: str, *phases) -> bool:
+        if self.phase in phases:
+            return True
+        self.core.reject(f"{call} is not allowed in state {self.phase} (FMI 2.0 allows it "
+                         f"in {', '.join(phases)})")
+        return False
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        if not self._allowed("fmi2SetupExperiment", INSTANTIATED):
+            return
+        if not math.isfinite(start_time):
+            return self.core.reject(f"startTime must be finite, got {start_time!r}")
+        if stop_time is not None and not stop_time >= start_time:
+            return self.core.reject(f"stopTime must be >= startTime = {start_time!r}, "
+                                    f"got {stop_time!r}")
+        self.start_time = float(start_time)
+
+    def enter_initialization_mode(self):
+        if self._allowed("fmi2EnterInitializationMode", INSTANTIATED):
+            self.phase = INITIALIZATION
+
+    def exit_initialization_mode(self):
+        if not self._allowed("fmi2ExitInitializationMode", INITIALIZATION):
+            return
+        self.core.build(self.make_model)
+        if self.core.model is not None:
+            self.phase = STEPPING
+            self.publish()
+
+    def do_step(self, current_time, step_size):
+        if not self._allowed("fmi2DoStep", STEPPING):
+            return False
+        if not (math.isfinite(current_time) and math.isfinite(step_size) and step_size >= 0):
+            self.core.reject("fmi2DoStep: currentCommunicationPoint must be finite and the "
+                             "communication step size must be >= 0 and finite, got "
+                             f"{current_time!r} and {step_size!r}; the state is unchanged")
+            return False
+        self.advance(float(current_time), float(step_size))
+        return True
+
+    def terminate(self):
+        if self._allowed("fmi2Terminate", STEPPING):
+            self.phase = TERMINATED
+
+    # --- values -----------------------------------------------------------------------
+    def _lookup(self, call: str, vrs, kind: str):
+        """The declared variables of ``vrs``, or None (logged) if one is unknown or not of
+        FMI type ``kind``."""
+        found = []
+        for vr in vrs:
+            var = self.core.declared.get(vr)
+            if var is None:
+                self.core.reject(f"{call}: unknown value reference {vr} (this FMU has "
+                                 f"0..{len(self.core.declared) - 1})")
+                return None
+            if var.kind != kind:
+                self.core.reject(f"{call}: variable {var.name!r} (value reference {vr}) is "
+                                 f"a {var.kind}, not a {kind}")
+                return None
+            found.append(var)
+        return found
+
+    def _get(self, kind: str, vrs, zero):
+        call = f"fmi2Get{kind}"
+        found = self._lookup(call, vrs, kind) if self._allowed(call, *READABLE) else None
+        if found is None:
+            return [zero] * len(vrs)
+        return [_PYTHON[kind][0](self.core.values[var.name]) for var in found]
+
+    def _set(self, kind: str, vrs, values):
+        call = f"fmi2Set{kind}"
+        found = self._lookup(call, vrs, kind)
+        if found is None:
+            return
+        for var, value in zip(found, values):
+            if var.causality not in SETTABLE[self.phase]:
+                return self.core.reject(_not_settable(call, var, self.phase))
+            if not isinstance(value, _PYTHON[kind]) or (kind == "Real" and
+                                                         not math.isfinite(value)):
+                return self.core.reject(f"{call}: {var.name} must be a finite {kind}, got "
+                                        f"{value!r}; nothing was set")
+        for var, value in zip(found, values):
+            self.core.values[var.name] = bool(value) if kind == "Boolean" else value
+        self.inputs_changed()
+
+    def get_real(self, vrs):
+        return self._get("Real", vrs, 0.0)
+
+    def get_boolean(self, vrs):
+        return self._get("Boolean", vrs, False)
+
+    def get_string(self, vrs):
+        return self._get("String", vrs, "")
+
+    def get_integer(self, vrs):
+        return self._get("Integer", vrs, 0)
+
+    def set_real(self, vrs, values):
+        self._set("Real", vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._set("Boolean", vrs, values)
+
+    def set_string(self, vrs, values):
+        self._set("String", vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._set("Integer", vrs, values)
+
+    # --- FMU state --------------------------------------------------------------------
+    def state_owner(self) -> str:
+        """Which FMU (model and build) a state belongs to."""
+        return f"{type(self).__name__}/{__name__.split('.')[0]}"
+
+    def _get_fmu_state(self):
+        model = self.core.model
+        return {"format": STATE_FORMAT, "fmu": self.state_owner(), "phase": self.phase,
+                "start_time": self.start_time, "values": dict(self.core.values),
+                "slave": self.slave_state() if model is not None else None}
+
+    def _set_fmu_state(self, state):
+        problem = self._state_problem(state)
+        if problem:
+            return self.core.reject(f"fmi2SetFMUstate: {problem}; the FMU is unchanged")
+        self.core.values = dict(state["values"])
+        self.phase, self.start_time = state["phase"], state["start_time"]
+        # The physics is rebuilt from the restored parameters: the instance's own may be
+        # other values (a fresh instance with defaults restoring a serialized state).
+        self.core.model = None
+        if state["slave"] is not None:
+            self.core.model = self.make_model()
+            self.restore_slave_state(state["slave"])
+
+    def _state_problem(self, state) -> str:
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            reason = state.get("invalid") if isinstance(state, dict) else None
+            return reason or "not an FMU state of piezofmu"
+        if state.get("fmu") != self.state_owner():
+            return f"the state belongs to {state.get('fmu')!r}, not to {self.state_owner()!r}"
+        if set(state.get("values", ())) != set(self.core.values):
+            return "the state's variables are not this FMU's"
+        return ""
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return json.dumps(state).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        """Parse serialized bytes; what is no state becomes a marker that fmi2SetFMUstate
+        rejects (a static method cannot log, and an exception would be fmi2Fatal)."""
+        try:
+            state = json.loads(bytes(data).decode("utf-8"))
+        except (UnicodeDecodeError, ValueError):
+            return {"invalid": "the serialized bytes are no FMU state of piezofmu"}
+        return state if isinstance(state, dict) else {"invalid": "not an FMU state"}
+
+
+def _not_settable(call: str, var, phase: str) -> str:
+    if var.causality in ("output", "local"):
+        return f"{call}: {var.name} is {'an' if var.causality == 'output' else 'a'} " \
+               f"{var.causality} variable: a master cannot set it"
+    if var.causality == "parameter" and phase == STEPPING:
+        return (f"{call}: parameter {var.name} is fixed: it can be set only before "
+                f"fmi2ExitInitializationMode (state is {phase})")
+    return f"{call}: {var.name} cannot be set in state {phase}"
 
 
 def _zero(kind):

@@ -7,7 +7,13 @@ Inputs ``f_contact`` and ``impulse`` (semantics, FMI co-simulation):
     jumps by impulse / m_eff at the step's start time, and the input then reads 0 again.
     Setting it again arms another impulse; a master that wants none leaves it alone.
 """
+import math
 from dataclasses import dataclass
+
+#: FMI min/max are inclusive: a parameter the code requires to be > 0 declares the smallest
+#: positive double as its min, and one required to be < 1 the largest double below 1.
+POSITIVE = math.ulp(0.0)
+BELOW_ONE = math.nextafter(1.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -48,7 +54,7 @@ _STRUCTURE = [
        "capacitance); 'geometry': compute them from the geometry and material parameters",
        "String"),
     _p("damping_ratio", 0.02, "1", "Modal (short-circuit) damping ratio, in [0, 1)", min=0.0,
-       max=1.0),
+       max=BELOW_ONE),
 ]
 _EXCITATION = [
     _p("base_amplitude", 0.0, "m", "Amplitude Q of the base motion zb = Q sin(2 pi f t)",
@@ -81,14 +87,14 @@ _BEAM_OUTPUTS = [
 DRIVING_BEAM = [
     ERROR_FLAG, *_STRUCTURE,
     _p("mass", 1.0e-3, "kg", "Lumped: equivalent tip mass m_eq (used when parameters_from "
-       "= 'values'; for euler_bernoulli the beam mass is m_eq * 140/33)", min=0.0),
+       "= 'values'; for euler_bernoulli the beam mass is m_eq * 140/33)", min=POSITIVE),
     _p("stiffness", 10.0, "N/m", "Lumped: equivalent tip stiffness k_eq = 3 Y I / L^3",
-       min=0.0),
-    _p("length", 0.05, "m", "Beam length L (parameters_from = 'geometry')", min=0.0),
-    _p("width", 0.01, "m", "Beam width b", min=0.0),
-    _p("thickness", 5.0e-4, "m", "Beam thickness t", min=0.0),
-    _p("density", 1200.0, "kg/m3", "Density rho", min=0.0),
-    _p("youngs_modulus", 2.5e9, "Pa", "Young's modulus Y", min=0.0),
+       min=POSITIVE),
+    _p("length", 0.05, "m", "Beam length L (parameters_from = 'geometry')", min=POSITIVE),
+    _p("width", 0.01, "m", "Beam width b", min=POSITIVE),
+    _p("thickness", 5.0e-4, "m", "Beam thickness t", min=POSITIVE),
+    _p("density", 1200.0, "kg/m3", "Density rho", min=POSITIVE),
+    _p("youngs_modulus", 2.5e9, "Pa", "Young's modulus Y", min=POSITIVE),
     _p("base_excited", True, None, "True: the clamp moves with the base motion", "Boolean"),
     *_EXCITATION,
     _p("z_start", 0.0, "m", "Initial absolute tip displacement"),
@@ -99,23 +105,23 @@ DRIVING_BEAM = [
 PIEZO_BIMORPH = [
     ERROR_FLAG, *_STRUCTURE,
     _p("mass", 5.0e-3, "kg", "Lumped: equivalent tip mass m_eq (parameters_from = 'values')",
-       min=0.0),
-    _p("stiffness", 2.0e3, "N/m", "Lumped: equivalent tip stiffness k_eq", min=0.0),
+       min=POSITIVE),
+    _p("stiffness", 2.0e3, "N/m", "Lumped: equivalent tip stiffness k_eq", min=POSITIVE),
     _p("coupling", -2.0e-4, "N/V", "Lumped: electromechanical coupling theta for the tip "
        "coordinate (mapped to the mode for euler_bernoulli)"),
-    _p("capacitance", 20.0e-9, "F", "Lumped: capacitance C_p of the series bimorph", min=0.0),
-    _p("resistance", 1.0e5, "Ohm", "Load resistance R", min=0.0),
-    _p("length", 0.0508, "m", "Bimorph length L (parameters_from = 'geometry')", min=0.0),
-    _p("width", 0.0318, "m", "Bimorph width b", min=0.0),
-    _p("piezo_thickness", 2.6e-4, "m", "Thickness t_p of each piezo layer", min=0.0),
-    _p("substrate_thickness", 1.4e-4, "m", "Substrate thickness t_s", min=0.0),
-    _p("piezo_density", 7800.0, "kg/m3", "Piezo density rho_p", min=0.0),
-    _p("substrate_density", 9000.0, "kg/m3", "Substrate density rho_s", min=0.0),
-    _p("piezo_youngs_modulus", 66.0e9, "Pa", "Piezo Young's modulus Y_p (1/s11E)", min=0.0),
-    _p("substrate_youngs_modulus", 105.0e9, "Pa", "Substrate Young's modulus Y_s", min=0.0),
+    _p("capacitance", 20.0e-9, "F", "Lumped: capacitance C_p of the series bimorph", min=POSITIVE),
+    _p("resistance", 1.0e5, "Ohm", "Load resistance R", min=POSITIVE),
+    _p("length", 0.0508, "m", "Bimorph length L (parameters_from = 'geometry')", min=POSITIVE),
+    _p("width", 0.0318, "m", "Bimorph width b", min=POSITIVE),
+    _p("piezo_thickness", 2.6e-4, "m", "Thickness t_p of each piezo layer", min=POSITIVE),
+    _p("substrate_thickness", 1.4e-4, "m", "Substrate thickness t_s", min=POSITIVE),
+    _p("piezo_density", 7800.0, "kg/m3", "Piezo density rho_p", min=POSITIVE),
+    _p("substrate_density", 9000.0, "kg/m3", "Substrate density rho_s", min=POSITIVE),
+    _p("piezo_youngs_modulus", 66.0e9, "Pa", "Piezo Young's modulus Y_p (1/s11E)", min=POSITIVE),
+    _p("substrate_youngs_modulus", 105.0e9, "Pa", "Substrate Young's modulus Y_s", min=POSITIVE),
     _p("d31", -190.0e-12, "m/V", "Piezoelectric strain constant d31"),
     _p("permittivity_t", 1500 * 8.854187817e-12 + 190e-12**2 * 66e9, "F/m", "Permittivity eps33 at constant "
-       "stress (eps33S = eps33T - d31^2 Y_p)", min=0.0),
+       "stress (eps33S = eps33T - d31^2 Y_p)", min=POSITIVE),
     _p("base_excited", False, None, "True: directly excited (the clamp moves with the base); "
        "False: fixed base (models I-III)", "Boolean"),
     _p("backward_coupling", True, None, "True: the voltage acts back on the mechanics "
@@ -133,13 +139,13 @@ PIEZO_BIMORPH = [
 IMPACT_CONTROLLER = [
     ERROR_FLAG,
     _p("pinion_radius", 2.0e-3 / 1.5707963267948966, "m", "Pinion radius r_p (rack moves "
-       "with the base)", min=0.0),
-    _p("crank_radius", 1.0e-3, "m", "Crank radius r", min=0.0),
-    _p("rod_length", 1.0e-3, "m", "Connecting rod length l (>= r + |e|)", min=0.0),
+       "with the base)", min=POSITIVE),
+    _p("crank_radius", 1.0e-3, "m", "Crank radius r", min=POSITIVE),
+    _p("rod_length", 1.0e-3, "m", "Connecting rod length l (>= r + |e|)", min=POSITIVE),
     _p("crank_offset", 0.0, "m", "Offset e of the slider line from the crank centre"),
     _p("crank_angle_at_rest", -1.5707963267948966, "rad", "Crank angle at zero base "
        "displacement"),
-    _p("lever_gain", 2.0, "1", "Gain G of the lever between slider and piezo beam", min=0.0),
+    _p("lever_gain", 2.0, "1", "Gain G of the lever between slider and piezo beam", min=POSITIVE),
     _p("engage_offset", 3.0e-3, "m", "Longitudinal offset from which the tips overlap"),
     Var("z_base", "Real", "input", "Base displacement driving the rack", 0.0, "m"),
     Var("x", "Real", "output", "Longitudinal offset of the piezo beam", unit="m"),
@@ -150,18 +156,19 @@ _TIP_INPUTS = ("z_lower", "zdot_lower", "z_upper", "zdot_upper")
 
 CONTACT_FORCE = [
     ERROR_FLAG,
-    # FMI 2.0 base-unit exponents are integers: N/m^1.5 has none, so no unit attribute.
-    _p("stiffness", 1.0e8, None, "Contact stiffness k_c in N/m^n (n = exponent): N/m^1.5 "
-       "for Hertz, N/m for a linear spring", min=0.0),
+    # FMI 2.0 base-unit exponents are integers: N/m^n (n = exponent, 1.5 by default) has
+    # none, so its unit is declared by name only (no BaseUnit).
+    _p("stiffness", 1.0e8, "N/m^n", "Contact stiffness k_c in N/m^n (n = exponent): N/m^1.5 "
+       "for Hertz, N/m for a linear spring", min=POSITIVE),
     _p("exponent", 1.5, "1", "Exponent n of the force law F = k_c d^n (1 + chi d'): 1.5 "
        "Hertz, 1 linear; >= 1", min=1.0),
     _p("restitution", 0.6, "1", "Coefficient of restitution e in (0, 1] of a free collision; "
        "sets the hysteresis damping chi = alpha(e) / u0 (exact Hunt-Crossley relation)",
-       min=0.0, max=1.0),
+       min=POSITIVE, max=1.0),
     _p("rest_gap", 1.0e-3, "m", "Gap at rest: the lower tip rests this far below the upper "
        "tip; penetration d = z_lower - z_upper - rest_gap", min=0.0),
     _p("min_approach_speed", 1.0e-3, "m/s", "Floor of the approach speed u0 latched at "
-       "contact onset (bounds the damping of grazing contacts)", min=0.0),
+       "contact onset (bounds the damping of grazing contacts)", min=POSITIVE),
     _p("extrapolate_inputs", True, None, "True: z is extrapolated with zdot from the time "
        "the tip inputs were set (outputs after a doStep are those at its end, see "
        "output_lead); False: the outputs are a function of the inputs alone", "Boolean"),
@@ -202,6 +209,23 @@ FEEDTHROUGH = {
                      "penetration_rate": ("zdot_lower", "zdot_upper")},
 }
 
+_BEAM_START = {"z": ("z_start",), "zdot": ("zdot_start",),
+               "z_base": ("base_amplitude", "base_frequency", "base_excited"),
+               "zdot_base": ("base_amplitude", "base_frequency", "base_excited"),
+               "energy_dissipated": (), "work_base": (), "work_contact": ()}
+
+#: InitialUnknowns: output -> the parameters and inputs it depends on at the end of
+#: initialization (the start values, since nothing has moved yet). An output not listed
+#: (m_eff, energy_stored, the controller's and the contact's forces) depends on all of
+#: them: FMI 2.0's meaning of an Unknown without a dependencies attribute.
+INITIAL_DEPENDENCIES = {
+    "DrivingBeam": _BEAM_START,
+    "PiezoBimorph": {**_BEAM_START, "voltage": ("voltage_start",),
+                     "power": ("voltage_start", "resistance"), "energy": ()},
+    "ContactForce": {"penetration": ("z_lower", "z_upper", "rest_gap"),
+                     "penetration_rate": ("zdot_lower", "zdot_upper")},
+}
+
 #: Unit definitions for modelDescription.xml: name -> SI base-unit exponents.
 UNITS = {
     "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "kg": {"kg": 1}, "N": {"kg": 1, "m": 1, "s": -2},
@@ -211,4 +235,5 @@ UNITS = {
     "N/V": {"s": 1, "A": 1, "m": -1}, "m/V": {"kg": -1, "m": -1, "s": 3, "A": 1},
     "F/m": {"kg": -1, "m": -3, "s": 4, "A": 2}, "Pa": {"kg": 1, "m": -1, "s": -2},
     "kg/m3": {"kg": 1, "m": -3}, "Hz": {"s": -1}, "rad": {"rad": 1}, "1": {},
+    "N/m^n": None,    # no SI base-unit form (non-integer exponent): name only
 }

@@ -2,17 +2,25 @@
 
 What pythonfmu 0.7 leaves to do, and why:
   * Bundling: the physics is copied into each FMU as a package named ``_piezofmu_<hash>``
-    (hash of the sources), and the script's ``piezofmu`` imports are rewritten to it. In a
-    Python host every FMU shares ``sys.modules`` (pythonfmu issue 228); a unique name keeps
+    (hash of the sources), the script's ``piezofmu`` imports are rewritten to it, and the
+    script itself is the module ``<Model>_<hash>`` (pythonfmu imports it by that name). In
+    a Python host every FMU shares ``sys.modules`` (pythonfmu issue 228); unique names keep
     an installed ``piezofmu`` or another build from shadowing the FMU's own code.
+  * ``needsExecutionTool="false"``: the FMU holds its code (it needs a Python in the host's
+    process, which ``resources/requirements.txt`` and docs/fmu_hosts.md state; FMI Library
+    hosts such as PyFMI refuse FMUs that declare an execution tool).
   * modelDescription.xml: units (UnitDefinitions), min/max, ModelStructure with
     InitialUnknowns and dependencies, a GUID derived from the content, no build date, so
     that a rebuild gives the same bytes.
   * Binaries: on Linux the FMU's library is a small shim (``fmu_sources/shim``) over
-    pythonfmu's, so that a rejected parameter returns fmi2Error instead of fmi2Fatal.
+    pythonfmu's, so that a rejected call returns fmi2Error instead of fmi2OK or fmi2Fatal.
+    The shim ships compiled (``fmu_sources/shim/linux64/status_shim.so``, built from the
+    source with the source's SHA-256 inside), so no C compiler is needed; only a changed
+    ``status_shim.c`` is compiled again (``python build_fmu.py --refresh-shim``).
   * ``resources/requirements.txt`` with the Python packages the FMU imports.
 """
 import hashlib
+import os
 import re
 import shutil
 import subprocess
@@ -23,13 +31,15 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from ..fmi.variables import FEEDTHROUGH, FMUS, UNITS
+from ..fmi.variables import FEEDTHROUGH, FMUS, INITIAL_DEPENDENCIES, UNITS
 
 ROOT = Path(__file__).resolve().parents[2]
 SOURCES = ROOT / "fmu_sources"
 PACKAGE = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = Path("build/fmus")
 REQUIREMENTS = "numpy>=1.24\nscipy>=1.10\n"
+SHIM_SOURCE = SOURCES / "shim" / "status_shim.c"
+PREBUILT_SHIM = SOURCES / "shim" / "linux64" / "status_shim.so"
 _BUNDLED = ("physics", "fmi")
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
@@ -54,6 +64,11 @@ def bundled_package_name() -> str:
     return f"_piezofmu_{source_hash()}"
 
 
+def slave_module_name(name: str) -> str:
+    """The module name of an FMU's script: unique per build, like the bundled package."""
+    return f"{name}_{source_hash()}"
+
+
 def _stage(name: str, work: Path) -> Path:
     """Copy the script (imports rewritten) and the bundled package into ``work``."""
     package = bundled_package_name()
@@ -67,7 +82,7 @@ def _stage(name: str, work: Path) -> Path:
         shutil.copytree(PACKAGE / sub, pkg / sub, ignore=shutil.ignore_patterns("__pycache__"))
     script = (SOURCES / f"{name}.py").read_text()
     script = re.sub(r"^from piezofmu\.", f"from {package}.", script, flags=re.M)
-    (work / f"{name}.py").write_text(script)
+    (work / f"{slave_module_name(name)}.py").write_text(script)
     (work / "requirements.txt").write_text(REQUIREMENTS)
     return pkg
 
@@ -90,13 +105,14 @@ def build_one(name: str, out: Path) -> Path:
         pkg = _stage(name, stage)
         sys.path.insert(0, str(stage))
         try:
-            FmuBuilder.build_FMU(stage / f"{name}.py", dest=raw,
+            FmuBuilder.build_FMU(stage / f"{slave_module_name(name)}.py", dest=raw,
                                  project_files=[pkg, stage / "requirements.txt"],
-                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True,
+                                 needsExecutionTool=False)
         finally:  # forget the staged modules: later FMUs in this process load their own
             sys.path.remove(str(stage))
-            for module in [m for m in sys.modules
-                           if m == name or m == pkg.name or m.startswith(pkg.name + ".")]:
+            for module in [m for m in sys.modules if m == slave_module_name(name)
+                           or m == pkg.name or m.startswith(pkg.name + ".")]:
                 del sys.modules[module]
         with zipfile.ZipFile(raw / f"{name}.fmu") as archive:
             files = {n: archive.read(n) for n in archive.namelist() if not n.endswith("/")}
@@ -146,36 +162,80 @@ def finish_model_description(xml: bytes, name: str) -> bytes:
         units = ET.Element("UnitDefinitions")
         for unit in sorted(used_units):
             unit_el = ET.SubElement(units, "Unit", name=unit)
-            ET.SubElement(unit_el, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
+            if UNITS[unit] is not None:
+                ET.SubElement(unit_el, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
         root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
 
-    # Beam outputs at a communication point depend on the state only (the inputs act over
-    # the next step); the controller and the contact force are direct feedthroughs of the
-    # inputs that FEEDTHROUGH lists for each output.
-    depends = FEEDTHROUGH.get(name, {})
+    # Outputs: beam outputs at a communication point depend on the state only (the inputs
+    # act over the next step); the controller and the contact force are direct feedthroughs
+    # of the inputs FEEDTHROUGH lists. InitialUnknowns: INITIAL_DEPENDENCIES.
     name_of = {index: var for var, index in index_of.items()}
     root.remove(root.find("ModelStructure"))
     structure = ET.SubElement(root, "ModelStructure")
     out_el = ET.SubElement(structure, "Outputs")
     init_el = ET.SubElement(structure, "InitialUnknowns")
     for index in outputs:
-        on = sorted(index_of[var] for var in depends.get(name_of[index], ()))
-        attrib = {"index": str(index), "dependencies": " ".join(str(i) for i in on)}
-        if on:
-            attrib["dependenciesKind"] = " ".join("dependent" for _ in on)
-        ET.SubElement(out_el, "Unknown", attrib)
-        ET.SubElement(init_el, "Unknown", attrib)
+        var = name_of[index]
+        ET.SubElement(out_el, "Unknown", _unknown(index, FEEDTHROUGH.get(name, {}).get(var, ()),
+                                                   index_of))
+        initial = INITIAL_DEPENDENCIES.get(name, {})
+        if var in initial:
+            ET.SubElement(init_el, "Unknown", _unknown(index, initial[var], index_of))
+        else:
+            ET.SubElement(init_el, "Unknown", {"index": str(index)})
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
 
 
+def _unknown(index: int, depends_on, index_of: dict) -> dict:
+    """Attributes of a ModelStructure Unknown that depends on the variables ``depends_on``."""
+    on = sorted(index_of[var] for var in depends_on)
+    attrib = {"index": str(index), "dependencies": " ".join(str(i) for i in on)}
+    if on:
+        attrib["dependenciesKind"] = " ".join("dependent" for _ in on)
+    return attrib
+
+
 def shim_binaries(name: str, files: dict, tmp: Path) -> dict:
     """Replace pythonfmu's Linux library by the fmi2Error shim; returns name -> bytes."""
-    shim = SOURCES / "shim" / "status_shim.c"
     linux = f"binaries/linux64/{name}.so"
-    if not shim.exists() or linux not in files or not sys.platform.startswith("linux"):
+    if linux not in files:
         return {}
-    output = tmp / f"{name}.so"
-    subprocess.run(["cc", "-shared", "-fPIC", "-O2", "-o", str(output), str(shim), "-ldl"],
-                   check=True)
-    return {linux: output.read_bytes(), "binaries/linux64/pythonfmu-export.so": files[linux]}
+    return {linux: shim_library(), "binaries/linux64/pythonfmu-export.so": files[linux]}
+
+
+def shim_marker() -> bytes:
+    """The text a shim built from the current ``status_shim.c`` carries."""
+    digest = hashlib.sha256(SHIM_SOURCE.read_bytes()).hexdigest()
+    return b"piezofmu status shim, source sha256 " + digest.encode()
+
+
+def shim_library() -> bytes:
+    """The compiled shim: the shipped one if it was built from the current source, else
+    compiled here (needs a C compiler: $CC or cc)."""
+    if PREBUILT_SHIM.exists() and shim_marker() in PREBUILT_SHIM.read_bytes():
+        return PREBUILT_SHIM.read_bytes()
+    with tempfile.TemporaryDirectory(prefix="piezofmu_shim_") as tmp:
+        return compile_shim(Path(tmp) / "status_shim.so").read_bytes()
+
+
+def compile_shim(output: Path) -> Path:
+    """Compile ``status_shim.c`` into ``output`` (x86-64 Linux, stripped, deterministic)."""
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not compiler:
+        raise RuntimeError(
+            f"{SHIM_SOURCE.name} changed since {PREBUILT_SHIM.relative_to(ROOT)} was built "
+            "and no C compiler was found ($CC, cc or gcc): install one, or run "
+            "`python build_fmu.py --refresh-shim` where there is one and commit the result")
+    digest = shim_marker().rsplit(b" ", 1)[1].decode()
+    # the relative source name and -s keep paths out of the binary: same bytes anywhere
+    subprocess.run([compiler, "-shared", "-fPIC", "-O2", "-s", "-Wall",
+                    f'-DSHIM_SOURCE_SHA256="{digest}"', "-o", str(Path(output).resolve()),
+                    SHIM_SOURCE.name, "-ldl"], cwd=SHIM_SOURCE.parent, check=True)
+    return Path(output)
+
+
+def refresh_prebuilt_shim() -> Path:
+    """Compile the shipped shim from the current source (for maintainers)."""
+    PREBUILT_SHIM.parent.mkdir(parents=True, exist_ok=True)
+    return compile_shim(PREBUILT_SHIM)

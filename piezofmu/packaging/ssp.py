@@ -161,6 +161,11 @@ def export_ssp(config, path, fmu_dir=None, contact_stiffness: float = DEFAULT_CO
     return path
 
 
+def _ssp_unit(var) -> str | None:
+    """The unit of ``var`` for the SSD: SSP units need base-unit exponents (N/m^n has none)."""
+    return var.unit if var.unit and UNITS[var.unit] is not None else None
+
+
 def _format(value) -> str:
     return repr(float(value))
 
@@ -195,7 +200,7 @@ def system_structure(parameters: dict, connections: list, step_size: float, stop
             connector = ET.SubElement(connectors, "ssd:Connector",
                                       {"name": var.name, "kind": var.causality})
             typed = ET.SubElement(connector, f"ssc:{var.kind}")
-            if var.kind == "Real" and var.unit:
+            if var.kind == "Real" and _ssp_unit(var):
                 typed.set("unit", var.unit)
                 used_units.add(var.unit)
         values = parameters.get(component, {})
@@ -211,7 +216,7 @@ def system_structure(parameters: dict, connections: list, step_size: float, stop
                 param = ET.SubElement(params, "ssv:Parameter", {"name": variable})
                 if var.kind == "Real":
                     attrib = {"value": _format(value)}
-                    if var.unit:
+                    if _ssp_unit(var):
                         attrib["unit"] = var.unit
                     ET.SubElement(param, "ssv:Real", attrib)
                 elif var.kind == "Boolean":
