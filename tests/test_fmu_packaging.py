@@ -29,7 +29,7 @@ from fmpy.validation import validate_fmu
 
 from piezofmu.cosim.instance import FmuError
 from piezofmu.fmi.variables import FMUS, UNITS
-from piezofmu.packaging.build import build_all
+from piezofmu.packaging.build import build_all, slave_module_name
 from piezofmu.physics import SliderCrank
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,8 +72,14 @@ def test_model_description(fmu_dir, name):
     defined = {unit.name: unit for unit in md.unitDefinitions}
     assert {v.unit for v in with_unit} <= set(defined)
     for unit_name, unit in defined.items():
+        if UNITS[unit_name] is None:           # N/m^n: no integer base-unit exponents
+            assert unit.baseUnit is None, unit_name
+            continue
         exponents = {k: getattr(unit.baseUnit, k) for k in UNITS[unit_name]}
         assert exponents == UNITS[unit_name], unit_name
+    for var in declared:                       # the exact bounds (tests/test_conformance.py)
+        assert found[var.name].min == (None if var.min is None else repr(float(var.min)))
+        assert found[var.name].max == (None if var.max is None else repr(float(var.max)))
 
     root = ET.fromstring(zipfile.ZipFile(fmu).read("modelDescription.xml"))
     assert root.find("ModelStructure/InitialUnknowns") is not None
@@ -83,6 +89,33 @@ def test_model_description(fmu_dir, name):
 
     assert md.coSimulation.canGetAndSetFMUstate is True
     assert md.coSimulation.canSerializeFMUstate is True
+    # FMI Library hosts (PyFMI) refuse an FMU that needs an execution tool; this one holds
+    # its code and needs a Python in the host's process (resources/requirements.txt)
+    assert md.coSimulation.needsExecutionTool is False
+    co_simulation = root.find("CoSimulation")
+    assert co_simulation.get("needsExecutionTool") == "false"
+
+
+def test_initial_unknowns_name_their_dependencies(fmu_dir):
+    md = read_model_description(str(fmu_dir / "PiezoBimorph.fmu"))
+    initial = {u.variable.name: u for u in md.initialUnknowns}
+    assert [v.name for v in initial["z"].dependencies] == ["z_start"]
+    assert [v.name for v in initial["voltage"].dependencies] == ["voltage_start"]
+    assert {v.name for v in initial["power"].dependencies} == {"voltage_start", "resistance"}
+    assert initial["energy"].dependencies == []
+    root = ET.fromstring(zipfile.ZipFile(fmu_dir / "PiezoBimorph.fmu").read(
+        "modelDescription.xml"))
+    index = {u.get("index"): u for u in root.iter("Unknown")
+             if u in root.find("ModelStructure/InitialUnknowns")}
+    by_name = {v.name: str(i) for i, v in enumerate(md.modelVariables, start=1)}
+    # m_eff depends on every structural parameter: no dependencies attribute (= all)
+    assert "dependencies" not in index[by_name["m_eff"]].attrib
+    controller = read_model_description(str(fmu_dir / "ImpactController.fmu"))
+    outputs = {u.variable.name: u for u in controller.outputs}
+    assert [v.name for v in outputs["x"].dependencies] == ["z_base"]
+    x = [u for u in ET.fromstring(zipfile.ZipFile(fmu_dir / "ImpactController.fmu").read(
+        "modelDescription.xml")).find("ModelStructure/InitialUnknowns")]
+    assert all("dependencies" not in u.attrib for u in x)   # x(z_base, geometry): all
 
 
 def test_rebuild_is_byte_identical(fmu_dir, tmp_path):
@@ -156,6 +189,8 @@ def test_simulate_fmu(fmu_dir, name):
 def test_three_fmus_in_one_process_run_their_own_code(fmu_dir):
     """A fresh Python process (nothing built or imported in it before) that imports the
     repository's piezofmu and then loads all three FMUs."""
+    modules = {n: slave_module_name(n) for n in ("DrivingBeam", "PiezoBimorph",
+                                                   "ImpactController")}
     script = textwrap.dedent(f"""
         import json, sys
         import piezofmu.physics
@@ -174,9 +209,8 @@ def test_three_fmus_in_one_process_run_their_own_code(fmu_dir):
             piezofmu=piezofmu.__file__,
             bundled={{k: m.__file__ for k, m in sys.modules.items()
                       if k.startswith("_piezofmu_") and "." not in k}},
-            slaves={{n: sys.modules[n].__file__ for n in
-                     ("DrivingBeam", "PiezoBimorph", "ImpactController")}},
-            beam_base=sys.modules["DrivingBeam"].DrivingBeam.__mro__[1].__module__,
+            slaves={{n: sys.modules[m].__file__ for n, m in {modules!r}.items()}},
+            beam_base=sys.modules[{modules["DrivingBeam"]!r}].DrivingBeam.__mro__[1].__module__,
             unzipped={{i.name: i.fmu.unzipDirectory for i in (beam, piezo, ctrl)}},
             variables={{i.name: list(i.variables) for i in (beam, piezo, ctrl)}},
             names=[beam.name, piezo.name, ctrl.name],

@@ -19,9 +19,13 @@
  *   - Clean process exit: pythonfmu's library keeps its interpreter guard in a static
  *     std::shared_ptr that both its C++ static destructor and its ELF destructor release,
  *     which is a double free at exit (glibc "corrupted double-linked list", exit 134). The
- *     shim registers an atexit handler, after the inner library's static destructors, that
+ *     shim registers an exit handler, after the inner library's static destructors, that
  *     calls its finalizePythonInterpreter() first, and pins itself (RTLD_NODELETE) so the
- *     handler stays registered when a host unloads the FMU's binary.
+ *     handler stays registered when a host unloads the FMU's binary. In a host without
+ *     Python, where the FMU started the interpreter, the handler flushes the streams and
+ *     ends the process with the host's exit status instead: finalizing an interpreter that
+ *     imported scipy crashes, and the exit handlers registered before the FMU was loaded
+ *     and the libraries' destructors are then skipped.
  *
  * How: piezofmu/packaging/build.py puts this file, compiled, into binaries/linux64/
  * <modelIdentifier>.so and pythonfmu's own library next to it as binaries/linux64/
@@ -47,6 +51,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 /* ---- FMI 2.0 types (standard ABI) ---------------------------------------------------- */
 
@@ -336,15 +341,36 @@ static const char *inner_string(const char *symbol, const char *fallback)
 /* ---- Process exit ------------------------------------------------------------------------ */
 
 static void (*finalize_inner)(void) = NULL;
+static int python_started_here = -1; /* 1: a host without Python; the FMU started it */
 
-static void finalize_at_exit(void)
+/* Runs before the inner library's static destructors (registered later than them). */
+static void finalize_at_exit(int status, void *unused)
 {
+    (void)unused;
+    if (python_started_here == 1) {
+        /* Py_Finalize of an interpreter that has imported scipy crashes (use after free in
+         * scipy's _uarray teardown): flush the Python and C streams and leave with the
+         * host's status instead of finalizing. */
+        int (*ensure)(void) = NULL;
+        void (*release)(int) = NULL;
+        int (*run)(const char *) = NULL;
+        *(void **)(&ensure) = dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+        *(void **)(&release) = dlsym(RTLD_DEFAULT, "PyGILState_Release");
+        *(void **)(&run) = dlsym(RTLD_DEFAULT, "PyRun_SimpleString");
+        if (ensure && release && run) {
+            int gil = ensure();
+            run("import sys\nfor s in (sys.stdout, sys.stderr):\n    s and s.flush()\n");
+            release(gil);
+        }
+        fflush(NULL);
+        _exit(status);
+    }
     if (finalize_inner)
         finalize_inner();
 }
 
-/* Once per loaded shim, after the inner library is loaded (so its static destructors were
- * registered before this handler, and atexit runs it before them). */
+/* Once per loaded shim, before its first inner instance and after the inner library is
+ * loaded (so that on_exit runs the handler before the inner library's static destructors). */
 static void prepare_exit(void *library)
 {
     Dl_info self;
@@ -353,9 +379,13 @@ static void prepare_exit(void *library)
     *(void **)(&finalize_inner) = dlsym(library, "finalizePythonInterpreter");
     if (!finalize_inner)
         return;
+    int (*initialized)(void) = NULL;
+    *(void **)(&initialized) = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (python_started_here < 0)
+        python_started_here = initialized && !initialized();
     if (dladdr(&shim_anchor, &self) && self.dli_fname)
         dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
-    atexit(finalize_at_exit);
+    on_exit(finalize_at_exit, NULL);
 }
 
 /* A call on a component: the shim, or fmi2Error for NULL and fmi2Fatal after fmi2Fatal. */
