@@ -76,11 +76,16 @@ class SlaveCore:
         return bool(self.values["error_flag"])
 
     def build(self, factory):
-        """Call ``factory()`` to build the physics; a ValueError fails the FMU."""
+        """Call ``factory()`` to build the physics; a ValueError (a parameter out of its
+        range) or any other exception (values the model cannot be built from) fails the
+        FMU: an exception reaching pythonfmu would be fmi2Fatal."""
         try:
             self.model = factory()
         except ValueError as error:
             self.fail(f"invalid parameter: {error}")
+        except Exception as error:  # noqa: BLE001 - the FMU boundary
+            self.fail(f"the model cannot be built from these parameters: "
+                      f"{type(error).__name__}: {error}")
 
 
 class FmiSlave(Fmi2Slave):
@@ -154,7 +159,11 @@ class FmiSlave(Fmi2Slave):
                              "communication step size must be >= 0 and finite, got "
                              f"{current_time!r} and {step_size!r}; the state is unchanged")
             return False
-        self.advance(float(current_time), float(step_size))
+        try:
+            self.advance(float(current_time), float(step_size))
+        except Exception as error:  # noqa: BLE001 - the FMU boundary (else fmi2Fatal)
+            self.core.fail(f"fmi2DoStep failed: {type(error).__name__}: {error}")
+            return False
         return True
 
     def terminate(self):
