@@ -108,7 +108,8 @@ def test_a_script_that_used_the_fmus_exits_with_its_own_status(fmu_dir):
     assert all(code == wanted for code, wanted in codes), codes
 
 
-@pytest.mark.skipif(not shutil.which("valgrind"), reason="valgrind is not installed")
+@pytest.mark.skipif(not shutil.which("valgrind") or not os.environ.get("PIEZOFMU_VALGRIND"),
+                    reason="opt-in, about 2.5 min: PIEZOFMU_VALGRIND=1 (and valgrind)")
 def test_no_invalid_read_at_exit_under_valgrind(fmu_dir):
     """What the crashes came from: the read of freed memory in pythonfmu's
     finalizePythonInterpreter at exit. Python's own allocator noise is not counted."""

@@ -71,6 +71,9 @@ DEFAULT_EXPONENT = 1.5
 POINTS_PER_CONTACT = 30               # default step: this many steps per contact
 _CONTACT_PHYSICS = ("stiffness", "exponent", "restitution", "rest_gap", "min_approach_speed")
 REFERENCE_APPROACH_SPEED = 1.0         # m/s, for the default step (faster: shorter contact)
+#: The name of every component's inline parameter set: Ecos joins the sets of one name
+#: into one system-wide set and applies it by that name (EcosSimulation.init).
+PARAMETER_SET = "initialValues"
 
 
 def contact_parameters(config: dict, contact_stiffness: float = DEFAULT_CONTACT_STIFFNESS,
@@ -161,6 +164,60 @@ def export_ssp(config, path, fmu_dir=None, contact_stiffness: float = DEFAULT_CO
     return path
 
 
+def fmpy_parameter_set(path):
+    """The archive's inline bindings as the ``parameter_set`` of ``fmpy.ssp.simulate_ssp``
+    (which applies no inline binding itself): Reals and Booleans named
+    ``component.variable``. fmpy.ssp cannot set Strings, so a lumped beam with
+    ``parameters_from = 'geometry'`` is given the values its geometry yields (mass,
+    stiffness, coupling, capacitance: the same model, bit for bit); any other String away
+    from the FMU's start value (an ``euler_bernoulli`` model) raises ValueError."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+
+    result = ParameterSet(name=PARAMETER_SET)
+    for component in read_ssd(str(path)).system.elements:
+        declared = {var.name: var for var in FMUS[COMPONENTS[component.name]]}
+        values = {p.name: _typed(declared[p.name], p.value)
+                  for binding in component.parameterBindings
+                  for values in binding.parameterValues for p in values.parameters}
+        values = _without_geometry(component.name, declared, values)
+        for name, value in values.items():
+            var = declared[name]
+            if var.kind == "String":
+                if value != var.start:
+                    raise ValueError(
+                        f"fmpy.ssp cannot set String parameters: {component.name}.{name} = "
+                        f"{value!r} (the FMU's start value is {var.start!r}); run this "
+                        "archive in libcosim or Ecos")
+                continue
+            parameter = Parameter(name=f"{component.name}.{name}")
+            parameter.type, parameter.value = var.kind, value
+            result.parameters.append(parameter)
+    return result
+
+
+def _typed(var, text):
+    if var.kind == "Boolean":
+        return str(text).lower() == "true"
+    return float(text) if var.kind == "Real" else text
+
+
+def _without_geometry(component: str, declared: dict, values: dict) -> dict:
+    """A lumped beam's geometry replaced by the lumped values it yields (see above)."""
+    from ..fmi.beam_slave import driving_beam_from, piezo_bimorph_from
+
+    factory = {"driving": driving_beam_from, "piezo": piezo_bimorph_from}.get(component)
+    full = {var.name: var.start for var in declared.values() if var.causality == "parameter"}
+    full.update(values)
+    if factory is None or full["parameters_from"] != "geometry" or full["model"] != "lumped":
+        return values
+    model = factory(full).model
+    lumped = {"mass": model.mass_q, "stiffness": model.stiffness_q}
+    if model.electrical is not None:
+        lumped.update(coupling=model.electrical.theta,
+                      capacitance=model.electrical.capacitance)
+    return {**{k: v for k, v in values.items() if k != "parameters_from"}, **lumped}
+
+
 def _ssp_unit(var) -> str | None:
     """The unit of ``var`` for the SSD: SSP units need base-unit exponents (N/m^n has none)."""
     return var.unit if var.unit and UNITS[var.unit] is not None else None
@@ -194,9 +251,12 @@ def system_structure(parameters: dict, connections: list, step_size: float, stop
             "source": f"resources/{model}.fmu"})
         connectors = ET.SubElement(element, "ssd:Connectors")
         declared = {var.name: var for var in FMUS[model]}
+        connected = {(end, into) for _, _, end, into in connections}
         for var in FMUS[model]:
             if var.causality not in ("input", "output", "parameter"):
                 continue
+            if var.causality == "input" and (component, var.name) not in connected:
+                continue     # fmpy.ssp would wire an unconnected input to some output
             connector = ET.SubElement(connectors, "ssd:Connector",
                                       {"name": var.name, "kind": var.causality})
             typed = ET.SubElement(connector, f"ssc:{var.kind}")
@@ -209,7 +269,7 @@ def system_structure(parameters: dict, connections: list, step_size: float, stop
             binding = ET.SubElement(bindings, "ssd:ParameterBinding")
             inline = ET.SubElement(binding, "ssd:ParameterValues")
             pset = ET.SubElement(inline, "ssv:ParameterSet",
-                                 {"version": "1.0", "name": f"{component}_config"})
+                                 {"version": "1.0", "name": PARAMETER_SET})
             params = ET.SubElement(pset, "ssv:Parameters")
             for variable, value in values.items():
                 var = declared[variable]       # KeyError: a parameter the FMU lacks
