@@ -60,7 +60,18 @@ RUNNER = """
 """
 
 
+def _ecos_loads() -> str:
+    """Why ecospy cannot load here ('' if it can): its library needs libtbb.so.12."""
+    try:
+        import ecospy  # noqa: F401
+    except OSError as error:
+        return f"ecospy cannot load its library ({error}): apt-get install libtbb12"
+    return ""
+
+
 def run_host(host: str, path: Path) -> dict:
+    if host == "ecos" and _ecos_loads():
+        pytest.skip(_ecos_loads())
     script = textwrap.dedent(RUNNER.format(body=textwrap.indent(textwrap.dedent(
         HOSTS[host]), "    ")))
     done = subprocess.run([sys.executable, "-c", script, str(path), repr(STOP), repr(H),
