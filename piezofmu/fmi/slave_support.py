@@ -41,6 +41,7 @@ class SlaveCore:
         self.slave = slave
         self.values = {}
         self.declared = {}         # value reference -> Var
+        self.by_kind = {kind: {} for kind in _PYTHON}   # FMI type -> {value reference: Var}
         self.model = None          # the physics object, built at exit_initialization_mode
         for var in variables:
             self.values[var.name] = var.start if var.start is not None else _zero(var.kind)
@@ -51,6 +52,7 @@ class SlaveCore:
             if var.start is not None:
                 kwargs["start"] = var.start
             slave.register_variable(_TYPES[var.kind](var.name, **kwargs))
+            self.by_kind[var.kind][len(self.declared)] = var
             self.declared[len(self.declared)] = var
 
     def _getter(self, name):
@@ -189,27 +191,42 @@ class FmiSlave(Fmi2Slave):
         return found
 
     def _get(self, kind: str, vrs, zero):
+        if self.phase in READABLE:                       # the fast path: all known
+            table, values = self.core.by_kind[kind], self.core.values
+            try:
+                return [values[table[vr].name] for vr in vrs]
+            except KeyError:
+                pass
         call = f"fmi2Get{kind}"
-        found = self._lookup(call, vrs, kind) if self._allowed(call, *READABLE) else None
-        if found is None:
-            return [zero] * len(vrs)
-        return [_PYTHON[kind][0](self.core.values[var.name]) for var in found]
+        if self._allowed(call, *READABLE):
+            self._lookup(call, vrs, kind)                # logs what is wrong
+        return [zero] * len(vrs)
 
     def _set(self, kind: str, vrs, values):
+        table, settable = self.core.by_kind[kind], SETTABLE[self.phase]
+        names = []
+        for vr, value in zip(vrs, values):
+            var = table.get(vr)
+            if var is None or var.causality not in settable or (
+                    kind == "Real" and not math.isfinite(value)):
+                return self._reject_set(kind, vrs, values)
+            names.append(var.name)
+        stored = self.core.values
+        for name, value in zip(names, values):
+            stored[name] = bool(value) if kind == "Boolean" else value
+        self.inputs_changed()
+
+    def _reject_set(self, kind: str, vrs, values):
+        """Log why an fmi2SetXXX is refused (nothing is set)."""
         call = f"fmi2Set{kind}"
         found = self._lookup(call, vrs, kind)
-        if found is None:
-            return
-        for var, value in zip(found, values):
+        for var, value in zip(found or (), values):
             if var.causality not in SETTABLE[self.phase]:
                 return self.core.reject(_not_settable(call, var, self.phase))
             if not isinstance(value, _PYTHON[kind]) or (kind == "Real" and
                                                          not math.isfinite(value)):
                 return self.core.reject(f"{call}: {var.name} must be a finite {kind}, got "
                                         f"{value!r}; nothing was set")
-        for var, value in zip(found, values):
-            self.core.values[var.name] = bool(value) if kind == "Boolean" else value
-        self.inputs_changed()
 
     def get_real(self, vrs):
         return self._get("Real", vrs, 0.0)
