@@ -227,21 +227,23 @@ def test_declared_bounds_are_the_enforced_ones(raw, name):
     """min/max in modelDescription are inclusive: the declared bound passes the range
     check and the next double outside it is rejected at fmi2ExitInitializationMode,
     naming the parameter. Parameters whose range also depends on others are left out."""
-    context = {"permittivity_t": None, "rod_length": None}   # cross-constrained
+    # ranges that depend on other parameters: eps33T > d31^2 Y_p, l >= r + |e|, lo < hi
+    cross = {"permittivity_t", "rod_length", "band_lo", "band_hi"}
     checked = 0
     for var in FMUS[name]:
-        if var.causality != "parameter" or var.kind != "Real" or var.name in context:
+        if var.causality != "parameter" or var.kind != "Real" or var.name in cross:
             continue
         for bound, outside in ((var.min, -math.inf), (var.max, math.inf)):
             if bound is None:
                 continue
             extra = {"parameters_from": "geometry"} if var.name in GEOMETRY.get(name, ()) \
-                else {}
+                else USED_WITH.get(name, {}).get(var.name, {})
             for value, status in ((bound, OK), (math.nextafter(bound, outside), ERROR)):
                 r = raw(name)
                 assert r.call("setupExperiment", startTime=0.0) == OK
                 for key, v in extra.items():
-                    assert r.call("setString", [r.vr[key]], [v]) == OK
+                    setter = "setString" if isinstance(v, str) else "setReal"
+                    assert r.call(setter, [r.vr[key]], [v]) == OK
                 assert r.call("setReal", [r.vr[var.name]], [value]) == OK
                 assert r.call("enterInitializationMode") == OK
                 got = r.call("exitInitializationMode")
@@ -257,6 +259,13 @@ def test_declared_bounds_are_the_enforced_ones(raw, name):
                 checked += 1
     assert checked > 0
 
+
+#: the settings under which a parameter is used (it is not checked otherwise)
+_CHIRP, _RANDOM = {"kind": "chirp"}, {"kind": "random", "band_hi": 20.0, "psd": 1.0}
+USED_WITH = {"BaseExcitation": {
+    "start_hz": _CHIRP, "stop_hz": _CHIRP, "duration": _CHIRP,
+    "acceleration": {"kind": "chirp", "constant": "acceleration"},
+    "psd": {"kind": "random", "band_hi": 20.0}, "seed": _RANDOM}}
 
 GEOMETRY = {"DrivingBeam": ("length", "width", "thickness", "density", "youngs_modulus"),
             "PiezoBimorph": ("length", "width", "piezo_thickness", "substrate_thickness",
@@ -299,6 +308,8 @@ RESTORE_PARAMS = {
     "PiezoBimorph": {"mass": 4.0e-3, "resistance": 3.3e4, "base_amplitude": 1e-3,
                      "base_frequency": 30.0, "base_excited": True},
     "ImpactController": {"crank_radius": 1.2e-3, "rod_length": 2e-3, "z_base": 1e-3},
+    "BaseExcitation": {"kind": "chirp", "amplitude": 1e-3, "start_hz": 5.0,
+                       "stop_hz": 40.0, "duration": 0.5},
     "ContactForce": {"stiffness": 3.0e7, "restitution": 0.4, "rest_gap": 1e-3,
                      "z_lower": 1.1e-3},
 }

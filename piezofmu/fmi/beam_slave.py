@@ -3,8 +3,10 @@
 The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variables and
 physics factory.
 """
-from ..physics import BeamGeometry, BimorphGeometry, BeamSubsystem, driving_beam, piezo_bimorph
-from .slave_support import FmiSlave, bool_param
+from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase,
+                       driving_beam, piezo_bimorph)
+from .derivatives import InterpolatingSlave, derivative_key
+from .slave_support import bool_param
 
 _SOURCES = ("values", "geometry")
 
@@ -14,6 +16,13 @@ def _source(values) -> str:
     if source not in _SOURCES:
         raise ValueError(f"parameters_from must be one of {', '.join(_SOURCES)}, got {source!r}")
     return source
+
+
+def external_base_from(values):
+    """An ExternalBase when the parameter external_base is set, else None (internal sine)."""
+    if not bool_param(values.get("external_base", False)):
+        return None
+    return ExternalBase(values.get("z_base_start", 0.0), values.get("zdot_base_start", 0.0))
 
 
 def driving_beam_from(values) -> BeamSubsystem:
@@ -26,7 +35,7 @@ def driving_beam_from(values) -> BeamSubsystem:
     model = driving_beam(v["model"], damping_ratio=v["damping_ratio"],
                          base_excited=bool_param(v["base_excited"]), mass=v["mass"],
                          stiffness=v["stiffness"], geometry=geometry)
-    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
+    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
 def piezo_bimorph_from(values) -> BeamSubsystem:
@@ -43,14 +52,15 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
                           backward_coupling=bool_param(v["backward_coupling"]), mass=v["mass"],
                           stiffness=v["stiffness"], coupling=v["coupling"],
                           capacitance=v["capacitance"], geometry=geometry)
-    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
+    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
-class BeamFmu(FmiSlave):
+class BeamFmu(InterpolatingSlave):
     """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
 
     VARIABLES = ()
     FACTORY = None
+    INTERPOLATED = ("a_base",)
 
     def make_model(self):
         v = self.core.values
@@ -62,6 +72,11 @@ class BeamFmu(FmiSlave):
         sub, v = self.core.model, self.core.values
         sub.time = current_time          # the master's clock is authoritative
         impulse, v["impulse"] = float(v["impulse"]), 0.0
+        if sub.base.external:
+            # the input polynomial of this step; its derivative applies to this step only
+            key = derivative_key("a_base")
+            slope, v[key] = float(v.get(key, 0.0)), 0.0
+            sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
         sub.apply_impulse(impulse)
         sub.step(step_size, float(v["f_contact"]))
         self.publish()

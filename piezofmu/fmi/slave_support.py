@@ -84,8 +84,10 @@ class SlaveCore:
         try:
             self.model = factory()
         except ValueError as error:
+            self.model = None
             self.fail(f"invalid parameter: {error}")
         except Exception as error:  # noqa: BLE001 - the FMU boundary
+            self.model = None
             self.fail(f"the model cannot be built from these parameters: "
                       f"{type(error).__name__}: {error}")
 
@@ -148,10 +150,15 @@ class FmiSlave(Fmi2Slave):
     def exit_initialization_mode(self):
         if not self._allowed("fmi2ExitInitializationMode", INITIALIZATION):
             return
-        self.core.build(self.make_model)
+        self.core.build(self._initialized_model)
         if self.core.model is not None:
             self.phase = STEPPING
-            self.publish()
+
+    def _initialized_model(self):
+        """The model, with the outputs published from it (which may fail too)."""
+        self.core.model = self.make_model()
+        self.publish()
+        return self.core.model
 
     def do_step(self, current_time, step_size):
         if not self._allowed("fmi2DoStep", STEPPING):
@@ -282,8 +289,10 @@ class FmiSlave(Fmi2Slave):
             return reason or "not an FMU state of piezofmu"
         if state.get("fmu") != self.state_owner():
             return f"the state belongs to {state.get('fmu')!r}, not to {self.state_owner()!r}"
-        if set(state.get("values", ())) != set(self.core.values):
-            return "the state's variables are not this FMU's"
+        declared, saved = {v.name for v in self.core.declared.values()}, state.get("values")
+        if not isinstance(saved, dict) or not declared <= set(saved) or any(
+                name not in declared and not name.startswith("der(") for name in saved):
+            return "the state's variables are not this FMU's"     # der(x): input derivatives
         return ""
 
     @staticmethod
