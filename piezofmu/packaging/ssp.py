@@ -190,12 +190,14 @@ def fmpy_parameter_set(path):
     ``component.variable``. fmpy.ssp cannot set Strings, so a lumped beam with
     ``parameters_from = 'geometry'`` is given the values its geometry yields (mass,
     stiffness, coupling, capacitance: the same model, bit for bit); any other String away
-    from the FMU's start value (an ``euler_bernoulli`` model) raises ValueError."""
+    from the FMU's start value (an ``euler_bernoulli`` model, a BaseExcitation ``kind``)
+    raises ValueError."""
     from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
 
     result = ParameterSet(name=PARAMETER_SET)
     for component in read_ssd(str(path)).system.elements:
-        declared = {var.name: var for var in FMUS[COMPONENTS[component.name]]}
+        model = dict(COMPONENTS, **dict([EXCITATION]))[component.name]
+        declared = {var.name: var for var in FMUS[model]}
         values = {p.name: _typed(declared[p.name], p.value)
                   for binding in component.parameterBindings
                   for values in binding.parameterValues for p in values.parameters}
