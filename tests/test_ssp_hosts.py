@@ -146,10 +146,15 @@ def test_fmpy_parameter_set_gives_the_geometry_as_lumped_values(archive):
     assert params["contact.stiffness"] == K
 
 
-def test_fmpy_parameter_set_refuses_a_string_it_cannot_set(fmu_dir, tmp_path):
-    config = load_config(BOUNCE, {"driving_beam.model": "euler_bernoulli"})
-    path = export_ssp(config, tmp_path / "eb.ssp", fmu_dir=fmu_dir, step_size=H)
-    with pytest.raises(ValueError, match=r"driving\.model = 'euler_bernoulli'"):
+@pytest.mark.parametrize("example, overrides, named", [
+    ("model1_bounce.toml", {"driving_beam.model": "euler_bernoulli"},
+     r"driving\.model = 'euler_bernoulli'"),
+    ("model1_chirp.toml", {}, r"excitation\.kind = 'chirp'")])
+def test_fmpy_parameter_set_refuses_a_string_it_cannot_set(fmu_dir, tmp_path, example,
+                                                          overrides, named):
+    config = load_config(ROOT / "examples" / example, overrides)
+    path = export_ssp(config, tmp_path / "s.ssp", fmu_dir=fmu_dir, step_size=H)
+    with pytest.raises(ValueError, match=named):
         fmpy_parameter_set(path)
 
 
