@@ -73,10 +73,6 @@ class SlaveCore:
         self.slave.phase = ERROR
         self.reject(message)
 
-    @property
-    def failed(self) -> bool:
-        return bool(self.values["error_flag"])
-
     def build(self, factory):
         """Call ``factory()`` to build the physics; a ValueError (a parameter out of its
         range) or any other exception (values the model cannot be built from) fails the
