@@ -351,5 +351,15 @@ def test_a_state_of_another_fmu_or_no_state_is_an_error(raw):
         assert words is None
         assert target.call("setFMUstate", restored) == ERROR
         assert "no FMU state" in target.messages[-1][1]
+    # a damaged state (right FMU, physics part missing): fmi2Error, not fmi2Fatal
+    magic, guid, body = bytes(data).split(b"\n", 2)       # the shim's header, then JSON
+    damaged = json.loads(body)
+    del damaged["slave"]["x"]
+    restored = beam.fmu.deSerializeFMUstate(b"\n".join([magic, guid,
+                                                        json.dumps(damaged).encode()]))
+    before = beam.fmu.getReal([beam.vr["z"]])
+    assert beam.call("setFMUstate", restored) == ERROR
+    assert "cannot be restored" in beam.messages[-1][1]
+    assert beam.fmu.getReal([beam.vr["z"]]) == before
     assert beam.call("doStep", 0.0, H) == OK and piezo.call("doStep", 0.0, H) == OK
     beam.fmu.freeFMUstate(state)

@@ -270,14 +270,23 @@ class FmiSlave(Fmi2Slave):
         problem = self._state_problem(state)
         if problem:
             return self.core.reject(f"fmi2SetFMUstate: {problem}; the FMU is unchanged")
-        self.core.values = dict(state["values"])
-        self.phase, self.start_time = state["phase"], state["start_time"]
-        # The physics is rebuilt from the restored parameters: the instance's own may be
-        # other values (a fresh instance with defaults restoring a serialized state).
-        self.core.model = None
-        if state["slave"] is not None:
-            self.core.model = self.make_model()
-            self.restore_slave_state(state["slave"])
+        before = (self.core.values, self.phase, self.start_time, self.core.model,
+                  self.slave_state() if self.core.model is not None else None)
+        try:
+            self.core.values = dict(state["values"])
+            self.phase, self.start_time = state["phase"], state["start_time"]
+            # The physics is rebuilt from the restored parameters: the instance's own may
+            # be other values (a fresh instance with defaults restoring a serialized state).
+            self.core.model = None
+            if state["slave"] is not None:
+                self.core.model = self.make_model()
+                self.restore_slave_state(state["slave"])
+        except Exception as error:  # noqa: BLE001 - a damaged state; else fmi2Fatal
+            self.core.values, self.phase, self.start_time, self.core.model, slave = before
+            if slave is not None:
+                self.restore_slave_state(slave)
+            self.core.reject(f"fmi2SetFMUstate: the state cannot be restored "
+                             f"({type(error).__name__}: {error}); the FMU is unchanged")
 
     def _state_problem(self, state) -> str:
         if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
