@@ -38,7 +38,7 @@ class ImpactController(Fmi2Slave):
         if self.base is not None:
             v = self.core.values
             key = derivative_key("a_base")
-            slope, v[key] = float(v.get(key, 0.0)), 0.0
+            slope, v[key] = float(v[key]), 0.0
             self.base.set_input(float(v["a_base"]), slope)   # ValueError: fails the step
             self.base.step(step_size)
         self.publish()

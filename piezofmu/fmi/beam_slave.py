@@ -75,7 +75,7 @@ class BeamFmu(InterpolatingSlave):
         if sub.base.external:
             # the input polynomial of this step; its derivative applies to this step only
             key = derivative_key("a_base")
-            slope, v[key] = float(v.get(key, 0.0)), 0.0
+            slope, v[key] = float(v[key]), 0.0
             sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
         sub.apply_impulse(impulse)
         sub.step(step_size, float(v["f_contact"]))
