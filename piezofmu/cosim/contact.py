@@ -1,5 +1,13 @@
-"""Contact rules at the master level (docs/design.md, "Contact"): Newton restitution between
-two effective tip masses, and the sticking force of two bodies held together."""
+"""Contact rules at the master level (docs/design.md, "Contact"), public for any master:
+
+* ``gap(z_lower, z_upper, rest_gap)``: the gap between the tips (the sign convention);
+* ``restitution_impulse(...)``: Newton restitution between the two effective tip masses,
+  as an ``ImpactOutcome`` whose ``impulse`` goes to the upper FMU's ``impulse`` input and
+  its negative to the lower one's;
+* ``accumulation_time(...)``: when a chatter sequence would accumulate.
+
+``examples/own_master.py`` is a complete master built on them with fmpy alone.
+"""
 from dataclasses import dataclass
 
 
@@ -14,6 +22,16 @@ class ImpactOutcome:
     impulse: float
 
 
+def gap(z_lower: float, z_upper: float, rest_gap: float) -> float:
+    """g = z_upper - z_lower + rest_gap (m): positive while the tips are apart.
+
+    z_lower, z_upper: absolute tip displacements (m), each measured from its own tip's rest
+    position; the lower (driving) tip rests ``rest_gap`` below the upper one, so g = rest_gap
+    at rest and the tips touch at g = 0 (docs/design.md fixes the dissertation's "- delta").
+    """
+    return z_upper - z_lower + rest_gap
+
+
 def restitution_impulse(vd: float, vp: float, m_d: float, m_p: float, e: float,
                         direction: float = 1.0) -> ImpactOutcome:
     """Impact of the lower tip (velocity vd, mass m_d) on the upper one (vp, m_p).
@@ -22,6 +40,9 @@ def restitution_impulse(vd: float, vp: float, m_d: float, m_p: float, e: float,
     mode). Approach speed u = direction (vd - vp) > 0; J = (1 + e) u / (1/m_d + 1/m_p)
     (Eq. 3.29), applied +J direction to the upper tip and -J direction to the lower tip, so
     momentum is conserved and the relative velocity becomes -e times what it was.
+    Velocities in m/s, masses in kg (the FMUs' ``zdot`` and ``m_eff``), e in [0, 1].
+    A master sets ``impulse`` (N s, = direction J) on the upper FMU's ``impulse`` input and
+    ``-impulse`` on the lower one's; the FMUs apply them at the start of their next doStep.
     """
     u = direction * (vd - vp)
     j = (1.0 + e) * u / (1.0 / m_d + 1.0 / m_p)

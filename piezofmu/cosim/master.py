@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .contact import accumulation_time, restitution_impulse
+from .contact import accumulation_time, gap, restitution_impulse
 
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
 _ACCEL_PROBE = 1e-4           # s: trial step that measures the free relative acceleration
@@ -141,13 +141,8 @@ class Master:
         return (*self.lower.get("z", "zdot"), *self.upper.get("z", "zdot"))
 
     def gap(self) -> float:
-        """g = z_upper - z_lower + rest_gap (m).
-
-        Each z is measured from its own tip's rest position and the lower tip rests
-        rest_gap below the upper one, so its position is z_lower - rest_gap. docs/design.md
-        writes "- delta", which would make the rest gap negative; the sign is fixed here.
-        """
-        return self.upper.get("z") - self.lower.get("z") + self.s.rest_gap
+        """g = z_upper - z_lower + rest_gap (m), ``contact.gap``."""
+        return gap(self.lower.get("z"), self.upper.get("z"), self.s.rest_gap)
 
     def gap_rate(self) -> float:
         """g' (m/s), including impulses set but not yet applied by a doStep."""
@@ -160,7 +155,7 @@ class Master:
         sign = self.stroke if self.s.mode == "pluck" else 1.0
         zl, vl, zu, vu = self._tips()
         rate = self._pending_rate if self._pending_rate is not None else vu - vl
-        return sign * (zu - zl + self.s.rest_gap), sign * rate
+        return sign * gap(zl, zu, self.s.rest_gap), sign * rate
 
     def _engaged(self) -> bool:
         return bool(self.gate.get("engaged")) if self.gate is not None else True
