@@ -1,4 +1,7 @@
-"""The ``piezofmu`` command line. Exit codes: 0 success, 2 bad input, 1 failed run."""
+"""The ``piezofmu`` command line.
+
+Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 1 another
+failure."""
 import argparse
 import json
 import sys
@@ -87,10 +90,11 @@ def cmd_export_ssp(args):
     return 0
 
 
-def _common():
-    """Options every command takes (after the command name)."""
+def _common(default=argparse.SUPPRESS):
+    """Options every command takes, before or after its name: a subcommand's -q must not
+    reset (with its default) a -q given before the command, hence SUPPRESS there."""
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("-q", "--quiet", action="store_true",
+    common.add_argument("-q", "--quiet", action="store_true", default=default,
                         help="print only errors; no progress bars")
     return common
 
@@ -104,7 +108,8 @@ def _config_options():
 
 def parser():
     common, config = _common(), _config_options()
-    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__, parents=[common])
+    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__, parents=[_common(False)],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("build", parents=[common], help="build the FMUs")
@@ -141,7 +146,7 @@ def parser():
     x = sub.add_parser("export-ssp", parents=[common, config],
                        help="SSP 1.0 archive with a compliant ContactForce FMU, for other tools")
     x.add_argument("config", type=Path)
-    x.add_argument("--out", type=Path, default=Path("system.ssp"))
+    x.add_argument("--out", type=Path, required=True, help="the archive to write (.ssp)")
     x.add_argument("--contact-stiffness", type=float, default=DEFAULT_CONTACT_STIFFNESS,
                    help="Hunt-Crossley stiffness k_c, N/m^1.5")
     x.add_argument("--step-size", type=float, default=None,

@@ -5,6 +5,24 @@ from pathlib import Path
 from .grid import _fmt, normalize_axes
 
 
+#: Unit suffixes of config keys (the schema writes the unit into the name), longest first.
+_UNITS = [("_kg_per_m3", "kg/m³"), ("_m_per_s", "m/s"), ("_n_per_m", "N/m"), ("_n_per_v", "N/V"),
+          ("_f_per_m", "F/m"), ("_m_per_v", "m/V"), ("_hz", "Hz"), ("_ohm", "Ω"), ("_kg", "kg"),
+          ("_pa", "Pa"), ("_rad", "rad"), ("_m", "m"), ("_s", "s"), ("_f", "F"), ("_v", "V")]
+_SECTIONS = {"excitation": "excitation", "driving_beam": "driving beam", "piezo": "bimorph",
+             "contact": "contact", "controller": "controller", "simulation": "simulation",
+             "initial": "initial"}
+
+
+def axis_label(key: str) -> str:
+    """A config key as a quantity and its unit: 'excitation.frequency_hz' -> 'excitation
+    frequency (Hz)', 'contact.restitution' -> 'contact restitution'."""
+    section, _, name = key.partition(".")
+    suffix, unit = next(((s, u) for s, u in _UNITS if name.endswith(s)), ("", None))
+    words = f"{_SECTIONS.get(section, section)} {name[:len(name) - len(suffix)].replace('_', ' ')}"
+    return f"{words} ({unit})" if unit else words
+
+
 def _numeric(values) -> bool:
     return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
@@ -21,17 +39,19 @@ def _geometric(values) -> bool:
 
 
 def _edges(centers: list[float], log: bool) -> list[float]:
-    """Cell edges around sorted cell centers (midpoints; geometric midpoints on log)."""
+    """Cell edges around sorted cell centers (midpoints; geometric midpoints on log). The
+    outer edges are the first and last values, so the axes stay within the swept range
+    (the border cells are half cells)."""
     c = [math.log(x) for x in centers] if log else list(centers)
     if len(c) == 1:
         e = [c[0] - 0.5, c[0] + 0.5] if not log else [c[0] - 0.1, c[0] + 0.1]
     else:
         mids = [(a + b) / 2 for a, b in zip(c, c[1:])]
-        e = [c[0] - (mids[0] - c[0]), *mids, c[-1] + (c[-1] - mids[-1])]
+        e = [c[0], *mids, c[-1]]
     return [math.exp(x) for x in e] if log else e
 
 
-def _save(fig, out_dir: Path, stem: str) -> list[Path]:
+def _save(fig, stem: str, out_dir: Path) -> list[Path]:
     paths = [out_dir / f"{stem}.png", out_dir / f"{stem}.svg"]
     fig.savefig(paths[0], dpi=150)
     fig.savefig(paths[1], metadata={"Date": None})
@@ -42,10 +62,15 @@ def plot_sweep(rows, axes, out_dir) -> list[Path]:
     """Plot a 1-D sweep (average power on log y, impacts) or a 2-D one (heat map of average
     power, log colors); writes sweep.png/svg or sweep_heatmap.png/svg into ``out_dir``.
     Failed points and points without positive power are left out (blank cells)."""
-    from matplotlib.figure import Figure   # Agg canvas, no pyplot state
-    axes = normalize_axes(axes)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    return _save(*sweep_figure(rows, axes), out_dir)
+
+
+def sweep_figure(rows, axes):
+    """(matplotlib Figure, file stem) of ``plot_sweep``."""
+    from matplotlib.figure import Figure   # Agg canvas, no pyplot state
+    axes = normalize_axes(axes)
     by_index = {row["index"]: row for row in rows}
 
     def power(index):
@@ -66,19 +91,19 @@ def plot_sweep(rows, axes, out_dir) -> list[Path]:
             top.plot(*zip(*shown), "o-", color="C0")
         top.set_yscale("log")
         top.set_ylabel("average power (W)")
-        top.set_title(f"sweep over {key}{note}")
+        top.set_title(f"sweep over {axis_label(key)}{note}", fontsize=10)
         counted = [(x[i], by_index[i]["impacts"]) for i in range(len(values))
                    if i in by_index and not by_index[i].get("error")
                    and by_index[i].get("impacts") is not None]
         if counted:
             bottom.plot(*zip(*counted), "s-", color="C1")
         bottom.set_ylabel("impacts")
-        bottom.set_xlabel(key)
+        bottom.set_xlabel(axis_label(key))
         if _geometric(values):
             bottom.set_xscale("log")
         for ax in (top, bottom):
             ax.grid(True, which="both", alpha=0.3)
-        return _save(fig, out_dir, "sweep")
+        return fig, "sweep"
     if len(axes) == 2:
         from matplotlib.colors import LogNorm
         import numpy as np
@@ -124,8 +149,10 @@ def plot_sweep(rows, axes, out_dir) -> list[Path]:
             if labels is not None:
                 ticks(range(len(labels)))
                 tick_labels(labels)
-        ax.set_xlabel(key1)
-        ax.set_ylabel(key2)
+        ax.set_xlabel(axis_label(key1))
+        ax.set_ylabel(axis_label(key2))
+        ax.set_xlim(e1[0], e1[-1])
+        ax.set_ylim(e2[0], e2[-1])
         ax.set_title(f"average power{note}")
-        return _save(fig, out_dir, "sweep_heatmap")
+        return fig, "sweep_heatmap"
     raise ValueError(f"plot_sweep draws 1-D and 2-D sweeps, got {len(axes)} axes")

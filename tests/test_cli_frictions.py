@@ -1,0 +1,46 @@
+"""The small frictions of the command line: -q anywhere, export-ssp's --out, the help text."""
+import re
+from pathlib import Path
+
+import pytest
+
+from piezofmu.cli import main, parser
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
+SHORT = ["--set", "simulation.stop_time_s=0.2"]
+
+
+@pytest.fixture(autouse=True)
+def built_fmus(fmu_dir, monkeypatch):
+    monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(fmu_dir))
+
+
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_quiet_demo_prints_nothing(tmp_path, capsys, where):
+    args = ["demo", "--out", str(tmp_path), *SHORT]
+    args = ["-q", *args] if where == "before" else [*args, "-q"]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err == ""
+    assert (tmp_path / "figures" / "impact_map.png").is_file()
+
+
+def test_export_ssp_requires_out(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as stop:
+        main(["export-ssp", str(EXAMPLES / "model1_bounce.toml")])
+    assert stop.value.code == 2
+    assert "the following arguments are required: --out" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []          # nothing written into the current folder
+    assert main(["export-ssp", str(EXAMPLES / "model1_bounce.toml"), "--out",
+                 str(tmp_path / "h.ssp")]) == 0
+    assert capsys.readouterr().out.startswith(f"{tmp_path / 'h.ssp'}: SSP 1.0 system")
+
+
+def test_help_gives_the_readme_exit_codes():
+    readme = (ROOT / "README.md").read_text()
+    documented = re.search(r"Exit codes: (0 success, 2 bad input or an FMU error \(one line "
+                           r"naming the cause\), 1 another failure)", readme.replace("\n", " "))
+    assert documented is not None
+    assert documented.group(1) in " ".join(parser().format_help().split())
