@@ -44,3 +44,31 @@ def test_help_gives_the_readme_exit_codes():
                            r"naming the cause\), 1 another failure)", readme.replace("\n", " "))
     assert documented is not None
     assert documented.group(1) in " ".join(parser().format_help().split())
+
+
+FIGURES = {"tip_displacements", "voltage_power", "phase_portrait", "impact_map"}
+
+
+def test_simulate_plot_writes_the_standard_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", str(EXAMPLES / "model1_bounce.toml"), "--out", str(out),
+                 "--plot", *SHORT]) == 0
+    assert capsys.readouterr().out.strip().endswith(f"figures in {out / 'figures'}")
+    assert {p.name for p in (out / "figures").iterdir()} == {
+        f"{name}.{ext}" for name in FIGURES for ext in ("png", "svg")}
+    assert main(["simulate", str(EXAMPLES / "model1_bounce.toml"), "--out",
+                 str(tmp_path / "quiet"), "--plot", "-q", *SHORT]) == 0
+    assert capsys.readouterr().out == ""
+    assert (tmp_path / "quiet" / "figures" / "impact_map.svg").is_file()
+
+
+def test_direct_plot_writes_its_figure(tmp_path, capsys):
+    assert main(["direct", "--frequency", "120.3", "--amplitude", "1e-5", "--plot",
+                 "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0].startswith("directly excited bimorph at 120.3 Hz, Q = 0.01 mm")
+    assert printed[1] == f"figures in {tmp_path}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["direct_response.png",
+                                                         "direct_response.svg"]
+    assert main(["direct", "--frequency", "120.3", "--amplitude", "1e-5", "-q"]) == 0
+    assert capsys.readouterr().out == ""

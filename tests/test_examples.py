@@ -41,7 +41,6 @@ def load_example(name):
 
 
 def test_libcosim_host_example(tmp_path, fmu_dir):
-    pytest.importorskip("libcosimpy")
     stop = 0.2      # three impacts of model I
     done = run_example([EXAMPLES / "libcosim_host.py", BOUNCE, "--stop", stop,
                         "--out", tmp_path / "out"], tmp_path, fmu_dir)

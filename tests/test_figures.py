@@ -44,3 +44,74 @@ def test_1d_sweep_labels_its_axis():
     assert stem == "sweep"
     assert fig.axes[1].get_xlabel() == "contact gap (m)"
     assert "contact gap (m)" in fig.axes[0].get_title()
+
+
+# --- figures of a co-simulation result --------------------------------------------------
+
+import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+
+import piezofmu  # noqa: E402
+from piezofmu.run import figures  # noqa: E402
+
+BOUNCE = piezofmu.load_config(
+    __import__("pathlib").Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml",
+    {"simulation.stop_time_s": 0.3})
+
+
+@pytest.fixture(scope="module")
+def bounce(fmu_dir):
+    return piezofmu.simulate(BOUNCE, fmu_dir=fmu_dir, progress=False)
+
+
+def test_fine_bimorph_track_is_the_fmus_motion(fmu_dir, bounce):
+    """Filled in between the 0.5 ms rows, the track matches the FMU's own record at 50 us."""
+    fine = piezofmu.simulate(dict(BOUNCE, simulation={**BOUNCE["simulation"],
+                                                      "output_interval_s": 5e-5}),
+                             fmu_dir=fmu_dir, progress=False)
+    t, z, zd = figures.fine_bimorph_track(bounce)
+    period = 1 / 120.3
+    assert np.max(np.diff(t)) <= period / figures.FINE_POINTS_PER_PERIOD * 1.0001
+    coarse_rows = set(np.round(bounce.time / 1e-9).astype(int))
+    key = {k: i for i, k in enumerate(np.round(fine.time / 1e-9).astype(int))
+           if fine.timeseries["event"][i] == "output"}
+    inside = [(i, key[k]) for i, k in enumerate(np.round(t / 1e-9).astype(int))
+              if k in key and k not in coarse_rows]
+    assert len(inside) > 200          # points between the coarse rows, on the fine grid
+    mine, theirs = np.array(inside).T
+    scale_z = np.max(np.abs(fine.timeseries["piezo.z"]))
+    scale_v = np.max(np.abs(fine.timeseries["piezo.zdot"]))
+    assert np.max(np.abs(z[mine] - fine.timeseries["piezo.z"][theirs])) < 1e-9 * scale_z
+    assert np.max(np.abs(zd[mine] - fine.timeseries["piezo.zdot"][theirs])) < 1e-9 * scale_v
+
+
+def test_phase_portrait_names_its_window(bounce):
+    fig = figures.phase_portrait_figure(bounce, "model I")
+    (line,) = fig.axes[0].get_lines()
+    assert len(line.get_xdata()) > 2 * 64 * 120 / 7.96     # fine: >= 64 points per ringing
+    assert fig.axes[0].get_title() == "model I: t = 0.0487 to 0.3 s"
+
+
+def test_unwrapped_phase_keeps_a_cluster_around_zero_together():
+    t = np.array([0.98, 0.99, 1.01, 2.02]) / 2.0            # f = 2 Hz
+    np.testing.assert_allclose(figures.unwrapped_phase(t, 2.0), [-0.02, -0.01, 0.01, 0.02],
+                               atol=1e-12)
+    np.testing.assert_allclose(figures.unwrapped_phase(np.array([0.6, 0.7]), 1.0), [0.6, 0.7])
+
+
+def test_impact_map_has_colour_bar_case_and_limits_around_its_points(bounce):
+    fig = figures.impact_map_figure(bounce, 7.96)
+    ax, bar = fig.axes
+    assert bar.get_ylabel() == "impact time (s)"
+    assert ax.get_title() == "bounce at 7.96 Hz: 4 impacts"
+    phase = figures.unwrapped_phase(bounce.impacts["t"], 7.96)
+    lo, hi = ax.get_xlim()
+    assert lo < phase.min() and phase.max() < hi
+    assert hi - lo <= 1.1 * (phase.max() - phase.min()) + 0.02
+
+
+def test_tip_displacement_legend_is_beside_the_data(bounce):
+    fig = figures.tip_displacements_figure({"model I": bounce})
+    FigureCanvasAgg(fig).draw()
+    ax = fig.axes[0]
+    assert ax.get_legend().get_window_extent().x0 >= ax.get_window_extent().x1

@@ -42,6 +42,10 @@ def cmd_simulate(args):
         print(json.dumps({k: s[k] for k in ("average_power_w", "energy_j", "impacts",
                                             "simulated_time_s")}, indent=2))
         print(f"results in {args.out}")
+    if args.plot and len(result.time) > 1:
+        paths = result.plot(args.out / "figures")
+        if not args.quiet:
+            print(f"figures in {paths[0].parent}")
     if result.error:
         print(f"piezofmu: error: {result.error} (results up to t = "
               f"{s['simulated_time_s']:.6g} s written to {args.out})", file=sys.stderr)
@@ -61,8 +65,16 @@ def cmd_direct(args):
     else:
         resonance = direct.natural_frequency_hz()
         cases = [(1.6, 0.02), (resonance, 1.0 / (2 * math.pi * resonance) ** 2)]
-    for frequency, amplitude in cases:
-        print(direct.describe(direct.run(fmu, frequency, amplitude, args.resistance)))
+    runs = [direct.run(fmu, frequency, amplitude, args.resistance)
+            for frequency, amplitude in cases]
+    if not args.quiet:
+        for run in runs:
+            print(direct.describe(run))
+    if args.plot:
+        from ..run import figures
+        paths = figures.direct_response(runs, args.out)
+        if not args.quiet:
+            print(f"figures in {paths[0].parent}")
     return 0
 
 
@@ -123,6 +135,8 @@ def parser():
     s.add_argument("--out", type=Path, required=True, help="folder for the results")
     s.add_argument("--fmu-dir", type=Path, default=None,
                    help="folder of built FMUs (default: a cache, built when missing)")
+    s.add_argument("--plot", action="store_true",
+                   help="also write the standard figures into OUT/figures")
     s.set_defaults(run=cmd_simulate)
 
     m = sub.add_parser("demo", parents=[common, config],
@@ -140,6 +154,10 @@ def parser():
                    help="base amplitude, m (default 0.02 with --frequency)")
     d.add_argument("--resistance", type=float, default=33e3, help="load, ohm")
     d.add_argument("--fmu-dir", type=Path, default=None)
+    d.add_argument("--plot", action="store_true",
+                   help="write the voltage over the last ten periods into --out")
+    d.add_argument("--out", type=Path, default=Path("out/direct"),
+                   help="folder for the figures of --plot (default out/direct)")
     d.set_defaults(run=cmd_direct)
 
     from ..packaging.ssp import DEFAULT_CONTACT_STIFFNESS

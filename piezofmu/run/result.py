@@ -107,7 +107,7 @@ class Result:
             self.out_dir / "figures" if self.out_dir is not None else Path("figures"))
         if frequency_hz is None:
             frequency_hz = self.config.get("excitation", {}).get("frequency_hz")
-        label = {"run": self}
+        label = {figures.case_name(self): self}
         paths = figures.tip_displacements(label, out) + figures.voltage_power(label, out)
         paths += figures.phase_portrait(self, out)
         if frequency_hz:

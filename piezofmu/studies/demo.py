@@ -60,8 +60,8 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
     figures = out / "figures"
     plots.tip_displacements({"controlled impact": controlled, "no controller": bounce}, figures)
     plots.voltage_power({"controlled impact": controlled, "no controller": bounce}, figures)
-    plots.phase_portrait(controlled, figures)
-    plots.impact_map(controlled, f0, figures)
+    plots.phase_portrait(controlled, figures, label="controlled impact")
+    plots.impact_map(controlled, f0, figures, label=f"controlled impact at {f0:g} Hz")
     curves = {"controlled impact": ([], []), "no controller": ([], []),
               "directly excited": ([], [])}
     stop = 0.5 * controlled_cfg["simulation"]["stop_time_s"]   # shorter runs for the curve

@@ -12,7 +12,8 @@ from fmpy import simulate_fmu
 def run(fmu_path, frequency_hz: float, amplitude_m: float, resistance_ohm: float,
         periods: int = 40, samples_per_period: int = 200, parameters: dict | None = None):
     """Simulate ``periods`` excitation periods; returns a dict with the last ten periods'
-    voltage amplitude (V), peak power (W) and average power (W)."""
+    voltage amplitude (V), peak power (W) and average power (W), and their record
+    (``time`` in s, ``voltage`` in V: numpy arrays)."""
     start = {"parameters_from": "geometry", "base_excited": True,
              "base_amplitude": amplitude_m, "base_frequency": frequency_hz,
              "resistance": resistance_ohm, **(parameters or {})}
@@ -26,7 +27,8 @@ def run(fmu_path, frequency_hz: float, amplitude_m: float, resistance_ohm: float
             "resistance_ohm": resistance_ohm,
             "voltage_amplitude_v": float(np.max(np.abs(v))),
             "peak_power_w": float(np.max(result["power"][last])),
-            "average_power_w": float((e[-1] - e[0]) / (t[-1] - t[0]))}
+            "average_power_w": float((e[-1] - e[0]) / (t[-1] - t[0])),
+            "time": t, "voltage": v}
 
 
 def describe(r: dict) -> str:
