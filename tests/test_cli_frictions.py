@@ -23,7 +23,20 @@ def test_quiet_demo_prints_nothing(tmp_path, capsys, where):
     assert main(args) == 0
     captured = capsys.readouterr()
     assert captured.out == "" and captured.err == ""
-    assert (tmp_path / "figures" / "impact_map.png").is_file()
+    written = {p.stem for p in (tmp_path / "figures").iterdir()}
+    assert written == set(readme_table("figure")) and len(written) == 5
+
+
+def readme_table(first_column: str) -> list[str]:
+    """The `names` in the first column of the README table headed ``first_column``."""
+    text = (ROOT / "README.md").read_text()
+    table = text.split(f"| {first_column} | what |\n|---|---|\n", 1)[1].split("\n\n", 1)[0]
+    return [re.match(r"\| `([^`]+)`", line).group(1) for line in table.splitlines()]
+
+
+def test_readme_lists_every_fmu_the_build_writes(tmp_path):
+    assert main(["build", "--out", str(tmp_path), "-q"]) == 0
+    assert sorted(readme_table("FMU")) == sorted(p.name for p in tmp_path.glob("*.fmu"))
 
 
 def test_export_ssp_requires_out(tmp_path, capsys, monkeypatch):
