@@ -49,14 +49,15 @@ class Beam:
         self.fmu.setReal([self.vr[name]], [value])
 
 
-def run(config, fmu_dir, stop):
-    """Co-simulate ``config`` (dict) to ``stop`` (s); the impacts as (t, ImpactOutcome)."""
+def run(config, fmu_dir, stop, step=STEP):
+    """Co-simulate ``config`` (dict) to ``stop`` (s) on communication steps of ``step`` (s);
+    the impacts as (t, ImpactOutcome) and the harvested energy (J)."""
     p = fmu_parameters(config)
     driving = Beam(fmu_dir / "DrivingBeam.fmu", "driving", p["driving"])
     piezo = Beam(fmu_dir / "PiezoBimorph.fmu", "piezo", p["piezo"])
     e, rest_gap = config["contact"]["restitution"], config["contact"]["gap_m"]
 
-    def step(t, h):
+    def advance(t, h):
         for beam in (driving, piezo):
             beam.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
 
@@ -65,20 +66,20 @@ def run(config, fmu_dir, stop):
 
     t, impacts = 0.0, []
     while t < stop - 1e-12:
-        h = min(STEP, stop - t)
+        h = min(step, stop - t)
         saved = [beam.fmu.getFMUstate() for beam in (driving, piezo)]
-        step(t, h)
+        advance(t, h)
         if gap_now() < 0.0:                      # closed in (t, t + h]: bisect the time
             lo, hi = 0.0, h
             while hi - lo > TOLERANCE:
                 mid = 0.5 * (lo + hi)
                 for beam, state in zip((driving, piezo), saved):
                     beam.fmu.setFMUstate(state)
-                step(t, mid)
+                advance(t, mid)
                 lo, hi = (mid, hi) if gap_now() > 0.0 else (lo, mid)
             for beam, state in zip((driving, piezo), saved):
                 beam.fmu.setFMUstate(state)
-            step(t, lo)                          # just before the contact, g > 0
+            advance(t, lo)                          # just before the contact, g > 0
             (vd, md), (vp, mp) = driving.get("zdot", "m_eff"), piezo.get("zdot", "m_eff")
             outcome = restitution_impulse(vd, vp, md, mp, e)
             driving.set("impulse", -outcome.impulse)    # J on the upper tip, -J on the lower
@@ -98,15 +99,19 @@ def run(config, fmu_dir, stop):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("config", nargs="?", default=EXAMPLES / "model1_bounce.toml")
+    p.add_argument("--step", type=float, default=STEP,
+                   help=f"communication step, s (default {STEP:g}; short: no dips missed)")
     p.add_argument("--stop", type=float, default=0.3, help="simulated time, s")
     p.add_argument("--out", type=Path, default=Path("out/own_master"))
     args = p.parse_args(argv)
+    if not args.step > 0:
+        raise SystemExit(f"own_master.py: error: --step must be > 0, got {args.step!r}")
     config = piezofmu.load_config(args.config, {"simulation.stop_time_s": args.stop})
     if config["contact"]["mode"] != "bounce":
         raise SystemExit("own_master.py: error: contact.mode must be 'bounce' (this master "
                          "has no controller gate and no pluck)")
     fmu_dir = piezofmu.build_fmus(args.out / "fmus")[0].parent
-    impacts, energy = run(config, fmu_dir, args.stop)
+    impacts, energy = run(config, fmu_dir, args.stop, args.step)
     print(f"{'t (s)':>16}{'approach (m/s)':>16}{'impulse (N s)':>15}")
     for t, o in impacts:
         print(f"{t:16.12f}{o.vd_before - o.vp_before:16.6g}{o.impulse:15.6g}")

@@ -98,10 +98,13 @@ def test_own_master_example(tmp_path, fmu_dir):
             -0.6 * (outcome.vd_before - outcome.vp_before), rel=1e-12)
     assert energy == pytest.approx(reference.summary["energy_j"], rel=1e-6)
 
-    done = run_example([EXAMPLES / "own_master.py", "--stop", 0.06, "--out", tmp_path / "o"],
-                       tmp_path, fmu_dir)
+    # steps five times longer: the FMUs step exactly, so the same impact times to 1e-11 s
+    done = run_example([EXAMPLES / "own_master.py", "--stop", 0.06, "--step", 5e-4,
+                        "--out", tmp_path / "o"], tmp_path, fmu_dir)
     assert done.returncode == 0, done.stderr
     assert "2 impacts in 0.06 s" in done.stdout
+    printed = [float(line.split()[0]) for line in done.stdout.splitlines()[1:3]]
+    assert printed == pytest.approx([t for t, _ in impacts[:2]], abs=1e-11)
     refused = run_example([EXAMPLES / "own_master.py", EXAMPLES / "model2_controlled.toml",
                            "--out", tmp_path / "o"], tmp_path, fmu_dir)
     assert refused.returncode == 1
