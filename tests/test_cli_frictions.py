@@ -85,3 +85,28 @@ def test_direct_plot_writes_its_figure(tmp_path, capsys):
                                                          "direct_response.svg"]
     assert main(["direct", "--frequency", "120.3", "--amplitude", "1e-5", "-q"]) == 0
     assert capsys.readouterr().out == ""
+
+
+BOUNCE = str(EXAMPLES / "model1_bounce.toml")
+QUIET_RUNS = {
+    "build": lambda out: ["build", "--out", str(out)],
+    "simulate": lambda out: ["simulate", BOUNCE, "--out", str(out), *SHORT],
+    "direct": lambda out: ["direct", "--frequency", "50", "--amplitude", "1e-4"],
+    "export-ssp": lambda out: ["export-ssp", BOUNCE, "--out", str(out / "h.ssp")],
+    "periodic": lambda out: ["periodic", BOUNCE, "--frequency", "7.96", "--json",
+                             str(out / "orbit.json")],
+    "bifurcation": lambda out: ["bifurcation", BOUNCE, "--from", "7.96", "--to", "8.0",
+                                "--max-points", "5", "--no-plots", "--out", str(out)],
+    "sweep": lambda out: ["sweep", BOUNCE, "--param", "excitation.frequency_hz", "--from",
+                          "7", "--to", "8", "--points", "2", "--workers", "1",
+                          "--out", str(out), *SHORT],
+}
+
+
+@pytest.mark.parametrize("command", sorted(QUIET_RUNS))
+def test_every_command_is_silent_with_q(tmp_path, capsys, command):
+    """README: every command takes -q (only errors), before or after its name."""
+    assert main(["-q", *QUIET_RUNS[command](tmp_path)]) == 0
+    captured = capsys.readouterr()
+    assert (captured.out, captured.err) == ("", "")
+    assert any(tmp_path.iterdir()) or command == "direct"

@@ -28,7 +28,8 @@ def _overrides(pairs):
 def cmd_build(args):
     from ..packaging.cache import build_fmus
     for path in build_fmus(args.out):
-        print(path)
+        if not args.quiet:
+            print(path)
     return 0
 
 

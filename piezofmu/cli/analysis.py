@@ -58,12 +58,14 @@ def cmd_periodic(args):
         report = verify.cosimulate(orbit, args.verify_periods, fmu_dir=args.fmu_dir)
         rep = {k: v for k, v in report.items() if k != "result"}
         data["verify"] = rep
-        print(f"co-simulation ({args.verify_periods} periods through the FMUs): "
-              f"{rep['impacts']} impacts (orbit: {rep['expected_impacts']}); largest deviation "
-              f"of impact times {rep['time_deviation_periods']:.3g} T, of after-impact "
-              f"velocities {rep['velocity_deviation_relative']:.3g} (relative)")
-        if rep.get("warning"):
-            print(f"  note: {rep['warning']}")
+        quiet = getattr(args, "quiet", False)
+        if not quiet:
+            print(f"co-simulation ({args.verify_periods} periods through the FMUs): "
+                  f"{rep['impacts']} impacts (orbit: {rep['expected_impacts']}); largest "
+                  f"deviation of impact times {rep['time_deviation_periods']:.3g} T, of "
+                  f"after-impact velocities {rep['velocity_deviation_relative']:.3g} (relative)")
+        if rep.get("warning"):      # a warning is kept under -q, on stderr
+            print(f"  note: {rep['warning']}", file=sys.stderr if quiet else sys.stdout)
         if rep.get("error"):
             print(f"piezofmu: error: co-simulation failed: {rep['error']}", file=sys.stderr)
             return 1
