@@ -29,7 +29,7 @@ def kernel_from_this_python(tmp_path, monkeypatch, fmu_dir):
     monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(tmp_path / "runtime"))
     monkeypatch.setenv("IPYTHONDIR", str(tmp_path / "ipython"))
     monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(fmu_dir))   # the session's FMUs
-    monkeypatch.setenv("MPLBACKEND", "agg")                 # no display: figures not shown
+    monkeypatch.delenv("MPLBACKEND", raising=False)          # the kernel's inline backend
     return KERNEL
 
 
@@ -48,6 +48,8 @@ def test_notebook_runs_and_shows_the_physics(kernel_from_this_python):
     errors = [o for c in nb.cells for o in c.get("outputs", []) if o["output_type"] == "error"]
     assert errors == []
     printed = "\n".join(text_of(c) for c in nb.cells if c.cell_type == "code")
+    images = sum("image/png" in o.get("data", {}) for c in nb.cells for o in c.get("outputs", []))
+    assert images == 2                      # the time series and the power curves, inline
 
     # the simulation settles on the orbit Newton finds: same phase, speed and power
     sim = re.search(r"simulation, last impact: phase (\S+), approach (\S+) m/s", printed)
