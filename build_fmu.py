@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Build the three FMUs: ``python build_fmu.py [--out DIR]`` (default build/fmus).
+"""Build the four FMUs: ``python build_fmu.py [--out DIR]`` (default build/fmus).
 
 Each FMU is a pythonfmu build of a script in ``fmu_sources/``, finished here so that it is
 valid and self-contained (the reasons are in ``piezofmu/packaging/build.py``).
