@@ -25,7 +25,10 @@ from piezofmu.packaging.ssp import COMPONENTS, CONNECTIONS, GATE, contact_parame
 from piezofmu.run.wiring import fmu_parameters
 
 EXAMPLES = Path(__file__).resolve().parent
-CONTACT_STIFFNESS, STEP = 1e6, 20e-6      # N/m^1.5 and s: 20 steps per contact at 1 m/s
+# k_c (N/m^1.5) and the fixed step (s): a contact of model I lasts 0.56 ms at 1 m/s, 0.74 ms
+# at 0.25 m/s (ssp.contact_duration): some 30 steps per contact; over 0.3 s the power is
+# 0.4 % below the event-exact run (printed below)
+CONTACT_STIFFNESS, STEP = 1e6, 20e-6
 
 
 def harvested_energy(execution, stop):
@@ -39,12 +42,14 @@ def harvested_energy(execution, stop):
 
 
 def from_ssp(config, fmu_dir, out):
+    """libcosim reads everything from the archive: components, connections, values, step."""
     path = export_ssp(config, out / "harvester.ssp", fmu_dir=fmu_dir,
                       contact_stiffness=CONTACT_STIFFNESS, step_size=STEP)
     return CosimExecution.from_ssp_file(str(path))
 
 
 def one_by_one(config, fmu_dir):
+    """The same system by hand: add each FMU, set its parameters, connect the variables."""
     execution = CosimExecution.from_step_size(int(round(STEP * 1e9)))
     values = {**fmu_parameters(config), "contact": contact_parameters(config, CONTACT_STIFFNESS)}
     index, refs = {}, {}

@@ -16,11 +16,9 @@ def built_fmus(fmu_dir, monkeypatch):
     monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(fmu_dir))
 
 
-@pytest.mark.parametrize("where", ["before", "after"])
-def test_quiet_demo_prints_nothing(tmp_path, capsys, where):
-    args = ["demo", "--out", str(tmp_path), *SHORT]
-    args = ["-q", *args] if where == "before" else [*args, "-q"]
-    assert main(args) == 0
+def test_quiet_demo_prints_nothing(tmp_path, capsys):
+    """-q before the command name (it used to be reset by the subcommand's default)."""
+    assert main(["-q", "demo", "--out", str(tmp_path), *SHORT]) == 0
     captured = capsys.readouterr()
     assert captured.out == "" and captured.err == ""
     written = {p.stem for p in (tmp_path / "figures").iterdir()}
@@ -105,8 +103,9 @@ QUIET_RUNS = {
 
 @pytest.mark.parametrize("command", sorted(QUIET_RUNS))
 def test_every_command_is_silent_with_q(tmp_path, capsys, command):
-    """README: every command takes -q (only errors), before or after its name."""
-    assert main(["-q", *QUIET_RUNS[command](tmp_path)]) == 0
+    """README: every command takes -q (only errors); here after its name (the demo test
+    puts it before)."""
+    assert main([*QUIET_RUNS[command](tmp_path), "-q"]) == 0
     captured = capsys.readouterr()
     assert (captured.out, captured.err) == ("", "")
     assert any(tmp_path.iterdir()) or command == "direct"
