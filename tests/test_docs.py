@@ -34,3 +34,12 @@ def test_relative_links_in_the_docs_resolve():
     for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
         for target in re.findall(r"\]\(([^)#:]+)(?:#[^)]*)?\)", page.read_text()):
             assert (page.parent / target).exists(), f"{page.name}: {target}"
+
+
+def test_paths_named_in_the_docs_exist():
+    """`piezofmu/...`, `examples/...`, `tests/...`, `docs/...`, `benchmarks/...` in
+    backticks (a ``::test`` suffix and a trailing ``/`` allowed)."""
+    pattern = r"`((?:piezofmu|examples|tests|docs|benchmarks|fmu_sources)/[\w./-]*?)(?:::\w+)?`"
+    missing = [(page.name, path) for page in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]
+               for path in re.findall(pattern, page.read_text()) if not (ROOT / path).exists()]
+    assert missing == []
