@@ -1,4 +1,4 @@
-"""The ``piezofmu`` command line.
+"""The piezofmu command line: simulate, demo, analyses, sweeps, FMU build and SSP export.
 
 Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 1 another
 failure."""
