@@ -3,7 +3,8 @@
 1. From the SSP archive that ``piezofmu export-ssp`` writes: libcosim reads the four
    components, their connections, the parameter values and the fixed step from it.
 2. From the FMUs one by one: the same components, connections and values, set up by hand
-   through libcosimpy's API (what a user of another host would do).
+   through libcosimpy's API (what a user of another host would do), for the sinusoidal
+   base motion each beam FMU generates itself.
 
 libcosim has no master-level impact events, so both use the compliant ``ContactForce`` FMU
 (Hunt-Crossley, docs/fmu_hosts.md). The script prints the harvested energy and average
