@@ -11,13 +11,17 @@ from ..run.config import ConfigError, load_config
 
 
 def _overrides(pairs):
-    """--set section.key=value (value parsed as TOML: numbers, true/false, "strings")."""
+    """--set section.key=value (value parsed as TOML: numbers, true/false, "strings");
+    an empty value removes the key (to switch excitation.kind, say)."""
     from ..run.config import tomllib
     out = {}
     for pair in pairs or []:
         key, sep, value = pair.partition("=")
         if not sep or "." not in key:
             raise ConfigError(f"--set expects section.key=value, got {pair!r}")
+        if not value.strip():
+            out[key.strip()] = None        # load_config drops the key
+            continue
         try:
             out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
         except tomllib.TOMLDecodeError:
@@ -97,7 +101,8 @@ def cmd_export_ssp(args):
     except ValueError as error:
         raise ConfigError(str(error)) from None
     if not args.quiet:
-        print(f"{path}: SSP 1.0 system of DrivingBeam, PiezoBimorph, ImpactController and "
+        extra = "" if config["excitation"]["kind"] == "sine" else ", BaseExcitation"
+        print(f"{path}: SSP 1.0 system of DrivingBeam, PiezoBimorph, ImpactController{extra} and "
               f"ContactForce (k_c = {args.contact_stiffness:g} N/m^1.5); run it with e.g. "
               f"libcosimpy CosimExecution.from_ssp_file")
     return 0

@@ -28,12 +28,22 @@ def _columns(result, *names):
     return [result.timeseries[n] for n in names]
 
 
+def _sine_frequency(config) -> float | None:
+    """The base frequency (Hz) of a sine excitation, else None (chirp, record, random)."""
+    exc = config.get("excitation", {})
+    return exc.get("frequency_hz") if exc.get("kind", "sine") == "sine" else None
+
+
 def case_name(result) -> str:
-    """'bounce at 7.96 Hz': the contact mode and frequency of a result's config."""
+    """'bounce at 7.96 Hz' (or 'bounce, chirp base motion'): a result's contact mode and
+    excitation."""
     c = result.config or {}
     if not c:
         return "run"
-    return f"{c['contact']['mode']} at {c['excitation']['frequency_hz']:g} Hz"
+    f = _sine_frequency(c)
+    if f is None:
+        return f"{c['contact']['mode']}, {c['excitation']['kind']} base motion"
+    return f"{c['contact']['mode']} at {f:g} Hz"
 
 
 def tip_displacements_figure(results: dict) -> Figure:
@@ -90,6 +100,9 @@ def fine_bimorph_track(result, t_from: float = 0.0,
     period = 2 * math.pi / piezo.model.natural_frequency
     t, z, zd, v, force = _columns(result, "time", "piezo.z", "piezo.zdot", "piezo.voltage",
                                   "contact.force")
+    if piezo.model.base_excited and _sine_frequency(result.config) is None:
+        keep = t >= t_from      # its base follows an input the record does not hold
+        return t[keep], z[keep], zd[keep]
     out_t, out_z, out_zd = [], [], []
     for i in np.flatnonzero((t[:-1] >= t_from) & (np.diff(t) > 0.0)):
         h = t[i + 1] - t[i]
@@ -106,10 +119,11 @@ def fine_bimorph_track(result, t_from: float = 0.0,
 
 def phase_portrait_figure(result, label: str | None = None, cycles: int = 2) -> Figure:
     """Bimorph tip velocity versus displacement over the last ``cycles`` base periods (the
-    steady motion, not the transient), drawn from ``fine_bimorph_track``."""
-    f = result.config["excitation"]["frequency_hz"]
-    t_end = float(result.time[-1])
-    t_from = max(float(result.time[0]), t_end - cycles / f)
+    steady motion, not the transient; without one base frequency, the last fifth of the
+    run), drawn from ``fine_bimorph_track``."""
+    f = _sine_frequency(result.config)
+    t0, t_end = float(result.time[0]), float(result.time[-1])
+    t_from = max(t0, t_end - (cycles / f if f else 0.2 * (t_end - t0)))
     _, z, zd = fine_bimorph_track(result, t_from)
     fig = Figure(figsize=(5.5, 4.5), layout="constrained")
     ax = fig.subplots()
