@@ -115,3 +115,12 @@ def test_tip_displacement_legend_is_beside_the_data(bounce):
     FigureCanvasAgg(fig).draw()
     ax = fig.axes[0]
     assert ax.get_legend().get_window_extent().x0 >= ax.get_window_extent().x1
+
+
+def test_case_name_of_a_run_without_one_base_frequency():
+    class Run:
+        config = {"contact": {"mode": "bounce"},
+                  "excitation": {"kind": "chirp", "frequency_hz": None}}
+    assert figures.case_name(Run()) == "bounce, chirp base motion"
+    Run.config = {"contact": {"mode": "pluck"}, "excitation": {"kind": "sine", "frequency_hz": 7.0}}
+    assert figures.case_name(Run()) == "pluck at 7 Hz"
