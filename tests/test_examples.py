@@ -86,17 +86,18 @@ def test_own_master_example(tmp_path, fmu_dir):
     stop = 0.3
     config = piezofmu.load_config(BOUNCE, {"simulation.stop_time_s": stop})
     impacts, energy = load_example("own_master").run(config, fmu_dir, stop)
-    assert abs(impacts[0][0] - first_contact_of_free_driving_beam(config)) < 1e-11
+    # both locate the impact to 1e-12 s
+    assert abs(impacts[0][0] - first_contact_of_free_driving_beam(config)) < 2e-12
     reference = piezofmu.simulate(config, fmu_dir=fmu_dir, progress=False)
     assert reference.summary["statistics"]["events"]["stick"] == 0
     assert len(impacts) == len(reference.impacts) == 4
     for (t, outcome), expected in zip(impacts, reference.impacts):
-        assert t == pytest.approx(expected["t"], abs=1e-10)
+        assert t == pytest.approx(expected["t"], abs=3e-12)
         assert outcome.impulse == pytest.approx(expected["impulse"], rel=1e-7)
         # Newton's law at the impact: the relative velocity reverses with factor e
         assert outcome.vd_after - outcome.vp_after == pytest.approx(
             -0.6 * (outcome.vd_before - outcome.vp_before), rel=1e-12)
-    assert energy == pytest.approx(reference.summary["energy_j"], rel=1e-6)
+    assert energy == pytest.approx(reference.summary["energy_j"], rel=1e-9)
 
     # steps five times longer: the FMUs step exactly, so the same impact times to 1e-11 s
     done = run_example([EXAMPLES / "own_master.py", "--stop", 0.06, "--step", 5e-4,
