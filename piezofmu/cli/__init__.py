@@ -1,4 +1,7 @@
-"""The ``piezofmu`` command line. Exit codes: 0 success, 2 bad input, 1 failed run."""
+"""The piezofmu command line: simulate, demo, analyses, sweeps, FMU build and SSP export.
+
+Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 1 another
+failure."""
 import argparse
 import json
 import sys
@@ -29,7 +32,8 @@ def _overrides(pairs):
 def cmd_build(args):
     from ..packaging.cache import build_fmus
     for path in build_fmus(args.out):
-        print(path)
+        if not args.quiet:
+            print(path)
     return 0
 
 
@@ -43,6 +47,10 @@ def cmd_simulate(args):
         print(json.dumps({k: s[k] for k in ("average_power_w", "energy_j", "impacts",
                                             "simulated_time_s")}, indent=2))
         print(f"results in {args.out}")
+    if args.plot and len(result.time) > 1:
+        paths = result.plot(args.out / "figures")
+        if not args.quiet:
+            print(f"figures in {paths[0].parent}")
     if result.error:
         print(f"piezofmu: error: {result.error} (results up to t = "
               f"{s['simulated_time_s']:.6g} s written to {args.out})", file=sys.stderr)
@@ -62,8 +70,16 @@ def cmd_direct(args):
     else:
         resonance = direct.natural_frequency_hz()
         cases = [(1.6, 0.02), (resonance, 1.0 / (2 * math.pi * resonance) ** 2)]
-    for frequency, amplitude in cases:
-        print(direct.describe(direct.run(fmu, frequency, amplitude, args.resistance)))
+    runs = [direct.run(fmu, frequency, amplitude, args.resistance)
+            for frequency, amplitude in cases]
+    if not args.quiet:
+        for run in runs:
+            print(direct.describe(run))
+    if args.plot:
+        from ..run import figures
+        paths = figures.direct_response(runs, args.out)
+        if not args.quiet:
+            print(f"figures in {paths[0].parent}")
     return 0
 
 
@@ -92,10 +108,11 @@ def cmd_export_ssp(args):
     return 0
 
 
-def _common():
-    """Options every command takes (after the command name)."""
+def _common(default=argparse.SUPPRESS):
+    """Options every command takes, before or after its name: a subcommand's -q must not
+    reset (with its default) a -q given before the command, hence SUPPRESS there."""
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("-q", "--quiet", action="store_true",
+    common.add_argument("-q", "--quiet", action="store_true", default=default,
                         help="print only errors; no progress bars")
     return common
 
@@ -109,7 +126,8 @@ def _config_options():
 
 def parser():
     common, config = _common(), _config_options()
-    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__, parents=[common])
+    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__, parents=[_common(False)],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("build", parents=[common], help="build the FMUs")
@@ -123,6 +141,8 @@ def parser():
     s.add_argument("--out", type=Path, required=True, help="folder for the results")
     s.add_argument("--fmu-dir", type=Path, default=None,
                    help="folder of built FMUs (default: a cache, built when missing)")
+    s.add_argument("--plot", action="store_true",
+                   help="also write the standard figures into OUT/figures")
     s.set_defaults(run=cmd_simulate)
 
     m = sub.add_parser("demo", parents=[common, config],
@@ -140,13 +160,17 @@ def parser():
                    help="base amplitude, m (default 0.02 with --frequency)")
     d.add_argument("--resistance", type=float, default=33e3, help="load, ohm")
     d.add_argument("--fmu-dir", type=Path, default=None)
+    d.add_argument("--plot", action="store_true",
+                   help="write the voltage over the last ten periods into --out")
+    d.add_argument("--out", type=Path, default=Path("out/direct"),
+                   help="folder for the figures of --plot (default out/direct)")
     d.set_defaults(run=cmd_direct)
 
     from ..packaging.ssp import DEFAULT_CONTACT_STIFFNESS
     x = sub.add_parser("export-ssp", parents=[common, config],
                        help="SSP 1.0 archive with a compliant ContactForce FMU, for other tools")
     x.add_argument("config", type=Path)
-    x.add_argument("--out", type=Path, default=Path("system.ssp"))
+    x.add_argument("--out", type=Path, required=True, help="the archive to write (.ssp)")
     x.add_argument("--contact-stiffness", type=float, default=DEFAULT_CONTACT_STIFFNESS,
                    help="Hunt-Crossley stiffness k_c, N/m^1.5")
     x.add_argument("--step-size", type=float, default=None,
