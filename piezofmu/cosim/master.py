@@ -26,7 +26,7 @@ longer than half the lower beam's period, are not).
 """
 import math
 import time as wallclock
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -176,16 +176,19 @@ class Master:
         self.log.append(f"t={self.time:.12g} s: {message}")
 
     # --- main loop -------------------------------------------------------------------
-    def run(self, stop_time: float, on_step=None):
-        """Advance to ``stop_time``; ``on_step(time)`` is called after every step."""
+    def run(self, stop_time: float, on_step=None, resume: bool = False):
+        """Advance to ``stop_time``; ``on_step(time)`` is called after every step, when the
+        master is between steps (a state ``get_state`` can save). ``resume``: continue a run
+        whose state (FMUs and ``set_state``) was restored, without its first row and probe."""
         start = wallclock.perf_counter()
-        start_time = self.time
-        self.recorder.row(self, "output")
-        self._probe_acceleration(min(self.s.max_step, self.s.output_interval) / 16)
+        if not resume:
+            self._start_time, self._outputs = self.time, 1
+            self.recorder.row(self, "output")
+            self._probe_acceleration(min(self.s.max_step, self.s.output_interval) / 16)
         try:
-            outputs = 1
             while self.time < stop_time - 1e-13:
-                target = min(start_time + outputs * self.s.output_interval, stop_time)
+                target = min(self._start_time + self._outputs * self.s.output_interval,
+                             stop_time)
                 h = self._regular(min(self.s.max_step, target - self.time))
                 t_end = self.time + h
                 if self.stuck:
@@ -193,15 +196,37 @@ class Master:
                 else:
                     self._free_step(h)
                 self.stats.communication_steps += 1
-                if on_step is not None:
-                    on_step(self.time)
                 if self.time == t_end and abs(t_end - target) <= 1e-12 * max(1.0, target):
                     for instance in self.instances:   # onto the output grid, not a sum of
                         instance.time = target        # steps (the FMUs take t from here)
                     self.recorder.row(self, "output")
-                    outputs += 1
+                    self._outputs += 1
+                if on_step is not None:
+                    on_step(self.time)
         finally:
             self.stats.wall_time_s += wallclock.perf_counter() - start
+
+    # --- checkpoints -----------------------------------------------------------------
+    _STATE = ("stuck", "force", "accel_bound", "wrong_side", "stroke", "armed", "grazed",
+              "log", "_pending_rate", "pending_velocities", "_stick_limit", "_held_force",
+              "_start_time", "_outputs")
+
+    def get_state(self) -> dict:
+        """The master's own state between steps, JSON-safe (the FMUs' states are theirs)."""
+        state = {key: getattr(self, key) for key in self._STATE}
+        state["gap_per_force"] = list(self._gap_per_force.items())
+        state["stats"] = asdict(self.stats)
+        return state
+
+    def set_state(self, state: dict):
+        """Restore what ``get_state`` saved (FMU states are restored separately)."""
+        for key in self._STATE:
+            setattr(self, key, state[key])
+        if self.pending_velocities is not None:
+            self.pending_velocities = tuple(self.pending_velocities)
+        self.log = list(self.log)
+        self._gap_per_force = {h: slope for h, slope in state["gap_per_force"]}
+        self.stats = Stats(**state["stats"])
 
     def _trial(self, h: float):
         """(g, g') now and after a free trial step of length h, which is rolled back."""

@@ -1,7 +1,9 @@
 """Recording of a co-simulation: rows at output times and around every event, impacts.
 
 Rows are written to ``timeseries.csv`` and ``impacts.csv`` as they come (flushed every
-``flush_every`` rows and on close), so a run that stops early keeps what it did.
+``flush_every`` rows and on close), so a run that stops early keeps what it did, and kept
+in ``rows``/``impacts``; or, with a ``sink`` (``piezofmu.run.store.RunStore``), handed to
+it alone (``sink.row(row)``, ``sink.impact(row)``), so that memory does not grow.
 """
 import csv
 from pathlib import Path
@@ -14,7 +16,7 @@ class Recorder:
     column prefixes of the two contact tips (their ``zdot`` columns show the jump at impacts)."""
 
     def __init__(self, out_dir, probes: dict, lower: str = "driving", upper: str = "piezo",
-                 flush_every: int = 200):
+                 flush_every: int = 200, sink=None):
         self.probes = probes
         self._by_instance = {}
         for column, (instance, variable) in probes.items():
@@ -26,7 +28,8 @@ class Recorder:
         self.flush_every = flush_every
         self._files = []
         self._ts = self._imp = None
-        if out_dir is not None:
+        self.sink = sink
+        if out_dir is not None and sink is None:
             out = Path(out_dir)
             out.mkdir(parents=True, exist_ok=True)
             self._ts = self._open(out / "timeseries.csv", self.columns)
@@ -40,6 +43,8 @@ class Recorder:
         return writer
 
     def _write(self, writer, row, store):
+        if self.sink is not None:
+            return (self.sink.impact if store is self.impacts else self.sink.row)(row)
         store.append(row)
         if writer is not None:
             writer.writerow(row)

@@ -98,13 +98,24 @@ SCHEMA = {
         "event_tolerance_s": _pos(1e-12, "impact times to this accuracy"),
         "max_step_s": _pos(1e-3, "longest communication step (event detection)"),
     },
+    "output": {   # what is written and when checkpoints are taken (README "Long runs")
+        "format": Key("csv", str, choices=("csv", "hdf5", "both"),
+                      doc="CSV files, results.h5, or both"),
+        "record": Key("full", str, choices=("full", "statistics"),
+                      doc="'statistics': windows, impacts and phases only, no rows"),
+        "window_s": Key(0.0, float, 0.0, None, doc="statistics window; 0: one base period"),
+        "checkpoint_interval_s": Key(0.0, float, 0.0, None,
+                                     doc="simulated time between checkpoints; 0: none"),
+        "checkpoint_wall_s": Key(60.0, float, 0.0, None,
+                                 doc="wall time between checkpoints; 0: none"),
+    },
     "initial": {
         "driving_z_m": _any(REQUIRED), "driving_zdot_m_per_s": _any(REQUIRED),
         "piezo_z_m": _any(REQUIRED), "piezo_zdot_m_per_s": _any(REQUIRED),
         "voltage_v": _any(REQUIRED),
     },
 }
-OPTIONAL_SECTIONS = ("controller",)
+OPTIONAL_SECTIONS = ("controller", "output")
 
 
 def _check(section: str, name: str, key: Key, value):

@@ -1,57 +1,94 @@
-"""Motion phases of Section 3.2.3 from the recorded events.
+"""Motion phases of Section 3.2.3 from the recorded events, classified as the rows pass.
 
 stick: the tips move together; chattering: a sequence of impacts that ends in stick;
 free vibration: at least three piezo cycles between consecutive events; rapid impact:
 fewer than three cycles between impacts, not ending in stick.
 """
-import numpy as np
-
 PHASES = ("stick", "chattering", "free_vibration", "rapid_impact")
+_EVENTS = ("after_impact", "stick", "release")
 
 
-def classify(rows: list[dict], stop_time: float, piezo_period: float,
-             start_time: float = 0.0) -> list[dict]:
-    """Intervals {'phase', 'start', 'end'} covering [start_time, stop_time]."""
-    events = [(r["time"], r["event"]) for r in rows
-              if r["event"] in ("after_impact", "stick", "release")]
-    intervals, t, stuck = [], start_time, False
-    for time, kind in events + [(stop_time, "end")]:
+class PhaseTracker:
+    """Streaming classifier (a ``RunStore`` observer): intervals go to ``table`` as
+    (phase index, start, end) once their phase is known, and each phase's time and harvested
+    energy are summed. Only the rapid impacts since the last other phase are held (they turn
+    into chattering if a stick follows)."""
+
+    name = "phases"
+
+    def __init__(self, piezo_period: float, energy_column: str = "piezo.energy"):
+        self.period, self.energy_key = piezo_period, energy_column
+        self.table = None
+        self.start = None           # (time, energy) at the start of the current interval
+        self.first = self.last = None   # (time, energy) of the first and the last row
+        self.stuck = False
+        self.pending = []           # rapid-impact intervals [start, end, energy]
+        self.totals = {p: [0.0, 0.0] for p in PHASES}   # time_s, energy_j
+
+    def row(self, row: dict):
+        point = (row["time"], row[self.energy_key])
+        if self.start is None:
+            self.start = self.first = point
+        self.last = point
+        if row["event"] in _EVENTS:
+            self._event(point, row["event"])
+
+    def impact(self, row: dict):
+        pass
+
+    def _event(self, point, kind: str):
+        (t, e), (time, energy) = self.start, point
         if time > t:
-            if stuck:
+            if self.stuck:
                 phase = "stick"
-            elif time - t >= 3 * piezo_period:
+            elif time - t >= 3 * self.period:
                 phase = "free_vibration"
             else:
                 phase = "rapid_impact"
-            intervals.append({"phase": phase, "start": t, "end": time})
-            t = time
+            self._interval(phase, t, time, energy - e)
+            self.start = point
         if kind == "stick":
-            stuck = True
+            self.stuck = True
         elif kind == "release":
-            stuck = False
-    # the rapid impacts that lead straight into a stick are a chatter sequence
-    for i, interval in enumerate(intervals):
-        if interval["phase"] == "stick":
-            k = i - 1
-            while k >= 0 and intervals[k]["phase"] == "rapid_impact":
-                intervals[k]["phase"] = "chattering"
-                k -= 1
-    return intervals
+            self.stuck = False
 
+    def _interval(self, phase, start, end, energy):
+        if phase == "rapid_impact":
+            self.pending.append([start, end, energy])
+            return
+        self._flush("chattering" if phase == "stick" else "rapid_impact")
+        self._emit(phase, start, end, energy)
 
-def shares(intervals: list[dict], rows: list[dict], energy_column: str = "piezo.energy"):
-    """Each phase's share of time and of harvested energy (fractions of the totals)."""
-    times = np.array([r["time"] for r in rows])
-    energy = np.array([r[energy_column] for r in rows])
-    total_time = sum(i["end"] - i["start"] for i in intervals) or 1.0
-    total_energy = (energy[-1] - energy[0]) if len(energy) else 0.0
-    out = {p: {"time_share": 0.0, "energy_share": 0.0, "time_s": 0.0, "energy_j": 0.0}
-           for p in PHASES}
-    for i in intervals:
-        e = float(np.interp(i["end"], times, energy) - np.interp(i["start"], times, energy))
-        out[i["phase"]]["time_s"] += i["end"] - i["start"]
-        out[i["phase"]]["energy_j"] += e
-    for p in PHASES:
-        out[p]["time_share"] = out[p]["time_s"] / total_time
-        out[p]["energy_share"] = float(out[p]["energy_j"] / total_energy) if total_energy else 0.0
-    return out
+    def _flush(self, phase):
+        for interval in self.pending:
+            self._emit(phase, *interval)
+        self.pending = []
+
+    def _emit(self, phase, start, end, energy):
+        self.table.append((PHASES.index(phase), start, end))
+        self.totals[phase][0] += end - start
+        self.totals[phase][1] += energy
+
+    def finish(self, stop_time: float):
+        """End the last interval at the last row (the run's end)."""
+        if self.last is not None:
+            self._event(self.last, "end")
+        self._flush("rapid_impact")
+
+    def shares(self) -> dict:
+        """Each phase's time and energy, and its share of the totals (fractions)."""
+        total_time = sum(time for time, _ in self.totals.values()) or 1.0
+        total_energy = self.last[1] - self.first[1] if self.first else 0.0
+        return {p: {"time_share": time / total_time,
+                    "energy_share": float(energy / total_energy) if total_energy else 0.0,
+                    "time_s": time, "energy_j": energy}
+                for p, (time, energy) in self.totals.items()}
+
+    def state(self):
+        return {k: getattr(self, k) for k in ("start", "first", "last", "stuck", "pending",
+                                              "totals")}
+
+    def restore(self, state):
+        for key, value in state.items():
+            setattr(self, key, tuple(value) if key in ("start", "first", "last") and value
+                    else value)

@@ -1,39 +1,23 @@
 """``simulate(config)``: run the harvester of a config through its FMUs on fmpy."""
-import csv
 import json
 import math
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
-from . import phases
+from . import checkpoint, export
 from ..packaging.cache import ensure_fmus
 from .config import load_config
 from ..cosim.instance import FmuError, FmuInstance
 from ..cosim.master import Master, Settings
 from ..cosim.record import Recorder
+from .phases import PhaseTracker
+from .result import Result, from_store
+from .store import RunStore, WindowStatistics, read_columns
 from .wiring import build_models, fmu_parameters
 
-
-@dataclass
-class Result:
-    """What a run produced; the same data is in the files of ``out_dir``."""
-
-    summary: dict
-    rows: list = field(repr=False)
-    impacts: list = field(repr=False)
-    phases: list = field(repr=False)
-    log: list = field(repr=False)
-    error: str | None = None
-    config: dict = field(default_factory=dict, repr=False)
-
-    def average_power_after(self, time: float) -> float:
-        """Average harvested power (W) from ``time`` (s) to the end, skipping a transient."""
-        rows = [r for r in self.rows if r["time"] >= time]
-        if len(rows) < 2 or rows[-1]["time"] <= rows[0]["time"]:
-            return self.summary["average_power_w"]
-        return (rows[-1]["piezo.energy"] - rows[0]["piezo.energy"]) / (rows[-1]["time"]
-                                                                         - rows[0]["time"])
+FMUS = (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"),
+        ("controller", "ImpactController"))
 
 
 PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
@@ -44,22 +28,29 @@ PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
 LEDGER = ("work_base", "work_contact", "energy_dissipated", "energy_stored")
 
 
-class _Progress:
-    """A tqdm bar over simulated time, shown only after a second of wall time."""
+UNITS = {"time": "s", "event": None, "contact.force": "N"}
 
-    def __init__(self, enabled, start: float, stop: float, label: str):
-        self.bar = None
+
+class _Progress:
+    """A tqdm bar over simulated time with impacts and harvested energy so far and the time
+    left, shown only after a second of wall time."""
+
+    def __init__(self, enabled, start: float, stop: float, label: str, status=None):
+        self.bar, self.status = None, status
         if enabled is None:
             enabled = sys.stderr.isatty()
         if enabled:
             from tqdm import tqdm
-            self.bar = tqdm(total=stop - start, delay=1.0, desc=label, unit="s sim",
-                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.3g}/{total:.3g} "
-                                       "s [{elapsed}<{remaining}]")
+            self.bar = tqdm(total=stop - start, initial=0.0, delay=1.0, desc=label,
+                            unit="s sim", mininterval=0.5,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} "
+                                       "s [{elapsed}<{remaining}]{postfix}")
         self.start, self.done = start, 0.0
 
     def __call__(self, time: float):
         if self.bar is not None and time - self.start - self.done > 1e-3 * self.bar.total:
+            if self.status is not None:
+                self.bar.set_postfix_str(self.status(), refresh=False)
             self.bar.update(time - self.start - self.done)
             self.done = time - self.start
 
@@ -68,25 +59,48 @@ class _Progress:
             self.bar.close()
 
 
-def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate") -> Result:
+def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate",
+             resume=False) -> Result:
     """Run a config (dict from ``load_config`` or a path to a TOML file).
 
-    Writes timeseries.csv, impacts.csv, phases.csv and summary.json to ``out_dir`` when
-    given. ``progress``: a progress bar (None: when stderr is a terminal). An FMU error ends the run; what was simulated until then is kept and written,
-    and ``Result.error`` says why.
+    With ``out_dir`` the rows go to ``out_dir/spool`` as they are made (constant memory),
+    checkpoints are taken as ``[output]`` says, and at the end the results are written as
+    CSV (timeseries, impacts, phases, windows; units in units.json) and/or results.h5, with
+    summary.json. ``resume``: continue from the checkpoint in ``out_dir`` (CheckpointError if
+    it belongs to another config or FMU build; from the start if there is none).
+    ``progress``: a progress bar (None: when stderr is a terminal). An FMU error ends the
+    run; what was simulated until then is kept and written, and ``Result.error`` says why.
     """
     if not isinstance(config, dict):
         config = load_config(config)
+    if resume and out_dir is None:
+        raise ValueError("resume needs out_dir")
     fmu_dir = ensure_fmus(fmu_dir)
     params = fmu_parameters(config)
-    c, sim = config["contact"], config["simulation"]
+    c, sim, output = config["contact"], config["simulation"], config["output"]
+    paths = {key: fmu_dir / f"{fmu}.fmu" for key, fmu in FMUS}
+    stamp = checkpoint.fingerprint(config, paths) if out_dir is not None else None
+    saved = checkpoint.load(out_dir, stamp) if resume else None
+    if out_dir is not None and not saved:
+        checkpoint.discard(out_dir)
+    if saved and saved["complete"]:
+        return open_finished(out_dir, config)
+    piezo = build_models(config)["piezo"].model
     instances = {}
     try:
-        for key, fmu in (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"),
-                         ("controller", "ImpactController")):
-            instances[key] = FmuInstance(fmu_dir / f"{fmu}.fmu", key, params[key])
+        for key, path in paths.items():
+            instances[key] = FmuInstance(path, key, params[key])
+        if saved:
+            checkpoint.restore_fmus(instances, saved)
         probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()}
-        recorder = Recorder(out_dir, probes)
+        window = output["window_s"] or 1.0 / config["excitation"]["frequency_hz"]
+        tracker = PhaseTracker(2 * math.pi / piezo.natural_frequency)
+        store = RunStore(out_dir, _columns(probes), output["record"] == "full",
+                         [tracker, WindowStatistics(window)],
+                         saved["store"]["counts"] if saved else None)
+        if saved:
+            store.restore_observers(saved["store"])
+        recorder = Recorder(None, probes, sink=store)
         settings = Settings(mode=c["mode"], restitution=c["restitution"], rest_gap=c["gap_m"],
                             stick_velocity=c["stick_velocity_m_per_s"],
                             event_tolerance=sim["event_tolerance_s"],
@@ -96,36 +110,71 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
         master = Master(instances["driving"], instances["piezo"], settings, recorder,
                         gate=controller if c["mode"] == "controlled" else None,
                         connections=[(instances["driving"], "z_base", controller, "z_base")])
+        if saved:
+            master.set_state(saved["master"])
+        on_step = bar = _Progress(progress, master.time if saved else 0.0, sim["stop_time_s"],
+                                  label, lambda: _status(master, tracker))
+        saver = None
+        if out_dir is not None and (output["checkpoint_interval_s"] or
+                                    output["checkpoint_wall_s"]):
+            saver = checkpoint.Checkpointer(out_dir, stamp, master, instances, store,
+                                            output["checkpoint_interval_s"],
+                                            output["checkpoint_wall_s"])
+
+            def on_step(time):
+                bar(time)
+                saver(time)
         error = None
-        bar = _Progress(progress, 0.0, sim["stop_time_s"], label)
         try:
-            master.run(sim["stop_time_s"], on_step=bar)
+            master.run(sim["stop_time_s"], on_step=on_step, resume=bool(saved))
         except FmuError as failure:
             error = str(failure)
         finally:
             bar.close()
-            recorder.close()
         ledger = {f"{k}.{name}": instances[k].get(name) for k in ("driving", "piezo")
                   for name in LEDGER}
+        store.finish(sim["stop_time_s"])
+        if saver is not None and error is None:
+            saver.save(complete=True)
     finally:
         for instance in instances.values():
             instance.close()
-    return _finish(config, master, recorder, ledger, error, out_dir)
+    try:
+        return _finish(config, master, store, tracker, ledger, error, out_dir, stamp)
+    finally:
+        store.close()
 
 
-def _finish(config, master, recorder, ledger, error, out_dir) -> Result:
-    rows = recorder.rows
-    piezo = build_models(config)["piezo"].model
-    period = 2 * math.pi / piezo.natural_frequency
-    t0, t1 = rows[0]["time"], rows[-1]["time"]
-    intervals = phases.classify(rows, t1, period, t0)
-    energy = rows[-1]["piezo.energy"] - rows[0]["piezo.energy"]
+def _columns(probes) -> list:
+    """(name, dtype, unit) of the timeseries columns, in the recorder's order."""
+    columns = [("time", "<f8", "s"), ("event", "<u1", None)]
+    for name, (instance, variable) in probes.items():
+        var = instance.variables[variable]
+        columns.append((name, "<i1" if var.type == "Boolean" else "<f8",
+                        getattr(var, "unit", None) or _declared_unit(var)))
+    return columns + [("contact.force", "<f8", "N")]
+
+
+def _declared_unit(var):
+    declared = getattr(var, "declaredType", None)
+    return getattr(declared, "unit", None) if declared is not None else None
+
+
+def _status(master, tracker) -> str:
+    events = master.stats.events
+    energy = tracker.last[1] - tracker.first[1] if tracker.first else 0.0
+    return f"impacts={events['impact'] + events['pluck']}, energy={energy:.4g} J"
+
+
+def _finish(config, master, store, tracker, ledger, error, out_dir, stamp) -> Result:
+    (t0, e0), (t1, e1) = tracker.first, tracker.last
+    energy = e1 - e0
     summary = {
         "average_power_w": energy / (t1 - t0) if t1 > t0 else 0.0,
         "energy_j": energy,
         "impacts": master.stats.events["impact"] + master.stats.events["pluck"],
         "simulated_time_s": t1 - t0,
-        "phases": phases.shares(intervals, rows),
+        "phases": tracker.shares(),
         "statistics": asdict(master.stats),
         "energy_ledger": ledger,
         "log": master.log,
@@ -133,9 +182,18 @@ def _finish(config, master, recorder, ledger, error, out_dir) -> Result:
     }
     if out_dir is not None:
         out = Path(out_dir)
-        with open(out / "phases.csv", "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=["phase", "start", "end"])
-            writer.writeheader()
-            writer.writerows(intervals)
+        if config["output"]["format"] in ("csv", "both"):
+            export.write_csv(out, store)
+        if config["output"]["format"] in ("hdf5", "both"):
+            export.write_hdf5(out / export.RESULTS_H5, store, config, summary, stamp)
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    return Result(summary, rows, recorder.impacts, intervals, master.log, error, config)
+    return from_store(store, summary, config, error, master.log)
+
+
+def open_finished(out_dir, config) -> Result:
+    """The Result of the complete run in ``out_dir``, from its spool and summary.json."""
+    summary = json.loads((Path(out_dir) / "summary.json").read_text())
+    store = RunStore(out_dir, read_columns(out_dir), config["output"]["record"] == "full",
+                     counts=checkpoint.load_counts(out_dir))
+    store.close()
+    return from_store(store, summary, config, summary["error"], summary["log"])

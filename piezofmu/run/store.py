@@ -1,0 +1,229 @@
+"""Constant-memory storage of a run: append-only binary tables in ``DIR/spool/``.
+
+Every row, impact, phase and statistics window goes to disk as it is made, in a buffer of
+``BUFFER_ROWS`` records; nothing of the record is kept in memory. A table is a file of
+fixed-size little-endian records (a numpy structured dtype, described in ``spool/meta.json``)
+so it is read back in chunks, column by column, with numpy alone, and a resumed run truncates it to
+the record count its checkpoint saw. Without a directory the tables live in memory (short
+runs from Python). ``export.py`` turns the spool into HDF5 and CSV at the end of a run.
+"""
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+BUFFER_ROWS = 4096
+#: row kinds of the timeseries ``event`` column, stored as their index (uint8)
+EVENTS = ("output", "before_impact", "after_impact", "stick", "release", "engage",
+          "disengage")
+IMPACT_FIELDS = (("t", "s"), ("z", "m"), ("vd_before", "m/s"), ("vp_before", "m/s"),
+                 ("vd_after", "m/s"), ("vp_after", "m/s"), ("impulse", "N s"))
+WINDOW_FIELDS = (("start", "s"), ("end", "s"), ("energy_j", "J"), ("average_power_w", "W"),
+                 ("peak_voltage_v", "V"), ("impacts", "1"))
+PHASE_FIELDS = (("phase", None), ("start", "s"), ("end", "s"))
+SPOOL = "spool"
+
+
+class Table:
+    """Records of one structured dtype appended to ``path`` (None: kept in memory)."""
+
+    def __init__(self, path, dtype: np.dtype, truncate_to: int | None = None):
+        self.path, self.dtype = (Path(path) if path else None), np.dtype(dtype)
+        self._buffer = np.zeros(BUFFER_ROWS, self.dtype)
+        self._fill = 0
+        if self.path is None:
+            self._file = io.BytesIO()
+            self._written = 0
+        else:
+            exists = truncate_to is not None and self.path.exists()
+            self._file = open(self.path, "r+b" if exists else "w+b")
+            if exists:
+                self._file.truncate(truncate_to * self.dtype.itemsize)
+                self._file.seek(0, os.SEEK_END)
+            self._written = self._file.tell() // self.dtype.itemsize
+            if truncate_to is not None and self._written != truncate_to:
+                raise ValueError(f"{self.path} holds {self._written} records, its checkpoint "
+                                 f"{truncate_to}: the spool is incomplete")
+
+    def append(self, values: tuple):
+        self._buffer[self._fill] = values
+        self._fill += 1
+        if self._fill == BUFFER_ROWS:
+            self.flush()
+
+    def flush(self, sync: bool = False):
+        if self._file.closed:
+            return
+        if self._fill:
+            self._file.write(self._buffer[:self._fill].tobytes())
+            self._written += self._fill
+            self._fill = 0
+        self._file.flush()
+        if sync and self.path is not None:
+            os.fsync(self._file.fileno())
+
+    def __len__(self) -> int:
+        return self._written + self._fill
+
+    def chunks(self, size: int = 1 << 16):
+        """The records in order, ``size`` at a time (memory bounded by the chunk)."""
+        self.flush()
+        if self.path is None:
+            records = np.frombuffer(self._file.getvalue(), self.dtype)
+            for start in range(0, len(records), size):
+                yield records[start:start + size]
+            return
+        with open(self.path, "rb") as handle:
+            for start in range(0, self._written, size):
+                yield np.fromfile(handle, self.dtype, min(size, self._written - start))
+
+    def column(self, name: str) -> np.ndarray:
+        """One field of every record as a contiguous array, read chunk by chunk."""
+        out = np.empty(len(self), self.dtype[name])
+        start = 0
+        for chunk in self.chunks():
+            out[start:start + len(chunk)] = chunk[name]
+            start += len(chunk)
+        return out
+
+    def close(self):
+        self.flush()
+        if self.path is not None:
+            self._file.close()
+
+
+def _dtype(fields) -> np.dtype:
+    return np.dtype([(name, "<i8" if name == "impacts" else "<f8") for name, _ in fields])
+
+
+class RunStore:
+    """The tables of a run and the observers that digest rows as they pass.
+
+    ``columns``: (name, numpy dtype, unit) of the timeseries in recording order (``event``
+    is stored as its index in EVENTS). ``keep_rows=False`` keeps statistics only (phases,
+    windows, impacts). ``observers`` get ``row(row)`` and ``impact(row)`` with the row dicts;
+    each has ``name``, ``table``, ``state()`` and ``restore(state)`` for checkpoints.
+    ``counts`` (from a checkpoint) truncates existing tables to those record counts.
+    """
+
+    def __init__(self, directory, columns, keep_rows=True, observers=(), counts=None):
+        self.directory = Path(directory) / SPOOL if directory is not None else None
+        if self.directory is not None:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        self.columns = [name for name, _, _ in columns]
+        self.units = {name: unit for name, _, unit in columns}
+        self.keep_rows = keep_rows
+        self._event_code = {name: i for i, name in enumerate(EVENTS)}
+        dtypes = {"timeseries": np.dtype([(n, "<u1" if n == "event" else np.dtype(t).str)
+                                          for n, t, _ in columns]),
+                  "impacts": _dtype(IMPACT_FIELDS),
+                  "phases": np.dtype([("phase", "<u1"), ("start", "<f8"), ("end", "<f8")]),
+                  "windows": _dtype(WINDOW_FIELDS)}
+        counts = counts or {}
+        self.tables = {name: Table(self._path(name), dtype, counts.get(name))
+                       for name, dtype in dtypes.items()}
+        self.observers = list(observers)
+        for observer in self.observers:
+            observer.table = self.tables[observer.name]
+        if self.directory is not None:
+            meta = {"format": "piezofmu spool 1", "byte_order": "little",
+                    "tables": {name: [list(f) for f in table.dtype.descr]
+                               for name, table in self.tables.items()},
+                    "events": list(EVENTS), "units": self.units}
+            (self.directory / "meta.json").write_text(json.dumps(meta, indent=1))
+
+    def _path(self, name):
+        return self.directory / f"{name}.bin" if self.directory is not None else None
+
+    def row(self, row: dict):
+        if self.keep_rows:
+            values = tuple(self._event_code[row[c]] if c == "event" else row[c]
+                           for c in self.columns)
+            self.tables["timeseries"].append(values)
+        for observer in self.observers:
+            observer.row(row)
+
+    def impact(self, row: dict):
+        self.tables["impacts"].append(tuple(row[name] for name, _ in IMPACT_FIELDS))
+        for observer in self.observers:
+            observer.impact(row)
+
+    def state(self) -> dict:
+        """Record counts and observer states, after flushing every table to disk."""
+        for table in self.tables.values():
+            table.flush(sync=True)
+        return {"counts": {name: len(table) for name, table in self.tables.items()},
+                "observers": {o.name: o.state() for o in self.observers}}
+
+    def restore_observers(self, state: dict):
+        for observer in self.observers:
+            observer.restore(state["observers"][observer.name])
+
+    def finish(self, stop_time: float):
+        for observer in self.observers:
+            observer.finish(stop_time)
+        for table in self.tables.values():
+            table.flush()
+
+    def close(self):
+        for table in self.tables.values():
+            table.close()
+
+
+def read_columns(out_dir) -> list:
+    """(name, dtype, unit) of the timeseries columns of the spool in ``out_dir``."""
+    meta = json.loads((Path(out_dir) / SPOOL / "meta.json").read_text())
+    return [(name, dtype, meta["units"][name]) for name, dtype in meta["tables"]["timeseries"]]
+
+
+class WindowStatistics:
+    """Per-window statistics: energy, average power, peak |voltage|, impacts.
+
+    A window closes at the first output row at or after ``window_s`` past its start (the
+    last one at the run's last row), so its ends lie on the output grid and its energy is
+    the exact difference of the harvested energy there. The peak is over the recorded
+    points (output grid and events); impacts are counted in the window they are recorded in.
+    """
+
+    name = "windows"
+
+    def __init__(self, window_s: float, energy: str = "piezo.energy",
+                 voltage: str = "piezo.voltage"):
+        self.window_s, self.energy_key, self.voltage_key = window_s, energy, voltage
+        self.table = None
+        self._open = None           # [start, energy at start, peak |v|, impacts]
+        self._last = None           # (time, energy) of the last row
+
+    def row(self, row: dict):
+        t, energy, v = row["time"], row[self.energy_key], abs(row[self.voltage_key])
+        self._last = (t, energy)
+        if self._open is None:
+            self._open = [t, energy, v, 0]
+            return
+        self._open[2] = max(self._open[2], v)
+        if row["event"] == "output" and t >= self._open[0] + self.window_s * (1 - 1e-9):
+            self._close(t, energy)
+            self._open = [t, energy, v, 0]
+
+    def _close(self, t, energy):
+        start, e0, peak, impacts = self._open
+        if t > start:
+            self.table.append((start, t, energy - e0, (energy - e0) / (t - start), peak,
+                               impacts))
+
+    def impact(self, row: dict):
+        if self._open is not None:
+            self._open[3] += 1
+
+    def finish(self, stop_time: float):
+        if self._open is not None:
+            self._close(*self._last)
+            self._open = None
+
+    def state(self):
+        return {"open": self._open, "last": self._last}
+
+    def restore(self, state):
+        self._open, self._last = state["open"], state["last"] and tuple(state["last"])
