@@ -33,7 +33,7 @@ def cmd_simulate(args):
     from ..run.simulation import simulate
     config = load_config(args.config, _overrides(args.set))
     result = simulate(config, out_dir=args.out, fmu_dir=args.fmu_dir,
-                      progress=False if args.quiet else None)
+                      progress=False if args.quiet else None, resume=args.resume)
     s = result.summary
     if not args.quiet:
         print(json.dumps({k: s[k] for k in ("average_power_w", "energy_j", "impacts",
@@ -118,6 +118,8 @@ def parser():
     s.add_argument("--out", type=Path, required=True, help="folder for the results")
     s.add_argument("--fmu-dir", type=Path, default=None,
                    help="folder of built FMUs (default: a cache, built when missing)")
+    s.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last checkpoint")
     s.set_defaults(run=cmd_simulate)
 
     m = sub.add_parser("demo", parents=[common, config],
