@@ -34,13 +34,13 @@ def _sha256(data: bytes) -> str:
 
 
 def fingerprint(config: dict, fmu_paths: dict) -> dict:
-    """SHA-256 of the config (checkpoint timing aside) and of each FMU file."""
+    """SHA-256 of the config (checkpoint timing aside) and of each FMU file (by name)."""
     kept = {section: {k: v for k, v in keys.items()
                       if not (section == "output" and k in FREE_KEYS)}
             for section, keys in config.items()}
     return {"config": _sha256(json.dumps(kept, sort_keys=True).encode()),
-            "fmus": {name: _sha256(Path(path).read_bytes())
-                     for name, path in sorted(fmu_paths.items())}}
+            "fmus": {Path(path).name: _sha256(Path(path).read_bytes())
+                     for path in sorted(fmu_paths.values())}}
 
 
 def load(out_dir, expected: dict) -> dict | None:
@@ -62,8 +62,8 @@ def load(out_dir, expected: dict) -> dict | None:
                               f" run without --resume to start again")
     for name, digest in expected["fmus"].items():
         if found["fmus"].get(name) != digest:
-            raise CheckpointError(f"checkpoint {path} was made with another build of the "
-                                  f"{name} FMU; run without --resume to start again")
+            raise CheckpointError(f"checkpoint {path} was made with another build of "
+                                  f"{name}; run without --resume to start again")
     return saved
 
 

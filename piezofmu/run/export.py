@@ -44,7 +44,7 @@ def write_hdf5(path, store, config: dict, summary: dict, stamp: dict) -> Path:
                          "summary": json.dumps(summary), "fingerprint": json.dumps(stamp),
                          "piezofmu_version": __version__})
         for name in TABLES:
-            table, group = store.tables[name], h5.create_group(name)
+            table, group = store.tables[name], h5.create_group(name, track_order=True)
             if name == "timeseries" and not store.keep_rows:
                 group.attrs["note"] = "statistics only: the rows were not kept"
             datasets = {}

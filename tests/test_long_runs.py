@@ -1,0 +1,205 @@
+"""Long runs: a run killed with SIGKILL and resumed equals the uninterrupted run; a checkpoint
+of another config or FMU build is refused; results.h5 round-trips data and metadata; the
+statistics-only record closes against the full one."""
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from piezofmu.cli import main
+from piezofmu.run.config import load_config
+from piezofmu.run.result import open_result
+from piezofmu.run.simulation import simulate
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+BOUNCE = EXAMPLES / "model1_bounce.toml"
+# 5000 rows per simulated second: the spool's 4096-row buffer reaches the disk between two
+# checkpoints, so the killed run leaves rows past its last checkpoint that resuming drops
+KILLED = {"simulation.stop_time_s": 4.0, "simulation.output_interval_s": 2e-4,
+          "output.checkpoint_interval_s": 1.0, "output.checkpoint_wall_s": 0.0,
+          "output.format": "both"}
+
+
+def _sets(overrides):
+    args = []
+    for key, value in overrides.items():
+        args += ["--set", f"{key}={json.dumps(value)}"]
+    return args
+
+
+def _spool_state(out):
+    """(checkpoint or None, records of timeseries.bin on disk)."""
+    spool = out / "spool"
+    try:
+        saved = json.loads((spool / "checkpoint.json").read_text())
+        meta = json.loads((spool / "meta.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None, 0
+    itemsize = np.dtype([tuple(f) for f in meta["tables"]["timeseries"]]).itemsize
+    return saved, (spool / "timeseries.bin").stat().st_size // itemsize
+
+
+def _assert_same_run(resumed, reference):
+    for name in reference.timeseries:
+        assert np.array_equal(resumed.timeseries[name], reference.timeseries[name]), name
+    for table in ("impacts", "phases", "windows"):
+        assert np.array_equal(getattr(resumed, table), getattr(reference, table)), table
+    assert resumed.summary["energy_j"] == pytest.approx(reference.summary["energy_j"],
+                                                        rel=1e-12, abs=0.0)
+    for key in ("average_power_w", "impacts", "simulated_time_s", "phases", "energy_ledger"):
+        assert resumed.summary[key] == reference.summary[key], key
+
+
+def test_sigkill_mid_run_then_resume_equals_the_uninterrupted_run(fmu_dir, tmp_path):
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "piezofmu.cli", "simulate", str(BOUNCE), "--out",
+               str(out), "-q", *_sets(KILLED)]
+    env = dict(os.environ, PIEZOFMU_FMU_DIR=str(fmu_dir))
+    run = subprocess.Popen(command, env=env, stderr=subprocess.PIPE)
+    deadline, past_checkpoint = time.monotonic() + 120, None
+    while run.poll() is None and time.monotonic() < deadline:
+        saved, on_disk = _spool_state(out)
+        if saved and not saved["complete"] and on_disk > saved["store"]["counts"]["timeseries"]:
+            run.send_signal(signal.SIGKILL)
+            past_checkpoint = (saved["time"], on_disk - saved["store"]["counts"]["timeseries"])
+            break
+        time.sleep(0.005)
+    run.wait()
+    assert past_checkpoint is not None, "the run ended before it could be killed mid-way"
+    assert run.returncode == -signal.SIGKILL
+    t_checkpoint, extra_rows = past_checkpoint
+    assert 1.0 <= t_checkpoint < 4.0 and extra_rows > 0
+    assert not (out / "summary.json").exists()
+
+    resumed = subprocess.run(command + ["--resume"], env=env, capture_output=True, text=True,
+                             timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    reference_dir = tmp_path / "uninterrupted"
+    reference = simulate(load_config(BOUNCE, KILLED), reference_dir, fmu_dir, progress=False)
+    assert reference.summary["impacts"] > 20
+    _assert_same_run(open_result(out), reference)
+    for name in ("timeseries.csv", "impacts.csv", "phases.csv", "windows.csv"):
+        assert (out / name).read_bytes() == (reference_dir / name).read_bytes(), name
+
+
+@pytest.fixture
+def finished_run(fmu_dir, tmp_path):
+    out = tmp_path / "run"
+    overrides = {"simulation.stop_time_s": 0.2, "output.checkpoint_interval_s": 0.05}
+    assert main(["simulate", str(BOUNCE), "--out", str(out), "-q", "--fmu-dir",
+                 str(fmu_dir), *_sets(overrides)]) == 0
+    return out, overrides
+
+
+def test_resume_refuses_a_checkpoint_of_another_config(finished_run, fmu_dir, capsys):
+    out, overrides = finished_run
+    capsys.readouterr()
+    code = main(["simulate", str(BOUNCE), "--out", str(out), "-q", "--resume", "--fmu-dir",
+                 str(fmu_dir), *_sets(dict(overrides, **{"contact.restitution": 0.5}))])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1
+    assert lines[0].startswith("piezofmu: error: checkpoint ") and "another config" in lines[0]
+
+
+def test_resume_refuses_a_checkpoint_of_another_fmu_build(finished_run, fmu_dir, tmp_path,
+                                                          capsys):
+    out, overrides = finished_run
+    other = tmp_path / "other_fmus"
+    shutil.copytree(fmu_dir, other)
+    with zipfile.ZipFile(other / "PiezoBimorph.fmu", "a") as fmu:   # another build
+        fmu.writestr("documentation/rebuilt.txt", "rebuilt")
+    capsys.readouterr()
+    code = main(["simulate", str(BOUNCE), "--out", str(out), "-q", "--resume", "--fmu-dir",
+                 str(other), *_sets(overrides)])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1
+    assert "another build of PiezoBimorph.fmu" in lines[0]
+
+
+def test_resume_of_a_complete_run_returns_its_results(finished_run, fmu_dir):
+    out, overrides = finished_run
+    config = load_config(BOUNCE, overrides)
+    before = (out / "timeseries.csv").read_bytes()
+    again = simulate(config, out, fmu_dir, progress=False, resume=True)
+    assert (out / "timeseries.csv").read_bytes() == before
+    reference = simulate(config, None, fmu_dir, progress=False)
+    _assert_same_run(again, reference)
+
+
+def _csv(path):
+    with open(path, newline="") as handle:
+        rows = list(csv.reader(handle))
+    return rows[0], list(zip(*rows[1:]))
+
+
+def test_hdf5_round_trips_data_and_metadata(fmu_dir, tmp_path):
+    """results.h5, read with h5py alone, holds what the CSV files and units.json hold, and
+    the config and summary; open_result gives back the arrays of the run."""
+    config = load_config(EXAMPLES / "model2_controlled.toml",
+                         {"simulation.stop_time_s": 0.4, "output.format": "both"})
+    out = tmp_path / "run"
+    result = simulate(config, out, fmu_dir, progress=False)
+    units = json.loads((out / "units.json").read_text())
+    with h5py.File(out / "results.h5", "r") as h5:
+        assert json.loads(h5.attrs["config"]) == config
+        assert json.loads(h5.attrs["summary"]) == json.loads((out / "summary.json").read_text())
+        for table in ("timeseries", "impacts", "phases", "windows"):
+            header, columns = _csv(out / f"{table}.csv")
+            assert list(h5[table].keys()) == header         # in the order of the columns
+            for name, text in zip(header, columns):
+                dataset = h5[table][name]
+                assert (dataset.attrs["unit"] or None) == units[f"{table}.csv"][name]
+                labels = h5py.check_enum_dtype(dataset.dtype)
+                if labels:
+                    names = {code: label for label, code in labels.items()}
+                    assert [names[c] for c in dataset[()]] == list(text), name
+                else:
+                    assert np.array_equal(dataset[()], np.array(text, dtype=dataset.dtype)), name
+    assert units["timeseries.csv"]["piezo.voltage"] == "V"
+    assert units["impacts.csv"]["impulse"] == "N s"
+    assert result.summary["impacts"] > 0 and set(result.timeseries["event"]) >= {
+        "output", "before_impact", "after_impact", "engage", "disengage"}
+    loaded = open_result(out)
+    _assert_same_run(loaded, result)
+    assert loaded.config == config and loaded.units == result.units
+
+
+def test_statistics_only_windows_close_against_the_full_record(fmu_dir, tmp_path):
+    """Without rows the windows, phases and summary are those of the full record: each
+    window's energy is the difference of the harvested energy at its ends, its peak the
+    largest |voltage| recorded in it, and its impacts those recorded in it."""
+    base = {"simulation.stop_time_s": 1.5, "output.window_s": 0.25}
+    full = simulate(load_config(BOUNCE, base), tmp_path / "full", fmu_dir, progress=False)
+    stats = simulate(load_config(BOUNCE, dict(base, **{"output.record": "statistics"})),
+                     tmp_path / "stats", fmu_dir, progress=False)
+    assert not (tmp_path / "stats" / "timeseries.csv").exists() and len(stats.time) == 0
+    assert np.array_equal(stats.windows, full.windows)
+    assert np.array_equal(stats.phases, full.phases)
+    for key in ("energy_j", "average_power_w", "impacts", "phases"):
+        assert stats.summary[key] == full.summary[key]
+
+    t, energy = full.time, full.timeseries["piezo.energy"]
+    voltage, output = np.abs(full.timeseries["piezo.voltage"]), full.timeseries["event"] == "output"
+    w = full.windows
+    assert len(w) == 6 and w["start"][0] == 0.0 and w["end"][-1] == t[-1]
+    assert np.array_equal(w["start"][1:], w["end"][:-1])
+    assert np.allclose(w["end"] - w["start"], 0.25, rtol=0, atol=1e-9)
+    for start, end, e, p, peak, impacts in w:
+        i = np.flatnonzero(output & (t == start))[0]
+        j = np.flatnonzero(output & (t == end))[0]
+        assert e == energy[j] - energy[i] and p == e / (end - start)
+        assert peak == voltage[i:j + 1].max()
+        assert impacts == np.count_nonzero((full.impacts["t"] >= start)
+                                           & (full.impacts["t"] < end))
+    assert w["impacts"].sum() == full.summary["impacts"] > 0
+    assert w["energy_j"].sum() == pytest.approx(full.summary["energy_j"], rel=1e-12)
