@@ -1,4 +1,12 @@
-"""``Result``: what a run produced, read back from disk on demand.
+"""``Result``: what a run produced, as numpy arrays read back from disk on demand.
+
+``result.time`` (s) and ``result.timeseries[column]`` are the recorded rows by column (the
+columns of ``timeseries.csv``: ``time``, ``event``, ``driving.z`` (m), ``driving.zdot`` (m/s),
+``piezo.z``, ``piezo.zdot``, ``piezo.voltage`` (V), ``piezo.power`` (W), ``piezo.energy`` (J),
+``controller.x`` (m), ``controller.engaged``, ``contact.force`` (N); ``result.units`` has
+them all); ``result.impacts``, ``result.phases`` and ``result.windows`` are numpy structured
+arrays (fields as in their CSV files); ``result.summary`` is the dict of ``summary.json``,
+whose keys also read as attributes (``result.average_power_w``).
 
 The arrays are not held while the run goes: ``simulate`` returns a Result over its spool
 (``store.RunStore``), ``open_result(DIR)`` one over ``DIR/results.h5``. A column is read
@@ -72,28 +80,44 @@ def _structured(columns: Columns) -> np.ndarray:
 
 
 class Result:
-    """``time`` (s), ``timeseries`` (column -> array, columns as in timeseries.csv),
-    ``impacts`` (structured: t, z, vd_before, vp_before, vd_after, vp_after, impulse),
-    ``phases`` (structured: phase, start, end), ``windows`` (structured: start, end,
-    energy_j, average_power_w, peak_voltage_v, impacts), ``summary`` (attribute access),
-    ``units`` (table -> column -> unit), ``error``, ``config``, ``log``."""
+    """A finished (or failed) run: arrays of its records, its summary, its config.
+
+    ``timeseries``: ``{column: np.ndarray}``; ``impacts``, ``phases``, ``windows``
+    (start, end, energy_j, average_power_w, peak_voltage_v, impacts): structured arrays;
+    ``summary``: dict (``average_power_w`` in W, ``energy_j`` in J, ``impacts``, ...);
+    ``units``: table -> column -> unit; ``error``: why the run ended early, else None;
+    ``config``: the validated config; ``out_dir``: where its files are, if written.
+    """
 
     def __init__(self, tables: dict, summary: dict, config: dict, units: dict,
-                 error=None, log=()):
+                 error=None, out_dir=None):
         self._tables = tables
         self.summary = Summary(summary)
-        self.config, self.units, self.error, self.log = config, units, error, list(log)
+        self.config, self.units, self.error = config or {}, units, error
+        self.out_dir = Path(out_dir) if out_dir is not None else None
         self.timeseries = Columns(tables["timeseries"], {"event": EVENTS})
         self._structured = {}
 
-    def __repr__(self):
-        return (f"Result(rows={len(self.time)}, impacts={len(self.impacts)}, "
-                f"average_power_w={self.summary.get('average_power_w')!r}, "
+    def __getattr__(self, name):
+        summary = self.__dict__.get("summary", {})
+        if name in summary:
+            return summary[name]
+        raise AttributeError(f"Result has no attribute or summary key {name!r}")
+
+    def __repr__(self) -> str:
+        s = self.summary
+        return (f"Result(average_power_w={s.get('average_power_w')!r}, "
+                f"impacts={s.get('impacts')!r}, simulated_time_s={s.get('simulated_time_s')!r}, "
                 f"error={self.error!r})")
 
     @property
     def time(self) -> np.ndarray:
+        """Times of the recorded rows (s)."""
         return self.timeseries["time"]
+
+    @property
+    def log(self) -> list:
+        return self.summary.get("log", [])
 
     def _table(self, name, labels=None):
         if name not in self._structured:
@@ -115,7 +139,7 @@ class Result:
     def average_power_after(self, time: float) -> float:
         """Average harvested power (W) from ``time`` (s) to the end, skipping a transient:
         the energy difference between the first row at or after ``time`` and the last row
-        (statistics-only runs: the windows that start at or after ``time``)."""
+        (statistics-only runs: over the windows that start at or after ``time``)."""
         t = self.time
         if len(t):
             energy = self.timeseries["piezo.energy"]
@@ -126,22 +150,41 @@ class Result:
         w = self.windows
         w = w[w["start"] >= time]
         if len(w) and w["end"][-1] > w["start"][0]:
-            return float(w["energy_j"].sum() / (w["end"][-1] - w["start"][0]))
+            return float((w["energy_j"].sum()) / (w["end"][-1] - w["start"][0]))
         return self.summary["average_power_w"]
 
-    def plot(self, out_dir) -> list[Path]:
-        """The run's figures (tip displacements, voltage and power, phase portrait, impact
-        map) as PNG and SVG in ``out_dir``; the paths."""
+    def peak_voltage_after(self, time: float = 0.0) -> float:
+        """Largest |load voltage| (V) recorded from ``time`` (s) to the end (statistics-only
+        runs: of the windows that start at or after ``time``)."""
+        if not len(self.time):
+            w = self.windows[self.windows["start"] >= time]
+            if not len(w):
+                raise ValueError(f"no statistics window starts at or after t = {time} s")
+            return float(np.max(w["peak_voltage_v"]))
+        volts = self.timeseries["piezo.voltage"][self.time >= time]
+        if not len(volts):
+            raise ValueError(f"no recorded rows at or after t = {time} s")
+        return float(np.max(np.abs(volts)))
+
+    def plot(self, out_dir=None, frequency_hz: float | None = None) -> list[Path]:
+        """The standard figures (tip displacements, voltage and power, phase portrait,
+        impact map) as PNG and SVG in ``out_dir`` (default: ``<out_dir>/figures``)."""
         from . import figures
-        f = self.config["excitation"]["frequency_hz"]
-        return (figures.tip_displacements({"run": self}, out_dir)
-                + figures.voltage_power({"run": self}, out_dir)
-                + figures.phase_portrait(self, out_dir)
-                + figures.impact_map(self, f, out_dir))
+        out = Path(out_dir) if out_dir is not None else (
+            self.out_dir / "figures" if self.out_dir is not None else Path("figures"))
+        if frequency_hz is None:
+            frequency_hz = self.config.get("excitation", {}).get("frequency_hz")
+        label = {"run": self}
+        paths = figures.tip_displacements(label, out) + figures.voltage_power(label, out)
+        paths += figures.phase_portrait(self, out)
+        if frequency_hz:
+            paths += figures.impact_map(self, frequency_hz, out)
+        return paths
 
 
-def from_store(store, summary, config, error=None, log=()) -> Result:
-    return Result(dict(store.tables), summary, config, store_units(store), error, log)
+def from_store(store, summary, config, error=None, out_dir=None) -> Result:
+    """The Result over a run's spool (``store.RunStore``)."""
+    return Result(dict(store.tables), summary, config, store_units(store), error, out_dir)
 
 
 def open_result(out_dir) -> Result:
@@ -153,7 +196,7 @@ def open_result(out_dir) -> Result:
                                                        "windows")}
     summary = meta["summary"]
     return Result(tables, summary, meta["config"], meta["units"], summary.get("error"),
-                  summary.get("log", ()))
+                  path.parent)
 
 
 def read_hdf5_meta(path) -> dict:

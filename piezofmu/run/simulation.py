@@ -19,7 +19,6 @@ from .wiring import build_models, fmu_parameters
 FMUS = (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"),
         ("controller", "ImpactController"))
 
-
 PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
           "piezo.z": ("piezo", "z"), "piezo.zdot": ("piezo", "zdot"),
           "piezo.voltage": ("piezo", "voltage"), "piezo.power": ("piezo", "power"),
@@ -187,7 +186,7 @@ def _finish(config, master, store, tracker, ledger, error, out_dir, stamp) -> Re
         if config["output"]["format"] in ("hdf5", "both"):
             export.write_hdf5(out / export.RESULTS_H5, store, config, summary, stamp)
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    return from_store(store, summary, config, error, master.log)
+    return from_store(store, summary, config, error, out_dir)
 
 
 def open_finished(out_dir, config) -> Result:
@@ -196,4 +195,4 @@ def open_finished(out_dir, config) -> Result:
     store = RunStore(out_dir, read_columns(out_dir), config["output"]["record"] == "full",
                      counts=checkpoint.load_counts(out_dir))
     store.close()
-    return from_store(store, summary, config, summary["error"], summary["log"])
+    return from_store(store, summary, config, summary["error"], out_dir)
