@@ -67,7 +67,7 @@ class Table:
     def __len__(self) -> int:
         return self._written + self._fill
 
-    def chunks(self, size: int = 1 << 16):
+    def chunks(self, size: int = 1 << 14):
         """The records in order, ``size`` at a time (memory bounded by the chunk)."""
         self.flush()
         if self.path is None:
