@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 BUFFER_ROWS = 4096
-#: row kinds of the timeseries ``event`` column, stored as their index (uint8)
+#: row kinds of the timeseries ``event`` column, stored as their index (uint8): append only
 EVENTS = ("output", "before_impact", "after_impact", "stick", "release", "engage",
-          "disengage")
+          "disengage", "interrupted")
 IMPACT_FIELDS = (("t", "s"), ("z", "m"), ("vd_before", "m/s"), ("vp_before", "m/s"),
                  ("vd_after", "m/s"), ("vp_after", "m/s"), ("impulse", "N s"))
 WINDOW_FIELDS = (("start", "s"), ("end", "s"), ("energy_j", "J"), ("average_power_w", "W"),
