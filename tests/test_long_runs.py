@@ -169,9 +169,12 @@ def test_hdf5_round_trips_data_and_metadata(fmu_dir, tmp_path):
     assert units["impacts.csv"]["impulse"] == "N s"
     assert result.summary["impacts"] > 0 and set(result.timeseries["event"]) >= {
         "output", "before_impact", "after_impact", "engage", "disengage"}
+    in_memory = simulate(config, None, fmu_dir, progress=False)   # its spool in memory
     loaded = open_result(out)
-    _assert_same_run(loaded, result)
-    assert loaded.config == config and loaded.units == result.units
+    _assert_same_run(loaded, in_memory)
+    _assert_same_run(result, in_memory)
+    assert loaded.config == config and loaded.units == in_memory.units
+    assert not (out / "spool" / "timeseries.bin").exists()     # results.h5 holds it
 
 
 def test_statistics_only_windows_close_against_the_full_record(fmu_dir, tmp_path):

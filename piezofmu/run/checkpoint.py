@@ -67,6 +67,23 @@ def load(out_dir, expected: dict) -> dict | None:
     return saved
 
 
+def mark_complete(out_dir):
+    """Mark the last checkpoint as that of a run whose results are all written."""
+    path = Path(out_dir) / SPOOL / CHECKPOINT
+    saved = json.loads(path.read_text())
+    saved["complete"] = True
+    _write_atomically(path, saved)
+
+
+def _write_atomically(path: Path, data: dict):
+    scratch = path.with_suffix(".tmp")
+    with open(scratch, "w") as handle:
+        json.dump(data, handle)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(scratch, path)
+
+
 def discard(out_dir):
     """Remove the checkpoint of an earlier run in ``out_dir`` (a new run starts)."""
     (Path(out_dir) / SPOOL / CHECKPOINT).unlink(missing_ok=True)
@@ -106,7 +123,7 @@ class Checkpointer:
                 (self.every_wall and wallclock.monotonic() - self.last_wall >= self.every_wall):
             self.save()
 
-    def save(self, complete: bool = False):
+    def save(self):
         fmus = {}
         for name, instance in self.instances.items():
             state = instance.get_state()
@@ -116,13 +133,8 @@ class Checkpointer:
             finally:
                 instance.free_state(state)
         checkpoint = {"format": FORMAT, "fingerprint": self.stamp, "time": self.master.time,
-                      "complete": complete, "master": self.master.get_state(), "fmus": fmus,
+                      "complete": False, "master": self.master.get_state(), "fmus": fmus,
                       "store": self.store.state(), "extra": self.extra()}
-        scratch = self.path.with_suffix(".tmp")
-        with open(scratch, "w") as handle:
-            json.dump(checkpoint, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(scratch, self.path)
+        _write_atomically(self.path, checkpoint)
         self.last_sim, self.last_wall = self.master.time, wallclock.monotonic()
         self.saved += 1

@@ -12,7 +12,7 @@ from ..cosim.instance import FmuError, FmuInstance
 from ..cosim.master import Master, Settings
 from ..cosim.record import Recorder
 from .phases import PhaseTracker
-from .result import Result, from_store
+from .result import Result, from_store, open_result
 from .store import RunStore, WindowStatistics, read_columns
 from .wiring import build_models, fmu_parameters
 
@@ -134,14 +134,20 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
                   for name in LEDGER}
         store.finish(sim["stop_time_s"])
         if saver is not None and error is None:
-            saver.save(complete=True)
+            saver.save()        # at the end: a run killed while exporting resumes here
     finally:
         for instance in instances.values():
             instance.close()
     try:
-        return _finish(config, master, store, tracker, ledger, error, out_dir, stamp)
+        result = _finish(config, master, store, tracker, ledger, error, out_dir, stamp)
     finally:
         store.close()
+    if saver is not None and error is None:
+        checkpoint.mark_complete(out_dir)
+        if output["format"] != "csv":   # results.h5 holds it all: the spool's copy goes
+            store.remove_tables()
+            return open_result(out_dir)
+    return result
 
 
 def _columns(probes) -> list:
@@ -190,7 +196,10 @@ def _finish(config, master, store, tracker, ledger, error, out_dir, stamp) -> Re
 
 
 def open_finished(out_dir, config) -> Result:
-    """The Result of the complete run in ``out_dir``, from its spool and summary.json."""
+    """The Result of the complete run in ``out_dir``: results.h5, else its spool and
+    summary.json."""
+    if config["output"]["format"] != "csv":
+        return open_result(out_dir)
     summary = json.loads((Path(out_dir) / "summary.json").read_text())
     store = RunStore(out_dir, read_columns(out_dir), config["output"]["record"] == "full",
                      counts=checkpoint.load_counts(out_dir))

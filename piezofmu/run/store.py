@@ -171,6 +171,13 @@ class RunStore:
         for table in self.tables.values():
             table.close()
 
+    def remove_tables(self):
+        """Delete the tables' files (their data is exported); meta.json stays."""
+        self.close()
+        for table in self.tables.values():
+            if table.path is not None:
+                table.path.unlink(missing_ok=True)
+
 
 def read_columns(out_dir) -> list:
     """(name, dtype, unit) of the timeseries columns of the spool in ``out_dir``."""
