@@ -206,3 +206,47 @@ def test_statistics_only_windows_close_against_the_full_record(fmu_dir, tmp_path
                                            & (full.impacts["t"] < end))
     assert w["impacts"].sum() == full.summary["impacts"] > 0
     assert w["energy_j"].sum() == pytest.approx(full.summary["energy_j"], rel=1e-12)
+
+
+def _rows(events):
+    return [{"time": t, "event": kind, "piezo.energy": 10.0 * t * t} for t, kind in events]
+
+
+def test_phase_tracker_streams_the_phases_and_resumes_from_its_state():
+    """Impacts 3 periods apart are free vibration, closer ones rapid impacts, those leading
+    into a stick chattering; energy per phase is E(end) - E(start) with E = 10 t^2 J; a
+    tracker restored from a mid-run state (pending rapid impacts) continues identically."""
+    from piezofmu.run.phases import PHASES, PhaseTracker
+    events = [(0.0, "output"), (0.05, "after_impact"), (0.06, "after_impact"),
+              (0.065, "after_impact"), (0.066, "stick"), (0.1, "release"),
+              (0.11, "after_impact"), (0.2, "output")]
+    expected = [("free_vibration", 0.0, 0.05), ("chattering", 0.05, 0.06),
+                ("chattering", 0.06, 0.065), ("chattering", 0.065, 0.066),
+                ("stick", 0.066, 0.1), ("rapid_impact", 0.1, 0.11),
+                ("free_vibration", 0.11, 0.2)]
+    whole = PhaseTracker(0.01)
+    whole.table = []
+    for row in _rows(events):
+        whole.row(row)
+    whole.finish(0.2)
+    assert [(PHASES[p], s, e) for p, s, e in whole.table] == expected
+    shares = whole.shares()
+    for phase in PHASES:
+        spans = [(s, e) for p, s, e in expected if p == phase]
+        assert shares[phase]["time_s"] == pytest.approx(sum(e - s for s, e in spans))
+        assert shares[phase]["energy_j"] == pytest.approx(sum(10 * (e * e - s * s)
+                                                              for s, e in spans))
+    assert sum(v["energy_share"] for v in shares.values()) == pytest.approx(1.0, rel=1e-14)
+
+    first = PhaseTracker(0.01)
+    first.table = []
+    for row in _rows(events[:4]):
+        first.row(row)
+    assert len(first.pending) == 2              # two rapid impacts not yet classified
+    second = PhaseTracker(0.01)
+    second.restore(json.loads(json.dumps(first.state())))   # as through checkpoint.json
+    second.table = list(first.table)
+    for row in _rows(events[4:]):
+        second.row(row)
+    second.finish(0.2)
+    assert list(second.table) == list(whole.table) and second.shares() == shares
