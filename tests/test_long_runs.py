@@ -183,9 +183,13 @@ def test_statistics_only_windows_close_against_the_full_record(fmu_dir, tmp_path
     largest |voltage| recorded in it, and its impacts those recorded in it."""
     base = {"simulation.stop_time_s": 1.5, "output.window_s": 0.25}
     full = simulate(load_config(BOUNCE, base), tmp_path / "full", fmu_dir, progress=False)
-    stats = simulate(load_config(BOUNCE, dict(base, **{"output.record": "statistics"})),
+    stats = simulate(load_config(BOUNCE, dict(base, **{"output.record": "statistics",
+                                                       "output.format": "both"})),
                      tmp_path / "stats", fmu_dir, progress=False)
     assert not (tmp_path / "stats" / "timeseries.csv").exists() and len(stats.time) == 0
+    with h5py.File(tmp_path / "stats" / "results.h5", "r") as h5:
+        assert h5["timeseries/time"].shape == (0,) and "statistics only" in \
+            h5["timeseries"].attrs["note"]
     assert np.array_equal(stats.windows, full.windows)
     assert np.array_equal(stats.phases, full.phases)
     for key in ("energy_j", "average_power_w", "impacts", "phases"):

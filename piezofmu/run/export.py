@@ -24,6 +24,8 @@ from .store import EVENTS, IMPACT_FIELDS, PHASE_FIELDS, WINDOW_FIELDS
 FORMAT = "piezofmu results 1"
 RESULTS_H5 = "results.h5"
 TABLES = ("timeseries", "impacts", "phases", "windows")
+#: rows per HDF5 chunk, and per block read from the spool: each chunk is written once, whole
+CHUNK = 1 << 15
 _LABELS = {("timeseries", "event"): EVENTS, ("phases", "phase"): PHASES}
 
 
@@ -39,7 +41,9 @@ def write_hdf5(path, store, config: dict, summary: dict, stamp: dict) -> Path:
     path = Path(path)
     scratch = path.with_suffix(".h5.tmp")
     table_units = units(store)
-    with h5py.File(scratch, "w") as h5:
+    # no chunk cache: every chunk is written once, whole (h5py's default cache here held
+    # ~90 MB for a 1e6-row run until the file was closed)
+    with h5py.File(scratch, "w", rdcc_nbytes=0) as h5:
         h5.attrs.update({"format": FORMAT, "config": json.dumps(config),
                          "summary": json.dumps(summary), "fingerprint": json.dumps(stamp),
                          "piezofmu_version": __version__})
@@ -53,13 +57,13 @@ def write_hdf5(path, store, config: dict, summary: dict, stamp: dict) -> Path:
                 dtype = (h5py.enum_dtype({label: i for i, label in enumerate(labels)},
                                          basetype="u1") if labels else table.dtype[field])
                 datasets[field] = group.create_dataset(
-                    field, shape=(len(table),), dtype=dtype, compression="gzip",
-                    compression_opts=4, shuffle=True,
-                    chunks=(min(max(len(table), 1), 1 << 15),))
+                    field, shape=(len(table),), maxshape=(None,), dtype=dtype,
+                    compression="gzip", compression_opts=4, shuffle=True,
+                    chunks=(min(max(len(table), 1), CHUNK),))
                 unit = table_units[name].get(field)
                 datasets[field].attrs["unit"] = unit if unit is not None else ""
             start = 0
-            for chunk in table.chunks():
+            for chunk in table.chunks(CHUNK):
                 for field, dataset in datasets.items():
                     dataset[start:start + len(chunk)] = chunk[field]
                 start += len(chunk)
