@@ -53,7 +53,8 @@ def main():
             [sys.executable, "-m", "piezofmu.cli", "simulate", str(CONFIG), "--out", str(out),
              "-q", "--set", f"simulation.stop_time_s={marks[-1]}",
              "--set", "simulation.output_interval_s=1e-3",
-             "--set", f"output.checkpoint_interval_s={args.every}", "--set", "output.checkpoint_wall_s=0",
+             "--set", f"output.checkpoint_interval_s={args.every}",
+             "--set", "output.checkpoint_wall_s=0",
              "--set", f'output.format="{args.format}"'], stderr=subprocess.PIPE, text=True)
         pending = list(marks)
         while child.poll() is None and pending:
