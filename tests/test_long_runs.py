@@ -60,36 +60,65 @@ def _assert_same_run(resumed, reference):
         assert resumed.summary[key] == reference.summary[key], key
 
 
-def test_sigkill_mid_run_then_resume_equals_the_uninterrupted_run(fmu_dir, tmp_path):
-    out = tmp_path / "killed"
-    command = [sys.executable, "-m", "piezofmu.cli", "simulate", str(BOUNCE), "--out",
-               str(out), "-q", *_sets(KILLED)]
+def _kill_when(config, overrides, out, fmu_dir, ready):
+    """Start ``piezofmu simulate``, SIGKILL it once ``ready(checkpoint, records on disk)``;
+    the checkpoint it was killed after, and the command."""
+    command = [sys.executable, "-m", "piezofmu.cli", "simulate", str(config), "--out",
+               str(out), "-q", *_sets(overrides)]
     env = dict(os.environ, PIEZOFMU_FMU_DIR=str(fmu_dir))
     run = subprocess.Popen(command, env=env, stderr=subprocess.PIPE)
-    deadline, past_checkpoint = time.monotonic() + 120, None
+    deadline, killed_after = time.monotonic() + 120, None
     while run.poll() is None and time.monotonic() < deadline:
         saved, on_disk = _spool_state(out)
-        if saved and not saved["complete"] and on_disk > saved["store"]["counts"]["timeseries"]:
+        if saved and not saved["complete"] and ready(saved, on_disk):
             run.send_signal(signal.SIGKILL)
-            past_checkpoint = (saved["time"], on_disk - saved["store"]["counts"]["timeseries"])
+            killed_after = dict(saved, on_disk=on_disk)
             break
         time.sleep(0.005)
     run.wait()
-    assert past_checkpoint is not None, "the run ended before it could be killed mid-way"
+    assert killed_after is not None, "the run ended before it could be killed mid-way"
     assert run.returncode == -signal.SIGKILL
-    t_checkpoint, extra_rows = past_checkpoint
-    assert 1.0 <= t_checkpoint < 4.0 and extra_rows > 0
     assert not (out / "summary.json").exists()
-
     resumed = subprocess.run(command + ["--resume"], env=env, capture_output=True, text=True,
                              timeout=300)
     assert resumed.returncode == 0, resumed.stderr
+    return killed_after
+
+
+def _assert_same_files(out, reference_dir):
+    for name in ("timeseries.csv", "impacts.csv", "phases.csv", "windows.csv"):
+        assert (out / name).read_bytes() == (reference_dir / name).read_bytes(), name
+
+
+def test_sigkill_mid_run_then_resume_equals_the_uninterrupted_run(fmu_dir, tmp_path):
+    out = tmp_path / "killed"
+    saved = _kill_when(BOUNCE, KILLED, out, fmu_dir,
+                       lambda saved, on_disk: on_disk > saved["store"]["counts"]["timeseries"])
+    assert 1.0 <= saved["time"] < 4.0
+    assert saved["on_disk"] > saved["store"]["counts"]["timeseries"]   # rows to drop
     reference_dir = tmp_path / "uninterrupted"
     reference = simulate(load_config(BOUNCE, KILLED), reference_dir, fmu_dir, progress=False)
     assert reference.summary["impacts"] > 20
     _assert_same_run(open_result(out), reference)
-    for name in ("timeseries.csv", "impacts.csv", "phases.csv", "windows.csv"):
-        assert (out / name).read_bytes() == (reference_dir / name).read_bytes(), name
+    _assert_same_files(out, reference_dir)
+
+
+def test_resume_from_a_checkpoint_taken_while_the_tips_stick(fmu_dir, tmp_path):
+    """Model II at 3 Hz without the controller sticks from t = 0.069 s to 0.137 s: the
+    checkpoint at 0.1 s holds a stuck master (held force, release search) and resumes."""
+    config = EXAMPLES / "model2_low_frequency.toml"
+    overrides = {"contact.mode": "bounce", "simulation.stop_time_s": 0.6,
+                 "output.checkpoint_interval_s": 0.1, "output.checkpoint_wall_s": 0.0}
+    out = tmp_path / "killed"
+    saved = _kill_when(config, overrides, out, fmu_dir, lambda saved, _: saved["time"] > 0.05)
+    assert saved["time"] == pytest.approx(0.1) and saved["master"]["stuck"]
+    reference_dir = tmp_path / "uninterrupted"
+    reference = simulate(load_config(config, overrides), reference_dir, fmu_dir,
+                         progress=False)
+    assert reference.summary["statistics"]["events"]["stick"] >= 2
+    _assert_same_run(simulate(load_config(config, overrides), out, fmu_dir, progress=False,
+                              resume=True), reference)
+    _assert_same_files(out, reference_dir)
 
 
 @pytest.fixture
