@@ -225,7 +225,8 @@ def test_statistics_only_windows_close_against_the_full_record(fmu_dir, tmp_path
         assert stats.summary[key] == full.summary[key]
 
     t, energy = full.time, full.timeseries["piezo.energy"]
-    voltage, output = np.abs(full.timeseries["piezo.voltage"]), full.timeseries["event"] == "output"
+    voltage = np.abs(full.timeseries["piezo.voltage"])
+    output = full.timeseries["event"] == "output"
     w = full.windows
     assert len(w) == 6 and w["start"][0] == 0.0 and w["end"][-1] == t[-1]
     assert np.array_equal(w["start"][1:], w["end"][:-1])
