@@ -155,6 +155,21 @@ def test_resume_refuses_a_checkpoint_of_another_fmu_build(finished_run, fmu_dir,
     assert "another build of PiezoBimorph.fmu" in lines[0]
 
 
+def test_resume_refuses_a_spool_shorter_than_its_checkpoint(finished_run, fmu_dir, capsys):
+    out, overrides = finished_run
+    path = out / "spool" / "checkpoint.json"
+    saved = json.loads(path.read_text())
+    path.write_text(json.dumps(dict(saved, complete=False)))
+    spool = out / "spool" / "timeseries.bin"
+    spool.write_bytes(spool.read_bytes()[:1000])
+    capsys.readouterr()
+    code = main(["simulate", str(BOUNCE), "--out", str(out), "-q", "--resume", "--fmu-dir",
+                 str(fmu_dir), *_sets(overrides)])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1
+    assert "timeseries.bin holds" in lines[0] and "the spool is incomplete" in lines[0]
+
+
 def test_resume_of_a_complete_run_returns_its_results(finished_run, fmu_dir):
     out, overrides = finished_run
     config = load_config(BOUNCE, overrides)

@@ -94,9 +94,12 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
         probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()}
         window = output["window_s"] or 1.0 / config["excitation"]["frequency_hz"]
         tracker = PhaseTracker(2 * math.pi / piezo.natural_frequency)
-        store = RunStore(out_dir, _columns(probes), output["record"] == "full",
-                         [tracker, WindowStatistics(window)],
-                         saved["store"]["counts"] if saved else None)
+        try:
+            store = RunStore(out_dir, _columns(probes), output["record"] == "full",
+                             [tracker, WindowStatistics(window)],
+                             saved["store"]["counts"] if saved else None)
+        except ValueError as damaged:       # a spool shorter than its checkpoint says
+            raise checkpoint.CheckpointError(str(damaged)) from None
         if saved:
             store.restore_observers(saved["store"])
         recorder = Recorder(None, probes, sink=store)

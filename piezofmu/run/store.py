@@ -37,15 +37,16 @@ class Table:
             self._file = io.BytesIO()
             self._written = 0
         else:
-            exists = truncate_to is not None and self.path.exists()
-            self._file = open(self.path, "r+b" if exists else "w+b")
-            if exists:
+            resume = truncate_to is not None
+            held = self.path.stat().st_size // self.dtype.itemsize if self.path.exists() else 0
+            if resume and held < truncate_to:
+                raise ValueError(f"{self.path} holds {held} records, its checkpoint "
+                                 f"{truncate_to}: the spool is incomplete")
+            self._file = open(self.path, "r+b" if resume and self.path.exists() else "w+b")
+            if resume:      # drop what was written after the checkpoint
                 self._file.truncate(truncate_to * self.dtype.itemsize)
                 self._file.seek(0, os.SEEK_END)
-            self._written = self._file.tell() // self.dtype.itemsize
-            if truncate_to is not None and self._written != truncate_to:
-                raise ValueError(f"{self.path} holds {self._written} records, its checkpoint "
-                                 f"{truncate_to}: the spool is incomplete")
+            self._written = truncate_to if resume else 0
 
     def append(self, values: tuple):
         self._buffer[self._fill] = values
