@@ -299,3 +299,25 @@ def test_phase_tracker_streams_the_phases_and_resumes_from_its_state():
         second.row(row)
     second.finish(0.2)
     assert list(second.table) == list(whole.table) and second.shares() == shares
+
+
+def test_decimated_output_keeps_every_event_row(fmu_dir):
+    """A 10x coarser output interval on the same 1 ms communication steps: the same impacts
+    (times to rounding), every event row, and the smooth record on every tenth row."""
+    base = {"simulation.stop_time_s": 1.0, "simulation.output_interval_s": 1e-3,
+            "simulation.max_step_s": 1e-3}
+    fine = simulate(load_config(BOUNCE, base), None, fmu_dir, progress=False)
+    coarse = simulate(load_config(BOUNCE, dict(base, **{"simulation.output_interval_s": 1e-2})),
+                      None, fmu_dir, progress=False)
+    assert len(coarse.impacts) == len(fine.impacts) > 5
+    assert np.allclose(coarse.impacts["t"], fine.impacts["t"], rtol=0, atol=1e-12)
+    events = [(f.timeseries["event"] != "output") for f in (fine, coarse)]
+    assert np.allclose(coarse.time[events[1]], fine.time[events[0]], rtol=0, atol=1e-12)
+    outputs = [f.time[f.timeseries["event"] == "output"] for f in (fine, coarse)]
+    assert len(outputs[1]) == 101 and np.allclose(outputs[1], outputs[0][::10], atol=1e-12)
+    fine_at = np.isin(np.round(fine.time, 9), np.round(outputs[1], 9)) & (
+        fine.timeseries["event"] == "output")
+    coarse_out = coarse.timeseries["event"] == "output"
+    assert np.allclose(coarse.timeseries["piezo.energy"][coarse_out],
+                       fine.timeseries["piezo.energy"][fine_at], rtol=1e-12, atol=0)
+    assert coarse.summary["energy_j"] == pytest.approx(fine.summary["energy_j"], rel=1e-12)
