@@ -34,13 +34,19 @@ def _sha256(data: bytes) -> str:
 
 
 def fingerprint(config: dict, fmu_paths: dict) -> dict:
-    """SHA-256 of the config (checkpoint timing aside) and of each FMU file (by name)."""
+    """SHA-256 of the config (checkpoint timing aside; with a record file, of its bytes too)
+    and of each FMU file (by name)."""
     kept = {section: {k: v for k, v in keys.items()
                       if not (section == "output" and k in FREE_KEYS)}
             for section, keys in config.items()}
-    return {"config": _sha256(json.dumps(kept, sort_keys=True).encode()),
-            "fmus": {Path(path).name: _sha256(Path(path).read_bytes())
-                     for path in sorted(fmu_paths.values())}}
+    stamp = {"config": _sha256(json.dumps(kept, sort_keys=True).encode()),
+             "fmus": {Path(path).name: _sha256(Path(path).read_bytes())
+                      for path in sorted(fmu_paths.values())}}
+    record = config.get("excitation", {}).get("record_file")
+    if record:          # a measured base motion: its samples, not only its file name
+        stamp["config"] = _sha256((stamp["config"] + _sha256(Path(record).read_bytes()))
+                                  .encode())
+    return stamp
 
 
 def load(out_dir, expected: dict) -> dict | None:

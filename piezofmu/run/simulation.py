@@ -16,8 +16,8 @@ from .result import Result, from_store, open_result
 from .store import RunStore, WindowStatistics, read_columns
 from .wiring import build_models, fmu_parameters
 
-FMUS = (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph"),
-        ("controller", "ImpactController"))
+FMUS = (("excitation", "BaseExcitation"), ("driving", "DrivingBeam"),
+        ("piezo", "PiezoBimorph"), ("controller", "ImpactController"))
 
 PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
           "piezo.z": ("piezo", "z"), "piezo.zdot": ("piezo", "zdot"),
@@ -25,9 +25,6 @@ PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
           "piezo.energy": ("piezo", "energy"), "controller.x": ("controller", "x"),
           "controller.engaged": ("controller", "engaged")}
 LEDGER = ("work_base", "work_contact", "energy_dissipated", "energy_stored")
-
-
-UNITS = {"time": "s", "event": None, "contact.force": "N"}
 
 
 class _Progress:
@@ -77,7 +74,9 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     fmu_dir = ensure_fmus(fmu_dir)
     params = fmu_parameters(config)
     c, sim, output = config["contact"], config["simulation"], config["output"]
-    paths = {key: fmu_dir / f"{fmu}.fmu" for key, fmu in FMUS}
+    external = "excitation" in params
+    paths = {key: fmu_dir / f"{fmu}.fmu" for key, fmu in FMUS
+             if key != "excitation" or external}
     stamp = checkpoint.fingerprint(config, paths) if out_dir is not None else None
     saved = checkpoint.load(out_dir, stamp) if resume else None
     if out_dir is not None and not saved:
@@ -87,12 +86,19 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     piezo = build_models(config)["piezo"].model
     instances = {}
     try:
+        if external:   # BaseExcitation drives the beams and the controller
+            instances["excitation"] = FmuInstance(paths["excitation"], "excitation",
+                                                  params["excitation"])
+            zb, zbd = instances["excitation"].get("z_base", "zdot_base")
+            for key in ("driving", "piezo", "controller"):
+                params[key].update(z_base_start=zb, zdot_base_start=zbd)
         for key, path in paths.items():
-            instances[key] = FmuInstance(path, key, params[key])
+            if key != "excitation":
+                instances[key] = FmuInstance(path, key, params[key])
         if saved:
             checkpoint.restore_fmus(instances, saved)
         probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()}
-        window = output["window_s"] or 1.0 / config["excitation"]["frequency_hz"]
+        window = output["window_s"] or _base_period(config)
         tracker = PhaseTracker(2 * math.pi / piezo.natural_frequency)
         try:
             store = RunStore(out_dir, _columns(probes), output["record"] == "full",
@@ -109,9 +115,18 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
                             max_step=min(sim["max_step_s"], sim["output_interval_s"]),
                             output_interval=sim["output_interval_s"])
         controller = instances["controller"]
+        source = instances.get("excitation")
+        gated = c["mode"] == "controlled"
         master = Master(instances["driving"], instances["piezo"], settings, recorder,
-                        gate=controller if c["mode"] == "controlled" else None,
-                        connections=[(instances["driving"], "z_base", controller, "z_base")])
+                        gate=controller if gated else None,
+                        connections=[] if external else
+                        [(instances["driving"], "z_base", controller, "z_base")],
+                        others=([source] + ([] if gated else [controller])) if external
+                        else [],
+                        held_slopes=[(source, "a_base", instances[k], "a_base")
+                                     for k in ("driving", "piezo", "controller")]
+                        if external else [],
+                        breakpoints=source)
         if saved:
             master.set_state(saved["master"])
         on_step = bar = _Progress(progress, master.time if saved else 0.0, sim["stop_time_s"],
@@ -151,6 +166,12 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
             store.remove_tables()
             return open_result(out_dir)
     return result
+
+
+def _base_period(config) -> float:
+    """One period of a sine base motion, else 1 s (the default statistics window)."""
+    excitation = config["excitation"]
+    return 1.0 / excitation["frequency_hz"] if excitation["kind"] == "sine" else 1.0
 
 
 def _columns(probes) -> list:
