@@ -321,3 +321,19 @@ def test_decimated_output_keeps_every_event_row(fmu_dir):
     assert np.allclose(coarse.timeseries["piezo.energy"][coarse_out],
                        fine.timeseries["piezo.energy"][fine_at], rtol=1e-12, atol=0)
     assert coarse.summary["energy_j"] == pytest.approx(fine.summary["energy_j"], rel=1e-12)
+
+
+def test_resume_under_a_measured_base_motion(fmu_dir, tmp_path):
+    """A record drives the beams through the BaseExcitation FMU (steps end at its samples):
+    its state is checkpointed with the others and the resumed run equals the whole one."""
+    config = EXAMPLES / "model1_record.toml"
+    overrides = {"simulation.stop_time_s": 2.0, "output.checkpoint_interval_s": 0.5,
+                 "output.checkpoint_wall_s": 0.0}
+    out = tmp_path / "killed"
+    saved = _kill_when(config, overrides, out, fmu_dir, lambda saved, _: saved["time"] >= 0.5)
+    assert saved["time"] < 2.0 and "excitation" in saved["fmus"]
+    reference_dir = tmp_path / "uninterrupted"
+    reference = simulate(load_config(config, overrides), reference_dir, fmu_dir,
+                         progress=False)
+    assert reference.summary["impacts"] > 0
+    _assert_same_files(out, reference_dir)
