@@ -170,6 +170,16 @@ def test_resume_refuses_a_spool_shorter_than_its_checkpoint(finished_run, fmu_di
     assert "timeseries.bin holds" in lines[0] and "the spool is incomplete" in lines[0]
 
 
+def test_a_new_run_leaves_nothing_of_an_older_one(finished_run, fmu_dir):
+    out, overrides = finished_run
+    (out / "results.h5").write_bytes(b"an older run's")
+    before = (out / "spool" / "checkpoint.json").read_text()
+    config = load_config(BOUNCE, dict(overrides, **{"output.record": "statistics"}))
+    simulate(config, out, fmu_dir, progress=False)
+    assert not (out / "results.h5").exists() and not (out / "timeseries.csv").exists()
+    assert (out / "spool" / "checkpoint.json").read_text() != before
+
+
 def test_resume_of_a_complete_run_returns_its_results(finished_run, fmu_dir):
     out, overrides = finished_run
     config = load_config(BOUNCE, overrides)

@@ -79,8 +79,9 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
              if key != "excitation" or external}
     stamp = checkpoint.fingerprint(config, paths) if out_dir is not None else None
     saved = checkpoint.load(out_dir, stamp) if resume else None
-    if out_dir is not None and not saved:
+    if out_dir is not None and not saved:      # a new run: nothing of an older one stays
         checkpoint.discard(out_dir)
+        export.remove_outputs(out_dir)
     if saved and saved["complete"]:
         return open_finished(out_dir, config)
     piezo = build_models(config)["piezo"].model
