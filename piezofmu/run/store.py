@@ -2,10 +2,10 @@
 
 Every row, impact, phase and statistics window goes to disk as it is made, in a buffer of
 ``BUFFER_ROWS`` records; nothing of the record is kept in memory. A table is a file of
-fixed-size little-endian records (a numpy structured dtype, described in ``spool/meta.json``)
-so it is read back in chunks, column by column, with numpy alone, and a resumed run truncates it to
-the record count its checkpoint saw. Without a directory the tables live in memory (short
-runs from Python). ``export.py`` turns the spool into HDF5 and CSV at the end of a run.
+fixed-size little-endian records (a numpy structured dtype, described in
+``spool/meta.json``): it is read back in chunks with numpy alone, and a resumed run
+truncates it to the record count its checkpoint saw. Without a directory the tables live in
+memory (short runs from Python). ``export.py`` turns the spool into HDF5 and CSV at the end.
 """
 import io
 import json
