@@ -347,3 +347,17 @@ def test_resume_under_a_measured_base_motion(fmu_dir, tmp_path):
                          progress=False)
     assert reference.summary["impacts"] > 0
     _assert_same_files(out, reference_dir)
+
+
+def test_checkpoints_after_every_step_leave_the_run_unchanged(fmu_dir, tmp_path):
+    """Taking a checkpoint (FMU states serialized, spool synced) between any two steps
+    changes nothing of the run: a wall-time interval of 1 ns checkpoints after every step."""
+    base = {"simulation.stop_time_s": 0.08, "output.checkpoint_wall_s": 0.0}
+    plain = simulate(load_config(BOUNCE, base), tmp_path / "plain", fmu_dir, progress=False)
+    dense = simulate(load_config(BOUNCE, dict(base, **{"output.checkpoint_wall_s": 1e-9})),
+                     tmp_path / "dense", fmu_dir, progress=False)
+    assert len(plain.impacts) >= 1     # the first impact, t = 0.031 s
+    _assert_same_run(dense, plain)
+    saved = json.loads((tmp_path / "dense" / "spool" / "checkpoint.json").read_text())
+    assert saved["complete"] and saved["time"] == pytest.approx(0.08)
+    assert not (tmp_path / "plain" / "spool" / "checkpoint.json").exists()
