@@ -28,7 +28,8 @@ from .analysis.continuation import continue_orbit  # noqa: E402
 from .analysis.diagram import bifurcation_diagram  # noqa: E402
 from .packaging.cache import build_fmus  # noqa: E402
 from .run.config import ConfigError, load_config  # noqa: E402
+from .run.result import open_result  # noqa: E402
 from .run.simulation import Result, simulate  # noqa: E402
 
-__all__ = ["simulate", "Result", "load_config", "ConfigError", "build_fmus",
+__all__ = ["simulate", "Result", "open_result", "load_config", "ConfigError", "build_fmus",
            "periodic_orbit", "continue_orbit", "bifurcation_diagram", "__version__"]

@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 import pytest
 
+import piezofmu
 from piezofmu.cli import main
 from piezofmu.run.config import load_config
 from piezofmu.run.result import open_result
@@ -224,7 +225,7 @@ def test_hdf5_round_trips_data_and_metadata(fmu_dir, tmp_path):
     assert result.summary["impacts"] > 0 and set(result.timeseries["event"]) >= {
         "output", "before_impact", "after_impact", "engage", "disengage"}
     in_memory = simulate(config, None, fmu_dir, progress=False)   # its spool in memory
-    loaded = open_result(out)
+    loaded = piezofmu.open_result(out)
     _assert_same_run(loaded, in_memory)
     _assert_same_run(result, in_memory)
     assert loaded.config == config and loaded.units == in_memory.units
