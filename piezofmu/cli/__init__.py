@@ -41,7 +41,7 @@ def cmd_simulate(args):
     from ..run.simulation import simulate
     config = load_config(args.config, _overrides(args.set))
     result = simulate(config, out_dir=args.out, fmu_dir=args.fmu_dir,
-                      progress=False if args.quiet else None)
+                      progress=False if args.quiet else None, resume=args.resume)
     s = result.summary
     if not args.quiet:
         print(json.dumps({k: s[k] for k in ("average_power_w", "energy_j", "impacts",
@@ -143,6 +143,8 @@ def parser():
                    help="folder of built FMUs (default: a cache, built when missing)")
     s.add_argument("--plot", action="store_true",
                    help="also write the standard figures into OUT/figures")
+    s.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last checkpoint")
     s.set_defaults(run=cmd_simulate)
 
     m = sub.add_parser("demo", parents=[common, config],
