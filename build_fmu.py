@@ -11,14 +11,19 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from piezofmu.packaging.build import DEFAULT_OUT, build_all  # noqa: E402
+from piezofmu.packaging.build import DEFAULT_OUT, build_all, refresh_prebuilt_shim  # noqa: E402
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
                         help=f"output folder (default {DEFAULT_OUT})")
+    parser.add_argument("--refresh-shim", action="store_true",
+                        help="first compile fmu_sources/shim/linux64/status_shim.so from "
+                             "status_shim.c (needs a C compiler)")
     args = parser.parse_args(argv)
+    if args.refresh_shim:
+        print(refresh_prebuilt_shim())
     for path in build_all(args.out):
         print(path)
     return 0

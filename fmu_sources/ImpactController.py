@@ -8,7 +8,7 @@ soon as it is set; with a_base the outputs follow the integrated base at each do
 """
 from piezofmu.fmi.derivatives import InterpolatingSlave as Fmi2Slave  # see its docstring
 from piezofmu.fmi.derivatives import derivative_key
-from piezofmu.fmi.slave_support import SlaveCore, bool_param
+from piezofmu.fmi.slave_support import bool_param
 from piezofmu.fmi.variables import IMPACT_CONTROLLER
 from piezofmu.physics import ExternalBase, SliderCrank
 
@@ -18,54 +18,47 @@ _GEOMETRY = ("pinion_radius", "crank_radius", "rod_length", "crank_offset",
 
 class ImpactController(Fmi2Slave):
     description = "Rack-pinion and in-line slider crank that gates the impacts"
+    VARIABLES = IMPACT_CONTROLLER
     INTERPOLATED = ("a_base",)
 
+    # pythonfmu 0.7's library crashes on the second instantiation of a slave whose
+    # __init__ is inherited from another module (seen here); defining it here avoids that.
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.core = SlaveCore(self, IMPACT_CONTROLLER, on_set=self._publish)
-        self.declare_input_derivatives()
         self.base = None        # ExternalBase with external_base, else None
 
-    def exit_initialization_mode(self):
+    def make_model(self):
         v = self.core.values
-        self.core.build(lambda: SliderCrank(**{name: v[name] for name in _GEOMETRY}))
-        if bool_param(v["external_base"]):
-            try:
-                self.base = ExternalBase(v["z_base_start"], v["zdot_base_start"])
-            except ValueError as error:
-                self.core.fail(f"{self.instance_name}: invalid parameter: {error}")
-        self._publish()
+        crank = SliderCrank(**{name: v[name] for name in _GEOMETRY})
+        self.base = ExternalBase(v["z_base_start"], v["zdot_base_start"]) \
+            if bool_param(v["external_base"]) else None
+        return crank
 
-    def do_step(self, current_time, step_size):
-        if self.core.failed or self.core.model is None:
-            return False
+    def advance(self, current_time, step_size):
         if self.base is not None:
             v = self.core.values
             key = derivative_key("a_base")
             slope, v[key] = float(v[key]), 0.0
-            try:
-                self.base.set_input(float(v["a_base"]), slope)
-            except ValueError as error:
-                self.core.fail(f"{self.instance_name}: {error}")
-                return False
-            self.base.step(float(step_size))
-        self._publish()
-        return True
+            self.base.set_input(float(v["a_base"]), slope)   # ValueError: fails the step
+            self.base.step(step_size)
+        self.publish()
+
+    def inputs_changed(self):
+        if self.core.model is not None:
+            self.publish()
 
     def _base_displacement(self) -> float:
         return self.base.z if self.base is not None else float(self.core.values["z_base"])
 
-    def _publish(self):
+    def publish(self):
         crank, v = self.core.model, self.core.values
-        if crank is not None:
-            zb = self._base_displacement()
-            v["x"] = crank.offset(zb)
-            v["engaged"] = crank.engaged(zb)
+        zb = self._base_displacement()
+        v["x"] = crank.offset(zb)
+        v["engaged"] = crank.engaged(zb)
 
-    def _get_fmu_state(self):
-        return self.core.get_state(self.base.get_state() if self.base is not None else None)
+    def slave_state(self):
+        return self.base.get_state() if self.base is not None else {}
 
-    def _set_fmu_state(self, state):
-        physics = self.core.set_state(state)
-        if physics is not None and self.base is not None:
-            self.base.set_state(physics)
+    def restore_slave_state(self, state):
+        if self.base is not None:
+            self.base.set_state(state)

@@ -1,27 +1,43 @@
 /*
  * status_shim.c - the Linux binary of the piezofmu FMUs: a thin layer over pythonfmu's.
  *
- * Why: pythonfmu 0.7 turns every Python exception into fmi2Fatal, which tells a master the
- * FMU is unusable and nothing more can be called on it. A parameter out of range is an
- * ordinary error (FMI 2.0: fmi2Error), so our slaves never raise; they log the message with
- * status error and set the Boolean local variable `error_flag` (value reference 0, always
- * the first registered variable). pythonfmu itself cannot return fmi2Error for that, so this
- * shim does it: after fmi2EnterInitializationMode and fmi2ExitInitializationMode whose inner
- * status is OK, Warning or Discard, and after fmi2DoStep whose inner status is Warning or
- * Discard (a failing do_step returns False), it reads error_flag through the inner
- * fmi2GetBoolean and returns fmi2Error when it is set.
+ * Why: pythonfmu 0.7 turns every Python exception into fmi2Fatal and has no way to return
+ * fmi2Error. The slaves (piezofmu/fmi/slave_support.py) never raise: a call that FMI 2.0
+ * forbids, a bad value or a rejected parameter is logged with status fmi2Error. This shim
+ * returns fmi2Error for every call during which the FMU logged an error, and fixes what
+ * pythonfmu's library gets wrong in a host:
  *
- * How: piezofmu/packaging/build.py compiles this file into binaries/linux64/<modelIdentifier>.so
- * and stores pythonfmu's own library next to it as binaries/linux64/pythonfmu-export.so.
- * On fmi2Instantiate the shim finds its own file (dladdr), dlopens pythonfmu-export.so from
- * the same folder (RTLD_NOW | RTLD_LOCAL), resolves every FMI 2.0 co-simulation function
- * with dlsym and creates the inner component. Every other fmi2* function forwards to it.
+ *   - Errors are always seen: the inner library is instantiated with logging on (it drops
+ *     every message otherwise), and the shim filters what reaches the host by the host's
+ *     loggingOn and fmi2SetDebugLogging categories; messages of status fmi2Error or worse
+ *     always reach it.
+ *   - fmi2Fatal is final: after it (a Python exception, a bug) pythonfmu has freed the
+ *     instance's Python objects and any further call would crash, so the shim answers
+ *     fmi2Fatal itself and fmi2FreeInstance releases only the shim's part.
+ *   - Serialized states carry a header with the FMU's GUID: bytes of another FMU, or bytes
+ *     that are no state, give fmi2Error at fmi2DeSerializeFMUstate.
+ *   - Clean process exit: pythonfmu's library keeps its interpreter guard in a static
+ *     std::shared_ptr that both its C++ static destructor and its ELF destructor release,
+ *     which is a double free at exit (glibc "corrupted double-linked list", exit 134). The
+ *     shim registers an exit handler, after the inner library's static destructors, that
+ *     calls its finalizePythonInterpreter() first, and pins itself (RTLD_NODELETE) so the
+ *     handler stays registered when a host unloads the FMU's binary. In a host without
+ *     Python, where the FMU started the interpreter, the handler flushes the streams and
+ *     ends the process with the host's exit status instead: finalizing an interpreter that
+ *     imported scipy crashes, and the exit handlers registered before the FMU was loaded
+ *     and the libraries' destructors are then skipped.
+ *
+ * How: piezofmu/packaging/build.py puts this file, compiled, into binaries/linux64/
+ * <modelIdentifier>.so and pythonfmu's own library next to it as binaries/linux64/
+ * pythonfmu-export.so. On fmi2Instantiate the shim finds its own file (dladdr), dlopens
+ * pythonfmu-export.so from the same folder (RTLD_NOW | RTLD_LOCAL), resolves every FMI 2.0
+ * co-simulation function with dlsym and creates the inner component.
  *
  *   - The inner library is never dlclosed: it holds the Python interpreter's objects, and
  *     unloading and reloading it in one process crashes.
  *   - Each FMU (each extracted copy) has its own shim file and thus its own inner library,
  *     and the function table lives in each instance, so several instances of the same or of
- *     different FMUs coexist in one process. There is no global mutable state.
+ *     different FMUs coexist in one process.
  *   - Everything except the exported fmi2* functions is static, and the shim locates itself
  *     with the address of a static object: if a host loads several of these FMUs with
  *     RTLD_GLOBAL, the shims' like-named exports cannot be mixed up.
@@ -35,6 +51,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 /* ---- FMI 2.0 types (standard ABI) ---------------------------------------------------- */
 
@@ -75,7 +92,8 @@ typedef struct {
 /* ---- The inner (pythonfmu) library ------------------------------------------------------ */
 
 #define INNER_LIBRARY "pythonfmu-export.so"
-#define ERROR_FLAG_VR 0u /* value reference of the Boolean local `error_flag` */
+#define STATE_MAGIC "piezofmu FMU state 1\n" /* then the GUID, a newline, the inner bytes */
+#define MAX_CATEGORIES 16
 
 /* Function types of the FMI 2.0 co-simulation API. */
 typedef const char *GetTypesPlatformT(void);
@@ -155,14 +173,15 @@ typedef struct {
     GetStringStatusT *GetStringStatus;
 } InnerApi;
 
-/* What the host holds as fmi2Component. */
-typedef struct {
-    fmi2Component inner;
-    InnerApi api;
-} Shim;
-
 /* Any static object of this library: dladdr on its address names this file. */
 static const char shim_anchor = 0;
+
+/* Which source this binary was built from (piezofmu/packaging/build.py checks it). */
+#ifndef SHIM_SOURCE_SHA256
+#define SHIM_SOURCE_SHA256 "unknown"
+#endif
+__attribute__((used)) static const char shim_source[] =
+    "piezofmu status shim, source sha256 " SHIM_SOURCE_SHA256;
 
 /* dlopen pythonfmu-export.so from this library's folder; NULL (and why in `why`) on failure. */
 static void *open_inner_library(char *why, size_t why_size)
@@ -237,11 +256,45 @@ static const char *load_api(void *library, InnerApi *api)
     return NULL;
 }
 
-/* Report a failure of the shim itself through the host's logger. The message is passed as
- * the (printf-style) format with any '%' doubled: hosts that do not expand the format, such
- * as Python ones, then still show the text itself. */
-static void log_error(const fmi2CallbackFunctions *callbacks, fmi2String instance_name,
-                      const char *message)
+
+/* What the host holds as fmi2Component. */
+typedef struct {
+    fmi2Component inner;
+    InnerApi api;
+    fmi2CallbackFunctions host;  /* the host's callbacks (the struct may not outlive us) */
+    fmi2CallbackFunctions own;   /* what the inner library gets: our logger, env = this */
+    char name[256];              /* instance name and GUID, for messages and state headers */
+    char guid[128];
+    int logging_on;              /* the host's debug logging and its categories */
+    size_t n_categories;
+    char categories[MAX_CATEGORIES][64];
+    int errors;                  /* messages of status >= fmi2Error during the current call */
+    int fatal;                   /* the inner instance returned fmi2Fatal: it is gone */
+} Shim;
+
+/* The inner library's messages: count errors, pass on what the host asked for. pythonfmu
+ * passes the message as the format with no arguments; it is forwarded the same way. */
+static void shim_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+                        fmi2String category, fmi2String message, ...)
+{
+    Shim *s = (Shim *)env;
+    int wanted = status >= fmi2Error;
+    if (status >= fmi2Error)
+        s->errors++;
+    if (!wanted && s->logging_on) {
+        wanted = s->n_categories == 0;
+        for (size_t i = 0; i < s->n_categories && !wanted; ++i)
+            wanted = category && strcmp(category, s->categories[i]) == 0;
+    }
+    if (wanted && s->host.logger)
+        s->host.logger(s->host.componentEnvironment, instance, status, category, message);
+}
+
+/* Log a message of the shim itself. The message is passed as the (printf-style) format
+ * with any '%' doubled: hosts that do not expand the format, such as Python ones, then
+ * still show the text itself. */
+static void log_to(const fmi2CallbackFunctions *callbacks, fmi2String instance_name,
+                   fmi2Status status, const char *message)
 {
     char format[8192];
     size_t n = 0;
@@ -253,21 +306,25 @@ static void log_error(const fmi2CallbackFunctions *callbacks, fmi2String instanc
         format[n++] = *p;
     }
     format[n] = '\0';
-    callbacks->logger(callbacks->componentEnvironment, instance_name, fmi2Error,
-                      "logStatusError", format);
+    callbacks->logger(callbacks->componentEnvironment, instance_name, status,
+                      status >= fmi2Error ? "logStatusError" : "logAll", format);
 }
 
-/* The status to return after a call that may have rejected parameters or failed a step. */
-static fmi2Status with_error_flag(Shim *s, fmi2Status status)
+static fmi2Status shim_error(Shim *s, const char *message)
 {
-    if (status != fmi2OK && status != fmi2Warning && status != fmi2Discard)
-        return status;
-    const fmi2ValueReference vr = ERROR_FLAG_VR;
-    fmi2Boolean flag = fmi2False;
-    fmi2Status read = s->api.GetBoolean(s->inner, &vr, 1, &flag);
-    if (read != fmi2OK && read != fmi2Warning)
-        return read > status ? read : status;
-    return flag ? fmi2Error : status;
+    log_to(&s->host, s->name, fmi2Error, message);
+    return fmi2Error;
+}
+
+/* The status of a forwarded call: fmi2Error if the FMU logged an error during it. */
+static fmi2Status finish(Shim *s, fmi2Status status)
+{
+    if (status == fmi2Fatal)
+        s->fatal = 1;
+    if (s->errors && status < fmi2Error)
+        status = fmi2Error;
+    s->errors = 0;
+    return status;
 }
 
 /* The inner library's version of a component-less function, or `fallback`. */
@@ -281,10 +338,64 @@ static const char *inner_string(const char *symbol, const char *fallback)
     return fn ? fn() : fallback;
 }
 
+/* ---- Process exit ------------------------------------------------------------------------ */
+
+static void (*finalize_inner)(void) = NULL;
+static int python_started_here = -1; /* 1: a host without Python; the FMU started it */
+
+/* Runs before the inner library's static destructors (registered later than them). */
+static void finalize_at_exit(int status, void *unused)
+{
+    (void)unused;
+    if (python_started_here == 1) {
+        /* Py_Finalize of an interpreter that has imported scipy crashes (use after free in
+         * scipy's _uarray teardown): flush the Python and C streams and leave with the
+         * host's status instead of finalizing. */
+        int (*ensure)(void) = NULL;
+        void (*release)(int) = NULL;
+        int (*run)(const char *) = NULL;
+        *(void **)(&ensure) = dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+        *(void **)(&release) = dlsym(RTLD_DEFAULT, "PyGILState_Release");
+        *(void **)(&run) = dlsym(RTLD_DEFAULT, "PyRun_SimpleString");
+        if (ensure && release && run) {
+            int gil = ensure();
+            run("import sys\nfor s in (sys.stdout, sys.stderr):\n    s and s.flush()\n");
+            release(gil);
+        }
+        fflush(NULL);
+        _exit(status);
+    }
+    if (finalize_inner)
+        finalize_inner();
+}
+
+/* Once per loaded shim, before its first inner instance and after the inner library is
+ * loaded (so that on_exit runs the handler before the inner library's static destructors). */
+static void prepare_exit(void *library)
+{
+    Dl_info self;
+    if (finalize_inner)
+        return;
+    *(void **)(&finalize_inner) = dlsym(library, "finalizePythonInterpreter");
+    if (!finalize_inner)
+        return;
+    int (*initialized)(void) = NULL;
+    *(void **)(&initialized) = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (python_started_here < 0)
+        python_started_here = initialized && !initialized();
+    if (dladdr(&shim_anchor, &self) && self.dli_fname)
+        dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+    on_exit(finalize_at_exit, NULL);
+}
+
+/* A call on a component: the shim, or fmi2Error for NULL and fmi2Fatal after fmi2Fatal. */
 #define SHIM_OR_ERROR(c)            \
     Shim *s = (Shim *)(c);          \
     if (!s)                         \
-        return fmi2Error
+        return fmi2Error;           \
+    if (s->fatal)                   \
+        return fmi2Fatal;           \
+    s->errors = 0
 
 /* ---- The FMI 2.0 co-simulation API ---------------------------------------------------- */
 
@@ -298,25 +409,40 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean loggingOn)
 {
     char why[4096];
-    void *library = open_inner_library(why, sizeof why);
-    if (!library) {
-        log_error(functions, instanceName, why);
+    if (!instanceName || !fmuGUID || !fmuResourceLocation || fmuType != fmi2CoSimulation) {
+        log_to(functions, instanceName, fmi2Error, "fmi2Instantiate: this FMU is a "
+               "co-simulation FMU and needs an instance name, its GUID and the resource "
+               "location");
         return NULL;
     }
+    void *library = open_inner_library(why, sizeof why);
+    if (!library) {
+        log_to(functions, instanceName, fmi2Error, why);
+        return NULL;
+    }
+    prepare_exit(library);
     Shim *s = calloc(1, sizeof *s);
     if (!s) {
-        log_error(functions, instanceName, "out of memory");
+        log_to(functions, instanceName, fmi2Error, "out of memory");
         return NULL;
     }
     const char *missing = load_api(library, &s->api);
     if (missing) {
         snprintf(why, sizeof why, "%s lacks %s", INNER_LIBRARY, missing);
-        log_error(functions, instanceName, why);
+        log_to(functions, instanceName, fmi2Error, why);
         free(s);
         return NULL;
     }
+    if (functions)
+        memcpy(&s->host, functions, sizeof s->host);
+    fmi2CallbackFunctions own = {shim_logger, s->host.allocateMemory, s->host.freeMemory,
+                                 s->host.stepFinished, s};
+    memcpy(&s->own, &own, sizeof own);
+    snprintf(s->name, sizeof s->name, "%s", instanceName);
+    snprintf(s->guid, sizeof s->guid, "%s", fmuGUID);
+    s->logging_on = loggingOn;
     s->inner = s->api.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
-                                  functions, visible, loggingOn);
+                                  &s->own, visible, fmi2True);
     if (!s->inner) { /* the inner library has logged why */
         free(s);
         return NULL;
@@ -329,7 +455,8 @@ void fmi2FreeInstance(fmi2Component c)
     Shim *s = (Shim *)c;
     if (!s)
         return;
-    s->api.FreeInstance(s->inner);
+    if (!s->fatal) /* after fmi2Fatal pythonfmu has released the instance's objects */
+        s->api.FreeInstance(s->inner);
     free(s);
 }
 
@@ -337,7 +464,14 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
                                const fmi2String categories[])
 {
     SHIM_OR_ERROR(c);
-    return s->api.SetDebugLogging(s->inner, loggingOn, nCategories, categories);
+    if (nCategories > MAX_CATEGORIES || (nCategories && !categories))
+        return shim_error(s, "fmi2SetDebugLogging: too many categories");
+    s->logging_on = loggingOn;
+    s->n_categories = nCategories;
+    for (size_t i = 0; i < nCategories; ++i)
+        snprintf(s->categories[i], sizeof s->categories[i], "%s",
+                 categories[i] ? categories[i] : "");
+    return fmi2OK;
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
@@ -345,47 +479,41 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
     SHIM_OR_ERROR(c);
-    return s->api.SetupExperiment(s->inner, toleranceDefined, tolerance, startTime,
-                                  stopTimeDefined, stopTime);
+    return finish(s, s->api.SetupExperiment(s->inner, toleranceDefined, tolerance, startTime,
+                                            stopTimeDefined, stopTime));
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return with_error_flag(s, s->api.EnterInitializationMode(s->inner));
-}
+/* Calls with the component as their only argument. */
+#define FORWARD_COMPONENT_ONLY(Name)                      \
+    fmi2Status fmi2##Name(fmi2Component c)                \
+    {                                                     \
+        SHIM_OR_ERROR(c);                                 \
+        return finish(s, s->api.Name(s->inner));          \
+    }
 
-fmi2Status fmi2ExitInitializationMode(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return with_error_flag(s, s->api.ExitInitializationMode(s->inner));
-}
+FORWARD_COMPONENT_ONLY(EnterInitializationMode)
+FORWARD_COMPONENT_ONLY(ExitInitializationMode)
+FORWARD_COMPONENT_ONLY(Terminate)
+FORWARD_COMPONENT_ONLY(Reset)
+FORWARD_COMPONENT_ONLY(CancelStep)
 
-fmi2Status fmi2Terminate(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.Terminate(s->inner);
-}
-
-fmi2Status fmi2Reset(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.Reset(s->inner);
-}
-
-/* Get/Set of variable values: plain forwarding, one definition per FMI type. */
+/* Get/Set of variable values, one definition per FMI type. */
 #define FORWARD_VALUES(Type)                                                              \
     fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
                              fmi2##Type value[])                                        \
     {                                                                                   \
         SHIM_OR_ERROR(c);                                                               \
-        return s->api.Get##Type(s->inner, vr, nvr, value);                              \
+        if (nvr && (!vr || !value))                                                     \
+            return shim_error(s, "fmi2Get" #Type ": NULL array");                       \
+        return finish(s, s->api.Get##Type(s->inner, vr, nvr, value));                   \
     }                                                                                   \
     fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
                              const fmi2##Type value[])                                  \
     {                                                                                   \
         SHIM_OR_ERROR(c);                                                               \
-        return s->api.Set##Type(s->inner, vr, nvr, value);                              \
+        if (nvr && (!vr || !value))                                                     \
+            return shim_error(s, "fmi2Set" #Type ": NULL array");                       \
+        return finish(s, s->api.Set##Type(s->inner, vr, nvr, value));                   \
     }
 
 FORWARD_VALUES(Real)
@@ -396,39 +524,76 @@ FORWARD_VALUES(String)
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     SHIM_OR_ERROR(c);
-    return s->api.GetFMUstate(s->inner, FMUstate);
+    if (!FMUstate)
+        return shim_error(s, "fmi2GetFMUstate: NULL state pointer");
+    return finish(s, s->api.GetFMUstate(s->inner, FMUstate));
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
     SHIM_OR_ERROR(c);
-    return s->api.SetFMUstate(s->inner, FMUstate);
+    if (!FMUstate)
+        return shim_error(s, "fmi2SetFMUstate: NULL state");
+    return finish(s, s->api.SetFMUstate(s->inner, FMUstate));
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     SHIM_OR_ERROR(c);
-    return s->api.FreeFMUstate(s->inner, FMUstate);
+    if (!FMUstate || !*FMUstate)
+        return fmi2OK; /* FMI 2.0: freeing NULL does nothing */
+    fmi2Status status = finish(s, s->api.FreeFMUstate(s->inner, FMUstate));
+    *FMUstate = NULL;
+    return status;
 }
+
+/* Serialized state: STATE_MAGIC, the GUID, '\n', then pythonfmu's bytes. */
+static size_t header_size(const Shim *s) { return strlen(STATE_MAGIC) + strlen(s->guid) + 1; }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     SHIM_OR_ERROR(c);
-    return s->api.SerializedFMUstateSize(s->inner, FMUstate, size);
+    size_t inner = 0;
+    if (!FMUstate || !size)
+        return shim_error(s, "fmi2SerializedFMUstateSize: NULL state or size");
+    fmi2Status status = finish(s, s->api.SerializedFMUstateSize(s->inner, FMUstate, &inner));
+    *size = inner + header_size(s);
+    return status;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
                                  fmi2Byte serializedState[], size_t size)
 {
     SHIM_OR_ERROR(c);
-    return s->api.SerializeFMUstate(s->inner, FMUstate, serializedState, size);
+    size_t head = header_size(s), inner = 0;
+    if (!FMUstate || !serializedState)
+        return shim_error(s, "fmi2SerializeFMUstate: NULL state or buffer");
+    fmi2Status status = finish(s, s->api.SerializedFMUstateSize(s->inner, FMUstate, &inner));
+    if (status >= fmi2Error)
+        return status;
+    if (size != head + inner)
+        return shim_error(s, "fmi2SerializeFMUstate: size is not fmi2SerializedFMUstateSize");
+    snprintf(serializedState, head + 1, "%s%s\n", STATE_MAGIC, s->guid);
+    return finish(s, s->api.SerializeFMUstate(s->inner, FMUstate, serializedState + head,
+                                              inner));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
                                    size_t size, fmi2FMUstate *FMUstate)
 {
     SHIM_OR_ERROR(c);
-    return s->api.DeSerializeFMUstate(s->inner, serializedState, size, FMUstate);
+    size_t magic = strlen(STATE_MAGIC), head = header_size(s);
+    if (!serializedState || !FMUstate)
+        return shim_error(s, "fmi2DeSerializeFMUstate: NULL bytes or state pointer");
+    if (size < head || memcmp(serializedState, STATE_MAGIC, magic) != 0)
+        return shim_error(s, "fmi2DeSerializeFMUstate: the bytes are no serialized state "
+                             "of a piezofmu FMU");
+    if (memcmp(serializedState + magic, s->guid, head - magic - 1) != 0 ||
+        serializedState[head - 1] != '\n')
+        return shim_error(s, "fmi2DeSerializeFMUstate: the state was serialized by another "
+                             "FMU (its GUID is not this FMU's)");
+    return finish(s, s->api.DeSerializeFMUstate(s->inner, serializedState + head,
+                                                size - head, FMUstate));
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
@@ -438,14 +603,14 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
                                         fmi2Real dvUnknown[])
 {
     SHIM_OR_ERROR(c);
-    return s->api.GetDirectionalDerivative(s->inner, vUnknown_ref, nUnknown, vKnown_ref, nKnown,
-                                           dvKnown, dvUnknown);
+    return finish(s, s->api.GetDirectionalDerivative(s->inner, vUnknown_ref, nUnknown,
+                                                     vKnown_ref, nKnown, dvKnown, dvUnknown));
 }
 
 /* Input and output derivatives (pythonfmu has none): forwarded to the inner fmi2SetReal /
  * fmi2GetReal with the value reference encoded as vr + order * DERIVATIVE_VR_STRIDE (order
  * 1..14; 15 for any other), which the slave decodes (piezofmu/fmi/derivatives.py) and
- * rejects, through error_flag, where it has no such derivative. */
+ * rejects, with an error logged, where it has no such derivative. */
 #define DERIVATIVE_VR_STRIDE (1u << 28)
 #define DERIVATIVE_MAX_ORDER 14
 
@@ -463,22 +628,26 @@ static fmi2Status encode_derivatives(const fmi2ValueReference vr[], size_t nvr,
     return fmi2OK;
 }
 
-/* Encode, forward to the inner fmi2SetReal (set) or fmi2GetReal (get), check error_flag.
+/* Encode, forward to the inner fmi2SetReal (set) or fmi2GetReal (get), fmi2Error if the
+ * slave logged an error.
  * `value` is only read when setting (the const is dropped to share this code). */
 static fmi2Status forward_derivatives(Shim *s, const fmi2ValueReference vr[], size_t nvr,
                                       const fmi2Integer order[], fmi2Real value[], int set)
 {
     if (nvr == 0)
         return fmi2OK;
+    if (!vr || !order || !value)
+        return shim_error(s, "fmi2Set/GetReal(In/Out)putDerivatives: NULL array");
     fmi2ValueReference *encoded = malloc(nvr * sizeof *encoded);
     if (!encoded || encode_derivatives(vr, nvr, order, encoded) != fmi2OK) {
         free(encoded);
-        return fmi2Error;
+        return shim_error(s, "fmi2Set/GetReal(In/Out)putDerivatives: value reference out of "
+                             "range (or out of memory)");
     }
     fmi2Status status = set ? s->api.SetReal(s->inner, encoded, nvr, value)
                             : s->api.GetReal(s->inner, encoded, nvr, value);
     free(encoded);
-    return with_error_flag(s, status);
+    return finish(s, status);
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
@@ -502,18 +671,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     SHIM_OR_ERROR(c);
-    fmi2Status status = s->api.DoStep(s->inner, currentCommunicationPoint,
-                                      communicationStepSize, noSetFMUStatePriorToCurrentPoint);
-    /* Our slaves' do_step returns False whenever it raises error_flag, which pythonfmu
-     * reports as a status other than OK: a step that returned OK needs no second call into
-     * Python to read the flag (a master calls doStep thousands of times a second). */
-    return status == fmi2OK ? status : with_error_flag(s, status);
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c)
-{
-    SHIM_OR_ERROR(c);
-    return s->api.CancelStep(s->inner);
+    return finish(s, s->api.DoStep(s->inner, currentCommunicationPoint, communicationStepSize,
+                                   noSetFMUStatePriorToCurrentPoint));
 }
 
 /* Status inquiries: fmi2GetStatus, fmi2GetRealStatus, ... forwarded as they are. */
@@ -521,7 +680,7 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     fmi2Status fmi2Get##Name(fmi2Component c, const fmi2StatusKind kind, Type *value) \
     {                                                                                  \
         SHIM_OR_ERROR(c);                                                              \
-        return s->api.Get##Name(s->inner, kind, value);                                \
+        return finish(s, s->api.Get##Name(s->inner, kind, value));                     \
     }
 
 FORWARD_STATUS(Status, fmi2Status)

@@ -3,12 +3,10 @@
 The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variables and
 physics factory.
 """
-from pythonfmu import Fmi2Slave, Real
-
 from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase,
                        driving_beam, piezo_bimorph)
-from .derivatives import DerivativeChannel, derivative_key
-from .slave_support import SlaveCore, bool_param
+from .derivatives import InterpolatingSlave, derivative_key
+from .slave_support import bool_param
 
 _SOURCES = ("values", "geometry")
 
@@ -57,108 +55,46 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
     return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
-#: the outputs, each a function of the subsystem, evaluated when the output is read
-OUTPUTS = {
-    "z": lambda sub: sub.z, "zdot": lambda sub: sub.zdot,
-    "m_eff": lambda sub: sub.model.effective_tip_mass,
-    "z_base": lambda sub: sub.base_motion()[0], "zdot_base": lambda sub: sub.base_motion()[1],
-    "energy_stored": lambda sub: sub.stored_energy(),
-    "energy_dissipated": lambda sub: sub.ledger["energy_dissipated"],
-    "work_base": lambda sub: sub.ledger["work_base"],
-    "work_contact": lambda sub: sub.ledger["work_contact"],
-    "voltage": lambda sub: sub.voltage, "power": lambda sub: sub.power,
-    "energy": lambda sub: sub.ledger["energy_harvested"],
-}
-
-
-class BeamSlave:
-    """Slave behaviour over a ``SlaveCore``: init, exact doStep, outputs, state."""
-
-    def __init__(self, slave, variables, factory):
-        self.core = SlaveCore(slave, variables)
-        self.core.computed = {name: OUTPUTS[name] for name in self.core.values
-                              if name in OUTPUTS}
-        self.factory = factory
-        self.start_time = 0.0
-
-    def setup_experiment(self, start_time):
-        self.start_time = float(start_time)
-
-    def exit_initialization_mode(self):
-        v = self.core.values
-        self.core.build(lambda: self._initialised(self.factory(v)))
-
-    def _initialised(self, sub):
-        v = self.core.values
-        sub.set_initial(self.start_time, v["z_start"], v["zdot_start"], v.get("voltage_start", 0.0))
-        return sub
-
-    def do_step(self, current_time, step_size) -> bool:
-        if not self.core.can_step(step_size):
-            return False
-        sub, v = self.core.model, self.core.values
-        sub.time = float(current_time)   # the master's clock is authoritative
-        impulse, v["impulse"] = float(v["impulse"]), 0.0
-        if sub.base.external:
-            # the input polynomial of this step; its derivative applies to this step only
-            key = derivative_key("a_base")
-            slope, v[key] = float(v[key]), 0.0
-            try:
-                sub.set_base_input(float(v["a_base"]), slope)
-            except ValueError as error:
-                self.core.fail(f"{self.core.slave.instance_name}: {error}")
-                return False
-        sub.apply_impulse(impulse)
-        sub.step(float(step_size), float(v["f_contact"]))
-        return True
-
-    def get_state(self) -> dict:
-        sub = self.core.model
-        return self.core.get_state(sub.get_state() if sub is not None else None)
-
-    def set_state(self, state):
-        physics = self.core.set_state(state)
-        if physics is not None and self.core.model is not None:
-            self.core.model.set_state(physics)
-
-
-class BeamFmu(DerivativeChannel, Fmi2Slave):
+class BeamFmu(InterpolatingSlave):
     """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
 
     VARIABLES = ()
     FACTORY = None
     INTERPOLATED = ("a_base",)
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.beam = BeamSlave(self, self.VARIABLES, self.FACTORY)
-        self.core = self.beam.core
-        self.declare_input_derivatives()
+    def make_model(self):
+        v = self.core.values
+        sub = self.FACTORY(v)
+        sub.set_initial(self.start_time, v["z_start"], v["zdot_start"], v.get("voltage_start", 0.0))
+        return sub
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.beam.setup_experiment(start_time)
+    def advance(self, current_time, step_size):
+        sub, v = self.core.model, self.core.values
+        sub.time = current_time          # the master's clock is authoritative
+        impulse, v["impulse"] = float(v["impulse"]), 0.0
+        if sub.base.external:
+            # the input polynomial of this step; its derivative applies to this step only
+            key = derivative_key("a_base")
+            slope, v[key] = float(v[key]), 0.0
+            sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
+        sub.apply_impulse(impulse)
+        sub.step(step_size, float(v["f_contact"]))
+        self.publish()
 
-    def exit_initialization_mode(self):
-        self.beam.exit_initialization_mode()
+    def publish(self):
+        """Copy the subsystem's outputs into the output variables."""
+        sub, v = self.core.model, self.core.values
+        zb, zbd = sub.base_motion()
+        v.update(z=sub.z, zdot=sub.zdot, m_eff=sub.model.effective_tip_mass, z_base=zb,
+                 zdot_base=zbd, energy_stored=sub.stored_energy(),
+                 energy_dissipated=sub.ledger["energy_dissipated"],
+                 work_base=sub.ledger["work_base"], work_contact=sub.ledger["work_contact"])
+        if "voltage" in v:
+            v.update(voltage=sub.voltage, power=sub.power,
+                     energy=sub.ledger["energy_harvested"])
 
-    def do_step(self, current_time, step_size):
-        return self.beam.do_step(current_time, step_size)
+    def slave_state(self) -> dict:
+        return self.core.model.get_state()
 
-    def get_real(self, vrs, *args):
-        """pythonfmu's get_real without its per-variable type checks, for plain value
-        references of Real variables (a master reads outputs at every step); anything else
-        (derivatives, a wrong type) goes the checked way."""
-        getters = self.__dict__.get("_real_getters")
-        if getters is None:
-            getters = self._real_getters = {vr: var.getter for vr, var in self.vars.items()
-                                            if isinstance(var, Real)}
-        try:
-            return [float(getters[vr]()) for vr in vrs]
-        except KeyError:
-            return super().get_real(vrs, *args)
-
-    def _get_fmu_state(self):
-        return self.beam.get_state()
-
-    def _set_fmu_state(self, state):
-        self.beam.set_state(state)
+    def restore_slave_state(self, state):
+        self.core.model.set_state(state)
