@@ -27,10 +27,9 @@ STIFFNESS = 1e8
 
 def libcosim_wall(path: Path, steps: int, repeat: int) -> tuple[float, float]:
     """Best wall time and best CPU time of this process (s) of ``repeat`` runs of ``steps``
-    steps, one after the other in one execution (one per process: with three executions of
-    the same archive created and deleted in turn, one run of this script ended in heap
-    corruption at exit). libcosim steps in its own threads: on a loaded machine the wall
-    time also counts their waits for a core, the CPU time does not."""
+    steps, one after the other in one execution (loaded once). libcosim steps in its own
+    threads: on a loaded machine the wall time also counts their waits for a core, the CPU
+    time does not."""
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     log_output_level(CosimLogLevel.WARNING)
