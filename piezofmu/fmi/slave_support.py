@@ -273,13 +273,20 @@ class FmiSlave(Fmi2Slave):
         before = (self.core.values, self.phase, self.start_time, self.core.model,
                   self.slave_state() if self.core.model is not None else None)
         try:
+            model, old = self.core.model, self.core.values
             self.core.values = dict(state["values"])
             self.phase, self.start_time = state["phase"], state["start_time"]
-            # The physics is rebuilt from the restored parameters: the instance's own may
-            # be other values (a fresh instance with defaults restoring a serialized state).
+            # The physics is rebuilt from the restored parameters where they differ from the
+            # instance's own (a fresh instance with defaults restoring a serialized state);
+            # with the same parameters the model is kept (a master's rollbacks: rebuilding
+            # costs about a millisecond, and the propagators cached per step length go too).
             self.core.model = None
             if state["slave"] is not None:
-                self.core.model = self.make_model()
+                parameters = [v.name for v in self.core.declared.values()
+                              if v.causality == "parameter"]
+                same = model is not None and all(self.core.values[name] == old.get(name)
+                                                 for name in parameters)
+                self.core.model = model if same else self.make_model()
                 self.restore_slave_state(state["slave"])
         except Exception as error:  # noqa: BLE001 - a damaged state; else fmi2Fatal
             self.core.values, self.phase, self.start_time, self.core.model, slave = before
