@@ -310,7 +310,13 @@ def stick_intervals(result):
 def test_chatter_ends_in_sticking_in_bounded_time(chatter_run):
     config, result = chatter_run
     stats = result.summary["statistics"]
-    assert stats["wall_time_s"] < 30.0
+    # bounded work, not wall time (shared machines): the master takes its output steps plus
+    # a bounded number of trial steps per event (measured: 2202 steps, 7924 rollbacks for
+    # 131 impacts and 11 sticks); a Zeno accumulation of impacts would blow both up
+    events = stats["events"]["impact"] + stats["events"]["stick"] + stats["events"]["release"]
+    outputs = config["simulation"]["stop_time_s"] / config["simulation"]["output_interval_s"]
+    assert stats["communication_steps"] <= outputs + 10 * events
+    assert stats["rollbacks"] <= 100 * events
     assert stats["events"]["stick"] >= 1
     assert 0 < stats["events"]["impact"] == len(result.impacts) < 2000
     assert stats["events"]["release"] in (stats["events"]["stick"],
