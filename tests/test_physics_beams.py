@@ -167,7 +167,8 @@ def test_forced_response_from_rest(instantiate):
     f = w / (2 * math.pi)
     c = 2 * ZETA_D * math.sqrt(K_D * M_D)
     inst = instantiate("DrivingBeam", model="lumped", mass=M_D, stiffness=K_D,
-                       damping_ratio=ZETA_D, base_excited=True, base_amplitude=q_amp,
+                       damping_ratio=ZETA_D, base_excited=True, base_correction=False,
+                       base_amplitude=q_amp,
                        base_frequency=f, z_start=0.0, zdot_start=0.0)
     period = 2 * math.pi / w
     t, y = run(inst, period / 50, 50 * 8, ("z", "zdot", "z_base", "zdot_base"))
@@ -268,7 +269,8 @@ def steady_run(instantiate, w, r, periods=10, per_period=40):
     zc, vc = bimorph_frf(w, r)
     inst = instantiate("PiezoBimorph", model="lumped", mass=M_P, stiffness=K_P,
                        damping_ratio=ZETA_P, coupling=THETA, capacitance=CP, resistance=r,
-                       base_excited=True, base_amplitude=Q_P, base_frequency=w / (2 * math.pi),
+                       base_excited=True, base_correction=False, base_amplitude=Q_P,
+                       base_frequency=w / (2 * math.pi),
                        z_start=zc.imag, zdot_start=Q_P * w + w * zc.real,
                        voltage_start=vc.imag)
     period = 2 * math.pi / w
@@ -344,7 +346,8 @@ def test_bimorph_energy_balance(instantiate, model):
     inst = instantiate("PiezoBimorph", model=model, mass=m, stiffness=k, damping_ratio=zeta,
                        coupling=theta, capacitance=CP, resistance=r, base_excited=True,
                        backward_coupling=True, base_amplitude=q_amp, base_frequency=f,
-                       z_start=z0, zdot_start=v0, voltage_start=u0)
+                       z_start=z0, zdot_start=v0, voltage_start=u0,
+                       base_correction=False)     # the hand formula below: a point mass
     h, n = 5e-5, 4000
     forces = np.zeros(n)
     forces[1000:1500] = 0.5

@@ -27,7 +27,8 @@ def driving_beam_from(values) -> BeamSubsystem:
                                 v["youngs_modulus"])
     model = driving_beam(v["model"], damping_ratio=v["damping_ratio"],
                          base_excited=bool_param(v["base_excited"]), mass=v["mass"],
-                         stiffness=v["stiffness"], geometry=geometry)
+                         stiffness=v["stiffness"], geometry=geometry, tip_mass=v["tip_mass"],
+                         base_correction=bool_param(v["base_correction"]))
     return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
 
 
@@ -44,7 +45,9 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
                           resistance=v["resistance"], base_excited=bool_param(v["base_excited"]),
                           backward_coupling=bool_param(v["backward_coupling"]), mass=v["mass"],
                           stiffness=v["stiffness"], coupling=v["coupling"],
-                          capacitance=v["capacitance"], geometry=geometry)
+                          capacitance=v["capacitance"], geometry=geometry,
+                          tip_mass=v["tip_mass"],
+                          base_correction=bool_param(v["base_correction"]))
     return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
 
 

@@ -49,6 +49,11 @@ _STRUCTURE = [
        "String"),
     _p("damping_ratio", 0.02, "1", "Modal (short-circuit) damping ratio, in [0, 1)", min=0.0,
        max=1.0),
+    _p("tip_mass", 0.0, "kg", "Point mass at the tip M_t (with parameters_from = 'values' "
+       "it is part of the lumped mass)", min=0.0),
+    _p("base_correction", True, None, "Lumped model: the base forcing carries Erturk and "
+       "Inman's (2008) cantilever correction mu(M_t / m L) (False: a point mass on a spring)",
+       "Boolean"),
 ]
 _EXCITATION = [
     _p("base_amplitude", 0.0, "m", "Amplitude Q of the base motion zb = Q sin(2 pi f t)",

@@ -104,65 +104,95 @@ class BimorphGeometry:
                 * tip_slope)
 
 
-def _modal_from_lumped(mass: float, stiffness: float) -> tuple[float, float]:
-    """Beam mass (kg) and omega_1 (rad/s) of the uniform beam whose lumped values these are.
+def _beam_mass_from_lumped(mass: float, tip_mass: float) -> float:
+    """Beam mass m L (kg) of the uniform cantilever whose lumped m_eq (tip mass included) is
+    ``mass``: m_eq = (33/140) m L + M_t."""
+    checks.positive("mass", mass)
+    if not 0.0 <= tip_mass < mass:
+        raise ValueError(f"tip_mass must be in [0, mass = {mass!r}) kg (the lumped mass "
+                         f"includes it), got {tip_mass!r}")
+    return (mass - tip_mass) / RAYLEIGH_MASS_FACTOR
 
-    m_eq = (33/140) M and k_eq = 3 YI / L^3 give omega_1 = b^2 sqrt(k_eq / (3 M)).
-    """
-    beam_mass = checks.positive("mass", mass) / RAYLEIGH_MASS_FACTOR
-    return beam_mass, eb.BETA1**2 * (checks.positive("stiffness", stiffness) / (3 * beam_mass))**0.5
+
+@dataclass(frozen=True)
+class Cantilever:
+    """What every beam builder needs: beam mass m L (kg), tip mass M_t (kg), k_eq = 3 YI/L^3
+    (N/m) and the length (m; only the coupling of a geometry needs it)."""
+
+    beam_mass: float
+    tip_mass: float
+    stiffness: float
+    length: float = 1.0
+
+    @classmethod
+    def of(cls, geometry, tip_mass, mass, stiffness):
+        if geometry is not None:
+            return cls(geometry.mass, checks.non_negative("tip_mass", tip_mass),
+                       3 * geometry.bending_stiffness / geometry.length**3, geometry.length)
+        return cls(_beam_mass_from_lumped(mass, tip_mass), tip_mass,
+                   checks.positive("stiffness", stiffness))
+
+    @property
+    def mode(self) -> eb.FirstMode:
+        return eb.FirstMode(self.beam_mass, self.length, self.tip_mass)
+
+    @property
+    def omega1(self) -> float:
+        """First natural frequency (rad/s): b^2 sqrt(YI / (m L^4)) = b^2 sqrt(k_eq / (3 m L))."""
+        return self.mode.beta**2 * (self.stiffness / (3 * self.beam_mass))**0.5
+
+    def lumped(self, damping_ratio, base_excited, base_correction, electrical=None):
+        """Lumped model: m_eq = (33/140) m L + M_t, k_eq, forcing corrected by mu if asked."""
+        mu = eb.lumped_base_correction(self.tip_mass / self.beam_mass) if base_correction else 1.0
+        return lumped(RAYLEIGH_MASS_FACTOR * self.beam_mass + self.tip_mass, self.stiffness,
+                      damping_ratio, base_excited=base_excited, electrical=electrical,
+                      base_correction=mu, rigid_mass=self.beam_mass + self.tip_mass)
+
+    def modal(self, damping_ratio, base_excited, electrical=None):
+        return modal(self.beam_mass, self.omega1, damping_ratio, base_excited=base_excited,
+                     electrical=electrical, tip_mass=self.tip_mass)
 
 
 def driving_beam(kind: str, *, damping_ratio: float, base_excited: bool = True,
                  mass: float | None = None, stiffness: float | None = None,
-                 geometry: BeamGeometry | None = None) -> StructuralModel:
-    """Driving beam from ``geometry`` or from lumped ``mass`` (kg) and ``stiffness`` (N/m)."""
+                 geometry: BeamGeometry | None = None, tip_mass: float = 0.0,
+                 base_correction: bool = True) -> StructuralModel:
+    """Driving beam from ``geometry`` or from lumped ``mass`` m_eq (kg, tip mass included) and
+    ``stiffness`` (N/m), with a tip mass (kg). ``base_correction``: the lumped model's base
+    forcing carries Erturk and Inman's correction (False: a point mass on a spring)."""
     check_kind(kind)
-    if geometry is not None:
-        if kind == EULER_BERNOULLI:
-            w1 = eb.natural_frequency(geometry.bending_stiffness, geometry.mass, geometry.length)
-            return modal(geometry.mass, w1, damping_ratio, base_excited=base_excited)
-        k = 3 * geometry.bending_stiffness / geometry.length**3
-        return lumped(RAYLEIGH_MASS_FACTOR * geometry.mass, k, damping_ratio,
-                      base_excited=base_excited)
+    beam = Cantilever.of(geometry, tip_mass, mass, stiffness)
     if kind == EULER_BERNOULLI:
-        beam_mass, w1 = _modal_from_lumped(mass, stiffness)
-        return modal(beam_mass, w1, damping_ratio, base_excited=base_excited)
-    return lumped(mass, stiffness, damping_ratio, base_excited=base_excited)
+        return beam.modal(damping_ratio, base_excited)
+    return beam.lumped(damping_ratio, base_excited, base_correction)
 
 
 def piezo_bimorph(kind: str, *, damping_ratio: float, resistance: float,
                   base_excited: bool = False, backward_coupling: bool = True,
                   mass: float | None = None, stiffness: float | None = None,
                   coupling: float | None = None, capacitance: float | None = None,
-                  geometry: BimorphGeometry | None = None) -> StructuralModel:
-    """Piezo bimorph with load ``resistance`` (ohm).
+                  geometry: BimorphGeometry | None = None, tip_mass: float = 0.0,
+                  base_correction: bool = True) -> StructuralModel:
+    """Piezo bimorph with load ``resistance`` (ohm) and a tip mass (kg).
 
-    Either ``geometry`` or lumped values: ``mass`` (kg), ``stiffness`` (N/m), ``coupling``
-    theta (N/V, for the tip coordinate) and ``capacitance`` (F). For the modal model a
-    lumped theta is mapped to the mode through the tip slopes of the two shapes:
-    theta_modal = theta * Phi'(L) / psi'(L), psi'(L) = 3 / (2 L); L cancels.
+    Either ``geometry`` or lumped values: ``mass`` m_eq (kg, tip mass included),
+    ``stiffness`` (N/m), ``coupling`` theta (N/V, for the tip coordinate) and
+    ``capacitance`` (F). For the modal model a lumped theta is mapped to the mode through
+    the tip slopes of the two shapes: theta_modal = theta * Phi'(L) / psi'(L),
+    psi'(L) = 3 / (2 L); L cancels.
     """
     check_kind(kind)
+    beam = Cantilever.of(geometry, tip_mass, mass, stiffness)
     if geometry is not None:
         cp = geometry.capacitance
-        if kind == EULER_BERNOULLI:
-            beam_mass = geometry.mass
-            w1 = eb.natural_frequency(geometry.bending_stiffness, beam_mass, geometry.length)
-            theta = geometry.coupling(eb.tip_slope(beam_mass, geometry.length))
-        else:
-            m = RAYLEIGH_MASS_FACTOR * geometry.mass
-            k = 3 * geometry.bending_stiffness / geometry.length**3
-            theta = geometry.coupling(STATIC_SHAPE_TIP_SLOPE / geometry.length)
+        slope = (beam.mode.tip_slope if kind == EULER_BERNOULLI
+                 else STATIC_SHAPE_TIP_SLOPE / geometry.length)
+        theta = geometry.coupling(slope)
     else:
         theta, cp = checks.finite("coupling", coupling), capacitance
         if kind == EULER_BERNOULLI:
-            beam_mass, w1 = _modal_from_lumped(mass, stiffness)
-            theta *= eb.shape_slope(1.0) / (beam_mass**0.5 * STATIC_SHAPE_TIP_SLOPE)
-        else:
-            m, k = mass, stiffness
+            theta *= beam.mode.tip_slope / STATIC_SHAPE_TIP_SLOPE
     electrical = Electrical(theta, cp, resistance, bool(backward_coupling))
     if kind == EULER_BERNOULLI:
-        return modal(beam_mass, w1, damping_ratio, base_excited=base_excited,
-                     electrical=electrical)
-    return lumped(m, k, damping_ratio, base_excited=base_excited, electrical=electrical)
+        return beam.modal(damping_ratio, base_excited, electrical)
+    return beam.lumped(damping_ratio, base_excited, base_correction, electrical)

@@ -8,7 +8,8 @@ Every beam here, lumped or modal, is written in one form (SI units):
 
 with zb the base displacement, be = 1 for a base-excited beam (0 for a fixed base), F the
 force on the tip and T the tip gain. Lumped (Eqs. 3.9, 3.17): q = relative tip deflection,
-m_q = I_q = m_eq, T = 1. Euler-Bernoulli first mode (Eq. 4.9): q = eta, m_q = 1,
+m_q = m_eq, I_q = mu m_eq, T = 1, with mu Erturk and Inman's (2008) correction of the base
+forcing of a cantilever (1.566 without a tip mass; mu = 1: a point mass on a spring). Euler-Bernoulli first mode (Eq. 4.9): q = eta, m_q = 1,
 k_q = omega_1^2, I_q = I_1, T = Phi(L). A tip force enters the mechanics with the same gain
 T that maps q to the tip (virtual work), so the effective tip mass is m_q / T^2.
 
@@ -68,26 +69,34 @@ class StructuralModel:
 
 
 def lumped(mass: float, stiffness: float, damping_ratio: float, *, base_excited: bool,
-           electrical: Electrical | None = None) -> StructuralModel:
-    """Lumped (Rayleigh) tip model from m_eq (kg), k_eq (N/m) and a damping ratio (-)."""
+           electrical: Electrical | None = None, base_correction: float = 1.0,
+           rigid_mass: float | None = None) -> StructuralModel:
+    """Lumped (Rayleigh) tip model from m_eq (kg), k_eq (N/m) and a damping ratio (-).
+
+    ``base_correction`` mu scales the base forcing to -mu m_eq zb''; ``rigid_mass`` (kg,
+    default m_eq) is the whole moving mass, which only enters the energy ledger."""
     m = checks.positive("mass", mass)
     k = checks.positive("stiffness", stiffness)
     zeta = checks.damping_ratio("damping_ratio", damping_ratio)
-    return StructuralModel(LUMPED, m, 2.0 * zeta * math.sqrt(k * m), k, 1.0, m, m,
+    mu = checks.positive("base_correction", base_correction)
+    rigid = m if rigid_mass is None else checks.positive("rigid mass", rigid_mass)
+    return StructuralModel(LUMPED, m, 2.0 * zeta * math.sqrt(k * m), k, 1.0, mu * m, rigid,
                            bool(base_excited), electrical)
 
 
 def modal(beam_mass: float, omega1: float, damping_ratio: float, *, base_excited: bool,
-          electrical: Electrical | None = None) -> StructuralModel:
-    """Mass-normalised first cantilever mode from the beam mass m L (kg) and omega_1 (rad/s).
+          electrical: Electrical | None = None, tip_mass: float = 0.0) -> StructuralModel:
+    """Mass-normalised first cantilever mode from the beam mass m L (kg), omega_1 (rad/s)
+    and a tip mass M_t (kg).
 
     ``electrical.theta`` must already be in the modal coordinate.
     """
     mass = checks.positive("mass", beam_mass)
     w1 = checks.positive("natural frequency", omega1)
     zeta = checks.damping_ratio("damping_ratio", damping_ratio)
+    mode = eb.FirstMode(mass, 1.0, tip_mass)      # the length does not enter Phi(L) or I_1
     return StructuralModel(EULER_BERNOULLI, 1.0, 2.0 * zeta * w1, w1**2,
-                           eb.tip_amplitude(mass), eb.participation(mass), mass,
+                           mode.tip_amplitude, mode.participation, mass + tip_mass,
                            bool(base_excited), electrical)
 
 

@@ -54,6 +54,10 @@ _BEAM_COMMON = {
     "stiffness_n_per_m": _pos(LUMPED_VALUE, "lumped equivalent stiffness k_eq"),
     "damping_ratio": Key(REQUIRED, float, 0.0, 1.0, open_high=True, doc="in [0, 1)"),
     "length_m": _pos(0.05), "width_m": _pos(0.01),
+    "tip_mass_kg": Key(0.0, float, 0.0, None, doc="point mass at the tip M_t (with "
+                       "parameters_from = 'values' part of mass_kg)"),
+    "base_correction": Key(True, bool, doc="lumped: Erturk-Inman correction of the base "
+                           "forcing; false: a point mass on a spring"),
 }
 
 SCHEMA = {

@@ -7,7 +7,8 @@ from .. import physics
 
 _BEAM_KEYS = {"model": "model", "parameters_from": "parameters_from", "mass_kg": "mass",
               "stiffness_n_per_m": "stiffness", "damping_ratio": "damping_ratio",
-              "length_m": "length", "width_m": "width", "base_excited": "base_excited"}
+              "length_m": "length", "width_m": "width", "base_excited": "base_excited",
+              "tip_mass_kg": "tip_mass", "base_correction": "base_correction"}
 DRIVING_KEYS = {**_BEAM_KEYS, "thickness_m": "thickness", "density_kg_per_m3": "density",
                 "youngs_modulus_pa": "youngs_modulus"}
 PIEZO_KEYS = {**_BEAM_KEYS, "coupling_n_per_v": "coupling", "capacitance_f": "capacitance",
