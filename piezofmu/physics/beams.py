@@ -143,10 +143,14 @@ class Cantilever:
 
     def lumped(self, damping_ratio, base_excited, base_correction, electrical=None):
         """Lumped model: m_eq = (33/140) m L + M_t, k_eq, forcing corrected by mu if asked."""
-        mu = eb.lumped_base_correction(self.tip_mass / self.beam_mass) if base_correction else 1.0
-        return lumped(RAYLEIGH_MASS_FACTOR * self.beam_mass + self.tip_mass, self.stiffness,
-                      damping_ratio, base_excited=base_excited, electrical=electrical,
-                      base_correction=mu, rigid_mass=self.beam_mass + self.tip_mass)
+        m_eq = RAYLEIGH_MASS_FACTOR * self.beam_mass + self.tip_mass
+        if not base_correction:       # a point mass m_eq on a spring
+            return lumped(m_eq, self.stiffness, damping_ratio, base_excited=base_excited,
+                          electrical=electrical)
+        return lumped(m_eq, self.stiffness, damping_ratio, base_excited=base_excited,
+                      electrical=electrical,
+                      base_correction=eb.lumped_base_correction(self.tip_mass / self.beam_mass),
+                      rigid_mass=self.beam_mass + self.tip_mass)
 
     def modal(self, damping_ratio, base_excited, electrical=None):
         return modal(self.beam_mass, self.omega1, damping_ratio, base_excited=base_excited,
