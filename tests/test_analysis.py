@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from piezofmu import cli_analysis
+from piezofmu.cli import analysis as cli_analysis
 from piezofmu.analysis import continuation, diagram, orbits, power, stability, verify
 from piezofmu.analysis.orbits import InadmissibleOrbit
 from piezofmu.analysis.system import CoupledSystem

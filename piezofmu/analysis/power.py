@@ -10,12 +10,15 @@ Directly excited bimorph: a copy of the piezo model with its clamp on the shaker
 point of the one-period transition matrix Phi of the augmented 6x6 system
 [x; F; s; c] (x = [q, q', v], F = 0): (I - Phi_xx) x0 = Phi_x,sc sc0 with sc0 = (0, Q) at
 t = 0, and its power is the exact energy integral over that period divided by T.
+
+Fair baseline: the same bimorph at the same base motion on its own optimal load R_opt
+(closed form, ``physics.HarmonicLoad``), beside the configured load.
 """
 import dataclasses
 
 import numpy as np
 
-from ..physics import BeamSubsystem
+from ..physics import BeamSubsystem, HarmonicLoad
 
 
 def average_power(orbit) -> float:
@@ -38,15 +41,26 @@ def orbit_voltage(orbit, samples: int = 2000):
     return np.concatenate(ts), np.concatenate(vs)
 
 
-def direct_bimorph(system) -> BeamSubsystem:
-    """The bimorph of ``system`` with its base on the shaker (same Q and f)."""
+def direct_bimorph(system, resistance: float | None = None) -> BeamSubsystem:
+    """The bimorph of ``system`` with its base on the shaker (same Q and f), on its own
+    load or on ``resistance`` (ohm)."""
     model = dataclasses.replace(system.piezo.model, base_excited=True)
+    if resistance is not None:
+        model = dataclasses.replace(
+            model, electrical=dataclasses.replace(model.electrical, resistance=resistance))
     return BeamSubsystem(model, system.amplitude, system.frequency)
 
 
-def direct_steady_state(system):
-    """(y0 at t = 0 over [q, q', v, F, s, c], average power (W), voltage amplitude (V))."""
-    sub = direct_bimorph(system)
+def optimal_load(system) -> float:
+    """R_opt (ohm) of the directly excited bimorph of ``system`` (closed form)."""
+    return HarmonicLoad(direct_bimorph(system).model, system.omega,
+                        system.amplitude).optimal_resistance
+
+
+def direct_steady_state(system, resistance: float | None = None):
+    """(y0 at t = 0 over [q, q', v, F, s, c], average power (W), voltage amplitude (V)) of
+    the directly excited bimorph on its own load or on ``resistance`` (ohm)."""
+    sub = direct_bimorph(system, resistance)
     period = system.period
     phi = sub.lti.transition(period)
     x, sc = slice(0, 3), slice(4, 6)
@@ -60,6 +74,6 @@ def direct_steady_state(system):
     return y0, integrals["energy_harvested"] / period, amplitude
 
 
-def direct_power(system) -> float:
+def direct_power(system, resistance: float | None = None) -> float:
     """Average power (W) of the directly excited bimorph at the system's frequency."""
-    return direct_steady_state(system)[1]
+    return direct_steady_state(system, resistance)[1]

@@ -8,11 +8,12 @@ from .compliant_contact import (CompliantContact, ContactPoint, hunt_crossley_re
                                 hysteresis_factor)
 from .controller import SliderCrank
 from .exact import ExactLTI
+from .load import HarmonicLoad
 from .model import EULER_BERNOULLI, LUMPED, STRUCTURAL_MODELS, Electrical, StructuralModel
 from .subsystem import BeamSubsystem
 
 __all__ = ["BeamGeometry", "BimorphGeometry", "BeamSubsystem", "Electrical", "ExactLTI",
-           "SliderCrank", "StructuralModel", "CompliantContact", "ContactPoint",
+           "SliderCrank", "HarmonicLoad", "StructuralModel", "CompliantContact", "ContactPoint",
            "hunt_crossley_restitution", "hysteresis_factor", "EULER_BERNOULLI", "LUMPED",
            "STRUCTURAL_MODELS",
            "driving_beam", "piezo_bimorph", "euler_bernoulli", "damping_ratio", "finite",
