@@ -1,0 +1,172 @@
+"""The fair baselines of the claims (issue 12) against closed forms written out here:
+the optimal load of the directly excited bimorph, the two-way-coupled model III energy
+balance, Erturk and Inman's lumped correction against the Euler-Bernoulli mode, and the
+tip-mass resonances of Erturk and Inman's bimorph (45.6 Hz short / 48.4 Hz open circuit)."""
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.optimize import brentq, minimize_scalar
+
+from piezofmu.analysis import power
+from piezofmu.analysis.system import CoupledSystem
+from piezofmu.run.config import load_config
+from piezofmu.run.simulation import simulate
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+MODEL1 = EXAMPLES / "model1_bounce.toml"
+
+
+def _steady_voltage(model, omega, amplitude, resistance):
+    """Complex voltage amplitude: the 2x2 harmonic system solved numerically.
+    [k - m W^2 + j W c, theta_m; -j W theta, j W C + 1/R] [q; v] = [I W^2 Q; 0]."""
+    el = model.electrical
+    theta_m = el.theta if el.backward_coupling else 0.0
+    a = np.array([[model.stiffness_q - model.mass_q * omega**2 + 1j * omega * model.damping_q,
+                   theta_m],
+                  [-1j * omega * el.theta, 1j * omega * el.capacitance + 1 / resistance]])
+    return np.linalg.solve(a, [model.base_inertia * omega**2 * amplitude, 0.0])[1]
+
+
+@pytest.mark.parametrize("kind", ["lumped", "euler_bernoulli"])
+@pytest.mark.parametrize("frequency, amplitude", [(1.6, 0.02), (7.96, 2e-3), (15.12, 0.05),
+                                                  (120.0, 1e-5)])
+def test_optimal_load_of_the_directly_excited_bimorph(kind, frequency, amplitude):
+    config = load_config(MODEL1, {"excitation.frequency_hz": frequency,
+                                  "excitation.amplitude_m": amplitude, "piezo.model": kind})
+    system = CoupledSystem(config)
+    model = power.direct_bimorph(system).model
+    w = system.omega
+
+    def closed_power(log_r):
+        r = math.exp(log_r)
+        return abs(_steady_voltage(model, w, amplitude, r))**2 / (2 * r)
+
+    best = minimize_scalar(lambda x: -closed_power(x), bounds=(math.log(1e2), math.log(1e9)),
+                           method="bounded", options={"xatol": 1e-10})
+    r_opt = power.optimal_load(system)
+    assert r_opt == pytest.approx(math.exp(best.x), rel=1e-4)
+    # the exact periodic steady state (one-period map of the LTI flow) on R_opt and on the
+    # configured load: the harmonic closed form to 1e-9, and R_opt is the better load
+    p_opt = power.direct_power(system, r_opt)
+    p_cfg = power.direct_power(system)
+    assert p_opt == pytest.approx(closed_power(math.log(r_opt)), rel=1e-9)
+    assert p_cfg == pytest.approx(closed_power(math.log(config["piezo"]["resistance_ohm"])),
+                                  rel=1e-9)
+    assert p_opt >= p_cfg
+    for off in (0.98, 1.02):
+        assert power.direct_power(system, off * r_opt) < p_opt
+
+
+def test_optimal_load_is_one_over_omega_cp_off_resonance():
+    """Far below resonance the coupling term is small: R_opt -> 1 / (W C_p)."""
+    system = CoupledSystem(load_config(MODEL1, {"excitation.frequency_hz": 1.6,
+                                                "piezo.backward_coupling": False}))
+    cp = system.piezo.model.electrical.capacitance
+    assert power.optimal_load(system) == pytest.approx(1 / (system.omega * cp), rel=1e-3)
+
+
+# --- model III two-way coupled: the plucks pay for what is harvested ---------------------
+def _pluck_ledger(backward_coupling):
+    result = simulate(load_config(EXAMPLES / "model3_pluck.toml",
+                                  {"simulation.stop_time_s": 1.0,
+                                   "piezo.backward_coupling": backward_coupling}))
+    ledger = result.summary["energy_ledger"]
+    spent = (ledger["piezo.energy_stored"] + ledger["piezo.energy_dissipated"]
+             + result.summary["energy_j"])          # from rest: nothing stored at t = 0
+    return ledger["piezo.work_contact"], spent, result.summary["energy_j"]
+
+
+def test_model3_two_way_coupled_energy_balance():
+    delivered, spent, harvested = _pluck_ledger(True)
+    assert delivered > 0 and spent == pytest.approx(delivered, rel=1e-9)
+    assert 0 < harvested < delivered
+
+
+def test_model3_one_way_coupling_creates_energy():
+    """Without the theta v term the load draws nothing from the mechanics: the bimorph
+    harvests more than the plucks deliver (the upper bound the claims do not use)."""
+    delivered, spent, harvested = _pluck_ledger(False)
+    assert harvested > delivered and spent > 1.5 * delivered
+
+
+# --- Erturk and Inman's lumped correction --------------------------------------------------
+def _mode_with_tip_mass(r):
+    """Frequency root b, and I_1 Phi(L) of the mass-normalised first mode of a cantilever
+    with tip mass ratio r = M_t/(m L) (unit beam mass and length), written out here."""
+    def eq(b):
+        return 1 + math.cos(b) * math.cosh(b) + b * r * (math.cos(b) * math.sinh(b)
+                                                         - math.sin(b) * math.cosh(b))
+    b = brentq(eq, 0.1, 1.9, xtol=1e-14)
+    s = ((math.sin(b) - math.sinh(b) + b * r * (math.cos(b) - math.cosh(b)))
+         / (math.cos(b) + math.cosh(b) - b * r * (math.sin(b) - math.sinh(b))))
+
+    def phi(x):
+        return math.cos(b * x) - math.cosh(b * x) + s * (math.sin(b * x) - math.sinh(b * x))
+    norm = quad(lambda x: phi(x)**2, 0, 1, epsrel=1e-13)[0] + r * phi(1)**2
+    forcing = (quad(phi, 0, 1, epsrel=1e-13)[0] + r * phi(1)) * phi(1) / norm
+    return b, forcing
+
+
+@pytest.mark.parametrize("ratio", [0.0, 0.1, 0.5, 1.0, 3.0, 20.0])
+def test_lumped_correction_is_the_first_mode_forcing(ratio):
+    from piezofmu.physics import euler_bernoulli as eb
+    b, forcing = _mode_with_tip_mass(ratio)
+    assert eb.eigenvalue(ratio) == pytest.approx(b, rel=1e-12)
+    mode = eb.FirstMode(1.0, 1.0, ratio)
+    assert mode.tip_amplitude * mode.participation == pytest.approx(forcing, rel=1e-10)
+    # the 2008 fit: within 1e-4 of the exact first-mode value
+    assert eb.lumped_base_correction(ratio) == pytest.approx(forcing, rel=1e-4)
+
+
+@pytest.mark.parametrize("tip_mass", [0.0, 0.012])
+def test_lumped_directly_excited_bimorph_agrees_with_euler_bernoulli(tip_mass):
+    """Quasi-static (1.6 Hz), the corrected lumped bimorph gives the Euler-Bernoulli voltage
+    to within 8 % (what remains is the static tip-load shape of the lumped coupling and
+    stiffness: tip slope/deflection 1.5 / L against Phi'(L) / Phi(L) = 1.38 / L, and f_sc
+    120.3 against 118.6 Hz); uncorrected it is off by the factor mu (1.57 without a tip
+    mass, 1.09 with 12 g)."""
+    over = {"excitation.frequency_hz": 1.6, "excitation.amplitude_m": 0.02,
+            "piezo.tip_mass_kg": tip_mass}
+
+    def volts(kind, correction=True):
+        system = CoupledSystem(load_config(MODEL1, {**over, "piezo.model": kind,
+                                                    "piezo.base_correction": correction}))
+        return power.direct_steady_state(system)[2]
+
+    eb_v, lumped_v, bare_v = volts("euler_bernoulli"), volts("lumped"), volts("lumped", False)
+    from piezofmu.physics import euler_bernoulli as eb
+    beam = load_config(MODEL1)["piezo"]
+    assert lumped_v / bare_v == pytest.approx(
+        eb.lumped_base_correction(tip_mass / _bimorph_mass(beam)), rel=1e-9)
+    assert lumped_v == pytest.approx(eb_v, rel=0.08)
+    assert abs(lumped_v / eb_v - 1) < abs(bare_v / eb_v - 1)
+
+
+def _bimorph_mass(p):
+    return ((2 * p["piezo_density_kg_per_m3"] * p["piezo_thickness_m"]
+             + p["substrate_density_kg_per_m3"] * p["substrate_thickness_m"])
+            * p["width_m"] * p["length_m"])
+
+
+# --- Erturk and Inman's bimorph with its 12 g tip mass --------------------------------------
+@pytest.mark.parametrize("resistance, measured_hz", [(1e-3, 45.6), (1e12, 48.4)])
+def test_tip_mass_resonances_of_erturk_and_inmans_bimorph(instantiate, resistance,
+                                                          measured_hz):
+    """Free vibration of the PiezoBimorph FMU (geometry defaults: Erturk and Inman 2009,
+    12 g tip mass, undamped) near short and open circuit: the frequency of its tip zero
+    crossings against the measured resonances (0.5 %)."""
+    inst = instantiate("PiezoBimorph", model="euler_bernoulli", parameters_from="geometry",
+                       tip_mass=0.012, damping_ratio=0.0, resistance=resistance,
+                       base_excited=False, z_start=1e-4)
+    h, crossings, last = 1e-4, [], inst.get("z")
+    while len(crossings) < 41:
+        inst.step(h)
+        z = inst.get("z")
+        if last * z < 0:
+            crossings.append(inst.time - h * z / (z - last))
+        last = z
+    found = 0.5 / np.polyfit(np.arange(len(crossings)), crossings, 1)[0]
+    assert found == pytest.approx(measured_hz, rel=5e-3)
