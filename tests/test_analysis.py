@@ -280,14 +280,19 @@ def test_the_controller_multiplies_the_power_at_3_hz(overrides, factor):
 
 
 def test_controlled_large_stroke_orbit_beats_the_directly_excited_bimorph():
-    """docs/design.md's claim at 15.12 Hz, Q = 5 cm (examples/model2_large_stroke.toml): the
-    controlled P-1 orbit harvests over 200x the power of the bimorph on the shaker, and its
-    peak voltage is over 15x the bimorph's steady amplitude."""
+    """docs/design.md's claim at 15.12 Hz, Q = 5 cm (examples/model2_large_stroke.toml),
+    fairly compared: the bimorph on the shaker on its own optimal load (R_opt, closed form,
+    better than the configured load), Erturk-Inman-corrected forcing. The controlled P-1
+    orbit still harvests over 10x its average power (measured 33x; 116x against the
+    configured 33 kOhm), and its peak voltage exceeds the bimorph's amplitude on either load."""
     config = load_config(EXAMPLES / "model2_large_stroke.toml")
     orbit = orbits.find_orbit(CoupledSystem(config), 1)
-    _, p_direct, v_direct = power.direct_steady_state(orbit.system)
+    r_opt = power.optimal_load(orbit.system)
+    _, p_cfg, v_cfg = power.direct_steady_state(orbit.system)
+    _, p_opt, v_opt = power.direct_steady_state(orbit.system, r_opt)
     assert orbit.stability == "stable" and orbit.m == 1
-    assert orbit.power / p_direct > 200.0 and orbit.peak_voltage() / v_direct > 15.0
+    assert p_opt > p_cfg and orbit.power / p_opt > 10.0
+    assert orbit.peak_voltage() > max(v_cfg, v_opt)
 
 
 def test_an_impact_at_zero_approach_speed_has_no_multipliers(orbit_796):
@@ -344,7 +349,7 @@ def test_orbit_power_is_the_energy_per_period_of_the_simulation(orbit_796):
 
 
 def test_direct_power_matches_the_bimorph_fmu(fmu_dir):
-    from piezofmu import direct
+    from piezofmu.studies import direct
     config = load_config(MODEL1, {"excitation.frequency_hz": 100.0,
                                   "excitation.amplitude_m": 1e-5})
     s = CoupledSystem(config)
