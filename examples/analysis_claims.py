@@ -1,40 +1,34 @@
-"""The dissertation's claims (docs/design.md, end) measured with piezofmu's analysis and FMUs.
+"""The dissertation's claims (docs/design.md, end) measured with piezofmu's analysis and FMUs,
+fairly compared.
 
-    python examples/analysis_claims.py [FIGURE_DIR]     (default: examples/figures)
+    python examples/analysis_claims.py [--out DIR]     (default: out/analysis_claims)
+
+Progress goes to stderr, the table to stdout (lines < 100 characters), figures to DIR.
 
 Parameters (all from the example configs in this folder; nothing is fitted):
-  * models I/II: examples/model1_bounce.toml, model2_controlled.toml,
-    model2_low_frequency.toml (lumped beams: driving beam m_eq = 0.5 g, k_eq = 1.25 N/m,
-    f_n = 7.96 Hz, zeta = 0.02; PZT-5A/brass bimorph of Erturk and Inman's geometry, f_sc =
-    120 Hz, zeta = 0.01, R = 33 kOhm; gap 1 mm) and model2_large_stroke.toml (the same
-    with k_eq = 4.51 N/m, f_n = 15.12 Hz);
-  * model III: examples/model3_pluck.toml (first-mode Euler-Bernoulli beams, e = 0.2);
-  * claim 3 uses model I with e = 0.9, where its P-1 branch has period doublings, and
-    examples/model1_light_load.toml (2 g driving tip, e = 0.8, bimorph zeta = 0.013 on
-    1 kOhm), where the bimorph still rings at the next impact.
+  * models I/II: examples/model1_bounce.toml, model2_low_frequency.toml (lumped driving
+    beam m_eq = 0.5 g, k_eq = 1.25 N/m, f_n = 7.96 Hz, zeta = 0.02, a point mass on a spring
+    as in the dissertation; PZT-5A/brass bimorph of Erturk and Inman's geometry, lumped with
+    their corrected base forcing, f_sc = 120 Hz, zeta = 0.01, R = 33 kOhm; gap 1 mm) and
+    model2_large_stroke.toml (the same with k_eq = 4.51 N/m, f_n = 15.12 Hz);
+  * model III: examples/model3_pluck.toml (first-mode Euler-Bernoulli beams, e = 0.2,
+    two-way electromechanical coupling);
+  * claim 3 uses model I with e = 0.9 and examples/model1_light_load.toml.
 
-Claim 1: the directly excited bimorph (the piezo model of each config with its clamp on
-the shaker, exact periodic steady state) at 1.6 Hz, Q = 20 mm (Fig. 3.A1) against the
-impact-driven harvesters at the same excitation: model III's P-1 plucking orbit (Newton,
-checked through the FMUs) and model I (not periodic there: the exact event-driven
-simulation, rules of the co-simulation master, averaged over 10 periods after 20), and
-model I's P-1 orbit at 7.96 Hz, Q = 2 mm.
-Claim 2: model II with and without the controller (contact.mode = controlled / bounce, the
-same excitation and initial conditions: model2_low_frequency.toml at 3 Hz, Q = 2 mm),
-FMU co-simulation for 4 s, peak voltage and average power over the last 2 s (also with
-the bimorph lightly damped, zeta = 0.003 on 3.3 kOhm); and at
-15.12 Hz, Q = 50 mm (Figs. A22-A23), the controlled P-1 orbit of model2_large_stroke.toml
-(the same harvester re-tuned to that excitation: driving beam at 15.12 Hz, pinion radius
-Q / (pi/2)) against the directly excited bimorph.
-Claim 3: on model I (e = 0.9) the P-2 branches born at period doublings of the P-1 branch,
-against the P-1 orbit at the same frequency (Newton), average power ratio P-1 / P-2; and
-the same on the light-load variant, whose P-1 branch folds near 14.2 Hz with a stable P-2
-branch between two period doublings.
-
-Prints a table of what was measured and whether the claim is reproduced; writes
-claim1_power.png/svg, claim2_voltage.png/svg and claim3_p1_p2.png/svg.
+Fair baselines (issue 12):
+  * the directly excited bimorph is the same bimorph at the same base motion, on the
+    configured load AND on its own optimal load R_opt (closed form, physics.HarmonicLoad);
+  * its lumped model carries Erturk and Inman's (2008) correction of the base forcing
+    (mu = 1.566 here), so it agrees with the Euler-Bernoulli bimorph;
+  * the impact-driven models are two-way coupled (backward_coupling = true); model III's
+    one-way result is shown as an upper bound that violates the energy balance;
+  * peak and average are reported separately: "avg" is the mean of v^2/R over a steady
+    window, "peak" the largest v^2/R (peak voltage squared over R) in the same window.
+    The dissertation's 15.12 Hz figure (">200x") shows output power amplitude, a peak.
 """
+import argparse
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -52,6 +46,11 @@ from piezofmu.run.simulation import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 ROWS = []
+WIDTH = 96
+
+
+def progress(message):
+    print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
 
 
 def record(claim, dissertation, measured, reproduced, note=""):
@@ -81,33 +80,88 @@ def averaged_run(config, transient=20, periods=10, samples=200):
     return energy / (periods * s.period), impacts, peak
 
 
+def direct_baselines(system):
+    """{'cfg'/'opt': (R (ohm), average power (W), peak power (W), voltage amplitude (V))}
+    of the directly excited bimorph of ``system`` on its configured and its optimal load."""
+    out = {}
+    for key, r in (("cfg", system.piezo.model.electrical.resistance),
+                   ("opt", power.optimal_load(system))):
+        _, p, v = power.direct_steady_state(system, r)
+        out[key] = (r, p, v * v / r, v)
+    return out
+
+
+def ohm(r):
+    return f"{r / 1e6:.3g} MOhm" if r >= 1e6 else f"{r / 1e3:.3g} kOhm"
+
+
+def describe_direct(d):
+    return "; ".join(f"on {ohm(r)}: {v * 1e3:.3g} mV, avg {p:.3g} W, peak {pk:.3g} W"
+                     for r, p, pk, v in (d["cfg"], d["opt"]))
+
+
+def ratios(avg, peak_power, d):
+    """'avg Ax / Bx, peak Cx / Dx' against the configured / the optimal load."""
+    return (f"avg {avg / d['cfg'][1]:.3g}x / {avg / d['opt'][1]:.3g}x, peak "
+            f"{peak_power / d['cfg'][2]:.3g}x / {peak_power / d['opt'][2]:.3g}x "
+            "(direct on the configured / optimal load)")
+
+
+def delivered_power(orbit):
+    """Average power (W) the impacts deliver to the bimorph: sum of its kinetic energy
+    jumps 1/2 m_eff (vp+^2 - vp-^2) over nT."""
+    m_eff = orbit.system.piezo.model.effective_tip_mass
+    return sum(0.5 * m_eff * (sp["vp_after"]**2 - sp["vp_before"]**2)
+               for sp in orbit.switching_points()) / orbit.duration
+
+
 def claim1(out):
     low = {"excitation.frequency_hz": 1.6, "excitation.amplitude_m": 0.02}
     m1 = load_config(HERE / "model1_bounce.toml", low)
     m3 = load_config(HERE / "model3_pluck.toml", low)
-    _, p_d1, v_d1 = power.direct_steady_state(CoupledSystem(m1))
-    _, p_d3, v_d3 = power.direct_steady_state(CoupledSystem(m3))
-    record("1a directly excited PEH, 1.6 Hz, Q = 20 mm", "< 1 mV, < 1 nW",
-           f"{v_d1 * 1e3:.2f} mV, {p_d1 * 1e9:.3f} nW (lumped); {v_d3 * 1e3:.2f} mV, "
-           f"{p_d3 * 1e9:.3f} nW (modal)", "power yes; voltage 3-4x above 1 mV",
-           "exact periodic steady state of the base-excited bimorph")
+    progress("claim 1a: the directly excited bimorph at 1.6 Hz, Q = 20 mm")
+    d1, d3 = direct_baselines(CoupledSystem(m1)), direct_baselines(CoupledSystem(m3))
+    bare = power.direct_steady_state(CoupledSystem(
+        load_config(HERE / "model1_bounce.toml", {**low, "piezo.base_correction": False})))
+    worst_v = max(d1["opt"][3], d3["opt"][3])
+    worst_p = max(d1["opt"][1], d3["opt"][1])
+    record("1a directly excited PEH, 1.6 Hz, Q = 20 mm", "< 1 mV, < 1 nW (average)",
+           f"lumped: {describe_direct(d1)}. Euler-Bernoulli: {describe_direct(d3)}",
+           f"{'yes' if worst_p < 1e-9 else 'no'} for the power, "
+           f"{'yes' if worst_v < 1e-3 else 'no'} for the voltage (optimal load: "
+           f"{worst_v * 1e3:.3g} mV, {worst_p * 1e9:.3g} nW)",
+           f"exact periodic steady state; without the Erturk-Inman correction the lumped "
+           f"bimorph gave {bare[2] * 1e3:.3g} mV, {bare[1] * 1e9:.3g} nW on 33 kOhm")
+    progress("claim 1b: model III P-1 (two-way and one-way) and model I at 1.6 Hz")
     pluck = orbits.find_orbit(CoupledSystem(m3), 1)
     check = verify.cosimulate(pluck, periods=6)
-    p_i1, impacts, _ = averaged_run(m1)
+    one_way = orbits.find_orbit(CoupledSystem(load_config(
+        HERE / "model3_pluck.toml", {**low, "piezo.backward_coupling": False})), 1)
+    p_i1, impacts, v_i1 = averaged_run(m1)
+    r_load = m1["piezo"]["resistance_ohm"]
+    peak3 = pluck.peak_voltage()**2 / r_load
     record("1b impact-driven at the same excitation", "orders of magnitude more",
-           f"model III P-1 (2 plucks/cycle, {pluck.stability}): {pluck.power:.3g} W = "
-           f"{pluck.power / p_d3:.3g} x direct; model I (bounce, {impacts} impacts in 10 "
-           f"periods): {p_i1:.3g} W = {p_i1 / p_d1:.3g} x direct",
-           "yes" if min(pluck.power / p_d3, p_i1 / p_d1) > 100 else "no",
+           f"model III P-1 (two-way, {pluck.m} plucks/period, {pluck.stability}): avg "
+           f"{pluck.power:.3g} W, peak {peak3:.3g} W = {ratios(pluck.power, peak3, d3)}; "
+           f"the plucks deliver {delivered_power(pluck):.3g} W. Model I ({impacts} impacts "
+           f"in 10 periods): avg {p_i1:.3g} W, peak {v_i1**2 / r_load:.3g} W = "
+           f"{ratios(p_i1, v_i1**2 / r_load, d1)}",
+           "yes" if min(pluck.power / d3["opt"][1], p_i1 / d1["opt"][1]) > 100 else "no",
            f"model III orbit reproduced by the FMUs to "
-           f"{check['time_deviation_periods']:.1e} T")
+           f"{check['time_deviation_periods']:.1e} T. One-way model III (the dissertation's "
+           f"simplification): {one_way.power:.3g} W harvested while the plucks deliver "
+           f"{delivered_power(one_way):.3g} W: an upper bound that violates the energy "
+           "balance, not used")
+    progress("claim 1c: model I P-1 at 7.96 Hz")
     m1r = load_config(HERE / "model1_bounce.toml")
     o = orbits.find_orbit(CoupledSystem(m1r, 7.96), 1)
-    p_dr = power.direct_power(o.system)
+    dr = direct_baselines(o.system)
+    peak1 = o.peak_voltage()**2 / r_load
     record("1c model I P-1 at 7.96 Hz, Q = 2 mm", "(impact-driven >> direct)",
-           f"{o.power:.3g} W vs direct {p_dr:.3g} W: {o.power / p_dr:.3g} x",
-           "yes" if o.power / p_dr > 100 else "no")
-    # figure: the P-1 branch of model I against the direct bimorph, and the 1.6 Hz points
+           f"avg {o.power:.3g} W, peak {peak1:.3g} W = {ratios(o.power, peak1, dr)}; "
+           f"direct {describe_direct(dr)}",
+           "yes" if o.power / dr["opt"][1] > 100 else "no")
+    progress("claim 1: figure (P-1 branch of model I)")
     branches = diagram.bifurcation_diagram(m1r, 7.96, 14.0, switch=False, log=lambda *a: None)
     down = diagram.bifurcation_diagram(m1r, 7.96, 5.0, switch=False, log=lambda *a: None)
     fig, ax = plt.subplots(figsize=(8, 5))
@@ -116,30 +170,34 @@ def claim1(out):
             ax.semilogy([p.frequency for p in run], [p.orbit.power for p in run],
                         "-" if stable else "--", color="tab:blue")
     grid = np.linspace(1.0, 14.0, 200)
-    ax.semilogy(grid, [power.direct_power(CoupledSystem(m1r, f)) for f in grid], color="0.4",
-                label="directly excited bimorph, Q = 2 mm")
-    ax.semilogy(grid, [power.direct_power(CoupledSystem(m1, f)) for f in grid], ":",
-                color="0.4", label="directly excited bimorph, Q = 20 mm")
+    for cfg, style, q in ((m1r, "-", "2"), (m1, ":", "20")):
+        ax.semilogy(grid, [power.direct_power(CoupledSystem(cfg, f)) for f in grid], style,
+                    color="0.4", label=f"directly excited bimorph, Q = {q} mm, 33 kOhm")
+        systems = [CoupledSystem(cfg, f) for f in grid]
+        ax.semilogy(grid, [power.direct_power(s, power.optimal_load(s)) for s in systems],
+                    style, color="tab:red", label=f"the same on its optimal load, Q = {q} mm")
     ax.semilogy([1.6], [p_i1], "o", color="tab:orange", label="model I, 1.6 Hz, Q = 20 mm")
     ax.semilogy([1.6], [pluck.power], "s", color="tab:green",
-                label="model III P-1, 1.6 Hz, Q = 20 mm")
+                label="model III P-1 (two-way), 1.6 Hz, Q = 20 mm")
     ax.plot([], [], "-", color="tab:blue", label="model I P-1 orbits, Q = 2 mm (stable)")
     ax.plot([], [], "--", color="tab:blue", label="(unstable)")
     ax.set_xlabel("excitation frequency (Hz)")
     ax.set_ylabel("average harvested power (W)")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     save(fig, out, "claim1_power")
 
 
 def _window(result, start):
+    """(t, v, peak |v| (V), average power (W), peak power (W)) over t >= start."""
     t = np.array([r["time"] for r in result.rows])
     v = np.array([r["piezo.voltage"] for r in result.rows])
     e = np.array([r["piezo.energy"] for r in result.rows])
     keep = t >= start
-    return t, v, float(np.max(np.abs(v[keep]))), \
-        float((e[-1] - e[keep][0]) / (t[-1] - t[keep][0]))
+    peak_v = float(np.max(np.abs(v[keep])))
+    return (t, v, peak_v, float((e[-1] - e[keep][0]) / (t[-1] - t[keep][0])),
+            peak_v**2 / result.config["piezo"]["resistance_ohm"])
 
 
 # the bimorph of model2_low_frequency.toml lightly damped on a lighter load
@@ -147,7 +205,7 @@ LIGHT_BIMORPH = {"piezo.damping_ratio": 0.003, "piezo.resistance_ohm": 3.3e3}
 
 
 def controller_gain(overrides):
-    """{mode: (t, v, peak |v|, power)} over the last 2 s of 4 s of FMU co-simulation of
+    """{mode: _window(...)} over the last 2 s of 4 s of FMU co-simulation of
     model2_low_frequency.toml with ``overrides``, with and without the controller."""
     return {mode: _window(simulate(load_config(HERE / "model2_low_frequency.toml",
                                                dict(overrides, **{"contact.mode": mode}))),
@@ -156,38 +214,44 @@ def controller_gain(overrides):
 
 
 def claim2(out):
+    progress("claim 2a: model II with and without the controller, 3 Hz (FMU co-simulation)")
     documented = controller_gain({})
+    progress("claim 2a': the same with a lightly damped bimorph")
     for label, runs, note in (
             ("2a controlled vs uncontrolled (3 Hz, Q = 2 mm)", documented,
-             "FMU co-simulation, last 2 s of 4 s"),
+             "FMU co-simulation, every figure over the last 2 s of 4 s"),
             ("2a' the same, bimorph zeta 0.003 on 3.3 kOhm", controller_gain(LIGHT_BIMORPH),
              "a lightly damped bimorph rings longer after the one controlled impact")):
-        (_, _, vc, pc), (_, _, vb, pb) = runs["controlled"], runs["bounce"]
+        (_, _, vc, pc, kc), (_, _, vb, pb, kb) = runs["controlled"], runs["bounce"]
         rv, rp = vc / vb, pc / pb
         verdict = {(True, True): "yes", (False, True): "power yes, voltage factor smaller",
                    (True, False): "voltage yes, power factor smaller",
                    (False, False): "direction yes, factors smaller"}[(rv > 2.5, rp > 7.0)]
         record(label, "~3x voltage, ~10x power",
-               f"peak {vc:.3g} V vs {vb:.3g} V: {rv:.2g}x; power {pc:.3g} W vs {pb:.3g} W: "
-               f"{rp:.2g}x", verdict if rv > 1 and rp > 1 else "no", note)
+               f"peak voltage {vc:.3g} V vs {vb:.3g} V: {rv:.2g}x; avg power {pc:.3g} W vs "
+               f"{pb:.3g} W: {rp:.2g}x; peak power {kc:.3g} W vs {kb:.3g} W: {kc / kb:.2g}x",
+               verdict if rv > 1 and rp > 1 else "no", note)
+    progress("claim 2b: model II re-tuned to 15.12 Hz, Q = 50 mm (orbit and FMUs)")
     large = load_config(HERE / "model2_large_stroke.toml")
     orbit = orbits.find_orbit(CoupledSystem(large), 1)
     check = verify.cosimulate(orbit, periods=20)
-    _, p_dir, v_dir = power.direct_steady_state(orbit.system)
+    d = direct_baselines(orbit.system)
     v_c = orbit.peak_voltage()
+    peak = v_c**2 / large["piezo"]["resistance_ohm"]
     hit = orbit.switching_points()[0]
-    record("2b controlled vs direct, 15.12 Hz, Q = 50 mm", "~15x voltage, > 200x power",
-           f"controlled P-1 ({orbit.stability}, impact at {hit['vd_before']:.3g} m/s): "
-           f"{orbit.power:.3g} W, peak {v_c:.3g} V vs direct {p_dir:.3g} W, {v_dir:.3g} V: "
-           f"{v_c / v_dir:.2g}x voltage, {orbit.power / p_dir:.3g}x power",
-           ("yes" if orbit.power / p_dir > 200 and v_c / v_dir > 10 else "no")
-           + (f" (voltage factor {v_c / v_dir / 15:.1f}x the dissertation's)"
-              if v_c / v_dir > 20 else ""),
+    record("2b controlled vs direct, 15.12 Hz, Q = 50 mm",
+           "~15x voltage, > 200x power (the figure: output power amplitude, a peak)",
+           f"controlled P-1 ({orbit.stability}, impact at {hit['vd_before']:.3g} m/s): avg "
+           f"{orbit.power:.3g} W, peak {peak:.3g} W, {v_c:.3g} V = {ratios(orbit.power, peak, d)}"
+           f"; voltage {v_c / d['cfg'][3]:.2g}x / {v_c / d['opt'][3]:.2g}x; direct "
+           f"{describe_direct(d)}",
+           "yes" if peak / d["opt"][2] > 200 and v_c / d["opt"][3] > 10 else
+           "on the configured load only" if peak / d["cfg"][2] > 200 else "no",
            "model2_large_stroke.toml (driving beam tuned to 15.12 Hz); the FMUs reproduce "
            f"the orbit over 20 periods to {check['time_deviation_periods']:.1e} T")
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, mode in zip(axes, ("bounce", "controlled")):
-        t, v, _, _ = documented[mode]
+        t, v = documented[mode][:2]
         ax.plot(t, v, lw=0.7)
         ax.set_ylabel("voltage (V)")
         ax.set_title(f"model II, 3 Hz, Q = 2 mm: contact.mode = {mode}", fontsize=10)
@@ -219,6 +283,7 @@ def p2_against_p1(config, p1_points, p2_points, stable_only=False):
 
 
 def claim3(out):
+    progress("claim 3: P-1 against the P-2 branches (continuation, branch switching)")
     fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(12, 5))
     # (a) the documented model I (e = 0.9): P-2 branches born at period doublings
     config = load_config(HERE / "model1_bounce.toml", {"contact.restitution": 0.9})
@@ -302,22 +367,34 @@ def claim3(out):
     save(fig, out, "claim3_p1_p2")
 
 
+def print_table(rows, stream=sys.stdout):
+    """One block per claim, wrapped to WIDTH characters."""
+    def block(label, text):
+        return textwrap.fill(text, WIDTH, initial_indent=f"   {label:<14}",
+                             subsequent_indent=" " * 17)
+    print("=" * WIDTH, file=stream)
+    for claim, diss, measured, ok, note in rows:
+        print(claim, file=stream)
+        for label, text in (("dissertation", diss), ("measured", measured),
+                            ("reproduced", ok), ("note", note)):
+            if text:
+                print(block(label, text), file=stream)
+        print("-" * WIDTH, file=stream)
+
+
 def main(argv=None):
-    argv = sys.argv[1:] if argv is None else argv
-    out = Path(argv[0]) if argv else HERE / "figures"
-    out.mkdir(parents=True, exist_ok=True)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("out") / "analysis_claims",
+                        help="folder for the figures (default: out/analysis_claims)")
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    args.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    claim1(out)
-    claim2(out)
-    claim3(out)
-    widths = (44, 26)
-    print(f"{'claim':{widths[0]}s} | {'dissertation':{widths[1]}s} | measured | reproduced")
-    print("-" * 110)
-    for claim, diss, measured, ok, note in ROWS:
-        print(f"{claim:{widths[0]}s} | {diss:{widths[1]}s} | {measured} | {ok}")
-        if note:
-            print(f"{'':{widths[0]}s} | {'':{widths[1]}s} |   ({note})")
-    print(f"\nfigures in {out} ({time.perf_counter() - start:.1f} s)")
+    ROWS.clear()
+    claim1(args.out)
+    claim2(args.out)
+    claim3(args.out)
+    print_table(ROWS)
+    progress(f"figures in {args.out} ({time.perf_counter() - start:.1f} s)")
     return ROWS
 
 

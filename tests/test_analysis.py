@@ -384,9 +384,10 @@ def test_bifurcation_command(tmp_path, capsys):
     assert len(rows) > 5
     freqs = [float(r["frequency_hz"]) for r in rows]
     assert min(freqs) == pytest.approx(7.96) and max(freqs) == pytest.approx(8.4)
-    assert rows[-1]["label"] == "end"
-    for key in ("eigenvalues", "stability", "power_w", "direct_power_w", "t1_s",
-                "vd_after1_m_per_s", "vp_after1_m_per_s", "z1_m", "label"):
+    assert rows[-1]["point"] == "end" and rows[-1]["stability"] in ("stable", "unstable")
+    for key in ("eigenvalues", "stability", "bifurcation", "point", "power_w",
+                "direct_power_w", "direct_power_optimal_load_w", "t1_s",
+                "vd_after1_m_per_s", "vp_after1_m_per_s", "z1_m"):
         assert key in rows[0]
     for name in ("switching.png", "switching.svg", "power.png", "power.svg"):
         assert (out / name).stat().st_size > 1000

@@ -170,3 +170,25 @@ def test_tip_mass_resonances_of_erturk_and_inmans_bimorph(instantiate, resistanc
         last = z
     found = 0.5 / np.polyfit(np.arange(len(crossings)), crossings, 1)[0]
     assert found == pytest.approx(measured_hz, rel=5e-3)
+
+
+# --- branches.csv: stability and bifurcation apart, each located point once -----------------
+def test_branch_rows_label_each_located_point_once():
+    from piezofmu.analysis import diagram
+    config = load_config(MODEL1, {"contact.restitution": 0.9})
+    branches = diagram.bifurcation_diagram(config, 8.5, 8.75, log=lambda *a: None)
+    assert len(branches) >= 2 and branches[1].n == 2       # a P-2 branch switched at a PD
+    rows = diagram.rows(branches)
+    pd_rows = [r for r in rows if r["bifurcation"] == "PD"]
+    located = sorted(p.frequency for b in branches for p in b.points if p.label == "PD")
+    distinct = [f for i, f in enumerate(located) if i == 0 or f - located[i - 1] > 1e-7 * f]
+    assert len(pd_rows) == len(distinct) >= 1
+    assert all(r["stability"] == "critical" for r in pd_rows)
+    assert {r["stability"] for r in rows} <= {"stable", "unstable", "critical", "grazing"}
+    # the end of the P-2 branch where it merges with P-1 again is a PD, not a fold
+    p2_rows = [r for r in rows if r["period"] == 2]
+    assert not any(r["bifurcation"] == "SN" for r in p2_rows)
+    text = "\n".join(diagram.summary(branches))
+    assert sum(f"PD at {f:.9g} Hz" in text for f in distinct) == len(distinct)
+    for f in distinct:
+        assert text.count(f"PD at {f:.9g} Hz") == 1

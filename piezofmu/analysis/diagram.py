@@ -133,31 +133,64 @@ def _eig_string(values) -> str:
     return ";".join(f"{complex(v).real:.10g}{complex(v).imag:+.10g}j" for v in values)
 
 
-def rows(branches) -> list:
-    """One dict per branch point (the columns of branches.csv)."""
-    out = []
+BIFURCATIONS = ("SN", "PD", "NS", "grazing", "engagement boundary")
+
+
+def _stability(orbit, located: bool) -> str:
+    """stable / unstable (largest |multiplier| against 1), critical at a located point,
+    grazing when the multipliers are undefined."""
+    values = np.abs(orbit.eigenvalues)
+    if not np.all(np.isfinite(values)):
+        return "grazing"
+    if located:
+        return "critical"
+    return "stable" if np.max(values) < 1.0 else "unstable"
+
+
+def unique_points(branches):
+    """(branch, point) pairs, each located point once: a switched branch starts on the
+    PD of its parent (its doubled orbit), which is listed there already."""
+    seen = []
     for b in branches:
         for p in b.points:
-            o = p.orbit
-            row = {"branch": b.name, "period": o.n, "impacts": o.m,
-                   "frequency_hz": o.frequency, "label": p.label, "stability": o.stability,
-                   "stable": int(bool(np.max(np.abs(o.eigenvalues)) < 1.0)),
-                   "admissible": int(bool(o.admissible)), "power_w": o.power,
-                   "direct_power_w": power.direct_power(o.system),
-                   "max_abs_multiplier": float(np.max(np.abs(o.eigenvalues))),
-                   "eigenvalues": _eig_string(o.eigenvalues)}
-            for i, v in enumerate(o.eigenvalues, 1):
-                row[f"eig{i}_re"], row[f"eig{i}_im"] = complex(v).real, complex(v).imag
-            for k, sp in enumerate(o.switching_points(), 1):
-                row[f"t{k}_s"] = sp["t"]
-                row[f"phase{k}"] = (sp["t"] / o.system.period) % 1.0
-                row[f"z{k}_m"] = sp["z"]
-                row[f"vd_after{k}_m_per_s"] = sp["vd_after"]
-                row[f"vp_after{k}_m_per_s"] = sp["vp_after"]
-                row[f"vd_before{k}_m_per_s"] = sp["vd_before"]
-                row[f"vp_before{k}_m_per_s"] = sp["vp_before"]
-                row[f"voltage{k}_v"] = sp["voltage"]
-            out.append(row)
+            if p.label in BIFURCATIONS:
+                key = (p.label, p.frequency)
+                if any(lab == key[0] and abs(f - key[1]) <= 1e-7 * abs(f) for lab, f in seen):
+                    continue
+                seen.append(key)
+            yield b, p
+
+
+def rows(branches) -> list:
+    """One dict per branch point (the columns of branches.csv): ``stability`` (stable,
+    unstable, critical at a located point, grazing) and ``bifurcation`` (SN, PD, NS,
+    grazing, ... or empty) apart, ``point`` start/end; each located point once."""
+    out = []
+    for b, p in unique_points(branches):
+        o = p.orbit
+        located = p.label in BIFURCATIONS
+        row = {"branch": b.name, "period": o.n, "impacts": o.m,
+               "frequency_hz": o.frequency, "bifurcation": p.label if located else "",
+               "point": "" if located else p.label,
+               "stability": _stability(o, located),
+               "admissible": int(bool(o.admissible)), "power_w": o.power,
+               "direct_power_w": power.direct_power(o.system),
+               "direct_power_optimal_load_w": power.direct_power(
+                   o.system, power.optimal_load(o.system)),
+               "max_abs_multiplier": float(np.max(np.abs(o.eigenvalues))),
+               "eigenvalues": _eig_string(o.eigenvalues)}
+        for i, v in enumerate(o.eigenvalues, 1):
+            row[f"eig{i}_re"], row[f"eig{i}_im"] = complex(v).real, complex(v).imag
+        for k, sp in enumerate(o.switching_points(), 1):
+            row[f"t{k}_s"] = sp["t"]
+            row[f"phase{k}"] = (sp["t"] / o.system.period) % 1.0
+            row[f"z{k}_m"] = sp["z"]
+            row[f"vd_after{k}_m_per_s"] = sp["vd_after"]
+            row[f"vp_after{k}_m_per_s"] = sp["vp_after"]
+            row[f"vd_before{k}_m_per_s"] = sp["vd_before"]
+            row[f"vp_before{k}_m_per_s"] = sp["vp_before"]
+            row[f"voltage{k}_v"] = sp["voltage"]
+        out.append(row)
     return out
 
 
@@ -283,13 +316,14 @@ def plot(branches, out_dir, config=None, f_range=None) -> list:
 
 
 def summary(branches) -> list:
-    """Text lines: each branch and its special points."""
+    """Text lines: each branch and its special points (each located point once)."""
     lines = []
+    once = {id(p) for _, p in unique_points(branches)}
     for b in branches:
         fs = [p.frequency for p in b.points]
         lines.append(f"{b.name}: {len(b.points)} points over {min(fs):.6g}-{max(fs):.6g} Hz; "
                      f"ends: {b.end_reason}")
-        for p in b.special():
+        for p in [q for q in b.special() if id(q) in once]:
             ev = p.orbit.eigenvalues
             k = int(np.argmin(np.abs(np.abs(ev) - 1.0)))
             lines.append(f"  {p.label:>8s} at {p.frequency:.9g} Hz (multiplier "
