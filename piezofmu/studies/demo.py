@@ -25,10 +25,21 @@ def _direct(fmu_dir, config, frequency):
                       parameters=keep)
 
 
+def _sections(config_path) -> set:
+    from ..run.config import tomllib
+    return set(tomllib.loads(Path(config_path).read_text()))
+
+
 def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo=print):
     """Run the demo; returns the table rows (dicts) and writes the plots into ``out_dir``."""
     out = Path(out_dir)
     overrides = dict(overrides or {})
+    given = load_config(config_path, overrides)["contact"]["mode"]
+    if given != "controlled" and "contact.mode" not in overrides:
+        echo(f"{config_path}: contact.mode = {given}; the demo runs this harvester with the "
+             "impact controller (contact.mode = controlled, the [controller] section"
+             f"{'' if 'controller' in _sections(config_path) else ' defaults'}) and "
+             "without it (bounce)")
     overrides.setdefault("contact.mode", "controlled")
     controlled_cfg = load_config(config_path, overrides)
     bounce_cfg = load_config(config_path, {**overrides, "contact.mode": "bounce"})
@@ -41,7 +52,9 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
     directly = _direct(fmu_dir, controlled_cfg, f0)
 
     def peak(result):
-        return float(np.max(np.abs([r["piezo.voltage"] for r in result.rows])))
+        """Largest |v| (V) in the steady window t >= settle, as the average power."""
+        return float(np.max(np.abs([r["piezo.voltage"] for r in result.rows
+                                    if r["time"] >= settle])))
 
     table = [
         {"case": "controlled impact", "average_power_w": controlled.average_power_after(settle),
@@ -52,7 +65,7 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
          "peak_voltage_v": directly["voltage_amplitude_v"], "impacts": 0},
     ]
     echo(f"at {f0:g} Hz, base amplitude {controlled_cfg['excitation']['amplitude_m'] * 1e3:g} mm "
-         f"(average power over the second half of {2 * settle:g} s):")
+         f"(average power and peak voltage over the second half of {2 * settle:g} s):")
     echo(f"{'case':<26}{'avg power (W)':>15}{'peak voltage (V)':>18}{'impacts':>9}")
     for row in table:
         echo(f"{row['case']:<26}{row['average_power_w']:>15.4g}{row['peak_voltage_v']:>18.4g}"

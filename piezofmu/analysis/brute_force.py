@@ -1,0 +1,158 @@
+"""Brute-force bifurcation diagram: sweep the excitation frequency up and down, let the
+transient die at each frequency, record every impact (the picture continuation is compared
+with), classify the motion and estimate its rotation number.
+
+Each sweep is warm-started: the state at the end of one frequency (an integer number of
+periods, so the base phase is 0 again) starts the next, which shows hysteresis between the
+up and the down sweep. The sweeps run in parallel on local processes; with more workers
+than sweeps each sweep is cut into segments, each starting from the config's initial state
+and given extra transient periods.
+
+Motion classification over the recorded impacts (the impact map x_k -> x_{k+1}): ``P-n``
+when the stroboscopic samples (the state every period) repeat with period n to
+``PERIODIC_TOL``; otherwise ``quasi-periodic`` when the samples lie on a closed curve around
+their centroid, turning by a consistent angle (the rotation number rho, turns per period),
+else ``irregular``. After a Neimark-Sacker point the P-1 orbit loses stability through a
+complex pair exp(+-i 2 pi rho0): the invariant circle born there turns by rho ~ rho0.
+"""
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from .system import CoupledSystem
+from .trajectory import EventSimulation
+
+PERIODIC_TOL = 1e-6     #: relative: stroboscopic samples this close count as one point
+MAX_PERIOD = 16
+
+
+@dataclass
+class SweepPoint:
+    """What one frequency of a sweep settled on."""
+
+    frequency: float
+    direction: str                  #: "up" or "down"
+    impact_velocities: list = field(default_factory=list)   #: driving tip, before (m/s)
+    impact_phases: list = field(default_factory=list)       #: t / T mod 1
+    average_power: float = 0.0      #: W, over the recorded periods
+    impacts_per_period: float = 0.0
+    motion: str = ""                #: P-n, quasi-periodic, irregular, no impacts, ...
+    rotation_number: float = float("nan")   #: turns per period (quasi-periodic motion)
+
+
+def stroboscopic_period(samples: np.ndarray, tol: float = PERIODIC_TOL) -> int:
+    """Smallest n <= MAX_PERIOD with samples[k + n] = samples[k] (relative ``tol``), else 0."""
+    scale = np.maximum(np.max(np.abs(samples), axis=0), 1e-300)
+    x = samples / scale
+    for n in range(1, min(MAX_PERIOD, len(x) // 3) + 1):
+        if np.max(np.abs(x[n:] - x[:-n])) < tol:
+            return n
+    return 0
+
+
+def rotation_number(samples: np.ndarray, centre: np.ndarray | None = None) -> float:
+    """Mean turn per step (in [0, 1)) of the samples around ``centre`` (default: their
+    centroid), in the plane of their two principal directions; NaN unless every step turns
+    the same way (the samples then lie on a closed curve around the centre)."""
+    x = np.asarray(samples, dtype=float)
+    scale = np.maximum(np.std(x, axis=0), 1e-300)
+    x = x / scale
+    c = x.mean(axis=0) if centre is None else np.asarray(centre) / scale
+    u, _, vt = np.linalg.svd(x - x.mean(axis=0), full_matrices=False)
+    plane = (x - c) @ vt[:2].T
+    angle = np.unwrap(np.arctan2(plane[:, 1], plane[:, 0]))
+    steps = np.diff(angle)
+    if len(steps) < 3 or not (np.all(steps > 0) or np.all(steps < 0)):
+        return float("nan")
+    turn = (angle[-1] - angle[0]) / (2 * math.pi * len(steps))
+    return float(turn % 1.0)
+
+
+def classify(samples: np.ndarray) -> tuple:
+    """(motion, rotation number) from the stroboscopic samples."""
+    n = stroboscopic_period(samples)
+    if n:
+        return f"P-{n}", float("nan")
+    rho = rotation_number(samples)
+    return ("quasi-periodic", rho) if math.isfinite(rho) else ("irregular", float("nan"))
+
+
+def settle(config, frequency: float, y0, transient: int, record: int) -> tuple:
+    """Run ``transient`` then ``record`` periods from y0 (base phase 0): (SweepPoint, y_end)."""
+    system = CoupledSystem(config, frequency)
+    sim = EventSimulation(system)
+    y = system.augment(y0, 0.0)
+    run = sim.run(y, 0.0, transient * system.period)
+    y, t, state = run.y_end, run.t_end, run.state
+    samples, impacts, energy = [y[:5].copy()], [], 0.0
+    for k in range(record):
+        step = sim.run(y, t, (transient + k + 1) * system.period, state=state)
+        impacts += step.impacts
+        energy += step.energy
+        y, t, state = step.y_end, step.t_end, step.state
+        samples.append(y[:5].copy())
+    point = SweepPoint(frequency, "", [i["vd_before"] for i in impacts],
+                       [(i["t"] / system.period) % 1.0 for i in impacts],
+                       energy / (record * system.period), len(impacts) / record)
+    if not impacts:
+        point.motion = "no impacts"
+    else:
+        point.motion, point.rotation_number = classify(np.array(samples))
+    return point, y
+
+
+def _sweep(config, frequencies, direction, transient, record, first_transient):
+    system = CoupledSystem(config, frequencies[0])
+    ini = config["initial"]
+    y = system.from_tips(0.0, ini["driving_z_m"], ini["driving_zdot_m_per_s"],
+                         ini["piezo_z_m"], ini["piezo_zdot_m_per_s"], ini["voltage_v"])
+    out = []
+    for k, f in enumerate(frequencies):
+        point, y = settle(config, f, y, first_transient if k == 0 else transient, record)
+        point.direction = direction
+        out.append(point)
+    return out
+
+
+def brute_force(config, f_from: float, f_to: float, points: int, transient: int = 100,
+                record: int = 60, workers: int = 2, directions=("up", "down")) -> list:
+    """SweepPoints of the up and down sweeps over [f_from, f_to] (``points`` frequencies),
+    run in ``workers`` local processes (1: in this process)."""
+    if points < 2:
+        raise ValueError(f"points must be >= 2, got {points}")
+    if transient < 1 or record < 4:
+        raise ValueError(f"transient must be >= 1 and record >= 4 periods, got {transient}, "
+                         f"{record}")
+    grid = np.linspace(min(f_from, f_to), max(f_from, f_to), points)
+    segments = max(1, workers // len(directions))
+    jobs = []
+    for direction in directions:
+        freqs = grid if direction == "up" else grid[::-1]
+        for part in np.array_split(freqs, min(segments, points)):
+            jobs.append((config, [float(f) for f in part], direction, transient, record,
+                         3 * transient))
+    if workers <= 1:
+        results = [_sweep(*job) for job in jobs]
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            results = list(pool.map(_sweep, *zip(*jobs)))
+    return [p for part in results for p in part]
+
+
+def write_csv(points, path):
+    """brute_force.csv: one row per impact recorded (frequency, sweep, velocity, phase) and
+    the frequency's motion, rotation number, average power."""
+    import csv
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["frequency_hz", "sweep", "motion", "rotation_number",
+                         "average_power_w", "impacts_per_period", "impact_velocity_m_per_s",
+                         "impact_phase"])
+        for p in points:
+            pairs = list(zip(p.impact_velocities, p.impact_phases)) or [("", "")]
+            for v, phase in pairs:
+                writer.writerow([p.frequency, p.direction, p.motion, p.rotation_number,
+                                 p.average_power, p.impacts_per_period, v, phase])
+    return path
