@@ -192,3 +192,57 @@ def test_branch_rows_label_each_located_point_once():
     assert sum(f"PD at {f:.9g} Hz" in text for f in distinct) == len(distinct)
     for f in distinct:
         assert text.count(f"PD at {f:.9g} Hz") == 1
+
+
+# --- brute force and the rotation number --------------------------------------------------
+def test_rotation_number_of_a_rotation():
+    """Points of the linear map x -> r R(2 pi rho) x about a centre (an invariant circle
+    seen through a tilted, scaled projection) turn by rho per step exactly."""
+    from piezofmu.analysis import brute_force
+    rho, r = 0.1372, 0.999
+    angle = 2 * math.pi * rho
+    rot = r * np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    x, pts = np.array([1.0, 0.0]), []
+    for _ in range(200):
+        pts.append(x)
+        x = rot @ x
+    embed = np.array([[2.0, 0.3], [0.1, 1e-3], [0.5, -0.7]])     # 2-D circle in 3-D
+    samples = np.array(pts) @ embed.T + np.array([5.0, -1.0, 2.0])
+    assert brute_force.rotation_number(samples) == pytest.approx(rho, abs=1e-3)
+    assert brute_force.classify(samples)[0] == "quasi-periodic"
+    # a P-3 sequence is periodic, not quasi-periodic
+    assert brute_force.classify(np.array([pts[k % 3] for k in range(30)]))[0] == "P-3"
+
+
+def test_brute_force_settles_on_the_stable_p1_orbit():
+    """At 8 Hz (model I, e = 0.9) the event-driven sweep from rest settles on the stable
+    P-1 orbit Newton finds: one impact per period at its impact velocity and power."""
+    from piezofmu.analysis import brute_force, orbits
+    config = load_config(MODEL1, {"contact.restitution": 0.9})
+    point = brute_force.brute_force(config, 8.0, 8.01, 2, transient=150, record=20, workers=1,
+                                    directions=("up",))[0]
+    orbit = orbits.find_orbit(CoupledSystem(config, 8.0), 1)
+    assert orbit.stability == "stable"
+    assert point.motion == "P-1" and point.impacts_per_period == 1.0
+    hit = orbit.switching_points()[0]
+    assert np.allclose(point.impact_velocities, hit["vd_before"], rtol=1e-6)
+    assert point.average_power == pytest.approx(orbit.power, rel=1e-5)
+
+
+def test_bifurcation_brute_force_command(tmp_path, capsys):
+    import csv
+    from piezofmu.cli import main
+    out = tmp_path / "bf"
+    code = main(["bifurcation", str(MODEL1), "--from", "8.0", "--to", "8.1", "--out", str(out),
+                 "--set", "contact.restitution=0.9", "--brute-force", "--points", "2",
+                 "--transient", "40", "--record", "10", "--workers", "2", "--no-plots"])
+    assert code == 0
+    rows = list(csv.DictReader(open(out / "brute_force.csv")))
+    assert {r["sweep"] for r in rows} == {"up", "down"}
+    assert {round(float(r["frequency_hz"]), 6) for r in rows} == {8.0, 8.1}
+    assert "sweep up: 8-8.1 Hz" in capsys.readouterr().out
+    code = main(["bifurcation", str(MODEL1), "--from", "8.0", "--to", "8.1", "--out", str(out),
+                 "--brute-force", "--points", "0"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["piezofmu: error: --points must be > 0, got 0"]

@@ -24,7 +24,7 @@ import numpy as np
 from .system import CoupledSystem
 from .trajectory import EventSimulation
 
-PERIODIC_TOL = 1e-6     #: relative: stroboscopic samples this close count as one point
+PERIODIC_TOL = 1e-4     #: relative: stroboscopic samples this close count as one point
 MAX_PERIOD = 16
 
 
@@ -36,6 +36,7 @@ class SweepPoint:
     direction: str                  #: "up" or "down"
     impact_velocities: list = field(default_factory=list)   #: driving tip, before (m/s)
     impact_phases: list = field(default_factory=list)       #: t / T mod 1
+    velocities_after: list = field(default_factory=list)    #: driving tip, after (m/s)
     average_power: float = 0.0      #: W, over the recorded periods
     impacts_per_period: float = 0.0
     motion: str = ""                #: P-n, quasi-periodic, irregular, no impacts, ...
@@ -53,9 +54,10 @@ def stroboscopic_period(samples: np.ndarray, tol: float = PERIODIC_TOL) -> int:
 
 
 def rotation_number(samples: np.ndarray, centre: np.ndarray | None = None) -> float:
-    """Mean turn per step (in [0, 1)) of the samples around ``centre`` (default: their
-    centroid), in the plane of their two principal directions; NaN unless every step turns
-    the same way (the samples then lie on a closed curve around the centre)."""
+    """Mean turn per step of the samples around ``centre`` (default: their centroid), in
+    the plane of their two principal directions, in [0, 1/2] (the sense of turning depends
+    on the projection, as exp(+-i 2 pi rho) are one pair); NaN unless every step turns the
+    same way (the samples then lie on a closed curve around the centre)."""
     x = np.asarray(samples, dtype=float)
     scale = np.maximum(np.std(x, axis=0), 1e-300)
     x = x / scale
@@ -66,8 +68,8 @@ def rotation_number(samples: np.ndarray, centre: np.ndarray | None = None) -> fl
     steps = np.diff(angle)
     if len(steps) < 3 or not (np.all(steps > 0) or np.all(steps < 0)):
         return float("nan")
-    turn = (angle[-1] - angle[0]) / (2 * math.pi * len(steps))
-    return float(turn % 1.0)
+    turn = ((angle[-1] - angle[0]) / (2 * math.pi * len(steps))) % 1.0
+    return float(min(turn, 1.0 - turn))
 
 
 def classify(samples: np.ndarray) -> tuple:
@@ -95,6 +97,7 @@ def settle(config, frequency: float, y0, transient: int, record: int) -> tuple:
         samples.append(y[:5].copy())
     point = SweepPoint(frequency, "", [i["vd_before"] for i in impacts],
                        [(i["t"] / system.period) % 1.0 for i in impacts],
+                       [i["vd_after"] for i in impacts],
                        energy / (record * system.period), len(impacts) / record)
     if not impacts:
         point.motion = "no impacts"
@@ -149,10 +152,29 @@ def write_csv(points, path):
         writer = csv.writer(handle)
         writer.writerow(["frequency_hz", "sweep", "motion", "rotation_number",
                          "average_power_w", "impacts_per_period", "impact_velocity_m_per_s",
-                         "impact_phase"])
+                         "velocity_after_m_per_s", "impact_phase"])
         for p in points:
-            pairs = list(zip(p.impact_velocities, p.impact_phases)) or [("", "")]
-            for v, phase in pairs:
+            triples = list(zip(p.impact_velocities, p.velocities_after, p.impact_phases)) \
+                or [("", "", "")]
+            for v, va, phase in triples:
                 writer.writerow([p.frequency, p.direction, p.motion, p.rotation_number,
-                                 p.average_power, p.impacts_per_period, v, phase])
+                                 p.average_power, p.impacts_per_period, v, va, phase])
     return path
+
+
+def summary(points) -> list:
+    """Text lines: runs of equal motion along each sweep."""
+    lines = []
+    for direction in ("up", "down"):
+        run = [p for p in points if p.direction == direction]
+        start = 0
+        for k in range(1, len(run) + 1):
+            if k == len(run) or run[k].motion != run[start].motion:
+                a, b = run[start], run[k - 1]
+                rho = [p.rotation_number for p in run[start:k]
+                       if math.isfinite(p.rotation_number)]
+                extra = f", rotation number {min(rho):.4f}-{max(rho):.4f}" if rho else ""
+                lines.append(f"sweep {direction}: {a.frequency:.6g}-{b.frequency:.6g} Hz "
+                             f"{a.motion}{extra}")
+                start = k
+    return lines

@@ -236,9 +236,25 @@ def stability_runs(points):
     return out
 
 
-def plot(branches, out_dir, config=None, f_range=None) -> list:
+def _sweep_scatter(ax, sweeps, values):
+    """Brute-force points (up: ^, down: v) of ``values(point) -> list`` at each frequency."""
+    for direction, marker in (("up", "^"), ("down", "v")):
+        fs, vs = [], []
+        for p in sweeps or []:
+            if p.direction == direction:
+                got = values(p)
+                fs += [p.frequency] * len(got)
+                vs += list(got)
+        if fs:
+            ax.plot(fs, vs, marker, color="0.35", ms=2, alpha=0.5, ls="",
+                    label=f"brute force, sweep {direction}")
+
+
+def plot(branches, out_dir, config=None, f_range=None, sweeps=None) -> list:
     """switching.png/svg (impact phase, position, after-impact velocities versus f) and
-    power.png/svg (average power, log scale, with the directly excited bimorph)."""
+    power.png/svg (average power, log scale, with the directly excited bimorph); with
+    ``sweeps`` (brute_force.SweepPoint) the recorded impacts as bands of points beside
+    the branches and their average power."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -264,6 +280,11 @@ def plot(branches, out_dir, config=None, f_range=None) -> list:
                     ax.plot(p.frequency, get(p.orbit, sp), marker, color=mc, ms=6, mfc="none")
         ax.set_ylabel(title)
         ax.grid(alpha=0.3)
+    if sweeps:
+        period = {p.frequency: 1.0 / p.frequency for p in sweeps}
+        _sweep_scatter(axes[0, 0], sweeps,
+                       lambda p: [ph * period[p.frequency] for ph in p.impact_phases])
+        _sweep_scatter(axes[1, 0], sweeps, lambda p: p.velocities_after)
     for ax in axes[1]:
         ax.set_xlabel("excitation frequency (Hz)")
     handles, labels = axes[0, 0].get_legend_handles_labels()
@@ -291,6 +312,7 @@ def plot(branches, out_dir, config=None, f_range=None) -> list:
         for p in b.special():
             marker, mc = _MARKERS.get(p.label, ("*", "k"))
             ax.semilogy(p.frequency, p.orbit.power, marker, color=mc, mfc="none")
+    _sweep_scatter(ax, sweeps, lambda p: [p.average_power] if p.average_power > 0 else [])
     if branches:
         fs = [p.frequency for b in branches for p in b.points]
         lo, hi = f_range if f_range else (min(fs), max(fs))

@@ -84,6 +84,9 @@ def cmd_bifurcation(args):
     if args.impacts is not None:
         _positive("--impacts", args.impacts)
     _positive("--max-points", args.max_points)
+    if args.brute_force:
+        for name in ("points", "transient", "record", "workers"):
+            _positive(f"--{name}", getattr(args, name))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     quiet = getattr(args, "quiet", False)
@@ -102,8 +105,18 @@ def cmd_bifurcation(args):
             bar.close()
     csv_path = diagram.write_csv(branches, out / "branches.csv")
     files = [csv_path]
+    sweeps = None
+    if args.brute_force:
+        from ..analysis import brute_force
+        log(f"brute force: {args.points} frequencies up and down, {args.transient} "
+            f"transient + {args.record} recorded periods, {args.workers} process(es)")
+        sweeps = brute_force.brute_force(config, f0, f1, args.points, args.transient,
+                                         args.record, args.workers)
+        files.append(brute_force.write_csv(sweeps, out / "brute_force.csv"))
+        for line in brute_force.summary(sweeps):
+            log(line)
     if not args.no_plots:
-        files += diagram.plot(branches, out, config, (min(f0, f1), max(f0, f1)))
+        files += diagram.plot(branches, out, config, (min(f0, f1), max(f0, f1)), sweeps)
     if not getattr(args, "quiet", False):
         for line in diagram.summary(branches):
             print(line)
@@ -152,6 +165,15 @@ def add_commands(subparsers, parents=None):
     b.add_argument("--max-points", type=int, default=400, help="per branch")
     b.add_argument("--no-switch", action="store_true", help="no branch switching at PD")
     b.add_argument("--no-plots", action="store_true")
+    b.add_argument("--brute-force", action="store_true",
+                   help="also sweep the frequency up and down (event-driven runs, transients "
+                   "dropped) and draw the recorded impacts beside the branches")
+    b.add_argument("--points", type=int, default=41, help="brute force: frequencies")
+    b.add_argument("--transient", type=int, default=100,
+                   help="brute force: periods dropped at each frequency")
+    b.add_argument("--record", type=int, default=60,
+                   help="brute force: periods recorded at each frequency")
+    b.add_argument("--workers", type=int, default=2, help="brute force: local processes")
     b.set_defaults(run=cmd_bifurcation)
     for sub in (p, b):
         if own_set:
