@@ -6,7 +6,8 @@ fairly compared.
 Progress goes to stderr, the table to stdout (lines < 100 characters), figures to DIR.
 
 Parameters (all from the example configs in this folder; nothing is fitted):
-  * models I/II: examples/model1_bounce.toml, model2_low_frequency.toml (lumped driving
+  * models I/II: examples/model1_bounce.toml, model2_low_frequency.toml,
+    model2_light_bimorph.toml (its bimorph at zeta 0.003 on 3.3 kOhm) (lumped driving
     beam m_eq = 0.5 g, k_eq = 1.25 N/m, f_n = 7.96 Hz, zeta = 0.02, a point mass on a spring
     as in the dissertation; PZT-5A/brass bimorph of Erturk and Inman's geometry, lumped with
     their corrected base forcing, f_sc = 120 Hz, zeta = 0.01, R = 33 kOhm; gap 1 mm) and
@@ -95,8 +96,12 @@ def ohm(r):
     return f"{r / 1e6:.3g} MOhm" if r >= 1e6 else f"{r / 1e3:.3g} kOhm"
 
 
+def volts(v):
+    return f"{v * 1e3:.3g} mV" if v < 1 else f"{v:.3g} V"
+
+
 def describe_direct(d):
-    return "; ".join(f"on {ohm(r)}: {v * 1e3:.3g} mV, avg {p:.3g} W, peak {pk:.3g} W"
+    return "; ".join(f"on {ohm(r)}: {volts(v)}, avg {p:.3g} W, peak {pk:.3g} W"
                      for r, p, pk, v in (d["cfg"], d["opt"]))
 
 
@@ -129,7 +134,7 @@ def claim1(out):
            f"lumped: {describe_direct(d1)}. Euler-Bernoulli: {describe_direct(d3)}",
            f"{'yes' if worst_p < 1e-9 else 'no'} for the power, "
            f"{'yes' if worst_v < 1e-3 else 'no'} for the voltage (optimal load: "
-           f"{worst_v * 1e3:.3g} mV, {worst_p * 1e9:.3g} nW)",
+           f"{volts(worst_v)}, {worst_p * 1e9:.3g} nW)",
            f"exact periodic steady state; without the Erturk-Inman correction the lumped "
            f"bimorph gave {bare[2] * 1e3:.3g} mV, {bare[1] * 1e9:.3g} nW on 33 kOhm")
     progress("claim 1b: model III P-1 (two-way and one-way) and model I at 1.6 Hz")
@@ -200,27 +205,22 @@ def _window(result, start):
             peak_v**2 / result.config["piezo"]["resistance_ohm"])
 
 
-# the bimorph of model2_low_frequency.toml lightly damped on a lighter load
-LIGHT_BIMORPH = {"piezo.damping_ratio": 0.003, "piezo.resistance_ohm": 3.3e3}
-
-
-def controller_gain(overrides):
-    """{mode: _window(...)} over the last 2 s of 4 s of FMU co-simulation of
-    model2_low_frequency.toml with ``overrides``, with and without the controller."""
-    return {mode: _window(simulate(load_config(HERE / "model2_low_frequency.toml",
-                                               dict(overrides, **{"contact.mode": mode}))),
-                          2.0)
+def controller_gain(name):
+    """{mode: _window(...)} over the last 2 s of 4 s of FMU co-simulation of the example
+    ``name``, with and without the controller."""
+    return {mode: _window(simulate(load_config(HERE / name, {"contact.mode": mode})), 2.0)
             for mode in ("controlled", "bounce")}
 
 
 def claim2(out):
     progress("claim 2a: model II with and without the controller, 3 Hz (FMU co-simulation)")
-    documented = controller_gain({})
+    documented = controller_gain("model2_low_frequency.toml")
     progress("claim 2a': the same with a lightly damped bimorph")
     for label, runs, note in (
             ("2a controlled vs uncontrolled (3 Hz, Q = 2 mm)", documented,
              "FMU co-simulation, every figure over the last 2 s of 4 s"),
-            ("2a' the same, bimorph zeta 0.003 on 3.3 kOhm", controller_gain(LIGHT_BIMORPH),
+            ("2a' the same, bimorph zeta 0.003 on 3.3 kOhm (model2_light_bimorph.toml)",
+             controller_gain("model2_light_bimorph.toml"),
              "a lightly damped bimorph rings longer after the one controlled impact")):
         (_, _, vc, pc, kc), (_, _, vb, pb, kb) = runs["controlled"], runs["bounce"]
         rv, rp = vc / vb, pc / pb
@@ -246,7 +246,10 @@ def claim2(out):
            f"; voltage {v_c / d['cfg'][3]:.2g}x / {v_c / d['opt'][3]:.2g}x; direct "
            f"{describe_direct(d)}",
            "yes" if peak / d["opt"][2] > 200 and v_c / d["opt"][3] > 10 else
-           "on the configured load only" if peak / d["cfg"][2] > 200 else "no",
+           f"peak power yes on the configured load ({peak / d['cfg'][2]:.3g}x), not on the "
+           f"optimal one ({peak / d['opt'][2]:.3g}x); voltage "
+           f"{'yes' if v_c / d['cfg'][3] > 10 else 'no'} / "
+           f"{'yes' if v_c / d['opt'][3] > 10 else 'no'}" if peak / d["cfg"][2] > 200 else "no",
            "model2_large_stroke.toml (driving beam tuned to 15.12 Hz); the FMUs reproduce "
            f"the orbit over 20 periods to {check['time_deviation_periods']:.1e} T")
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
