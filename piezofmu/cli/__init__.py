@@ -60,6 +60,9 @@ def cmd_direct(args):
         cases = [(1.6, 0.02), (resonance, 1.0 / (2 * math.pi * resonance) ** 2)]
     for frequency, amplitude in cases:
         print(direct.describe(direct.run(fmu, frequency, amplitude, args.resistance)))
+        best = direct.optimal_resistance(frequency, amplitude)
+        print("  on its optimal load (closed form): "
+              + direct.describe(direct.run(fmu, frequency, amplitude, best)))
     return 0
 
 

@@ -31,15 +31,28 @@ def run(fmu_path, frequency_hz: float, amplitude_m: float, resistance_ohm: float
 
 def describe(r: dict) -> str:
     return (f"directly excited bimorph at {r['frequency_hz']:g} Hz, Q = "
-            f"{r['amplitude_m'] * 1e3:g} mm, R = {r['resistance_ohm'] / 1e3:g} kOhm: "
+            f"{r['amplitude_m'] * 1e3:g} mm, R = {r['resistance_ohm'] / 1e3:.4g} kOhm: "
             f"voltage amplitude {r['voltage_amplitude_v']:.4g} V, peak power "
             f"{r['peak_power_w']:.4g} W, average power {r['average_power_w']:.4g} W")
 
 
-def natural_frequency_hz(parameters: dict | None = None) -> float:
-    """Short-circuit natural frequency of the default (reference) bimorph, from physics."""
+def _bimorph(parameters: dict | None = None):
     from ..fmi.beam_slave import piezo_bimorph_from
     from ..fmi.variables import PIEZO_BIMORPH
     values = {v.name: v.start for v in PIEZO_BIMORPH if v.causality == "parameter"}
-    values.update(parameters_from="geometry", **(parameters or {}))
-    return piezo_bimorph_from(values).model.natural_frequency / (2 * math.pi)
+    values.update(parameters_from="geometry", base_excited=True, **(parameters or {}))
+    return piezo_bimorph_from(values).model
+
+
+def natural_frequency_hz(parameters: dict | None = None) -> float:
+    """Short-circuit natural frequency of the default (reference) bimorph, from physics."""
+    return _bimorph(parameters).natural_frequency / (2 * math.pi)
+
+
+def optimal_resistance(frequency_hz: float, amplitude_m: float,
+                       parameters: dict | None = None) -> float:
+    """R_opt (ohm) of the default (reference) bimorph on the shaker, closed form
+    (``physics.HarmonicLoad``): the fair load to compare with."""
+    from ..physics import HarmonicLoad
+    return HarmonicLoad(_bimorph(parameters), 2 * math.pi * frequency_hz,
+                        amplitude_m).optimal_resistance
