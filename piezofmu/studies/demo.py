@@ -15,13 +15,17 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "examples" / "model2_low_
 SPAN = (0.85, 0.92, 1.0, 1.08, 1.15)   # frequencies of the power curve, times the config's
 
 
-def _direct(fmu_dir, config, frequency):
+def _direct(fmu_dir, config, frequency, optimal=False):
+    """The config's bimorph on the shaker, on its configured load or (``optimal``) on its
+    optimal load R_opt (closed form): the fair baseline."""
     piezo = fmu_parameters(config)["piezo"]
     keep = {k: v for k, v in piezo.items()
             if k not in ("base_amplitude", "base_frequency", "z_start", "zdot_start",
                          "voltage_start", "base_excited", "resistance")}
-    return direct.run(fmu_dir / "PiezoBimorph.fmu", frequency,
-                      config["excitation"]["amplitude_m"], config["piezo"]["resistance_ohm"],
+    amplitude = config["excitation"]["amplitude_m"]
+    load = (direct.optimal_resistance(frequency, amplitude, keep) if optimal
+            else config["piezo"]["resistance_ohm"])
+    return direct.run(fmu_dir / "PiezoBimorph.fmu", frequency, amplitude, load,
                       parameters=keep)
 
 
@@ -50,6 +54,7 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
     controlled = simulate(controlled_cfg, out / "controlled", fmu_dir, progress, "controlled")
     bounce = simulate(bounce_cfg, out / "uncontrolled", fmu_dir, progress, "uncontrolled")
     directly = _direct(fmu_dir, controlled_cfg, f0)
+    best = _direct(fmu_dir, controlled_cfg, f0, optimal=True)
 
     def peak(result):
         """Largest |v| (V) in the steady window t >= settle, as the average power."""
@@ -63,6 +68,9 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
          "peak_voltage_v": peak(bounce), "impacts": bounce.summary["impacts"]},
         {"case": "directly excited bimorph", "average_power_w": directly["average_power_w"],
          "peak_voltage_v": directly["voltage_amplitude_v"], "impacts": 0},
+        {"case": f"  on R_opt = {best['resistance_ohm'] / 1e3:.4g} kOhm",
+         "average_power_w": best["average_power_w"],
+         "peak_voltage_v": best["voltage_amplitude_v"], "impacts": 0},
     ]
     echo(f"at {f0:g} Hz, base amplitude {controlled_cfg['excitation']['amplitude_m'] * 1e3:g} mm "
          f"(average power and peak voltage over the second half of {2 * settle:g} s):")

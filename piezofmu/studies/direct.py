@@ -40,7 +40,7 @@ def _bimorph(parameters: dict | None = None):
     from ..fmi.beam_slave import piezo_bimorph_from
     from ..fmi.variables import PIEZO_BIMORPH
     values = {v.name: v.start for v in PIEZO_BIMORPH if v.causality == "parameter"}
-    values.update(parameters_from="geometry", base_excited=True, **(parameters or {}))
+    values.update({"parameters_from": "geometry", **(parameters or {}), "base_excited": True})
     return piezo_bimorph_from(values).model
 
 
