@@ -262,3 +262,55 @@ def test_demo_says_what_it_does_with_a_bounce_config(tmp_path, fmu_dir, monkeypa
     rows = __import__("csv").DictReader(open(tmp_path / "uncontrolled" / "timeseries.csv"))
     late = [abs(float(r["piezo.voltage"])) for r in rows if float(r["time"]) >= 0.2]
     assert table[1]["peak_voltage_v"] == pytest.approx(max(late), rel=1e-9)
+
+
+# --- past a Neimark-Sacker point: the invariant circle --------------------------------------
+@pytest.fixture(scope="module")
+def ns_branch():
+    """Model III with e = 0.3: its P-1 branch loses stability at a Neimark-Sacker point
+    near 10.385 Hz (a complex pair through the unit circle)."""
+    from piezofmu.analysis import diagram
+    config = load_config(EXAMPLES / "model3_pluck.toml", {"contact.restitution": 0.3})
+    branch = diagram.bifurcation_diagram(config, 10.36, 10.40, switch=False,
+                                         log=lambda *a: None)[0]
+    k = next(i for i, p in enumerate(branch.points) if p.label == "NS")
+    return branch, k
+
+
+def test_quasi_periodic_motion_past_the_neimark_sacker_point(ns_branch):
+    """Just past a supercritical NS the perturbed (unstable) P-1 orbit settles on a small
+    invariant circle around it, turning by arg(lambda) / 2 pi per period; before it (where
+    |lambda| < 0.95) the perturbation dies out (P-1)."""
+    from piezofmu.analysis import brute_force
+    branch, k = ns_branch
+    ns = branch.points[k]
+    lead = ns.orbit.eigenvalues[np.argmax(np.abs(ns.orbit.eigenvalues))]
+    assert abs(abs(lead) - 1) < 1e-6 and abs(lead.imag) > 0.1
+    rho0 = abs(np.angle(lead)) / (2 * math.pi)
+    before = [p for p in branch.points[:k]
+              if p.label == "" and np.max(np.abs(p.orbit.eigenvalues)) < 0.95][-1]
+    assert brute_force.invariant_circle(before.orbit).motion == "P-1"
+    # 0.2 mHz past the NS: a small circle, turning by rho0 (the normal form: rho - rho0
+    # and the circle's size grow with the distance from the NS)
+    from piezofmu.analysis import orbits
+    f_near = ns.frequency + 2e-4
+    near = orbits.analyse(orbits.solve(CoupledSystem(ns.orbit.system.config, f_near),
+                                       orbits.guess_at(ns.orbit, f_near)))
+    assert near.stability == "unstable"
+    close = brute_force.invariant_circle(near)
+    assert close.motion == "quasi-periodic"
+    assert close.rotation_number == pytest.approx(rho0, abs=5e-4)
+    beyond = brute_force.circles_after_ns([branch], count=2)
+    assert beyond and beyond[0].frequency > f_near
+    first = beyond[0]
+    assert first.motion == "quasi-periodic"
+    assert first.rotation_number == pytest.approx(rho0, abs=5e-3)
+
+    # the band of impact velocities contains the unstable orbit's, and widens away from NS
+    orbit = next(p.orbit for p in branch.points if p.frequency == first.frequency)
+    hit = max(sp["vd_before"] for sp in orbit.switching_points())   # the upward pluck
+    upper = [v for v in first.impact_velocities if v > 0]
+    assert min(upper) < hit < max(upper)
+    near_upper = [v for v in close.impact_velocities if v > 0]
+    assert max(near_upper) - min(near_upper) < max(upper) - min(upper)
+    assert 0 < first.average_power < 2 * orbit.power

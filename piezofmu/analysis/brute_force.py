@@ -81,11 +81,10 @@ def classify(samples: np.ndarray) -> tuple:
     return ("quasi-periodic", rho) if math.isfinite(rho) else ("irregular", float("nan"))
 
 
-def settle(config, frequency: float, y0, transient: int, record: int) -> tuple:
-    """Run ``transient`` then ``record`` periods from y0 (base phase 0): (SweepPoint, y_end)."""
-    system = CoupledSystem(config, frequency)
+def _record(system, y, transient: int, record: int, centre=None) -> tuple:
+    """Run ``transient`` then ``record`` periods from y at t = 0: (SweepPoint, y_end).
+    The rotation number is taken about ``centre`` (a state x, default the centroid)."""
     sim = EventSimulation(system)
-    y = system.augment(y0, 0.0)
     run = sim.run(y, 0.0, transient * system.period)
     y, t, state = run.y_end, run.t_end, run.state
     samples, impacts, energy = [y[:5].copy()], [], 0.0
@@ -95,15 +94,57 @@ def settle(config, frequency: float, y0, transient: int, record: int) -> tuple:
         energy += step.energy
         y, t, state = step.y_end, step.t_end, step.state
         samples.append(y[:5].copy())
-    point = SweepPoint(frequency, "", [i["vd_before"] for i in impacts],
+    point = SweepPoint(system.frequency, "", [i["vd_before"] for i in impacts],
                        [(i["t"] / system.period) % 1.0 for i in impacts],
                        [i["vd_after"] for i in impacts],
                        energy / (record * system.period), len(impacts) / record)
     if not impacts:
         point.motion = "no impacts"
     else:
-        point.motion, point.rotation_number = classify(np.array(samples))
+        samples = np.array(samples)
+        point.motion, point.rotation_number = classify(samples)
+        if point.motion == "quasi-periodic" and centre is not None:
+            point.rotation_number = rotation_number(samples, centre)
     return point, y
+
+
+def settle(config, frequency: float, y0, transient: int, record: int) -> tuple:
+    """Run ``transient`` then ``record`` periods from y0 (base phase 0): (SweepPoint, y_end)."""
+    system = CoupledSystem(config, frequency)
+    return _record(system, system.augment(y0, 0.0), transient, record)
+
+
+def invariant_circle(orbit, perturbation: float = 1e-4, transient: int = 600,
+                     record: int = 300) -> SweepPoint:
+    """The motion that an unstable P-n orbit just past a Neimark-Sacker point leaves for:
+    the event-driven run from the orbit's state at t = 0 (mod nT), every state component
+    scaled by (1 + ``perturbation``). Past a supercritical NS it settles on the invariant
+    circle around the orbit: ``motion`` quasi-periodic (or P-k where it locks), the
+    rotation number about the orbit's state close to arg(lambda) / 2 pi at the NS."""
+    if orbit.n != 1:
+        raise ValueError(f"invariant_circle needs a P-1 orbit (the stroboscopic map), got P-{orbit.n}")
+    y0 = orbit.state_at(0.0)
+    y = np.array(y0, dtype=float)
+    y[:5] *= 1.0 + perturbation
+    point, _ = _record(orbit.system, y, transient, record, centre=y0[:5])
+    point.direction = "from NS"
+    return point
+
+
+def circles_after_ns(branches, count: int = 4, **options) -> list:
+    """``invariant_circle`` at the first ``count`` points past every located NS point of
+    ``branches`` (P-1 branches only), as SweepPoints (direction 'from NS')."""
+    out = []
+    for b in branches:
+        if b.n != 1:
+            continue
+        for i, p in enumerate(b.points):
+            if p.label != "NS":
+                continue
+            beyond = [q for q in b.points[i + 1:i + 1 + 3 * count]
+                      if q.label == "" and q.orbit.stability == "unstable"][:count]
+            out += [invariant_circle(q.orbit, **options) for q in beyond]
+    return out
 
 
 def _sweep(config, frequencies, direction, transient, record, first_transient):
@@ -163,9 +204,9 @@ def write_csv(points, path):
 
 
 def summary(points) -> list:
-    """Text lines: runs of equal motion along each sweep."""
+    """Text lines: runs of equal motion along each sweep (and past NS points)."""
     lines = []
-    for direction in ("up", "down"):
+    for direction in ("up", "down", "from NS"):
         run = [p for p in points if p.direction == direction]
         start = 0
         for k in range(1, len(run) + 1):
@@ -174,7 +215,8 @@ def summary(points) -> list:
                 rho = [p.rotation_number for p in run[start:k]
                        if math.isfinite(p.rotation_number)]
                 extra = f", rotation number {min(rho):.4f}-{max(rho):.4f}" if rho else ""
-                lines.append(f"sweep {direction}: {a.frequency:.6g}-{b.frequency:.6g} Hz "
+                lines.append(f"{'sweep ' if direction != 'from NS' else ''}{direction}: "
+                             f"{a.frequency:.6g}-{b.frequency:.6g} Hz "
                              f"{a.motion}{extra}")
                 start = k
     return lines

@@ -238,7 +238,10 @@ def stability_runs(points):
 
 def _sweep_scatter(ax, sweeps, values):
     """Brute-force points (up: ^, down: v) of ``values(point) -> list`` at each frequency."""
-    for direction, marker in (("up", "^"), ("down", "v")):
+    for direction, marker, color, label in (
+            ("up", "^", "0.35", "brute force, sweep up"),
+            ("down", "v", "0.35", "brute force, sweep down"),
+            ("from NS", ".", "tab:green", "invariant circle past NS")):
         fs, vs = [], []
         for p in sweeps or []:
             if p.direction == direction:
@@ -246,8 +249,7 @@ def _sweep_scatter(ax, sweeps, values):
                 fs += [p.frequency] * len(got)
                 vs += list(got)
         if fs:
-            ax.plot(fs, vs, marker, color="0.35", ms=2, alpha=0.5, ls="",
-                    label=f"brute force, sweep {direction}")
+            ax.plot(fs, vs, marker, color=color, ms=2, alpha=0.5, ls="", label=label)
 
 
 def plot(branches, out_dir, config=None, f_range=None, sweeps=None) -> list:

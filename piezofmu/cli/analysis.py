@@ -105,16 +105,19 @@ def cmd_bifurcation(args):
             bar.close()
     csv_path = diagram.write_csv(branches, out / "branches.csv")
     files = [csv_path]
-    sweeps = None
+    from ..analysis import brute_force
+    sweeps = brute_force.circles_after_ns(branches) if not args.no_torus else []
+    if sweeps:
+        files.append(brute_force.write_csv(sweeps, out / "invariant_circles.csv"))
     if args.brute_force:
-        from ..analysis import brute_force
         log(f"brute force: {args.points} frequencies up and down, {args.transient} "
             f"transient + {args.record} recorded periods, {args.workers} process(es)")
-        sweeps = brute_force.brute_force(config, f0, f1, args.points, args.transient,
-                                         args.record, args.workers)
-        files.append(brute_force.write_csv(sweeps, out / "brute_force.csv"))
-        for line in brute_force.summary(sweeps):
-            log(line)
+        swept = brute_force.brute_force(config, f0, f1, args.points, args.transient,
+                                        args.record, args.workers)
+        files.append(brute_force.write_csv(swept, out / "brute_force.csv"))
+        sweeps += swept
+    for line in brute_force.summary(sweeps):
+        log(line)
     if not args.no_plots:
         files += diagram.plot(branches, out, config, (min(f0, f1), max(f0, f1)), sweeps)
     if not getattr(args, "quiet", False):
@@ -174,6 +177,9 @@ def add_commands(subparsers, parents=None):
     b.add_argument("--record", type=int, default=60,
                    help="brute force: periods recorded at each frequency")
     b.add_argument("--workers", type=int, default=2, help="brute force: local processes")
+    b.add_argument("--no-torus", action="store_true",
+                   help="do not follow the motion past Neimark-Sacker points (invariant "
+                   "circles from the perturbed unstable orbits)")
     b.set_defaults(run=cmd_bifurcation)
     for sub in (p, b):
         if own_set:
