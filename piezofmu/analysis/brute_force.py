@@ -9,8 +9,8 @@ than sweeps each sweep is cut into segments, each starting from the config's ini
 and given extra transient periods.
 
 Motion classification over the recorded impacts (the impact map x_k -> x_{k+1}): ``P-n``
-when the stroboscopic samples (the state every period) repeat with period n to
-``PERIODIC_TOL``; otherwise ``quasi-periodic`` when the samples lie on a closed curve around
+when the stroboscopic samples (the state every period) repeat with period n
+(``stroboscopic_period``); otherwise ``quasi-periodic`` when the samples lie on a closed curve around
 their centroid, turning by a consistent angle (the rotation number rho, turns per period),
 else ``irregular``. After a Neimark-Sacker point the P-1 orbit loses stability through a
 complex pair exp(+-i 2 pi rho0): the invariant circle born there turns by rho ~ rho0.
@@ -25,6 +25,7 @@ from .system import CoupledSystem
 from .trajectory import EventSimulation
 
 PERIODIC_TOL = 1e-4     #: relative: stroboscopic samples this close count as one point
+LOCK_TOL = 1e-3        #: P-n: samples n apart this close, relative to the samples' spread
 MAX_PERIOD = 16
 
 
@@ -43,12 +44,21 @@ class SweepPoint:
     rotation_number: float = float("nan")   #: turns per period (quasi-periodic motion)
 
 
-def stroboscopic_period(samples: np.ndarray, tol: float = PERIODIC_TOL) -> int:
-    """Smallest n <= MAX_PERIOD with samples[k + n] = samples[k] (relative ``tol``), else 0."""
-    scale = np.maximum(np.max(np.abs(samples), axis=0), 1e-300)
-    x = samples / scale
-    for n in range(1, min(MAX_PERIOD, len(x) // 3) + 1):
-        if np.max(np.abs(x[n:] - x[:-n])) < tol:
+def stroboscopic_period(samples: np.ndarray, tol: float = PERIODIC_TOL, scale=None) -> int:
+    """Smallest n <= MAX_PERIOD with samples[k + n] = samples[k], else 0.
+
+    P-1: the samples' spread is below ``tol`` of ``scale`` (per component; default: the
+    samples' largest magnitude). P-n: samples n apart differ by less than ``LOCK_TOL`` of
+    the spread (so that a small invariant circle whose rotation number is near k/n is not
+    taken for a P-n orbit)."""
+    largest = np.max(np.abs(samples), axis=0)
+    scale = np.maximum(largest if scale is None else np.maximum(scale, largest), 1e-300)
+    spread = np.max(np.abs(samples - samples.mean(axis=0)), axis=0)
+    if np.all(spread < tol * scale):
+        return 1
+    floor = spread + tol * scale
+    for n in range(2, min(MAX_PERIOD, len(samples) // 3) + 1):
+        if np.all(np.max(np.abs(samples[n:] - samples[:-n]), axis=0) < LOCK_TOL * floor):
             return n
     return 0
 
@@ -72,9 +82,10 @@ def rotation_number(samples: np.ndarray, centre: np.ndarray | None = None) -> fl
     return float(min(turn, 1.0 - turn))
 
 
-def classify(samples: np.ndarray) -> tuple:
-    """(motion, rotation number) from the stroboscopic samples."""
-    n = stroboscopic_period(samples)
+def classify(samples: np.ndarray, scale=None) -> tuple:
+    """(motion, rotation number) from the stroboscopic samples (``scale``: the size of each
+    state component along the motion, see ``stroboscopic_period``)."""
+    n = stroboscopic_period(samples, scale=scale)
     if n:
         return f"P-{n}", float("nan")
     rho = rotation_number(samples)
@@ -102,7 +113,10 @@ def _record(system, y, transient: int, record: int, centre=None) -> tuple:
         point.motion = "no impacts"
     else:
         samples = np.array(samples)
-        point.motion, point.rotation_number = classify(samples)
+        # a component small at the stroboscopic phase (the bimorph at rest at t = 0 mod T)
+        # is measured against its size at the impacts, not against itself
+        along = np.max(np.abs([i["y_before"][:5] for i in impacts]), axis=0)
+        point.motion, point.rotation_number = classify(samples, along)
         if point.motion == "quasi-periodic" and centre is not None:
             point.rotation_number = rotation_number(samples, centre)
     return point, y
