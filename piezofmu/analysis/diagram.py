@@ -236,7 +236,7 @@ def stability_runs(points):
     return out
 
 
-def _sweep_scatter(ax, sweeps, values):
+def _sweep_scatter(ax, sweeps, values, size=2):
     """Brute-force points (up: ^, down: v) of ``values(point) -> list`` at each frequency."""
     for direction, marker, color, label in (
             ("up", "^", "0.35", "brute force, sweep up"),
@@ -249,7 +249,7 @@ def _sweep_scatter(ax, sweeps, values):
                 fs += [p.frequency] * len(got)
                 vs += list(got)
         if fs:
-            ax.plot(fs, vs, marker, color=color, ms=2, alpha=0.5, ls="", label=label)
+            ax.plot(fs, vs, marker, color=color, ms=size, alpha=0.6, ls="", label=label)
 
 
 def plot(branches, out_dir, config=None, f_range=None, sweeps=None) -> list:
@@ -314,14 +314,17 @@ def plot(branches, out_dir, config=None, f_range=None, sweeps=None) -> list:
         for p in b.special():
             marker, mc = _MARKERS.get(p.label, ("*", "k"))
             ax.semilogy(p.frequency, p.orbit.power, marker, color=mc, mfc="none")
-    _sweep_scatter(ax, sweeps, lambda p: [p.average_power] if p.average_power > 0 else [])
+    _sweep_scatter(ax, sweeps, lambda p: [p.average_power] if p.average_power > 0 else [], 5)
     if branches:
         fs = [p.frequency for b in branches for p in b.points]
         lo, hi = f_range if f_range else (min(fs), max(fs))
         grid = np.linspace(lo, hi, 200)
         system_config = config if config is not None else branches[0].points[0].orbit.system.config
-        direct = [power.direct_power(CoupledSystem(system_config, f)) for f in grid]
+        systems = [CoupledSystem(system_config, f) for f in grid]
+        direct = [power.direct_power(s) for s in systems]
         ax.semilogy(grid, direct, color="0.4", lw=1.5, label="directly excited bimorph")
+        ax.semilogy(grid, [power.direct_power(s, power.optimal_load(s)) for s in systems],
+                    color="0.4", lw=1.5, ls=":", label="the same on its optimal load")
         # near a zero-speed grazing the power goes to 0: keep the scale on the rest
         typical = [p.orbit.power for b in branches for p in b.points if p.orbit.power > 0]
         floor = min(min(direct), np.percentile(typical, 5) if typical else min(direct))
