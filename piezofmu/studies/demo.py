@@ -2,7 +2,6 @@
 controller, and the directly excited bimorph, at the config's frequency; a table and plots."""
 from pathlib import Path
 
-import numpy as np
 
 from . import direct
 from ..run import figures as plots
@@ -58,8 +57,7 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
 
     def peak(result):
         """Largest |v| (V) in the steady window t >= settle, as the average power."""
-        return float(np.max(np.abs([r["piezo.voltage"] for r in result.rows
-                                    if r["time"] >= settle])))
+        return result.peak_voltage_after(settle)
 
     table = [
         {"case": "controlled impact", "average_power_w": controlled.average_power_after(settle),
