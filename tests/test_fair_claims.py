@@ -73,6 +73,7 @@ def _pluck_ledger(backward_coupling):
     result = simulate(load_config(EXAMPLES / "model3_pluck.toml",
                                   {"simulation.stop_time_s": 1.0,
                                    "piezo.backward_coupling": backward_coupling}))
+    assert bool(result.summary["warnings"]) == (not backward_coupling)
     ledger = result.summary["energy_ledger"]
     spent = (ledger["piezo.energy_stored"] + ledger["piezo.energy_dissipated"]
              + result.summary["energy_j"])          # from rest: nothing stored at t = 0

@@ -93,6 +93,14 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     return _finish(config, master, recorder, ledger, error, out_dir)
 
 
+def _ledger_warnings(config) -> list:
+    """What makes the energy ledger not close (the figures are then upper bounds)."""
+    if config["piezo"]["backward_coupling"]:
+        return []
+    return ["piezo.backward_coupling = false: the load draws no energy from the mechanics, "
+            "so the harvested energy is an upper bound and the energy ledger does not close"]
+
+
 def _finish(config, master, recorder, ledger, error, out_dir) -> Result:
     rows = recorder.rows
     piezo = build_models(config)["piezo"].model
@@ -110,6 +118,7 @@ def _finish(config, master, recorder, ledger, error, out_dir) -> Result:
         "energy_ledger": ledger,
         "log": master.log,
         "error": error,
+        "warnings": _ledger_warnings(config),
     }
     if out_dir is not None:
         out = Path(out_dir)
