@@ -315,3 +315,12 @@ def test_quasi_periodic_motion_past_the_neimark_sacker_point(ns_branch):
     near_upper = [v for v in close.impact_velocities if v > 0]
     assert max(near_upper) - min(near_upper) < max(upper) - min(upper)
     assert 0 < first.average_power < 2 * orbit.power
+
+
+def test_tip_mass_out_of_range_is_a_config_error():
+    from piezofmu.run.config import ConfigError
+    with pytest.raises(ConfigError, match=r"driving_beam.tip_mass_kg must be in \[0.0, inf\)"):
+        load_config(MODEL1, {"driving_beam.tip_mass_kg": -1e-3})
+    # with lumped values the tip mass is part of mass_kg (0.5 g here)
+    with pytest.raises(ConfigError, match=r"tip_mass must be in \[0, mass = 0.0005\) kg"):
+        load_config(MODEL1, {"driving_beam.tip_mass_kg": 5e-4})
