@@ -254,14 +254,14 @@ def test_demo_says_what_it_does_with_a_bounce_config(tmp_path, fmu_dir, monkeypa
     from piezofmu.studies import demo
     monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(fmu_dir))
     lines = []
-    table = demo.run(tmp_path, MODEL1, {"simulation.stop_time_s": 0.4}, progress=False,
+    table = demo.run(tmp_path, MODEL1, {"simulation.stop_time_s": 0.2}, progress=False,
                      echo=lines.append)
     assert lines[0] == (f"{MODEL1}: contact.mode = bounce; the demo runs this harvester with "
                         "the impact controller (contact.mode = controlled, the [controller] "
                         "section defaults) and without it (bounce)")
-    # the peak voltage is that of the same window as the average power (t >= 0.2 s)
+    # the peak voltage is that of the same window as the average power (t >= 0.1 s)
     rows = __import__("csv").DictReader(open(tmp_path / "uncontrolled" / "timeseries.csv"))
-    late = [abs(float(r["piezo.voltage"])) for r in rows if float(r["time"]) >= 0.2]
+    late = [abs(float(r["piezo.voltage"])) for r in rows if float(r["time"]) >= 0.1]
     assert table[1]["peak_voltage_v"] == pytest.approx(max(late), rel=1e-9)
 
 

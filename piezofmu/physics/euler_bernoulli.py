@@ -16,7 +16,7 @@ I_1 = int_0^L m Phi dx + M_t Phi(L).
 from dataclasses import dataclass
 import math
 
-from scipy.integrate import quad
+import numpy as np
 from scipy.optimize import brentq
 
 from . import checks
@@ -64,6 +64,17 @@ def natural_frequency(bending_stiffness: float, beam_mass: float, length: float)
 
 
 # --- with a tip mass -------------------------------------------------------------------
+#: Gauss-Legendre nodes and weights on [0, 1]: exact to rounding for the smooth mode shapes
+#: (numpy only: scipy.integrate's compiled modules are kept out of the FMUs' import path)
+_NODES, _WEIGHTS = np.polynomial.legendre.leggauss(40)
+_NODES, _WEIGHTS = 0.5 * (_NODES + 1.0), 0.5 * _WEIGHTS
+
+
+def _integral(f) -> float:
+    """int_0^1 f(xi) d xi for a smooth f (Gauss-Legendre, 40 nodes)."""
+    return float(sum(w * f(float(x)) for x, w in zip(_NODES, _WEIGHTS)))
+
+
 def frequency_equation(b: float, tip_ratio: float) -> float:
     """Left side of the clamped-free frequency equation with tip mass ratio r = M_t/(m L)."""
     return (1.0 + math.cos(b) * math.cosh(b)
@@ -121,7 +132,7 @@ class FirstMode:
     @property
     def scale(self) -> float:
         """C of Phi = C psi(x/L) (1/sqrt(kg)): m L int psi^2 + M_t psi(1)^2 = 1 / C^2."""
-        squares = quad(lambda xi: self.unnormalised(xi)**2, 0.0, 1.0, epsabs=0, epsrel=1e-13)[0]
+        squares = _integral(lambda xi: self.unnormalised(xi)**2)
         return 1.0 / math.sqrt(self.beam_mass * squares + self.tip_mass * self.unnormalised(1.0)**2)
 
     @property
@@ -137,7 +148,7 @@ class FirstMode:
     @property
     def participation(self) -> float:
         """I_1 = int_0^L m Phi dx + M_t Phi(L) (sqrt(kg)): the base forcing is -I_1 zb''."""
-        area = quad(self.unnormalised, 0.0, 1.0, epsabs=0, epsrel=1e-13)[0]
+        area = _integral(self.unnormalised)
         return self.scale * (self.beam_mass * area + self.tip_mass * self.unnormalised(1.0))
 
     def natural_frequency(self, bending_stiffness: float) -> float:
