@@ -5,7 +5,9 @@ physics factory.
 """
 from pythonfmu import Fmi2Slave
 
-from ..physics import BeamGeometry, BimorphGeometry, BeamSubsystem, driving_beam, piezo_bimorph
+from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase,
+                       driving_beam, piezo_bimorph)
+from .derivatives import DerivativeChannel, derivative_key
 from .slave_support import SlaveCore, bool_param
 
 _SOURCES = ("values", "geometry")
@@ -16,6 +18,13 @@ def _source(values) -> str:
     if source not in _SOURCES:
         raise ValueError(f"parameters_from must be one of {', '.join(_SOURCES)}, got {source!r}")
     return source
+
+
+def external_base_from(values):
+    """An ExternalBase when the parameter external_base is set, else None (internal sine)."""
+    if not bool_param(values.get("external_base", False)):
+        return None
+    return ExternalBase(values.get("z_base_start", 0.0), values.get("zdot_base_start", 0.0))
 
 
 def driving_beam_from(values) -> BeamSubsystem:
@@ -29,7 +38,7 @@ def driving_beam_from(values) -> BeamSubsystem:
                          base_excited=bool_param(v["base_excited"]), mass=v["mass"],
                          stiffness=v["stiffness"], geometry=geometry, tip_mass=v["tip_mass"],
                          base_correction=bool_param(v["base_correction"]))
-    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
+    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
 def piezo_bimorph_from(values) -> BeamSubsystem:
@@ -48,7 +57,7 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
                           capacitance=v["capacitance"], geometry=geometry,
                           tip_mass=v["tip_mass"],
                           base_correction=bool_param(v["base_correction"]))
-    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"])
+    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
 class BeamSlave:
@@ -73,15 +82,20 @@ class BeamSlave:
         return sub
 
     def do_step(self, current_time, step_size) -> bool:
-        sub = self.core.model
-        if self.core.failed or sub is None:
+        if not self.core.can_step(step_size):
             return False
-        v = self.core.values
-        if step_size < 0.0:
-            self.core.fail(f"communication step size must be >= 0, got {step_size!r}")
-            return False
+        sub, v = self.core.model, self.core.values
         sub.time = float(current_time)   # the master's clock is authoritative
         impulse, v["impulse"] = float(v["impulse"]), 0.0
+        if sub.base.external:
+            # the input polynomial of this step; its derivative applies to this step only
+            key = derivative_key("a_base")
+            slope, v[key] = float(v.get(key, 0.0)), 0.0
+            try:
+                sub.set_base_input(float(v["a_base"]), slope)
+            except ValueError as error:
+                self.core.fail(f"{self.core.slave.instance_name}: {error}")
+                return False
         sub.apply_impulse(impulse)
         sub.step(float(step_size), float(v["f_contact"]))
         self.publish()
@@ -111,15 +125,17 @@ class BeamSlave:
             self.core.model.set_state(physics)
 
 
-class BeamFmu(Fmi2Slave):
+class BeamFmu(DerivativeChannel, Fmi2Slave):
     """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
 
     VARIABLES = ()
     FACTORY = None
+    INTERPOLATED = ("a_base",)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.beam = BeamSlave(self, self.VARIABLES, self.FACTORY)
+        self.core = self.beam.core
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.beam.setup_experiment(start_time)
