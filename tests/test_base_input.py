@@ -21,8 +21,9 @@ def _defaults(variables, **values):
 
 
 def _beam(**values):
+    # base_correction off: the closed forms below are those of a point mass on a spring
     return driving_beam_from(_defaults(DRIVING_BEAM, mass=M, stiffness=K, damping_ratio=ZETA,
-                                       external_base=True, **values))
+                                       external_base=True, base_correction=False, **values))
 
 
 def _relative_constant(a0, t):
@@ -102,7 +103,7 @@ def test_energy_ledger_closes_with_a_ramped_base():
 def test_fmu_first_order_hold_matches_closed_form(instantiate):
     """Through the FMU: a_base set, its slope by fmi2SetRealInputDerivatives, long steps."""
     beam = instantiate("DrivingBeam", mass=M, stiffness=K, damping_ratio=ZETA,
-                       external_base=True)
+                       external_base=True, base_correction=False)
     j, times = 30.0, [0.25, 0.5, 0.75, 1.0]
     for t in times:
         beam.set(a_base=j * beam.time)

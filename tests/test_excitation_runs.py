@@ -226,7 +226,8 @@ def test_demo_with_a_chirp(fmu_dir, tmp_path):
                                               "directly excited bimorph"]
     assert all(row["average_power_w"] > 0.0 for row in table)
     assert table[1]["average_power_w"] > table[2]["average_power_w"]
-    assert lines[0].startswith("base motion: excitation.kind = 'chirp'")
+    assert lines[0].endswith("and without it (bounce)")     # the config is a bounce one
+    assert lines[1].startswith("base motion: excitation.kind = 'chirp'")
 
 
 def test_sweep_over_a_chirp_key(fmu_dir, tmp_path):
