@@ -3,12 +3,10 @@
 The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variables and
 physics factory.
 """
-from pythonfmu import Fmi2Slave
-
 from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase,
                        driving_beam, piezo_bimorph)
-from .derivatives import DerivativeChannel, derivative_key
-from .slave_support import SlaveCore, bool_param
+from .derivatives import InterpolatingSlave, derivative_key
+from .slave_support import bool_param
 
 _SOURCES = ("values", "geometry")
 
@@ -60,52 +58,35 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
     return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
-class BeamSlave:
-    """Slave behaviour over a ``SlaveCore``: init, exact doStep, outputs, state."""
+class BeamFmu(InterpolatingSlave):
+    """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
 
-    def __init__(self, slave, variables, factory):
-        self.core = SlaveCore(slave, variables)
-        self.factory = factory
-        self.start_time = 0.0
+    VARIABLES = ()
+    FACTORY = None
+    INTERPOLATED = ("a_base",)
 
-    def setup_experiment(self, start_time):
-        self.start_time = float(start_time)
-
-    def exit_initialization_mode(self):
+    def make_model(self):
         v = self.core.values
-        self.core.build(lambda: self._initialised(self.factory(v)))
-        self.publish()
-
-    def _initialised(self, sub):
-        v = self.core.values
+        sub = self.FACTORY(v)
         sub.set_initial(self.start_time, v["z_start"], v["zdot_start"], v.get("voltage_start", 0.0))
         return sub
 
-    def do_step(self, current_time, step_size) -> bool:
-        if not self.core.can_step(step_size):
-            return False
+    def advance(self, current_time, step_size):
         sub, v = self.core.model, self.core.values
-        sub.time = float(current_time)   # the master's clock is authoritative
+        sub.time = current_time          # the master's clock is authoritative
         impulse, v["impulse"] = float(v["impulse"]), 0.0
         if sub.base.external:
             # the input polynomial of this step; its derivative applies to this step only
             key = derivative_key("a_base")
             slope, v[key] = float(v[key]), 0.0
-            try:
-                sub.set_base_input(float(v["a_base"]), slope)
-            except ValueError as error:
-                self.core.fail(f"{self.core.slave.instance_name}: {error}")
-                return False
+            sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
         sub.apply_impulse(impulse)
-        sub.step(float(step_size), float(v["f_contact"]))
+        sub.step(step_size, float(v["f_contact"]))
         self.publish()
-        return True
 
     def publish(self):
         """Copy the subsystem's outputs into the output variables."""
         sub, v = self.core.model, self.core.values
-        if sub is None:
-            return
         zb, zbd = sub.base_motion()
         v.update(z=sub.z, zdot=sub.zdot, m_eff=sub.model.effective_tip_mass, z_base=zb,
                  zdot_base=zbd, energy_stored=sub.stored_energy(),
@@ -115,40 +96,8 @@ class BeamSlave:
             v.update(voltage=sub.voltage, power=sub.power,
                      energy=sub.ledger["energy_harvested"])
 
-    def get_state(self) -> dict:
-        sub = self.core.model
-        return self.core.get_state(sub.get_state() if sub is not None else None)
+    def slave_state(self) -> dict:
+        return self.core.model.get_state()
 
-    def set_state(self, state):
-        physics = self.core.set_state(state)
-        if physics is not None and self.core.model is not None:
-            self.core.model.set_state(physics)
-
-
-class BeamFmu(DerivativeChannel, Fmi2Slave):
-    """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
-
-    VARIABLES = ()
-    FACTORY = None
-    INTERPOLATED = ("a_base",)
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.beam = BeamSlave(self, self.VARIABLES, self.FACTORY)
-        self.core = self.beam.core
-        self.declare_input_derivatives()
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.beam.setup_experiment(start_time)
-
-    def exit_initialization_mode(self):
-        self.beam.exit_initialization_mode()
-
-    def do_step(self, current_time, step_size):
-        return self.beam.do_step(current_time, step_size)
-
-    def _get_fmu_state(self):
-        return self.beam.get_state()
-
-    def _set_fmu_state(self, state):
-        self.beam.set_state(state)
+    def restore_slave_state(self, state):
+        self.core.model.set_state(state)

@@ -6,15 +6,15 @@ with the value reference encoded as ``vr + order * DERIVATIVE_VR_STRIDE`` (order
 15 stands for any order outside that range). The mixin below decodes those references in
 ``set_real`` / ``get_real``, which pythonfmu calls for every fmi2SetReal / fmi2GetReal, and
 never raises: an input without derivatives, an order other than 1 or a value that is not
-finite is logged with status error and sets ``error_flag``, which the shim turns into
-fmi2Error.
+finite is logged with status error (the call is refused, nothing changes), which the shim
+turns into fmi2Error.
 
 Input derivatives are kept in the slave's values as ``der(<input>)`` (so that they are
 part of the FMU state) and apply to the next doStep only: the slave resets them after it.
 """
 import math
 
-from pythonfmu import Fmi2Slave
+from .slave_support import ERROR, INITIALIZATION, INSTANTIATED, STEPPING, TERMINATED, FmiSlave
 
 DERIVATIVE_VR_STRIDE = 1 << 28      # must equal DERIVATIVE_VR_STRIDE in status_shim.c
 _INVALID_ORDER = 15
@@ -52,6 +52,11 @@ class DerivativeChannel:
 
     def set_real(self, vrs, values):
         plain, encoded = self._split(vrs)
+        if not encoded:
+            return super().set_real(vrs, values)
+        if not self._allowed("fmi2SetRealInputDerivatives", INSTANTIATED, INITIALIZATION,
+                             STEPPING):
+            return None
         if plain:
             super().set_real([vrs[i] for i in plain], [values[i] for i in plain])
         for i in encoded:
@@ -59,19 +64,23 @@ class DerivativeChannel:
             value = float(values[i])
             if name not in self.INTERPOLATED:
                 accepted = ", ".join(self.INTERPOLATED) or "none"
-                self.core.fail(f"fmi2SetRealInputDerivatives: {self._label(vrs[i], name)} "
+                self.core.reject(f"fmi2SetRealInputDerivatives: {self._label(vrs[i], name)} "
                                f"takes no derivatives (inputs that do: {accepted})")
             elif order != 1:
-                self.core.fail(f"fmi2SetRealInputDerivatives: {name}: only order 1 is "
+                self.core.reject(f"fmi2SetRealInputDerivatives: {name}: only order 1 is "
                                f"supported, got order {self._order(order)}")
             elif not math.isfinite(value):
-                self.core.fail(f"fmi2SetRealInputDerivatives: {name}: derivative must be "
+                self.core.reject(f"fmi2SetRealInputDerivatives: {name}: derivative must be "
                                f"finite, got {value!r}")
             else:
                 self.core.values[derivative_key(name)] = value
 
     def get_real(self, vrs, *args):
         plain, encoded = self._split(vrs)
+        if not encoded:
+            return super().get_real(vrs, *args)
+        if not self._allowed("fmi2GetRealOutputDerivatives", STEPPING, TERMINATED, ERROR):
+            return [0.0] * len(vrs)
         out = [0.0] * len(vrs)
         if plain:
             for i, value in zip(plain, super().get_real([vrs[i] for i in plain], *args)):
@@ -80,7 +89,7 @@ class DerivativeChannel:
             order, name = self._decode(vrs[i])
             value = self.output_derivative(name, order) if name is not None else None
             if value is None:
-                self.core.fail(f"fmi2GetRealOutputDerivatives: no derivative of order "
+                self.core.reject(f"fmi2GetRealOutputDerivatives: no derivative of order "
                                f"{self._order(order)} for {self._label(vrs[i], name)}")
                 value = 0.0
             out[i] = float(value)
@@ -99,6 +108,10 @@ class DerivativeChannel:
         return None
 
 
-class InterpolatingSlave(DerivativeChannel, Fmi2Slave):
+class InterpolatingSlave(DerivativeChannel, FmiSlave):
     """An Fmi2Slave with the derivative channel. FMU scripts import it as ``Fmi2Slave``:
     pythonfmu's loader finds the model class by the text ``class X(Fmi2Slave)``."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.declare_input_derivatives()
