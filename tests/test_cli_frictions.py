@@ -78,7 +78,9 @@ def test_direct_plot_writes_its_figure(tmp_path, capsys):
                  "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out.splitlines()
     assert printed[0].startswith("directly excited bimorph at 120.3 Hz, Q = 0.01 mm")
-    assert printed[1] == f"figures in {tmp_path}"
+    assert printed[1].startswith("  on its optimal load (closed form): directly excited "
+                                 "bimorph at 120.3 Hz")
+    assert printed[2] == f"figures in {tmp_path}"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["direct_response.png",
                                                          "direct_response.svg"]
     assert main(["direct", "--frequency", "120.3", "--amplitude", "1e-5", "-q"]) == 0
