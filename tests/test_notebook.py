@@ -59,6 +59,7 @@ def test_notebook_runs_and_shows_the_physics(kernel_from_this_python):
     power = re.search(r"power: orbit (\S+) W, simulation's second half (\S+) W", printed)
     assert float(power.group(2)) == pytest.approx(float(power.group(1)), rel=1e-2)
     assert "largest |lambda| = " in printed and ": stable" in printed
-    # impact-driven beats the directly excited bimorph by three orders of magnitude (README)
+    # impact-driven beats the directly excited bimorph (on 33 kOhm, Erturk-Inman-corrected
+    # forcing) by more than two orders of magnitude (README, claim 1c: 734x)
     ratio = re.search(r"ratio (\S+)$", printed, re.M)
-    assert 1e3 < float(ratio.group(1)) < 1e4
+    assert 1e2 < float(ratio.group(1)) < 1e4
