@@ -133,31 +133,64 @@ def _eig_string(values) -> str:
     return ";".join(f"{complex(v).real:.10g}{complex(v).imag:+.10g}j" for v in values)
 
 
-def rows(branches) -> list:
-    """One dict per branch point (the columns of branches.csv)."""
-    out = []
+BIFURCATIONS = ("SN", "PD", "NS", "grazing", "engagement boundary")
+
+
+def _stability(orbit, located: bool) -> str:
+    """stable / unstable (largest |multiplier| against 1), critical at a located point,
+    grazing when the multipliers are undefined."""
+    values = np.abs(orbit.eigenvalues)
+    if not np.all(np.isfinite(values)):
+        return "grazing"
+    if located:
+        return "critical"
+    return "stable" if np.max(values) < 1.0 else "unstable"
+
+
+def unique_points(branches):
+    """(branch, point) pairs, each located point once: a switched branch starts on the
+    PD of its parent (its doubled orbit), which is listed there already."""
+    seen = []
     for b in branches:
         for p in b.points:
-            o = p.orbit
-            row = {"branch": b.name, "period": o.n, "impacts": o.m,
-                   "frequency_hz": o.frequency, "label": p.label, "stability": o.stability,
-                   "stable": int(bool(np.max(np.abs(o.eigenvalues)) < 1.0)),
-                   "admissible": int(bool(o.admissible)), "power_w": o.power,
-                   "direct_power_w": power.direct_power(o.system),
-                   "max_abs_multiplier": float(np.max(np.abs(o.eigenvalues))),
-                   "eigenvalues": _eig_string(o.eigenvalues)}
-            for i, v in enumerate(o.eigenvalues, 1):
-                row[f"eig{i}_re"], row[f"eig{i}_im"] = complex(v).real, complex(v).imag
-            for k, sp in enumerate(o.switching_points(), 1):
-                row[f"t{k}_s"] = sp["t"]
-                row[f"phase{k}"] = (sp["t"] / o.system.period) % 1.0
-                row[f"z{k}_m"] = sp["z"]
-                row[f"vd_after{k}_m_per_s"] = sp["vd_after"]
-                row[f"vp_after{k}_m_per_s"] = sp["vp_after"]
-                row[f"vd_before{k}_m_per_s"] = sp["vd_before"]
-                row[f"vp_before{k}_m_per_s"] = sp["vp_before"]
-                row[f"voltage{k}_v"] = sp["voltage"]
-            out.append(row)
+            if p.label in BIFURCATIONS:
+                key = (p.label, p.frequency)
+                if any(lab == key[0] and abs(f - key[1]) <= 1e-7 * abs(f) for lab, f in seen):
+                    continue
+                seen.append(key)
+            yield b, p
+
+
+def rows(branches) -> list:
+    """One dict per branch point (the columns of branches.csv): ``stability`` (stable,
+    unstable, critical at a located point, grazing) and ``bifurcation`` (SN, PD, NS,
+    grazing, ... or empty) apart, ``point`` start/end; each located point once."""
+    out = []
+    for b, p in unique_points(branches):
+        o = p.orbit
+        located = p.label in BIFURCATIONS
+        row = {"branch": b.name, "period": o.n, "impacts": o.m,
+               "frequency_hz": o.frequency, "bifurcation": p.label if located else "",
+               "point": "" if located else p.label,
+               "stability": _stability(o, located),
+               "admissible": int(bool(o.admissible)), "power_w": o.power,
+               "direct_power_w": power.direct_power(o.system),
+               "direct_power_optimal_load_w": power.direct_power(
+                   o.system, power.optimal_load(o.system)),
+               "max_abs_multiplier": float(np.max(np.abs(o.eigenvalues))),
+               "eigenvalues": _eig_string(o.eigenvalues)}
+        for i, v in enumerate(o.eigenvalues, 1):
+            row[f"eig{i}_re"], row[f"eig{i}_im"] = complex(v).real, complex(v).imag
+        for k, sp in enumerate(o.switching_points(), 1):
+            row[f"t{k}_s"] = sp["t"]
+            row[f"phase{k}"] = (sp["t"] / o.system.period) % 1.0
+            row[f"z{k}_m"] = sp["z"]
+            row[f"vd_after{k}_m_per_s"] = sp["vd_after"]
+            row[f"vp_after{k}_m_per_s"] = sp["vp_after"]
+            row[f"vd_before{k}_m_per_s"] = sp["vd_before"]
+            row[f"vp_before{k}_m_per_s"] = sp["vp_before"]
+            row[f"voltage{k}_v"] = sp["voltage"]
+        out.append(row)
     return out
 
 
@@ -203,9 +236,27 @@ def stability_runs(points):
     return out
 
 
-def plot(branches, out_dir, config=None, f_range=None) -> list:
+def _sweep_scatter(ax, sweeps, values, size=2):
+    """Brute-force points (up: ^, down: v) of ``values(point) -> list`` at each frequency."""
+    for direction, marker, color, label in (
+            ("up", "^", "0.35", "brute force, sweep up"),
+            ("down", "v", "0.35", "brute force, sweep down"),
+            ("from NS", ".", "tab:green", "invariant circle past NS")):
+        fs, vs = [], []
+        for p in sweeps or []:
+            if p.direction == direction:
+                got = values(p)
+                fs += [p.frequency] * len(got)
+                vs += list(got)
+        if fs:
+            ax.plot(fs, vs, marker, color=color, ms=size, alpha=0.6, ls="", label=label)
+
+
+def plot(branches, out_dir, config=None, f_range=None, sweeps=None) -> list:
     """switching.png/svg (impact phase, position, after-impact velocities versus f) and
-    power.png/svg (average power, log scale, with the directly excited bimorph)."""
+    power.png/svg (average power, log scale, with the directly excited bimorph); with
+    ``sweeps`` (brute_force.SweepPoint) the recorded impacts as bands of points beside
+    the branches and their average power."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -231,6 +282,11 @@ def plot(branches, out_dir, config=None, f_range=None) -> list:
                     ax.plot(p.frequency, get(p.orbit, sp), marker, color=mc, ms=6, mfc="none")
         ax.set_ylabel(title)
         ax.grid(alpha=0.3)
+    if sweeps:
+        period = {p.frequency: 1.0 / p.frequency for p in sweeps}
+        _sweep_scatter(axes[0, 0], sweeps,
+                       lambda p: [ph * period[p.frequency] for ph in p.impact_phases])
+        _sweep_scatter(axes[1, 0], sweeps, lambda p: p.velocities_after)
     for ax in axes[1]:
         ax.set_xlabel("excitation frequency (Hz)")
     handles, labels = axes[0, 0].get_legend_handles_labels()
@@ -258,13 +314,17 @@ def plot(branches, out_dir, config=None, f_range=None) -> list:
         for p in b.special():
             marker, mc = _MARKERS.get(p.label, ("*", "k"))
             ax.semilogy(p.frequency, p.orbit.power, marker, color=mc, mfc="none")
+    _sweep_scatter(ax, sweeps, lambda p: [p.average_power] if p.average_power > 0 else [], 5)
     if branches:
         fs = [p.frequency for b in branches for p in b.points]
         lo, hi = f_range if f_range else (min(fs), max(fs))
         grid = np.linspace(lo, hi, 200)
         system_config = config if config is not None else branches[0].points[0].orbit.system.config
-        direct = [power.direct_power(CoupledSystem(system_config, f)) for f in grid]
+        systems = [CoupledSystem(system_config, f) for f in grid]
+        direct = [power.direct_power(s) for s in systems]
         ax.semilogy(grid, direct, color="0.4", lw=1.5, label="directly excited bimorph")
+        ax.semilogy(grid, [power.direct_power(s, power.optimal_load(s)) for s in systems],
+                    color="0.4", lw=1.5, ls=":", label="the same on its optimal load")
         # near a zero-speed grazing the power goes to 0: keep the scale on the rest
         typical = [p.orbit.power for b in branches for p in b.points if p.orbit.power > 0]
         floor = min(min(direct), np.percentile(typical, 5) if typical else min(direct))
@@ -283,13 +343,14 @@ def plot(branches, out_dir, config=None, f_range=None) -> list:
 
 
 def summary(branches) -> list:
-    """Text lines: each branch and its special points."""
+    """Text lines: each branch and its special points (each located point once)."""
     lines = []
+    once = {id(p) for _, p in unique_points(branches)}
     for b in branches:
         fs = [p.frequency for p in b.points]
         lines.append(f"{b.name}: {len(b.points)} points over {min(fs):.6g}-{max(fs):.6g} Hz; "
                      f"ends: {b.end_reason}")
-        for p in b.special():
+        for p in [q for q in b.special() if id(q) in once]:
             ev = p.orbit.eigenvalues
             k = int(np.argmin(np.abs(np.abs(ev) - 1.0)))
             lines.append(f"  {p.label:>8s} at {p.frequency:.9g} Hz (multiplier "

@@ -72,9 +72,12 @@ def cmd_direct(args):
         cases = [(1.6, 0.02), (resonance, 1.0 / (2 * math.pi * resonance) ** 2)]
     runs = [direct.run(fmu, frequency, amplitude, args.resistance)
             for frequency, amplitude in cases]
+    best = [direct.run(fmu, frequency, amplitude, direct.optimal_resistance(frequency, amplitude))
+            for frequency, amplitude in cases]
     if not args.quiet:
-        for run in runs:
+        for run, fair in zip(runs, best):
             print(direct.describe(run))
+            print("  on its optimal load (closed form): " + direct.describe(fair))
     if args.plot:
         from ..run import figures
         paths = figures.direct_response(runs, args.out)

@@ -170,6 +170,14 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     return result
 
 
+def _ledger_warnings(config) -> list:
+    """What makes the energy ledger not close (the figures are then upper bounds)."""
+    if config["piezo"]["backward_coupling"]:
+        return []
+    return ["piezo.backward_coupling = false: the load draws no energy from the mechanics, "
+            "so the harvested energy is an upper bound and the energy ledger does not close"]
+
+
 def _base_period(config) -> float:
     """One period of a sine base motion, else 1 s (the default statistics window)."""
     excitation = config["excitation"]
@@ -210,6 +218,7 @@ def _finish(config, master, store, tracker, ledger, error, out_dir, stamp) -> Re
         "energy_ledger": ledger,
         "log": master.log,
         "error": error,
+        "warnings": _ledger_warnings(config),
     }
     if out_dir is not None:
         out = Path(out_dir)
