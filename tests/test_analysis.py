@@ -83,7 +83,7 @@ def test_stable_p1_orbit_is_the_cosimulation_attractor(orbit_796, fmu_dir):
 
 
 @pytest.mark.parametrize("example, frequency, m", [
-    ("model2_controlled.toml", 7.96, 1),
+    ("../tests/data/model2_resonance.toml", 7.96, 1),
     ("model2_low_frequency.toml", 3.0, 1),    # engages once a cycle on the wrong side
     ("model2_large_stroke.toml", 15.12, 1),
     ("model3_pluck.toml", 3.3, 2)])

@@ -24,7 +24,7 @@ def test_build_writes_the_fmus(tmp_path):
         "PiezoBimorph.fmu"]
 
 
-@pytest.mark.parametrize("example", ["model1_bounce", "model2_controlled", "model3_pluck"])
+@pytest.mark.parametrize("example", ["model1_bounce", "model2_light_bimorph", "model3_pluck"])
 def test_simulate_writes_results(tmp_path, example, capsys):
     out = tmp_path / example
     assert main(["simulate", str(EXAMPLES / f"{example}.toml"), "--out", str(out), *SHORT]) == 0
@@ -77,7 +77,7 @@ def test_direct_prints_voltage_and_power(capsys):
 
 def test_export_ssp_writes_an_archive(tmp_path):
     target = tmp_path / "system.ssp"
-    assert main(["export-ssp", str(EXAMPLES / "model2_controlled.toml"), "--out",
+    assert main(["export-ssp", str(EXAMPLES / "model2_light_bimorph.toml"), "--out",
                  str(target), "-q"]) == 0
     names = zipfile.ZipFile(target).namelist()
     assert "SystemStructure.ssd" in names and "resources/ContactForce.fmu" in names

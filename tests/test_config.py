@@ -10,7 +10,7 @@ from piezofmu.run.wiring import build_models
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
 BOUNCE = ROOT / "examples" / "model1_bounce.toml"
-CONTROLLED = ROOT / "examples" / "model2_controlled.toml"
+CONTROLLED = ROOT / "tests" / "data" / "model2_resonance.toml"
 
 
 def raw(path=BOUNCE) -> dict:
@@ -40,7 +40,7 @@ def load_raw(tmp_path, data) -> dict:
 
 
 def test_examples_exist():
-    assert {p.name for p in EXAMPLES} >= {"model1_bounce.toml", "model2_controlled.toml",
+    assert {p.name for p in EXAMPLES} >= {"model1_bounce.toml", "model2_light_bimorph.toml",
                                           "model3_pluck.toml"}
 
 

@@ -106,7 +106,7 @@ def test_own_master_example(tmp_path, fmu_dir):
     assert "2 impacts in 0.06 s" in done.stdout
     printed = [float(line.split()[0]) for line in done.stdout.splitlines()[1:3]]
     assert printed == pytest.approx([t for t, _ in impacts[:2]], abs=1e-11)
-    refused = run_example([EXAMPLES / "own_master.py", EXAMPLES / "model2_controlled.toml",
+    refused = run_example([EXAMPLES / "own_master.py", EXAMPLES / "model2_light_bimorph.toml",
                            "--out", tmp_path / "o"], tmp_path, fmu_dir)
     assert refused.returncode == 1
     assert refused.stderr.strip() == ("own_master.py: error: contact.mode must be 'bounce' "

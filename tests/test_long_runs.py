@@ -200,7 +200,7 @@ def _csv(path):
 def test_hdf5_round_trips_data_and_metadata(fmu_dir, tmp_path):
     """results.h5, read with h5py alone, holds what the CSV files and units.json hold, and
     the config and summary; open_result gives back the arrays of the run."""
-    config = load_config(EXAMPLES / "model2_controlled.toml",
+    config = load_config(Path(__file__).parent / "data" / "model2_resonance.toml",
                          {"simulation.stop_time_s": 0.4, "output.format": "both"})
     out = tmp_path / "run"
     result = simulate(config, out, fmu_dir, progress=False)

@@ -34,7 +34,7 @@ from piezofmu.run.simulation import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 BOUNCE = ROOT / "examples" / "model1_bounce.toml"
-CONTROLLED = ROOT / "examples" / "model2_controlled.toml"
+CONTROLLED = ROOT / "tests" / "data" / "model2_resonance.toml"
 PLUCK = ROOT / "examples" / "model3_pluck.toml"
 
 #: model I with many impacts and no sticking (22 impacts in 1 s)

@@ -243,7 +243,7 @@ def test_bad_parameter_is_fmi2error(instantiate, parameters, name, allowed):
 # --- the SSP archive ---------------------------------------------------------------------
 
 BOUNCE = ROOT / "examples" / "model1_bounce.toml"
-CONTROLLED = ROOT / "examples" / "model2_controlled.toml"
+CONTROLLED = ROOT / "tests" / "data" / "model2_resonance.toml"
 STOP = 0.3
 
 
