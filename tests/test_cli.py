@@ -24,7 +24,7 @@ def test_build_writes_the_fmus(tmp_path):
         "PiezoBimorph.fmu"]
 
 
-@pytest.mark.parametrize("example", ["model1_bounce", "model2_light_bimorph", "model3_pluck"])
+@pytest.mark.parametrize("example", ["model1_bounce", "model2_large_stroke", "model3_pluck"])
 def test_simulate_writes_results(tmp_path, example, capsys):
     out = tmp_path / example
     assert main(["simulate", str(EXAMPLES / f"{example}.toml"), "--out", str(out), *SHORT]) == 0
