@@ -33,8 +33,10 @@ def cmd_simulate(args):
     from ..run.simulation import simulate
     config = load_config(args.config, _overrides(args.set))
     result = simulate(config, out_dir=args.out, fmu_dir=args.fmu_dir,
-                      progress=False if args.quiet else None)
+                      progress=False if args.quiet else None, max_output_gb=args.max_output_gb)
     s = result.summary
+    for warning in s["warnings"]:
+        print(f"piezofmu: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         print(json.dumps({k: s[k] for k in ("average_power_w", "energy_j", "impacts",
                                             "simulated_time_s")}, indent=2))
@@ -52,8 +54,10 @@ def cmd_direct(args):
     import math
     from ..studies import direct
     from ..packaging.cache import ensure_fmus
+    from .checks import check_direct
+    check_direct(args)
     fmu = ensure_fmus(args.fmu_dir) / "PiezoBimorph.fmu"
-    if args.frequency:
+    if args.frequency is not None:
         cases = [(args.frequency, args.amplitude or 0.02)]
     else:
         resonance = direct.natural_frequency_hz()
@@ -118,6 +122,8 @@ def parser():
     s.add_argument("--out", type=Path, required=True, help="folder for the results")
     s.add_argument("--fmu-dir", type=Path, default=None,
                    help="folder of built FMUs (default: a cache, built when missing)")
+    s.add_argument("--max-output-gb", type=float, default=None, metavar="GB",
+                   help="refuse a run whose timeseries would be larger (default 1)")
     s.set_defaults(run=cmd_simulate)
 
     m = sub.add_parser("demo", parents=[common, config],
@@ -157,11 +163,22 @@ def parser():
 
 
 def main(argv=None) -> int:
+    from .checks import check_paths
     args = parser().parse_args(argv)
     try:
+        check_paths(args)
         return args.run(args)
     except ConfigError as error:
         print(f"piezofmu: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as stop:   # SIGINT, or SIGTERM during a run (run.outputs)
+        where = getattr(args, "out", None)
+        written = f"; what was simulated is in {where}" if where is not None else ""
+        print(f"piezofmu: {stop or 'interrupted'}{written}", file=sys.stderr)
+        return 130
+    except OSError as error:            # a path the checks could not foresee
+        print(f"piezofmu: error: {error.filename or ''}: {error.strerror or error}",
+              file=sys.stderr)
         return 2
     except Exception as error:  # an FMU that failed to load or instantiate, and the like
         from ..cosim.instance import FmuError

@@ -3,7 +3,16 @@
 The schema below is the documentation: every key with its type, unit (in its name), allowed
 range and default (``REQUIRED`` when it must be given). Unknown keys, missing required keys
 and values out of range raise ``ConfigError`` naming the key. Physics-level checks (for
-example a slider crank that cannot close) are run by the physics constructors at load.
+example a slider crank that cannot close, or an initial state with the tips overlapping:
+``run.guards.check_initial_state``) are run at load.
+
+Every number is bounded to where the model means something: a linear beam of a bench-top
+harvester (tips within 0.5 m, speeds within 100 m/s, masses 0.1 mg to 10 kg, amplitudes up to
+0.2 m, voltages within 10 kV, event tolerances no coarser than 1 us). Outside the bounds the
+key is an error. Combinations that stay inside the bounds but may still mislead are warned
+at run time (``run.guards.config_warnings``: a step longer than the periods it must resolve,
+``piezo.backward_coupling = false``); the output size is checked before a run
+(``run.guards.check_output_size``).
 """
 from dataclasses import dataclass
 import math
@@ -46,62 +55,82 @@ def _any(default=REQUIRED, doc=""):
     return Key(default, float, doc=doc)
 
 
+def _in(low, high, default=REQUIRED, doc="", open_low=False):
+    """A number in [low, high] (``(low, high]`` with ``open_low``)."""
+    return Key(default, float, low, high, open_low=open_low, doc=doc)
+
+
+#: bounds shared by several keys (SI units)
+_LENGTH = (1e-5, 10.0)
+_DENSITY = (1.0, 1e5)
+_MODULUS = (1e3, 1e13)
+_POSITION = (-0.5, 0.5)
+_SPEED = (-100.0, 100.0)
+
+
 _BEAM_COMMON = {
     "model": Key(REQUIRED, str, choices=STRUCTURAL, doc="structural model"),
     "parameters_from": Key("values", str, choices=SOURCES,
                            doc="'values': lumped values below; 'geometry': geometry keys"),
-    "mass_kg": _pos(LUMPED_VALUE, "lumped equivalent tip mass m_eq"),
-    "stiffness_n_per_m": _pos(LUMPED_VALUE, "lumped equivalent stiffness k_eq"),
+    "mass_kg": _in(1e-7, 10.0, LUMPED_VALUE, "lumped equivalent tip mass m_eq"),
+    "stiffness_n_per_m": _in(1e-3, 1e9, LUMPED_VALUE, "lumped equivalent stiffness k_eq"),
     "damping_ratio": Key(REQUIRED, float, 0.0, 1.0, open_high=True, doc="in [0, 1)"),
-    "length_m": _pos(0.05), "width_m": _pos(0.01),
+    "length_m": _in(*_LENGTH, 0.05), "width_m": _in(*_LENGTH, 0.01),
 }
 
 SCHEMA = {
     "excitation": {
-        "amplitude_m": Key(REQUIRED, float, 0.0, None, doc="base amplitude Q"),
-        "frequency_hz": _pos(REQUIRED, "base frequency f"),
+        "amplitude_m": _in(0.0, 0.2, doc="base amplitude Q"),
+        "frequency_hz": _in(0.0, 1e4, doc="base frequency f", open_low=True),
     },
     "driving_beam": {
         **_BEAM_COMMON,
-        "thickness_m": _pos(5e-4), "density_kg_per_m3": _pos(1200.0),
-        "youngs_modulus_pa": _pos(2.5e9),
+        "thickness_m": _in(*_LENGTH, 5e-4), "density_kg_per_m3": _in(*_DENSITY, 1200.0),
+        "youngs_modulus_pa": _in(*_MODULUS, 2.5e9),
         "base_excited": Key(True, bool, doc="the clamp follows the base motion"),
     },
     "piezo": {
         **_BEAM_COMMON,
-        "length_m": _pos(0.0508), "width_m": _pos(0.0318),
-        "coupling_n_per_v": _any(LUMPED_VALUE, "theta for the tip coordinate"),
-        "capacitance_f": _pos(LUMPED_VALUE, "C_p"),
-        "resistance_ohm": _pos(REQUIRED, "load R"),
+        "length_m": _in(*_LENGTH, 0.0508), "width_m": _in(*_LENGTH, 0.0318),
+        "coupling_n_per_v": _in(-1.0, 1.0, LUMPED_VALUE, "theta for the tip coordinate"),
+        "capacitance_f": _in(1e-15, 1.0, LUMPED_VALUE, "C_p"),
+        "resistance_ohm": _in(1e-3, 1e12, doc="load R"),
         "base_excited": Key(False, bool, doc="directly excited bimorph"),
         "backward_coupling": Key(True, bool, doc="theta v acts on the mechanics"),
-        "piezo_thickness_m": _pos(2.6e-4), "substrate_thickness_m": _pos(1.4e-4),
-        "piezo_density_kg_per_m3": _pos(7800.0), "substrate_density_kg_per_m3": _pos(9000.0),
-        "piezo_youngs_modulus_pa": _pos(66e9), "substrate_youngs_modulus_pa": _pos(105e9),
-        "d31_m_per_v": _any(-190e-12),
-        "permittivity_t_f_per_m": _pos(1500 * 8.854187817e-12 + 190e-12**2 * 66e9),
+        "piezo_thickness_m": _in(*_LENGTH, 2.6e-4),
+        "substrate_thickness_m": _in(*_LENGTH, 1.4e-4),
+        "piezo_density_kg_per_m3": _in(*_DENSITY, 7800.0),
+        "substrate_density_kg_per_m3": _in(*_DENSITY, 9000.0),
+        "piezo_youngs_modulus_pa": _in(*_MODULUS, 66e9),
+        "substrate_youngs_modulus_pa": _in(*_MODULUS, 105e9),
+        "d31_m_per_v": _in(-1e-8, 1e-8, -190e-12),
+        "permittivity_t_f_per_m": _in(8.8e-12, 1e-6, 1500 * 8.854187817e-12 + 190e-12**2 * 66e9),
     },
     "contact": {
         "mode": Key(REQUIRED, str, choices=MODES),
         "restitution": Key(REQUIRED, float, 0.0, 1.0, doc="Newton coefficient e in [0, 1]"),
-        "gap_m": Key(REQUIRED, float, 0.0, None, doc="delta: driving tip below piezo tip"),
-        "stick_velocity_m_per_s": _pos(1e-6, "impacts slower than this end in sticking"),
+        "gap_m": _in(0.0, 0.5, doc="delta: driving tip below piezo tip"),
+        "stick_velocity_m_per_s": _in(1e-12, 1.0, 1e-6,
+                                      "impacts slower than this end in sticking"),
     },
     "controller": {
-        "pinion_radius_m": _pos(2.0e-3 / (math.pi / 2)), "crank_radius_m": _pos(1.0e-3),
-        "rod_length_m": _pos(1.0e-3), "crank_offset_m": _any(0.0),
-        "crank_angle_at_rest_rad": _any(-math.pi / 2), "lever_gain": _pos(2.0),
-        "engage_offset_m": _any(3.0e-3),
+        "pinion_radius_m": _in(1e-6, 1.0, 2.0e-3 / (math.pi / 2)),
+        "crank_radius_m": _in(1e-6, 1.0, 1.0e-3),
+        "rod_length_m": _in(1e-6, 1.0, 1.0e-3), "crank_offset_m": _in(-1.0, 1.0, 0.0),
+        "crank_angle_at_rest_rad": _in(-2 * math.pi, 2 * math.pi, -math.pi / 2),
+        "lever_gain": _in(1e-3, 1e3, 2.0),
+        "engage_offset_m": _in(-1.0, 1.0, 3.0e-3),
     },
     "simulation": {
-        "stop_time_s": _pos(REQUIRED), "output_interval_s": _pos(REQUIRED),
-        "event_tolerance_s": _pos(1e-12, "impact times to this accuracy"),
-        "max_step_s": _pos(1e-3, "longest communication step (event detection)"),
+        "stop_time_s": _in(0.0, 1e7, open_low=True),
+        "output_interval_s": _in(1e-9, 1e7),
+        "event_tolerance_s": _in(1e-15, 1e-6, 1e-12, "impact times to this accuracy"),
+        "max_step_s": _in(1e-7, 1.0, 1e-3, "longest communication step (event detection)"),
     },
     "initial": {
-        "driving_z_m": _any(REQUIRED), "driving_zdot_m_per_s": _any(REQUIRED),
-        "piezo_z_m": _any(REQUIRED), "piezo_zdot_m_per_s": _any(REQUIRED),
-        "voltage_v": _any(REQUIRED),
+        "driving_z_m": _in(*_POSITION), "driving_zdot_m_per_s": _in(*_SPEED),
+        "piezo_z_m": _in(*_POSITION), "piezo_zdot_m_per_s": _in(*_SPEED),
+        "voltage_v": _in(-1e4, 1e4),
     },
 }
 OPTIONAL_SECTIONS = ("controller",)
@@ -166,23 +195,31 @@ def validate(raw: dict) -> dict:
 
 def _check_physics(config: dict):
     """Run the physics constructors once so that their range errors surface at load."""
+    from .guards import check_initial_state
     from .wiring import build_models
     try:
-        build_models(config)
-    except ValueError as error:
+        models = build_models(config)
+    except (ValueError, ArithmeticError) as error:
         raise ConfigError(str(error)) from None
     sim = config["simulation"]
     if sim["output_interval_s"] > sim["stop_time_s"]:
         raise ConfigError("simulation.output_interval_s must be <= simulation.stop_time_s")
+    check_initial_state(config, models)
 
 
 def load_config(path, overrides: dict | None = None) -> dict:
     """Load and validate a TOML config; ``overrides`` maps 'section.key' to values."""
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"config file {path} not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config {path} is a folder, not a TOML file") from None
+    except UnicodeDecodeError as error:
+        raise ConfigError(f"config {path} is not UTF-8 text (byte {error.start})") from None
+    except OSError as error:
+        raise ConfigError(f"config {path}: cannot read ({error.strerror or error})") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML: {error}") from None
     for dotted, value in (overrides or {}).items():

@@ -1,12 +1,11 @@
 """``simulate(config)``: run the harvester of a config through its FMUs on fmpy."""
 import csv
-import json
 import math
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from . import phases
+from . import guards, outputs, phases
 from ..packaging.cache import ensure_fmus
 from .config import load_config
 from ..cosim.instance import FmuError, FmuInstance
@@ -42,6 +41,9 @@ PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
           "piezo.energy": ("piezo", "energy"), "controller.x": ("controller", "x"),
           "controller.engaged": ("controller", "engaged")}
 LEDGER = ("work_base", "work_contact", "energy_dissipated", "energy_stored")
+#: checked finite after every communication step
+WATCHED = {"driving": ("z", "zdot", "energy_stored"),
+           "piezo": ("z", "zdot", "voltage", "energy", "energy_stored")}
 
 
 class _Progress:
@@ -68,16 +70,32 @@ class _Progress:
             self.bar.close()
 
 
-def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate") -> Result:
+def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate",
+             max_output_gb=None) -> Result:
     """Run a config (dict from ``load_config`` or a path to a TOML file).
 
     Writes timeseries.csv, impacts.csv, phases.csv and summary.json to ``out_dir`` when
-    given. ``progress``: a progress bar (None: when stderr is a terminal). An FMU error ends the run; what was simulated until then is kept and written,
-    and ``Result.error`` says why.
+    given (``run.outputs``: the folder is locked, an older run's files removed, and
+    summary.json says ``"complete": false`` until the run has ended). ``progress``: a
+    progress bar (None: when stderr is a terminal). A run whose timeseries would exceed
+    ``max_output_gb`` (default 1) is refused (ConfigError). An FMU error or a non-finite
+    state ends the run; what was simulated until then is kept and written, and
+    ``Result.error`` says why. SIGINT/SIGTERM end it the same way, then raise
+    ``outputs.Interrupted`` (a KeyboardInterrupt carrying the Result).
     """
     if not isinstance(config, dict):
         config = load_config(config)
-    fmu_dir = ensure_fmus(fmu_dir)
+    guards.check_output_size(config, max_output_gb)
+    with outputs.RunFolder(out_dir, {"label": label}) as folder, \
+            outputs.stop_signals() as stop:
+        result = _run(config, out_dir, ensure_fmus(fmu_dir), progress, label, stop)
+        folder.finish(result.summary)
+    if result.summary.get("interrupted"):
+        raise outputs.Interrupted(result.error, result)
+    return result
+
+
+def _run(config, out_dir, fmu_dir, progress, label, stop) -> Result:
     params = fmu_parameters(config)
     c, sim = config["contact"], config["simulation"]
     instances = {}
@@ -96,12 +114,22 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
         master = Master(instances["driving"], instances["piezo"], settings, recorder,
                         gate=controller if c["mode"] == "controlled" else None,
                         connections=[(instances["driving"], "z_base", controller, "z_base")])
-        error = None
+        error = interrupted = None
         bar = _Progress(progress, 0.0, sim["stop_time_s"], label)
+        watch = guards.FiniteWatch({key: (instances[key], WATCHED[key]) for key in WATCHED})
+        initial_stored = sum(instances[key].get("energy_stored") for key in WATCHED)
+
+        def on_step(time):
+            bar(time)
+            watch(time)
+            stop(time)
         try:
-            master.run(sim["stop_time_s"], on_step=bar)
-        except FmuError as failure:
+            stop(master.time)
+            master.run(sim["stop_time_s"], on_step=on_step)
+        except (FmuError, guards.NonFiniteState) as failure:
             error = str(failure)
+        except outputs.StopRequested as request:
+            error = interrupted = str(request)
         finally:
             bar.close()
             recorder.close()
@@ -110,7 +138,16 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     finally:
         for instance in instances.values():
             instance.close()
-    return _finish(config, master, recorder, ledger, error, out_dir)
+    result = _finish(config, master, recorder, ledger, error, out_dir)
+    s = result.summary
+    s["complete"] = error is None
+    s["interrupted"] = interrupted is not None
+    totals = guards.run_ledger(ledger, initial_stored, s["energy_j"])
+    s["warnings"] = (guards.config_warnings(config, build_models(config))
+                     + guards.ledger_warnings(totals, config["piezo"]["backward_coupling"]))
+    s["energy_ledger"]["imbalance_j"] = totals.residual
+    s["files"] = list(outputs.RUN_FILES) if out_dir is not None else []
+    return result
 
 
 def _finish(config, master, recorder, ledger, error, out_dir) -> Result:
@@ -137,5 +174,4 @@ def _finish(config, master, recorder, ledger, error, out_dir) -> Result:
             writer = csv.DictWriter(handle, fieldnames=["phase", "start", "end"])
             writer.writeheader()
             writer.writerows(intervals)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return Result(summary, rows, recorder.impacts, intervals, master.log, error, config)

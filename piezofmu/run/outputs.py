@@ -1,0 +1,181 @@
+"""The life of a run's output folder, and of a run that is stopped.
+
+``RunFolder(out_dir)`` (a context manager) makes the folder one run's own:
+
+* it takes an exclusive lock (``.piezofmu.lock``, POSIX ``fcntl.flock``, released by the OS
+  when the process dies) and refuses a folder held by a running process, naming its pid;
+* it removes every file an older run wrote there (``RUN_FILES`` and the files that run's
+  summary lists), so no old file is left beside the new ones;
+* it writes ``summary.json`` with ``"complete": false`` at once, and ``finish`` rewrites it
+  at the end (atomically: temporary file and rename). A folder whose summary says
+  ``complete: false`` holds a run that was killed, failed or is still running.
+
+``stop_signals()`` turns SIGINT and SIGTERM into a request that the run checks between
+communication steps (``check``), so a stop never lands inside an FMU's Python code (which
+would report "doStep failed") and what was simulated is written.
+"""
+import json
+import math
+import multiprocessing
+import os
+import signal
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+
+from .config import ConfigError
+
+try:
+    import fcntl
+except ImportError:     # Windows: no lock (documented in the README as untested)
+    fcntl = None
+
+LOCK_NAME = ".piezofmu.lock"
+#: files a run writes into its folder (all replaced or removed by the next run)
+RUN_FILES = ("timeseries.csv", "impacts.csv", "phases.csv", "summary.json")
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT or SIGTERM; what was simulated is written (``result``)."""
+
+    def __init__(self, message: str, result=None):
+        super().__init__(message)
+        self.message, self.result = message, result
+
+    def __str__(self):
+        return self.message
+
+
+class StopRequested(Exception):
+    """Raised between communication steps after SIGINT/SIGTERM."""
+
+
+def finite_json(value):
+    """``value`` with every non-finite float replaced by None (valid, strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_json(v) for v in value]
+    return value
+
+
+def write_json(path: Path, data: dict):
+    """Strict JSON (no NaN), written to a temporary file and renamed over ``path``."""
+    path = Path(path)
+    part = path.with_name(f".{path.name}.{os.getpid()}.part")
+    part.write_text(json.dumps(finite_json(data), indent=2, allow_nan=False) + "\n")
+    os.replace(part, path)
+
+
+def prepare_folder(out_dir, option: str = "--out") -> Path:
+    """Create ``out_dir`` (ConfigError naming ``option`` if it is a file or unwritable)."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{option} {out} is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test.{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise ConfigError(f"{option} {out}: cannot write there ({error.strerror or error})") \
+            from None
+    return out
+
+
+class RunFolder:
+    """One run's output folder (``out_dir`` None: no files, nothing to do)."""
+
+    def __init__(self, out_dir, header: dict | None = None):
+        self.out = None if out_dir is None else Path(out_dir)
+        self.header = dict(header or {})
+        self._lock = None
+
+    def __enter__(self):
+        if self.out is None:
+            return self
+        prepare_folder(self.out)
+        self._acquire()
+        try:
+            self._remove_older_run()
+            write_json(self.out / "summary.json", {"complete": False, **self.header})
+        except BaseException:
+            self._release()
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        self._release()
+        return False
+
+    def finish(self, summary: dict):
+        """Write the final summary (``complete`` is the caller's to set)."""
+        if self.out is not None:
+            write_json(self.out / "summary.json", {**self.header, **summary})
+
+    def _acquire(self):
+        if fcntl is None:
+            return
+        handle = open(self.out / LOCK_NAME, "a+")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            handle.close()
+            raise ConfigError(f"--out {self.out} is in use by a running piezofmu process "
+                              f"(pid {holder}): wait for it, or choose another folder") \
+                from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        self._lock = handle
+
+    def _release(self):
+        if self._lock is not None:
+            self._lock.close()       # closing drops the flock
+            self._lock = None
+
+    def _remove_older_run(self):
+        names = set(RUN_FILES)
+        try:
+            listed = json.loads((self.out / "summary.json").read_text()).get("files", [])
+            names.update(n for n in listed if isinstance(n, str) and Path(n).name == n)
+        except (OSError, ValueError, AttributeError):
+            pass
+        for name in names:
+            path = self.out / name
+            if path.is_file() or path.is_symlink():
+                path.unlink()
+
+
+@contextmanager
+def stop_signals():
+    """SIGINT/SIGTERM set a flag that ``check(time)`` turns into StopRequested.
+
+    Installed only in the main thread of the main process (signal handlers must be; sweep
+    workers keep the default, so that they die with a SIGTERM)."""
+    state = {"signal": None}
+
+    def check(time: float):
+        if state["signal"] is not None:
+            raise StopRequested(f"interrupted at t = {time:.6g} s")
+
+    installable = (threading.current_thread() is threading.main_thread()
+                   and multiprocessing.parent_process() is None)
+    if not installable:
+        yield check
+        return
+
+    def handler(signum, frame):
+        state["signal"] = signum
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield check
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
