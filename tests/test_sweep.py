@@ -46,7 +46,7 @@ def test_pool_sweep_equals_simulate(pool_sweep, fmu_dir):
         assert row["peak_voltage_v"] == max(abs(r["piezo.voltage"]) for r in result.rows)
     lines = (out / "sweep.csv").read_text().splitlines()
     assert lines[0] == ("index,excitation.frequency_hz,average_power_w,energy_j,impacts,"
-                        "peak_voltage_v,error")
+                        "peak_voltage_v,error,warnings")
     assert lines[1].split(",")[2] == repr(rows[0]["average_power_w"])
     assert len(lines) == 5
     paths = plot_sweep(rows, [("excitation.frequency_hz", FREQUENCIES)], out)
@@ -121,7 +121,7 @@ def test_resume_keeps_rows_and_computes_only_missing(pool_sweep, fmu_dir, tmp_pa
     lines = (out / "sweep.csv").read_text().splitlines(keepends=True)
     # row 0 edited (a recomputation would restore it), row 2 missing, row 3 first, and a
     # line cut by a kill while it was written
-    edited = lines[1].rsplit(",", 1)[0] + ',"FmuError: edited, ""by hand"""\n'
+    edited = lines[1].rsplit(",", 2)[0] + ',"FmuError: edited, ""by hand""",\n'
     results.write_text(lines[0] + lines[4] + edited + lines[2] + lines[3][:12])
     got = run_sweep(CONFIG, [("excitation.frequency_hz", FREQUENCIES)], results,
                     overrides=SHORT, workers=1, resume=True, progress=False, fmu_dir=fmu_dir)

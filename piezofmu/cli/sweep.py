@@ -1,5 +1,6 @@
 """``piezofmu sweep``: the command line of parameter sweeps."""
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -26,9 +27,23 @@ def _count(text, what):
     return value
 
 
+def _range(args, suffix=""):
+    """(from, to) of an axis; refused when from > to (the grid runs from low to high)."""
+    start = _number(getattr(args, f"start{suffix}"), f"--from{suffix}")
+    stop = _number(getattr(args, f"stop{suffix}"), f"--to{suffix}")
+    if start > stop:
+        raise ConfigError(f"--from{suffix} ({start:g}) is greater than --to{suffix} "
+                          f"({stop:g}): give the range from low to high")
+    return start, stop
+
+
 def _axes_from_args(args) -> list:
-    axes = [(args.param, axis_values(_number(args.start, "--from"), _number(args.stop, "--to"),
-                                     _count(args.points, "--points"), args.log, args.param))]
+    from ..run.guards import check_sweep_size
+    counts = [_count(args.points, "--points")]
+    if args.param2 is not None and args.points2 is not None:
+        counts.append(_count(args.points2, "--points2"))
+    check_sweep_size(math.prod(counts), args.max_output_gb)
+    axes = [(args.param, axis_values(*_range(args), counts[0], args.log, args.param))]
     second = (args.start2, args.stop2, args.points2)
     if args.param2 is None:
         if any(value is not None for value in second):
@@ -38,9 +53,7 @@ def _axes_from_args(args) -> list:
                    if value is None]
         if missing:
             raise ConfigError(f"--param2 needs {', '.join(missing)}")
-        axes.append((args.param2, axis_values(_number(args.start2, "--from2"),
-                                              _number(args.stop2, "--to2"),
-                                              _count(args.points2, "--points2"), args.log,
+        axes.append((args.param2, axis_values(*_range(args, "2"), counts[1], args.log,
                                               args.param2)))
     for key, _ in axes:
         _check_key(key, "--param")
@@ -75,6 +88,11 @@ def cmd_sweep(args) -> int:
         print(f"{len(rows)} points in {results}")
         for path in plots:
             print(path)
+    warned = [row for row in rows if row.get("warnings")]
+    if warned:
+        print(f"piezofmu: warning: {len(warned)} of {len(rows)} points carry warnings (see the "
+              f"warnings column of {results}); first: point {warned[0]['index']}: "
+              f"{warned[0]['warnings']}", file=sys.stderr)
     if failed:
         print(f"piezofmu: warning: {len(failed)} of {len(rows)} points failed (see the error "
               f"column of {results}); first: point {failed[0]['index']}: {failed[0]['error']}",
@@ -122,6 +140,8 @@ def add_sweep_command(subparsers, parents=None):
                    help="keep the points already in OUT/sweep.csv, run only the missing")
     s.add_argument("--fmu-dir", type=Path, default=None,
                    help="folder of built FMUs (default: a cache, built when missing)")
+    s.add_argument("--max-output-gb", type=float, default=None, metavar="GB",
+                   help="refuse a sweep whose results file would be larger (default 1)")
     s.set_defaults(run=cmd_sweep)
     return s
 

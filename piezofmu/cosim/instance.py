@@ -3,7 +3,11 @@
 Errors from the FMU (status worse than warning) are raised as ``FmuError`` carrying the
 messages the FMU logged, so callers can report the cause in one line.
 """
+import atexit
 import itertools
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 from fmpy import extract, read_model_description
@@ -14,18 +18,48 @@ from fmpy import calloc, free
 
 _counter = itertools.count()
 _extracted: dict = {}
+_PREFIX = "piezofmu-fmu-"       # + pid: the extraction folders of one process
 
 
 def _unzipped(path: Path) -> str:
     """One extraction per FMU file and process.
 
     pythonfmu's library must never be unloaded (it holds Python objects; reloading it after
-    dlclose crashes), so instances share one extracted copy and its loaded library.
+    dlclose crashes), so instances share one extracted copy and its loaded library. The
+    folders are removed when the process exits (normally or by an exception); those of a
+    process that was killed are removed by the next one that extracts.
     """
     key = (str(path.resolve()), path.stat().st_mtime_ns)
     if key not in _extracted:
-        _extracted[key] = extract(str(path))
+        if not _extracted:
+            _remove_stale_extractions()
+            atexit.register(_remove_extractions)
+        folder = tempfile.mkdtemp(prefix=f"{_PREFIX}{os.getpid()}-")
+        try:
+            _extracted[key] = extract(str(path), unzipdir=folder)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
     return _extracted[key]
+
+
+def _remove_extractions():
+    for folder in _extracted.values():
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _remove_stale_extractions():
+    """Remove the extraction folders of processes that no longer run."""
+    for folder in Path(tempfile.gettempdir()).glob(f"{_PREFIX}*-*"):
+        try:
+            pid = int(folder.name[len(_PREFIX):].split("-")[0])
+            os.kill(pid, 0)
+        except ValueError:
+            continue
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except PermissionError:
+            continue            # alive, another user's
 
 
 class FmuError(RuntimeError):

@@ -13,6 +13,7 @@ What pythonfmu 0.7 leaves to do, and why:
   * ``resources/requirements.txt`` with the Python packages the FMU imports.
 """
 import hashlib
+import os
 import re
 import shutil
 import subprocess
@@ -109,13 +110,22 @@ def build_one(name: str, out: Path) -> Path:
 
 
 def write_deterministic_zip(target: Path, files: dict):
-    """Zip ``files`` (name -> bytes) in sorted order with fixed dates and permissions."""
-    with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as archive:
-        for arcname in sorted(files):
-            info = zipfile.ZipInfo(arcname, date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            archive.writestr(info, files[arcname])
+    """Zip ``files`` (name -> bytes) in sorted order with fixed dates and permissions.
+
+    Written to a temporary file beside ``target`` and renamed over it: a reader sees the
+    old file or the whole new one, never a part (a build killed mid-write leaves no FMU)."""
+    target = Path(target)
+    part = target.with_name(f".{target.name}.{os.getpid()}.part")
+    try:
+        with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as archive:
+            for arcname in sorted(files):
+                info = zipfile.ZipInfo(arcname, date_time=_ZIP_DATE)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                archive.writestr(info, files[arcname])
+        os.replace(part, target)
+    finally:
+        part.unlink(missing_ok=True)
 
 
 def finish_model_description(xml: bytes, name: str) -> bytes:

@@ -1,8 +1,21 @@
-"""The FMU cache: built FMUs kept per source hash, built on first use."""
+"""The FMU cache: built FMUs kept per source hash, built on first use.
+
+Safe with concurrent first runs and killed builds: FMUs are written atomically (temporary
+file and rename, ``build.write_deterministic_zip``) under an exclusive lock on the folder
+(``.build.lock``), and a cached FMU is verified (a complete zip whose every member passes
+its CRC, with a model description) before use; a broken one is rebuilt.
+"""
 import os
+import zipfile
+from contextlib import contextmanager
 from pathlib import Path
 
 from . import build as fmu_build
+
+try:
+    import fcntl
+except ImportError:     # Windows: builds are not locked (documented as untested)
+    fcntl = None
 
 
 def fmu_cache_dir() -> Path:
@@ -13,14 +26,49 @@ def fmu_cache_dir() -> Path:
     return base / "piezofmu" / "fmus" / fmu_build.source_hash()
 
 
+def fmu_is_usable(path: Path) -> bool:
+    """Is ``path`` a whole FMU archive (every member's CRC right, a model description)?"""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return ("modelDescription.xml" in archive.namelist()
+                    and archive.testzip() is None)
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError):
+        return False
+
+
+@contextmanager
+def _build_lock(fmu_dir: Path):
+    """Exclusive lock on ``fmu_dir`` for the time of a build (blocks other builders)."""
+    if fcntl is None:
+        yield
+        return
+    with open(fmu_dir / ".build.lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _missing(fmu_dir: Path) -> list[str]:
+    return [name for name in fmu_build.FMUS if not fmu_is_usable(fmu_dir / f"{name}.fmu")]
+
+
 def ensure_fmus(fmu_dir: Path | None = None) -> Path:
-    """Build the FMUs into ``fmu_dir`` (default: the cache) unless they are there."""
+    """Build the FMUs into ``fmu_dir`` (default: the cache) unless they are there, whole."""
     fmu_dir = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
-    if not all((fmu_dir / f"{name}.fmu").exists() for name in fmu_build.FMUS):
-        fmu_build.build_all(fmu_dir)
+    if not _missing(fmu_dir):
+        return fmu_dir
+    fmu_dir.mkdir(parents=True, exist_ok=True)
+    with _build_lock(fmu_dir):
+        for name in _missing(fmu_dir):      # again: another process may have built them
+            fmu_build.build_one(name, fmu_dir)
     return fmu_dir
 
 
 def build_fmus(out_dir=None) -> list[Path]:
     """Build every FMU into ``out_dir`` (default: the cache the runs use); the paths."""
-    return fmu_build.build_all(Path(out_dir) if out_dir else fmu_cache_dir())
+    out = Path(out_dir) if out_dir else fmu_cache_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    with _build_lock(out):
+        return fmu_build.build_all(out)

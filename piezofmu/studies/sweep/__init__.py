@@ -24,8 +24,9 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
   so an interrupted-then-resumed sweep gives the same bytes as an uninterrupted one.
 
 Columns: ``index``, the axis keys, ``average_power_w``, ``energy_j``, ``impacts``,
-``peak_voltage_v`` (max |piezo.voltage| over the run's recorded rows) and ``error`` (empty
-when the point ran to the end). Values of a failed run are what was simulated until the
+``peak_voltage_v`` (max |piezo.voltage| over the run's recorded rows), ``error`` (empty
+when the point ran to the end) and ``warnings`` (the run's ``summary.json`` warnings, joined
+by "; ": an open energy ledger, ``backward_coupling = false``, a suspect step). Values of a failed run are what was simulated until the
 failure (empty when nothing was).
 """
 import json

@@ -2,6 +2,7 @@
 import math
 from pathlib import Path
 
+from ...run.guards import BACKWARD_COUPLING_WARNING
 from .grid import _fmt, normalize_axes
 
 
@@ -56,6 +57,8 @@ def plot_sweep(rows, axes, out_dir) -> list[Path]:
 
     failed = sum(1 for row in rows if row.get("error"))
     note = f" ({failed} failed point{'s' if failed != 1 else ''} left out)" if failed else ""
+    if any(BACKWARD_COUPLING_WARNING in (row.get("warnings") or "") for row in rows):
+        note += "\nbackward_coupling = false: power not drawn from the mechanics"
     if len(axes) == 1:
         key, values = axes[0]
         x = values if _numeric(values) else [_fmt(v) for v in values]

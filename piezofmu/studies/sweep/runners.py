@@ -1,6 +1,7 @@
 """Where sweep points run: local worker processes or a Dask cluster, each with its FMUs."""
 import hashlib
 import json
+import math
 import os
 import tempfile
 import threading
@@ -8,7 +9,8 @@ from pathlib import Path
 
 from ...run.config import ConfigError
 
-RESULT_COLUMNS = ("average_power_w", "energy_j", "impacts", "peak_voltage_v", "error")
+RESULT_COLUMNS = ("average_power_w", "energy_j", "impacts", "peak_voltage_v", "error",
+                  "warnings")
 
 
 class SweepError(RuntimeError):
@@ -80,12 +82,14 @@ def run_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None) -> di
         with _sim_lock:
             result = simulate(config, fmu_dir=fmu_dir, progress=False)
         s = result.summary
-        out["average_power_w"] = float(s["average_power_w"])
-        out["energy_j"] = float(s["energy_j"])
+        finite = lambda value: value if math.isfinite(value) else None  # noqa: E731
+        out["average_power_w"] = finite(float(s["average_power_w"]))
+        out["energy_j"] = finite(float(s["energy_j"]))
         out["impacts"] = int(s["impacts"])
         volts = [abs(row["piezo.voltage"]) for row in result.rows if "piezo.voltage" in row]
         out["peak_voltage_v"] = float(max(volts)) if volts else None
         out["error"] = _one_line(result.error) if result.error else None
+        out["warnings"] = _one_line("; ".join(s["warnings"])) or None
     except BaseException as failure:  # noqa: BLE001 - recorded, the sweep goes on
         if isinstance(failure, (KeyboardInterrupt, SystemExit)):
             raise
@@ -94,9 +98,35 @@ def run_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None) -> di
 
 
 def _ignore_sigint():
-    """Worker initializer: Ctrl-C is the master's to handle (it stops the workers)."""
+    """Worker initializer: Ctrl-C is the master's to handle (it stops the workers); the
+    worker dies with the master, however the master ends (SIGKILL included)."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent(os.getppid())
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int, poll_s: float = 0.5):
+    """Linux: the kernel sends SIGKILL when the parent exits (prctl PR_SET_PDEATHSIG);
+    everywhere: a daemon thread ends the process once the parent is gone (the parent's
+    pid changes when it dies)."""
+    import ctypes
+    import signal
+    import time
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL))
+    except (OSError, AttributeError):
+        pass
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)
+    if os.getppid() != parent:      # it died before the prctl took effect
+        os._exit(1)
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _stop_workers(pool):

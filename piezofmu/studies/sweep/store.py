@@ -9,7 +9,7 @@ from ...run.config import ConfigError
 from .grid import _fmt
 from .runners import RESULT_COLUMNS, _sha256
 
-META_VERSION = 1
+META_VERSION = 2    # 2: the warnings column
 
 
 class SweepMismatch(ConfigError):
@@ -32,11 +32,11 @@ def _row_fields(row, axes) -> list[str]:
 
 
 def _parse_result(fields: list[str]) -> dict:
-    power, energy, impacts, peak, error = fields
+    power, energy, impacts, peak, error, warnings = fields
     number = lambda text: float(text) if text else None  # noqa: E731
     return {"average_power_w": number(power), "energy_j": number(energy),
             "impacts": int(impacts) if impacts else None, "peak_voltage_v": number(peak),
-            "error": error or None}
+            "error": error or None, "warnings": warnings or None}
 
 
 def _meta_path(results_path: Path) -> Path:
