@@ -145,7 +145,7 @@ def _run(config, out_dir, fmu_dir, progress, label, stop) -> Result:
     totals = guards.run_ledger(ledger, initial_stored, s["energy_j"])
     s["warnings"] = (guards.config_warnings(config, build_models(config))
                      + guards.ledger_warnings(totals, config["piezo"]["backward_coupling"]))
-    s["energy_ledger"]["imbalance_j"] = totals.residual
+    s["energy_ledger"].update(initial_stored_j=initial_stored, imbalance_j=totals.residual)
     s["files"] = list(outputs.RUN_FILES) if out_dir is not None else []
     return result
 

@@ -57,6 +57,8 @@ def run(out_dir, config_path=DEFAULT_CONFIG, overrides=None, progress=None, echo
     for row in table:
         echo(f"{row['case']:<26}{row['average_power_w']:>15.4g}{row['peak_voltage_v']:>18.4g}"
              f"{row['impacts']:>9d}")
+    for warning in dict.fromkeys(controlled.summary["warnings"] + bounce.summary["warnings"]):
+        echo(f"note: {warning}")
 
     figures = out / "figures"
     plots.tip_displacements({"controlled impact": controlled, "no controller": bounce}, figures)
