@@ -7,6 +7,7 @@ its CRC, with a model description) before use; a broken one is rebuilt.
 """
 import os
 import zipfile
+import zlib
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -32,7 +33,7 @@ def fmu_is_usable(path: Path) -> bool:
         with zipfile.ZipFile(path) as archive:
             return ("modelDescription.xml" in archive.namelist()
                     and archive.testzip() is None)
-    except (OSError, zipfile.BadZipFile, EOFError, ValueError):
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError, zlib.error):
         return False
 
 

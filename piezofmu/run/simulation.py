@@ -130,6 +130,7 @@ def _run(config, out_dir, fmu_dir, progress, label, stop) -> Result:
             error = str(failure)
         except outputs.StopRequested as request:
             error = interrupted = str(request)
+            recorder.row(master, "interrupted")     # the timeseries reaches the stop
         finally:
             bar.close()
             recorder.close()
