@@ -97,12 +97,12 @@ def run_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None) -> di
     return out
 
 
-def _ignore_sigint():
+def _ignore_sigint(parent: int | None = None):
     """Worker initializer: Ctrl-C is the master's to handle (it stops the workers); the
-    worker dies with the master, however the master ends (SIGKILL included)."""
+    worker dies with the master (pid ``parent``), however the master ends (SIGKILL too)."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent(os.getppid())
+    _die_with_parent(os.getppid() if parent is None else parent)
 
 
 _PR_SET_PDEATHSIG = 1
@@ -145,6 +145,7 @@ def _run_local(jobs, spec, workers, on_result):
     import multiprocessing
     workers = max(1, min(int(workers or os.cpu_count() or 1), len(jobs)))
     pool = cf.ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint,
+                                  initargs=(os.getpid(),),
                                   mp_context=multiprocessing.get_context("spawn"))
     try:
         futures = {pool.submit(run_point, config, spec): index for index, config in jobs}
