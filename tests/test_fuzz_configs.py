@@ -9,6 +9,7 @@ below), few examples.
 import json
 import math
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -76,7 +77,7 @@ def _finite(value) -> bool:
     return True
 
 
-@settings(max_examples=12, deadline=None, derandomize=True,
+@settings(max_examples=25, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(raw=configs())
 def test_no_silent_wrong_numbers(fmu_dir, tmp_path_factory, raw):
@@ -97,7 +98,8 @@ def test_no_silent_wrong_numbers(fmu_dir, tmp_path_factory, raw):
         assert "\n" not in result.error
         return
     assert _finite(s), s
-    assert all(_finite(list(row.values())[2:]) for row in result.rows[:: 50])
+    assert all(np.isfinite(values).all() for name, values in result.timeseries.items()
+               if name != "event")
     ledger = guards.run_ledger(s["energy_ledger"], s["energy_ledger"]["initial_stored_j"],
                                s["energy_j"])
     said = " ".join(s["warnings"])
