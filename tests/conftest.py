@@ -28,3 +28,9 @@ def instantiate(fmu_dir):
     yield make
     for instance in made:
         instance.close()
+
+
+@pytest.fixture
+def use_session_fmus(fmu_dir, monkeypatch):
+    """The commands and runs use the session's FMUs instead of building into the user cache."""
+    monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(fmu_dir))

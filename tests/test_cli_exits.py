@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from cli_output import error_line
 
 from piezofmu.cli import main
 
@@ -20,16 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 BOUNCE = ROOT / "examples" / "model1_bounce.toml"
 
 
-@pytest.fixture(autouse=True)
-def built_fmus(fmu_dir, monkeypatch):
-    monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(fmu_dir))
-
-
-def one_error(capsys) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    assert err[0].startswith("piezofmu: error: "), err
-    return err[0][len("piezofmu: error: "):]
+pytestmark = pytest.mark.usefixtures("use_session_fmus")
 
 
 # --- 9. sweeps -----------------------------------------------------------------------------
@@ -91,7 +83,7 @@ def test_sweep_from_greater_than_to_is_refused(tmp_path, capsys):
     code = main(["sweep", str(BOUNCE), "--param", "excitation.frequency_hz", "--from", "10",
                  "--to", "5", "--points", "3", "--out", str(tmp_path)])
     assert code == 2
-    assert one_error(capsys) == "--from (10) is greater than --to (5): give the range from " \
+    assert error_line(capsys) == "--from (10) is greater than --to (5): give the range from " \
                                 "low to high"
     assert not (tmp_path / "sweep.csv").exists()
 
@@ -144,5 +136,5 @@ def test_bad_paths_and_options_exit_2_naming_them(paths, capsys, case):
     argv, message = CASES[case]
     argv = [str(a).format(**paths) for a in argv]
     assert main(argv) == 2
-    assert one_error(capsys).startswith(message.format(**paths))
+    assert error_line(capsys).startswith(message.format(**paths))
     assert not (paths["dir"] / "o").exists() and not (paths["dir"] / "nonexistent").exists()

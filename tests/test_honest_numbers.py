@@ -13,9 +13,10 @@ import math
 from pathlib import Path
 
 import pytest
+from cli_output import error_line
 
 from piezofmu.cli import main
-from piezofmu.physics.ledger import TOLERANCE, Ledger
+from piezofmu.physics.ledger import Ledger
 from piezofmu.run import guards
 from piezofmu.run.config import SCHEMA, ConfigError, load_config
 from piezofmu.run.simulation import simulate
@@ -28,16 +29,7 @@ PLUCK = EXAMPLES / "model3_pluck.toml"
 SHORT = {"simulation.stop_time_s": 0.3}
 
 
-@pytest.fixture(autouse=True)
-def built_fmus(fmu_dir, monkeypatch):
-    monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(fmu_dir))
-
-
-def one_error_line(capsys) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    assert err[0].startswith("piezofmu: error: ")
-    return err[0]
+pytestmark = pytest.mark.usefixtures("use_session_fmus")
 
 
 def ledger_of(result) -> Ledger:
@@ -51,7 +43,7 @@ def test_overlapped_start_is_an_error_naming_the_keys(tmp_path, capsys):
     """driving_z_m = 3 mm with a 1 mm gap: the tips start 2 mm into each other."""
     code = main(["simulate", str(BOUNCE), "--out", str(tmp_path / "o"),
                  "--set", "initial.driving_z_m=0.003"])
-    line = one_error_line(capsys)
+    line = error_line(capsys)
     assert code == 2
     assert "[initial] piezo_z_m" in line and "driving_z_m" in line and "contact.gap_m" in line
     assert "by 0.002 m" in line
@@ -158,7 +150,7 @@ def test_backward_coupling_off_is_warned_everywhere(fmu_dir, tmp_path, capsys):
                                         ("piezo.coupling_n_per_v", 1e300)])
 def test_huge_inputs_are_refused(tmp_path, capsys, key, value):
     code = main(["simulate", str(BOUNCE), "--out", str(tmp_path), "--set", f"{key}={value}"])
-    assert code == 2 and key in one_error_line(capsys)
+    assert code == 2 and key in error_line(capsys)
 
 
 def _unchecked(overrides):

@@ -29,9 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 BOUNCE = ROOT / "examples" / "model1_bounce.toml"
 
 
-@pytest.fixture(autouse=True)
-def built_fmus(fmu_dir, monkeypatch):
-    monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(fmu_dir))
+pytestmark = pytest.mark.usefixtures("use_session_fmus")
 
 
 def _cli(*args, env=None, **kwargs):
