@@ -138,3 +138,22 @@ def test_bad_paths_and_options_exit_2_naming_them(paths, capsys, case):
     assert main(argv) == 2
     assert error_line(capsys).startswith(message.format(**paths))
     assert not (paths["dir"] / "o").exists() and not (paths["dir"] / "nonexistent").exists()
+
+
+def test_a_sweep_folder_held_by_a_running_process_is_refused(tmp_path, capsys):
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import time\nfrom piezofmu.run.outputs import FolderLock\n"
+         f"with FolderLock({str(tmp_path)!r}):\n    print('held', flush=True)\n"
+         "    time.sleep(60)\n"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        code = main(["sweep", str(BOUNCE), "--param", "excitation.frequency_hz", "--from", "5",
+                     "--to", "6", "--points", "2", "--out", str(tmp_path), "-q"])
+        assert code == 2
+        assert error_line(capsys) == f"--out {tmp_path} is in use by a running piezofmu " \
+                                     f"process (pid {holder.pid}): wait for it, or choose " \
+                                     f"another folder"
+        assert not (tmp_path / "sweep.csv").exists()
+    finally:
+        holder.kill()
+        holder.wait()

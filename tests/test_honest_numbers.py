@@ -203,3 +203,11 @@ def test_absurd_inputs_name_the_key_and_range(key, value, span):
     with pytest.raises(ConfigError) as error:
         load_config(BOUNCE, {key: value})
     assert str(error.value) == f"{key} must be in {span}, got {float(value)!r}"
+
+
+def test_periodic_power_without_backward_coupling_is_warned(tmp_path, capsys):
+    path = tmp_path / "orbit.json"
+    assert main(["periodic", str(BOUNCE), "--frequency", "7.96", "--json", str(path), "-q",
+                 "--set", "piezo.backward_coupling=false"]) == 0
+    assert f"piezofmu: warning: {guards.BACKWARD_COUPLING_WARNING}" in capsys.readouterr().err
+    assert json.loads(path.read_text())["warnings"] == [guards.BACKWARD_COUPLING_WARNING]

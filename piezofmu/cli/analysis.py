@@ -23,6 +23,15 @@ def _positive(name, value):
     return value
 
 
+def _warn(config) -> list[str]:
+    """What the power figures of ``config`` need said (stderr); the list for JSON files."""
+    from ..run.guards import BACKWARD_COUPLING_WARNING
+    warnings = [] if config["piezo"]["backward_coupling"] else [BACKWARD_COUPLING_WARNING]
+    for warning in warnings:
+        print(f"piezofmu: warning: {warning}", file=sys.stderr)
+    return warnings
+
+
 def _orbit_json(orbit, direct=None) -> dict:
     import numpy as np
     data = {"frequency_hz": orbit.frequency, "period": orbit.n, "impacts": orbit.m,
@@ -54,6 +63,7 @@ def cmd_periodic(args):
         print(f"  directly excited bimorph at the same frequency: {direct:.6g} W "
               f"(ratio {orbit.power / direct:.4g})")
     data = _orbit_json(orbit, direct)
+    data["warnings"] = _warn(config)
     if args.verify:
         report = verify.cosimulate(orbit, args.verify_periods, fmu_dir=args.fmu_dir)
         rep = {k: v for k, v in report.items() if k != "result"}
@@ -100,6 +110,7 @@ def cmd_bifurcation(args):
     finally:
         if bar is not None:
             bar.close()
+    _warn(config)
     csv_path = diagram.write_csv(branches, out / "branches.csv")
     files = [csv_path]
     if not args.no_plots:

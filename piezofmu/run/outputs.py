@@ -2,8 +2,9 @@
 
 ``RunFolder(out_dir)`` (a context manager) makes the folder one run's own:
 
-* it takes an exclusive lock (``.piezofmu.lock``, POSIX ``fcntl.flock``, released by the OS
-  when the process dies) and refuses a folder held by a running process, naming its pid;
+* it takes an exclusive lock (``FolderLock``: ``.piezofmu.lock``, POSIX ``fcntl.flock``,
+  released by the OS when the process dies) and refuses a folder held by a running process,
+  naming its pid (sweeps lock their folder the same way);
 * it removes every file an older run wrote there (``RUN_FILES`` and the files that run's
   summary lists), so no old file is left beside the new ones;
 * it writes ``summary.json`` with ``"complete": false`` at once, and ``finish`` rewrites it
@@ -85,35 +86,21 @@ def prepare_folder(out_dir, option: str = "--out") -> Path:
     return out
 
 
-class RunFolder:
-    """One run's output folder (``out_dir`` None: no files, nothing to do)."""
+class FolderLock:
+    """Exclusive use of a folder by this process (a run's or a sweep's): ConfigError
+    naming the holder's pid when a running process has it."""
 
-    def __init__(self, out_dir, header: dict | None = None):
-        self.out = None if out_dir is None else Path(out_dir)
-        self.header = dict(header or {})
+    def __init__(self, folder):
+        self.out = Path(folder)
         self._lock = None
 
     def __enter__(self):
-        if self.out is None:
-            return self
-        prepare_folder(self.out)
         self._acquire()
-        try:
-            self._remove_older_run()
-            write_json(self.out / "summary.json", {"complete": False, **self.header})
-        except BaseException:
-            self._release()
-            raise
         return self
 
     def __exit__(self, *exc):
         self._release()
         return False
-
-    def finish(self, summary: dict):
-        """Write the final summary (``complete`` is the caller's to set)."""
-        if self.out is not None:
-            write_json(self.out / "summary.json", {**self.header, **summary})
 
     def _acquire(self):
         if fcntl is None:
@@ -138,6 +125,33 @@ class RunFolder:
         if self._lock is not None:
             self._lock.close()       # closing drops the flock
             self._lock = None
+
+
+class RunFolder(FolderLock):
+    """One run's output folder (``out_dir`` None: no files, nothing to do)."""
+
+    def __init__(self, out_dir, header: dict | None = None):
+        super().__init__(out_dir if out_dir is not None else ".")
+        self.out = None if out_dir is None else Path(out_dir)
+        self.header = dict(header or {})
+
+    def __enter__(self):
+        if self.out is None:
+            return self
+        prepare_folder(self.out)
+        self._acquire()
+        try:
+            self._remove_older_run()
+            write_json(self.out / "summary.json", {"complete": False, **self.header})
+        except BaseException:
+            self._release()
+            raise
+        return self
+
+    def finish(self, summary: dict):
+        """Write the final summary (``complete`` is the caller's to set)."""
+        if self.out is not None:
+            write_json(self.out / "summary.json", {**self.header, **summary})
 
     def _remove_older_run(self):
         names = set(RUN_FILES)

@@ -26,8 +26,8 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
 Columns: ``index``, the axis keys, ``average_power_w``, ``energy_j``, ``impacts``,
 ``peak_voltage_v`` (max |piezo.voltage| over the run's recorded rows), ``error`` (empty
 when the point ran to the end) and ``warnings`` (the run's ``summary.json`` warnings, joined
-by "; ": an open energy ledger, ``backward_coupling = false``, a suspect step). Values of a failed run are what was simulated until the
-failure (empty when nothing was).
+by "; ": an open energy ledger, ``backward_coupling = false``, a suspect step). Values of a
+failed run are what was simulated until the failure (empty when nothing was).
 """
 import json
 import os
@@ -35,6 +35,7 @@ import sys
 from pathlib import Path
 
 from ...run.config import ConfigError, load_config
+from ...run.outputs import FolderLock
 from .grid import _check_key, _plain, axis_values, grid_points, normalize_axes
 from .plots import plot_sweep
 from .runners import RESULT_COLUMNS, SweepError, _fmu_spec, _run_dask, _run_local, run_point
@@ -59,8 +60,19 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     Each row: ``index``, the axis keys with their values, ``average_power_w``, ``energy_j``,
     ``impacts``, ``peak_voltage_v`` and ``error`` (None when the point ran to the end).
     Raises ConfigError (a bad key or value, naming it; a resume of another sweep) before
-    any point runs; SweepError when a local worker process dies.
+    any point runs; SweepError when a local worker process dies. The folder of
+    ``results_path`` is locked for the sweep (``run.outputs.FolderLock``): a second sweep
+    into it is refused (ConfigError) while the first runs.
     """
+    results_path = Path(results_path)
+    results_path.parent.mkdir(parents=True, exist_ok=True)
+    with FolderLock(results_path.parent):
+        return _sweep(config_path, axes, results_path, overrides=overrides, workers=workers,
+                      scheduler=scheduler, resume=resume, progress=progress, fmu_dir=fmu_dir)
+
+
+def _sweep(config_path, axes, results_path, *, overrides, workers, scheduler, resume,
+           progress, fmu_dir) -> list[dict]:
     from ...packaging.cache import ensure_fmus
     config_path, results_path = Path(config_path), Path(results_path)
     overrides = {key: _plain(value) for key, value in (overrides or {}).items()}
