@@ -64,17 +64,18 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     ``results_path`` is locked for the sweep (``run.outputs.FolderLock``): a second sweep
     into it is refused (ConfigError) while the first runs.
     """
-    results_path = Path(results_path)
-    results_path.parent.mkdir(parents=True, exist_ok=True)
-    with FolderLock(results_path.parent):
-        return _sweep(config_path, axes, results_path, overrides=overrides, workers=workers,
-                      scheduler=scheduler, resume=resume, progress=progress, fmu_dir=fmu_dir)
-
-
-def _sweep(config_path, axes, results_path, *, overrides, workers, scheduler, resume,
-           progress, fmu_dir) -> list[dict]:
     from ...packaging.cache import ensure_fmus
     config_path, results_path = Path(config_path), Path(results_path)
+    overrides, axes, points, configs = _validated(config_path, axes, overrides, workers)
+    fmu_dir = ensure_fmus(fmu_dir)
+    results_path.parent.mkdir(parents=True, exist_ok=True)
+    with FolderLock(results_path.parent):
+        return _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir,
+                      workers=workers, scheduler=scheduler, resume=resume, progress=progress)
+
+
+def _validated(config_path, axes, overrides, workers):
+    """(overrides, axes, points, configs), every point's config validated (ConfigError)."""
     overrides = {key: _plain(value) for key, value in (overrides or {}).items()}
     for key in overrides:
         _check_key(key, "an override")
@@ -86,13 +87,15 @@ def _sweep(config_path, axes, results_path, *, overrides, workers, scheduler, re
                                 or workers < 1):
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
     points = grid_points(axes)
-    configs = [load_config(config_path, {**overrides, **point}) for point in points]
+    return overrides, axes, points, [load_config(config_path, {**overrides, **point})
+                                     for point in points]
 
-    fmu_dir = ensure_fmus(fmu_dir)
+
+def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir, *, workers,
+           scheduler, resume, progress) -> list[dict]:
     spec = _fmu_spec(fmu_dir)
     signature = _signature(config_path, axes, overrides, spec)
     meta_path = _meta_path(results_path)
-    results_path.parent.mkdir(parents=True, exist_ok=True)
     done = {}
     if resume and results_path.exists():
         done = _read_existing(results_path, axes, points, signature)
