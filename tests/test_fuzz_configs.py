@@ -100,6 +100,13 @@ def test_no_silent_wrong_numbers(fmu_dir, tmp_path_factory, raw):
     assert _finite(s), s
     assert all(np.isfinite(values).all() for name, values in result.timeseries.items()
                if name != "event")
+    if config["contact"]["mode"] == "bounce":
+        # the tips never overlap beyond what the event tolerance allows at their speed
+        ts = result.timeseries
+        gap = ts["piezo.z"] - ts["driving.z"] + config["contact"]["gap_m"]
+        speed = np.abs(ts["piezo.zdot"] - ts["driving.zdot"]).max()
+        floor = 1e-9 + 2.0 * config["simulation"]["event_tolerance_s"] * speed
+        assert gap.min() >= -floor, (gap.min(), floor)
     ledger = guards.run_ledger(s["energy_ledger"], s["energy_ledger"]["initial_stored_j"],
                                s["energy_j"])
     said = " ".join(s["warnings"])

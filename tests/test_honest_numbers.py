@@ -195,7 +195,7 @@ def test_every_number_is_bounded():
 @pytest.mark.parametrize("key, value, span", [
     ("excitation.amplitude_m", 1e3, "[0.0, 0.2]"),
     ("simulation.event_tolerance_s", 1.0, "[1e-15, 1e-06]"),
-    ("driving_beam.mass_kg", 1e20, "[1e-07, 10.0]"),
+    ("driving_beam.mass_kg", 1e20, "[1e-07, 100000.0]"),
     ("piezo.d31_m_per_v", 1e300, "[-1e-08, 1e-08]"),
     ("piezo.length_m", 1e-300, "[1e-05, 10.0]"),
 ])

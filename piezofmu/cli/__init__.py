@@ -172,8 +172,10 @@ def main(argv=None) -> int:
         print(f"piezofmu: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as stop:   # SIGINT, or SIGTERM during a run (run.outputs)
+        from ..run.outputs import Interrupted
         where = getattr(args, "out", None)
-        written = f"; what was simulated is in {where}" if where is not None else ""
+        written = f"; what was simulated is in {where}" \
+            if isinstance(stop, Interrupted) and where is not None else ""
         print(f"piezofmu: {stop or 'interrupted'}{written}", file=sys.stderr)
         return 130
     except OSError as error:            # a path the checks could not foresee

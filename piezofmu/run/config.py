@@ -7,9 +7,10 @@ example a slider crank that cannot close, or an initial state with the tips over
 ``run.guards.check_initial_state``) are run at load.
 
 Every number is bounded to where the model means something: a linear beam of a bench-top
-harvester (tips within 0.5 m, speeds within 100 m/s, masses 0.1 mg to 10 kg, amplitudes up to
-0.2 m, voltages within 10 kV, event tolerances no coarser than 1 us). Outside the bounds the
-key is an error. Combinations that stay inside the bounds but may still mislead are warned
+harvester (tips within 0.5 m, speeds within 100 m/s, amplitudes up to 0.2 m, voltages within
+10 kV, event tolerances no coarser than 1 us; masses 0.1 mg to 100 t and stiffnesses up to
+1e12 N/m, so that a beam can stand for a rigid stop: the ledger still closes to 1e-12 there).
+Outside the bounds the key is an error. Combinations that stay inside the bounds but may still mislead are warned
 at run time (``run.guards.config_warnings``: a step longer than the periods it must resolve,
 ``piezo.backward_coupling = false``); the output size is checked before a run
 (``run.guards.check_output_size``).
@@ -72,8 +73,8 @@ _BEAM_COMMON = {
     "model": Key(REQUIRED, str, choices=STRUCTURAL, doc="structural model"),
     "parameters_from": Key("values", str, choices=SOURCES,
                            doc="'values': lumped values below; 'geometry': geometry keys"),
-    "mass_kg": _in(1e-7, 10.0, LUMPED_VALUE, "lumped equivalent tip mass m_eq"),
-    "stiffness_n_per_m": _in(1e-3, 1e9, LUMPED_VALUE, "lumped equivalent stiffness k_eq"),
+    "mass_kg": _in(1e-7, 1e5, LUMPED_VALUE, "lumped equivalent tip mass m_eq"),
+    "stiffness_n_per_m": _in(1e-3, 1e12, LUMPED_VALUE, "lumped equivalent stiffness k_eq"),
     "damping_ratio": Key(REQUIRED, float, 0.0, 1.0, open_high=True, doc="in [0, 1)"),
     "length_m": _in(*_LENGTH, 0.05), "width_m": _in(*_LENGTH, 0.01),
 }
