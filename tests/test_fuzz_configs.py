@@ -1,118 +1,21 @@
-"""Fuzz (hypothesis): configs drawn from the schema's ranges, starting states included.
-
-Every drawn config either fails to load with a ConfigError, or runs; a run that ends
-without an error has finite numbers, a strict-JSON summary, a contact that took energy
-(never gave it) and an energy ledger that closes, or says in ``warnings`` that it does not.
-Bounded runtime: short runs (``simulation`` keys drawn from a shorter range, documented
-below), few examples.
-"""
+"""The hypothesis fuzz over the config schema (tests/fuzz_configs.py), in a fresh process
+with a time limit: a run that spins fails here, naming its config, and the suite goes on."""
 import json
-import math
+import subprocess
+import sys
+from pathlib import Path
 
-import numpy as np
-import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-from piezofmu.physics.ledger import TOLERANCE
-from piezofmu.run import guards
-from piezofmu.run.config import LUMPED_VALUE, REQUIRED, SCHEMA, ConfigError, validate
-from piezofmu.run.simulation import simulate
-
-#: the [simulation] section is drawn from a sub-range so that an example takes ~1 s:
-#: the run length and the output/step grid set the cost, not the physics
-SHORT = {"stop_time_s": (0.005, 0.05), "output_interval_s": (5e-4, 5e-3),
-         "max_step_s": (1e-4, 1e-3)}
-#: draw within a bound this wide on a log scale (it spans decades)
-_LOG_SPAN = 100.0
+FUZZ = Path(__file__).resolve().parent / "fuzz_configs.py"
+#: s: the 25 examples take about 10 s alone and 60 s on a loaded machine
+TIME_LIMIT = 400
 
 
-def _number(key, low_high=None):
-    low, high = low_high or (key.low, key.high)
-    if key.open_low and low == 0.0 or (low > 0.0 and high / low > _LOG_SPAN):
-        low = max(low, high * 1e-12)
-        return st.floats(math.log(low), math.log(high)).map(
-            lambda x: min(max(math.exp(x), low), high))
-    return st.floats(low, high, exclude_min=key.open_low, exclude_max=key.open_high)
-
-
-@st.composite
-def configs(draw):
-    raw = {}
-    for section, keys in SCHEMA.items():
-        table = {}
-        source = draw(st.sampled_from(["values", "geometry"]))
-        for name, key in keys.items():
-            if name == "parameters_from":
-                table[name] = source
-            elif key.kind is bool:
-                table[name] = draw(st.booleans())
-            elif key.kind is str:
-                table[name] = draw(st.sampled_from(key.choices))
-            elif section == "simulation" and name in SHORT:
-                table[name] = draw(_number(key, SHORT[name]))
-            elif key.default in (REQUIRED, LUMPED_VALUE) or draw(st.booleans()):
-                table[name] = draw(_number(key))
-        raw[section] = table
-    # a slider crank that closes (rod_length >= crank_radius + |crank_offset|), mostly
-    ctl = raw["controller"]
-    if draw(st.integers(0, 3)):
-        ctl["rod_length_m"] = min(ctl.get("crank_radius_m", 1e-3)
-                                  + abs(ctl.get("crank_offset_m", 0.0))
-                                  + ctl.get("rod_length_m", 0.0), 1.0)
-    # starting states near the contact, on both sides, as well as anywhere in range
-    if draw(st.booleans()):
-        ini, gap = raw["initial"], raw["contact"]["gap_m"]
-        ini["driving_z_m"] = ini["piezo_z_m"] + gap + draw(st.floats(-2e-3, 2e-3))
-    return raw
-
-
-def _finite(value) -> bool:
-    if isinstance(value, float):
-        return math.isfinite(value)
-    if isinstance(value, dict):
-        return all(_finite(v) for v in value.values())
-    if isinstance(value, list):
-        return all(_finite(v) for v in value)
-    return True
-
-
-@settings(max_examples=25, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-@given(raw=configs())
-def test_no_silent_wrong_numbers(fmu_dir, tmp_path_factory, raw):
+def test_no_silent_wrong_numbers(fmu_dir, tmp_path):
     try:
-        config = validate(raw)
-    except ConfigError as error:
-        assert str(error) and "\n" not in str(error)
-        return
-    assert guards.initial_gap(config) >= -guards.OVERLAP_TOLERANCE or \
-        config["contact"]["mode"] != "bounce"
-    out = tmp_path_factory.mktemp("fuzz")
-    result = simulate(config, out_dir=out, fmu_dir=fmu_dir, progress=False)
-    s = result.summary
-    written = json.loads((out / "summary.json").read_text(),
-                         parse_constant=lambda c: pytest.fail(f"{c} in summary.json"))
-    assert written["complete"] is (result.error is None)
-    if result.error is not None:
-        assert "\n" not in result.error
-        return
-    assert _finite(s), s
-    assert all(np.isfinite(values).all() for name, values in result.timeseries.items()
-               if name != "event")
-    if config["contact"]["mode"] == "bounce":
-        # the tips never overlap beyond what the event tolerance allows at their speed
-        ts = result.timeseries
-        gap = ts["piezo.z"] - ts["driving.z"] + config["contact"]["gap_m"]
-        speed = np.abs(ts["piezo.zdot"] - ts["driving.zdot"]).max()
-        floor = 1e-9 + 2.0 * config["simulation"]["event_tolerance_s"] * speed
-        assert gap.min() >= -floor, (gap.min(), floor)
-    ledger = guards.run_ledger(s["energy_ledger"], s["energy_ledger"]["initial_stored_j"],
-                               s["energy_j"])
-    said = " ".join(s["warnings"])
-    # no energy out of the contact, and a ledger that closes, or a warning that says not
-    assert not ledger.contact_creates_energy() or "contact did" in said
-    if config["piezo"]["backward_coupling"]:
-        assert ledger.relative(ledger.residual) <= TOLERANCE or "does not close" in said
-    else:
-        assert guards.BACKWARD_COUPLING_WARNING in s["warnings"]
+        run = subprocess.run([sys.executable, str(FUZZ), str(fmu_dir), str(tmp_path)],
+                             capture_output=True, text=True, timeout=TIME_LIMIT)
+    except subprocess.TimeoutExpired:
+        last = json.loads((tmp_path / "last_config.json").read_text())
+        raise AssertionError(f"a fuzzed run took over {TIME_LIMIT} s: {last}") from None
+    assert run.returncode == 0, run.stdout[-5000:] + run.stderr[-5000:]
+    assert "fuzz: all examples passed" in run.stdout
