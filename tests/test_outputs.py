@@ -66,8 +66,8 @@ def test_a_stopped_run_says_so_and_keeps_what_it_did(tmp_path, signum):
     process = _cli("simulate", BOUNCE, "--out", out, "-q", "--set",
                    "simulation.stop_time_s=200")
     try:
-        _wait_for(lambda: (out / "timeseries.csv").exists()
-                  and (out / "timeseries.csv").stat().st_size > 20000, process)
+        _wait_for(lambda: sum(p.stat().st_size for p in (out / "spool").glob("*")) > 20000,
+                  process)      # rows stream to the spool (i15), the CSV comes at the end
         running = _summary(out)
         assert running["complete"] is False       # written at the start
         process.send_signal(signum)
@@ -118,7 +118,10 @@ def test_an_older_runs_files_are_removed(tmp_path):
 def test_an_older_runs_files_go_even_if_the_new_run_writes_fewer(tmp_path):
     """A rerun that fails at load leaves the folder alone; one that starts owns it."""
     (tmp_path / "impacts.csv").write_text("old\n")
-    with outputs.RunFolder(tmp_path):
+    with outputs.RunFolder(tmp_path) as folder:
+        assert (tmp_path / "impacts.csv").exists()      # locked, not yet started
+        folder.remove_older_run()
+        folder.start()
         assert not (tmp_path / "impacts.csv").exists()
         assert _summary(tmp_path) == {"complete": False}
 
@@ -126,7 +129,8 @@ def test_an_older_runs_files_go_even_if_the_new_run_writes_fewer(tmp_path):
 def test_a_folder_held_by_a_running_process_is_refused(tmp_path, capsys):
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time\nfrom piezofmu.run.outputs import RunFolder\n"
-         f"with RunFolder({str(tmp_path)!r}):\n    print('held', flush=True)\n"
+         f"with RunFolder({str(tmp_path)!r}) as f:\n    f.start()\n"
+         "    print('held', flush=True)\n"
          "    time.sleep(60)\n"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
@@ -155,8 +159,7 @@ def test_runaway_sizes_are_refused_naming_the_keys(tmp_path, capsys):
     assert code == 2 and len(err) == 1 and time.monotonic() - started < 5.0
     rows = 1e6 / 5e-4 + 1
     assert err[0] == (f"piezofmu: error: simulation.stop_time_s / simulation.output_interval_s "
-                      f"give {rows:.4g} rows (about {rows * 288 / 1e9:.3g} GB, kept in memory "
-                      f"too), above the limit of 1 GB: raise simulation.output_interval_s, "
+                      f"give {rows:.4g} rows (about {rows * 288 / 1e9:.3g} GB), above the limit of 1 GB: raise simulation.output_interval_s, "
                       f"shorten the run, or raise --max-output-gb")
     assert not (tmp_path / "big").exists()
     assert main(["simulate", str(BOUNCE), "--out", str(tmp_path), "--set",

@@ -1,4 +1,7 @@
-"""The ``piezofmu`` command line. Exit codes: 0 success, 2 bad input, 1 failed run."""
+"""The piezofmu command line: simulate, demo, analyses, sweeps, FMU build and SSP export.
+
+Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 1 another
+failure."""
 import argparse
 import json
 import sys
@@ -8,13 +11,17 @@ from ..run.config import ConfigError, load_config
 
 
 def _overrides(pairs):
-    """--set section.key=value (value parsed as TOML: numbers, true/false, "strings")."""
+    """--set section.key=value (value parsed as TOML: numbers, true/false, "strings");
+    an empty value removes the key (to switch excitation.kind, say)."""
     from ..run.config import tomllib
     out = {}
     for pair in pairs or []:
         key, sep, value = pair.partition("=")
         if not sep or "." not in key:
             raise ConfigError(f"--set expects section.key=value, got {pair!r}")
+        if not value.strip():
+            out[key.strip()] = None        # load_config drops the key
+            continue
         try:
             out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
         except tomllib.TOMLDecodeError:
@@ -25,7 +32,8 @@ def _overrides(pairs):
 def cmd_build(args):
     from ..packaging.cache import build_fmus
     for path in build_fmus(args.out):
-        print(path)
+        if not args.quiet:
+            print(path)
     return 0
 
 
@@ -33,14 +41,19 @@ def cmd_simulate(args):
     from ..run.simulation import simulate
     config = load_config(args.config, _overrides(args.set))
     result = simulate(config, out_dir=args.out, fmu_dir=args.fmu_dir,
-                      progress=False if args.quiet else None, max_output_gb=args.max_output_gb)
+                      progress=False if args.quiet else None, resume=args.resume,
+                      max_output_gb=args.max_output_gb)
     s = result.summary
-    for warning in s["warnings"]:
+    for warning in s.get("warnings", []):
         print(f"piezofmu: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         print(json.dumps({k: s[k] for k in ("average_power_w", "energy_j", "impacts",
                                             "simulated_time_s")}, indent=2))
         print(f"results in {args.out}")
+    if args.plot and len(result.time) > 1:
+        paths = result.plot(args.out / "figures")
+        if not args.quiet:
+            print(f"figures in {paths[0].parent}")
     if result.error:
         print(f"piezofmu: error: {result.error} (results up to t = "
               f"{s['simulated_time_s']:.6g} s written to {args.out})", file=sys.stderr)
@@ -62,8 +75,16 @@ def cmd_direct(args):
     else:
         resonance = direct.natural_frequency_hz()
         cases = [(1.6, 0.02), (resonance, 1.0 / (2 * math.pi * resonance) ** 2)]
-    for frequency, amplitude in cases:
-        print(direct.describe(direct.run(fmu, frequency, amplitude, args.resistance)))
+    runs = [direct.run(fmu, frequency, amplitude, args.resistance)
+            for frequency, amplitude in cases]
+    if not args.quiet:
+        for run in runs:
+            print(direct.describe(run))
+    if args.plot:
+        from ..run import figures
+        paths = figures.direct_response(runs, args.out)
+        if not args.quiet:
+            print(f"figures in {paths[0].parent}")
     return 0
 
 
@@ -85,16 +106,18 @@ def cmd_export_ssp(args):
     except ValueError as error:
         raise ConfigError(str(error)) from None
     if not args.quiet:
-        print(f"{path}: SSP 1.0 system of DrivingBeam, PiezoBimorph, ImpactController and "
+        extra = "" if config["excitation"]["kind"] == "sine" else ", BaseExcitation"
+        print(f"{path}: SSP 1.0 system of DrivingBeam, PiezoBimorph, ImpactController{extra} and "
               f"ContactForce (k_c = {args.contact_stiffness:g} N/m^1.5); run it with e.g. "
               f"libcosimpy CosimExecution.from_ssp_file")
     return 0
 
 
-def _common():
-    """Options every command takes (after the command name)."""
+def _common(default=argparse.SUPPRESS):
+    """Options every command takes, before or after its name: a subcommand's -q must not
+    reset (with its default) a -q given before the command, hence SUPPRESS there."""
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("-q", "--quiet", action="store_true",
+    common.add_argument("-q", "--quiet", action="store_true", default=default,
                         help="print only errors; no progress bars")
     return common
 
@@ -108,7 +131,8 @@ def _config_options():
 
 def parser():
     common, config = _common(), _config_options()
-    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__, parents=[common])
+    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__, parents=[_common(False)],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("build", parents=[common], help="build the FMUs")
@@ -124,6 +148,10 @@ def parser():
                    help="folder of built FMUs (default: a cache, built when missing)")
     s.add_argument("--max-output-gb", type=float, default=None, metavar="GB",
                    help="refuse a run whose timeseries would be larger (default 1)")
+    s.add_argument("--plot", action="store_true",
+                   help="also write the standard figures into OUT/figures")
+    s.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last checkpoint")
     s.set_defaults(run=cmd_simulate)
 
     m = sub.add_parser("demo", parents=[common, config],
@@ -141,13 +169,17 @@ def parser():
                    help="base amplitude, m (default 0.02 with --frequency)")
     d.add_argument("--resistance", type=float, default=33e3, help="load, ohm")
     d.add_argument("--fmu-dir", type=Path, default=None)
+    d.add_argument("--plot", action="store_true",
+                   help="write the voltage over the last ten periods into --out")
+    d.add_argument("--out", type=Path, default=Path("out/direct"),
+                   help="folder for the figures of --plot (default out/direct)")
     d.set_defaults(run=cmd_direct)
 
     from ..packaging.ssp import DEFAULT_CONTACT_STIFFNESS
     x = sub.add_parser("export-ssp", parents=[common, config],
                        help="SSP 1.0 archive with a compliant ContactForce FMU, for other tools")
     x.add_argument("config", type=Path)
-    x.add_argument("--out", type=Path, default=Path("system.ssp"))
+    x.add_argument("--out", type=Path, required=True, help="the archive to write (.ssp)")
     x.add_argument("--contact-stiffness", type=float, default=DEFAULT_CONTACT_STIFFNESS,
                    help="Hunt-Crossley stiffness k_c, N/m^1.5")
     x.add_argument("--step-size", type=float, default=None,

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from ..run.config import load_config
+from ..run.excitation import require_sine
 
 
 def _overrides(pairs):
@@ -52,6 +53,7 @@ def cmd_periodic(args):
     from ..analysis import power, verify
     from ..analysis.diagram import find_start
     config = load_config(args.config, _overrides(args.set))
+    require_sine(config, "periodic")
     _positive("--frequency", args.frequency)
     _positive("--period", args.period)
     if args.impacts is not None:
@@ -68,12 +70,14 @@ def cmd_periodic(args):
         report = verify.cosimulate(orbit, args.verify_periods, fmu_dir=args.fmu_dir)
         rep = {k: v for k, v in report.items() if k != "result"}
         data["verify"] = rep
-        print(f"co-simulation ({args.verify_periods} periods through the FMUs): "
-              f"{rep['impacts']} impacts (orbit: {rep['expected_impacts']}); largest deviation "
-              f"of impact times {rep['time_deviation_periods']:.3g} T, of after-impact "
-              f"velocities {rep['velocity_deviation_relative']:.3g} (relative)")
-        if rep.get("warning"):
-            print(f"  note: {rep['warning']}")
+        quiet = getattr(args, "quiet", False)
+        if not quiet:
+            print(f"co-simulation ({args.verify_periods} periods through the FMUs): "
+                  f"{rep['impacts']} impacts (orbit: {rep['expected_impacts']}); largest "
+                  f"deviation of impact times {rep['time_deviation_periods']:.3g} T, of "
+                  f"after-impact velocities {rep['velocity_deviation_relative']:.3g} (relative)")
+        if rep.get("warning"):      # a warning is kept under -q, on stderr
+            print(f"  note: {rep['warning']}", file=sys.stderr if quiet else sys.stdout)
         if rep.get("error"):
             print(f"piezofmu: error: co-simulation failed: {rep['error']}", file=sys.stderr)
             return 1
@@ -87,6 +91,7 @@ def cmd_periodic(args):
 def cmd_bifurcation(args):
     from ..analysis import diagram
     config = load_config(args.config, _overrides(args.set))
+    require_sine(config, "bifurcation")
     f0, f1 = _positive("--from", args.f_from), _positive("--to", args.f_to)
     if f0 == f1:
         raise ValueError("--from and --to must differ")

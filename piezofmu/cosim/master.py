@@ -3,7 +3,11 @@
 The master is general over FMUs that follow the contact interface (outputs ``z``, ``zdot``,
 ``m_eff``; inputs ``impulse``, ``f_contact``): ``lower`` is the striking tip (the driving
 beam), ``upper`` the struck one; an optional ``gate`` FMU with a Boolean output ``engaged``
-enables contact (controlled impact); ``connections`` copy outputs to inputs after every step.
+enables contact (controlled impact); ``connections`` copy outputs to inputs after every step;
+``held_slopes`` do so too and also pass the output's time derivative on as the input's
+(a first-order hold: fmi2GetRealOutputDerivatives -> fmi2SetRealInputDerivatives); with
+``breakpoints`` (an FMU with the output ``next_breakpoint``, s) no step crosses the next one,
+so a piecewise-linear input passed on that way stays exact.
 
 Every FMU steps exactly, so communication steps can be long. Between communication points
 the gap g = z_upper - z_lower + rest_gap is searched for zeros: a sign change brackets one;
@@ -26,11 +30,11 @@ longer than half the lower beam's period, are not).
 """
 import math
 import time as wallclock
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .contact import accumulation_time, restitution_impulse
+from .contact import accumulation_time, gap, restitution_impulse
 
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
 _ACCEL_PROBE = 1e-4           # s: trial step that measures the free relative acceleration
@@ -72,11 +76,14 @@ class Master:
     """Couples ``lower`` and ``upper`` (FmuInstance) and records through ``recorder``."""
 
     def __init__(self, lower, upper, settings: Settings, recorder, gate=None,
-                 connections=(), others=()):
+                 connections=(), others=(), held_slopes=(), breakpoints=None):
         self.lower, self.upper, self.gate = lower, upper, gate
         self.s = settings
         self.recorder = recorder
         self.connections = list(connections)
+        self.held_slopes = list(held_slopes)
+        self.breakpoints = breakpoints
+        self._segment_lengths = []  # s: step lengths recently cut at a breakpoint
         self.instances = [lower, upper] + ([gate] if gate else []) + list(others)
         self.stats = Stats()
         self.stuck = False
@@ -105,6 +112,27 @@ class Master:
     def _propagate(self):
         for src, out, dst, inp in self.connections:
             dst.set(**{inp: src.get(out)})
+        for src, out, dst, inp in self.held_slopes:
+            dst.set(**{inp: src.get(out)})
+            dst.set_derivative(inp, src.get_derivative(out))
+
+    def _to_breakpoint(self, h: float) -> float:
+        """h, shortened to end at the next breakpoint of the input if one is that close.
+
+        With breakpoints, a length within 1e-9 of one taken before is snapped to it: the
+        FMUs cache their exact propagator per step length, and BaseExcitation takes a time
+        within 1e-7 of a sample interval from a sample as that sample.
+        """
+        if self.breakpoints is None:
+            return h
+        ahead = self.breakpoints.get("next_breakpoint") - self.time
+        if 0.0 < ahead < h:
+            h = ahead
+        for length in self._segment_lengths:
+            if abs(h - length) <= 1e-9 * length:
+                return length
+        self._segment_lengths = [h] + self._segment_lengths[:15]
+        return h
 
     def _advance(self, h: float, force: float = 0.0):
         self._pending_rate = self.pending_velocities = None
@@ -141,13 +169,8 @@ class Master:
         return (*self.lower.get("z", "zdot"), *self.upper.get("z", "zdot"))
 
     def gap(self) -> float:
-        """g = z_upper - z_lower + rest_gap (m).
-
-        Each z is measured from its own tip's rest position and the lower tip rests
-        rest_gap below the upper one, so its position is z_lower - rest_gap. docs/design.md
-        writes "- delta", which would make the rest gap negative; the sign is fixed here.
-        """
-        return self.upper.get("z") - self.lower.get("z") + self.s.rest_gap
+        """g = z_upper - z_lower + rest_gap (m), ``contact.gap``."""
+        return gap(self.lower.get("z"), self.upper.get("z"), self.s.rest_gap)
 
     def gap_rate(self) -> float:
         """g' (m/s), including impulses set but not yet applied by a doStep."""
@@ -160,7 +183,7 @@ class Master:
         sign = self.stroke if self.s.mode == "pluck" else 1.0
         zl, vl, zu, vu = self._tips()
         rate = self._pending_rate if self._pending_rate is not None else vu - vl
-        return sign * (zu - zl + self.s.rest_gap), sign * rate
+        return sign * gap(zl, zu, self.s.rest_gap), sign * rate
 
     def _engaged(self) -> bool:
         return bool(self.gate.get("engaged")) if self.gate is not None else True
@@ -176,32 +199,58 @@ class Master:
         self.log.append(f"t={self.time:.12g} s: {message}")
 
     # --- main loop -------------------------------------------------------------------
-    def run(self, stop_time: float, on_step=None):
-        """Advance to ``stop_time``; ``on_step(time)`` is called after every step."""
+    def run(self, stop_time: float, on_step=None, resume: bool = False):
+        """Advance to ``stop_time``; ``on_step(time)`` is called after every step, when the
+        master is between steps (a state ``get_state`` can save). ``resume``: continue a run
+        whose state (FMUs and ``set_state``) was restored, without its first row and probe."""
         start = wallclock.perf_counter()
-        start_time = self.time
-        self.recorder.row(self, "output")
-        self._probe_acceleration(min(self.s.max_step, self.s.output_interval) / 16)
+        if not resume:
+            self._start_time, self._outputs = self.time, 1
+            self.recorder.row(self, "output")
+            self._probe_acceleration(min(self.s.max_step, self.s.output_interval) / 16)
         try:
-            outputs = 1
             while self.time < stop_time - 1e-13:
-                target = min(start_time + outputs * self.s.output_interval, stop_time)
-                h = self._regular(min(self.s.max_step, target - self.time))
+                target = min(self._start_time + self._outputs * self.s.output_interval,
+                             stop_time)
+                h = self._to_breakpoint(self._regular(min(self.s.max_step,
+                                                          target - self.time)))
                 t_end = self.time + h
                 if self.stuck:
                     self._stick_step(h)
                 else:
                     self._free_step(h)
                 self.stats.communication_steps += 1
-                if on_step is not None:
-                    on_step(self.time)
                 if self.time == t_end and abs(t_end - target) <= 1e-12 * max(1.0, target):
                     for instance in self.instances:   # onto the output grid, not a sum of
                         instance.time = target        # steps (the FMUs take t from here)
                     self.recorder.row(self, "output")
-                    outputs += 1
+                    self._outputs += 1
+                if on_step is not None:
+                    on_step(self.time)
         finally:
             self.stats.wall_time_s += wallclock.perf_counter() - start
+
+    # --- checkpoints -----------------------------------------------------------------
+    _STATE = ("stuck", "force", "accel_bound", "wrong_side", "stroke", "armed", "grazed",
+              "log", "_pending_rate", "pending_velocities", "_stick_limit", "_held_force",
+              "_start_time", "_outputs", "_segment_lengths")
+
+    def get_state(self) -> dict:
+        """The master's own state between steps, JSON-safe (the FMUs' states are theirs)."""
+        state = {key: getattr(self, key) for key in self._STATE}
+        state["gap_per_force"] = list(self._gap_per_force.items())
+        state["stats"] = asdict(self.stats)
+        return state
+
+    def set_state(self, state: dict):
+        """Restore what ``get_state`` saved (FMU states are restored separately)."""
+        for key in self._STATE:
+            setattr(self, key, state[key])
+        if self.pending_velocities is not None:
+            self.pending_velocities = tuple(self.pending_velocities)
+        self.log = list(self.log)
+        self._gap_per_force = {h: slope for h, slope in state["gap_per_force"]}
+        self.stats = Stats(**state["stats"])
 
     def _trial(self, h: float):
         """(g, g') now and after a free trial step of length h, which is rolled back."""

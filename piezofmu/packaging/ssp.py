@@ -25,6 +25,14 @@ Connections (outputs to inputs):
   controller.engaged -> contact.engaged   (mode 'controlled' only; otherwise the gate
                                            stays at its start value true)
 
+With ``excitation.kind`` other than 'sine' the system has a fifth component,
+``excitation`` (``resources/BaseExcitation.fmu``), and the beams and the controller run
+with ``external_base``: excitation.a_base -> driving.a_base, piezo.a_base,
+controller.a_base replaces driving.z_base -> controller.z_base. A fixed-step host holds
+a_base over each step (libcosim sets no input derivatives), an error of O(step) in the
+base acceleration that the contact's short step keeps small. A record's ``record_file``
+is bound as the absolute path it had at export.
+
 ``ssd:DefaultExperiment`` has the config's stop time and, for libcosim (the Open
 Simulation Platform), the annotation ``com.opensimulationplatform`` with
 ``osp:Algorithm/osp:FixedStepAlgorithm baseStepSize``: libcosim's
@@ -45,6 +53,7 @@ from xml.etree import ElementTree as ET
 from ..run.config import load_config
 from ..fmi.variables import CONTACT_FORCE, FMUS, UNITS
 from .build import write_deterministic_zip
+from ..run import excitation
 from ..run.wiring import build_models, fmu_parameters
 from ..physics import CompliantContact
 from .cache import ensure_fmus
@@ -65,12 +74,18 @@ CONNECTIONS = [
     ("driving", "z_base", "controller", "z_base"),
 ]
 GATE = ("controller", "engaged", "contact", "engaged")
+EXCITATION = ("excitation", "BaseExcitation")
+EXCITATION_CONNECTIONS = [("excitation", "a_base", key, "a_base")
+                          for key in ("driving", "piezo", "controller")]
 DEFAULT_CONTACT_STIFFNESS = 1.0e8      # N/m^1.5 (Hertz): power within 0.1 % of the orchestrator's
                                        # for examples/model1_bounce.toml (tests/test_ssp.py)
 DEFAULT_EXPONENT = 1.5
 POINTS_PER_CONTACT = 30               # default step: this many steps per contact
 _CONTACT_PHYSICS = ("stiffness", "exponent", "restitution", "rest_gap", "min_approach_speed")
 REFERENCE_APPROACH_SPEED = 1.0         # m/s, for the default step (faster: shorter contact)
+#: The name of every component's inline parameter set: Ecos joins the sets of one name
+#: into one system-wide set and applies it by that name (EcosSimulation.init).
+PARAMETER_SET = "initialValues"
 
 
 def contact_parameters(config: dict, contact_stiffness: float = DEFAULT_CONTACT_STIFFNESS,
@@ -146,19 +161,88 @@ def export_ssp(config, path, fmu_dir=None, contact_stiffness: float = DEFAULT_CO
 
     fmu_dir = ensure_fmus(fmu_dir)
     connections = CONNECTIONS + ([GATE] if mode == "controlled" else [])
+    components = dict(COMPONENTS)
+    if excitation.is_external(config):
+        components[EXCITATION[0]] = EXCITATION[1]
+        zb, zbd = excitation.start_motion(config["excitation"])
+        for key in ("driving", "piezo", "controller"):
+            parameters[key].update(z_base_start=zb, zdot_base_start=zbd)
+        connections = [c for c in connections if c[3] != "z_base"] + EXCITATION_CONNECTIONS
     # Without the gate nothing reads the controller: libcosim may step it rarely.
     hints = {} if mode == "controlled" else {
         "controller": max(step_size, config["simulation"]["max_step_s"])}
     files = {"SystemStructure.ssd": system_structure(parameters, connections, step_size,
                                                      stop_time, name=f"piezofmu_{mode}",
                                                      worker_threads=worker_threads,
-                                                     step_hints=hints)}
-    for model in COMPONENTS.values():
+                                                     step_hints=hints,
+                                                     components=components)}
+    for model in components.values():
         files[f"resources/{model}.fmu"] = (Path(fmu_dir) / f"{model}.fmu").read_bytes()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_deterministic_zip(path, files)
     return path
+
+
+def fmpy_parameter_set(path):
+    """The archive's inline bindings as the ``parameter_set`` of ``fmpy.ssp.simulate_ssp``
+    (which applies no inline binding itself): Reals and Booleans named
+    ``component.variable``. fmpy.ssp cannot set Strings, so a lumped beam with
+    ``parameters_from = 'geometry'`` is given the values its geometry yields (mass,
+    stiffness, coupling, capacitance: the same model, bit for bit); any other String away
+    from the FMU's start value (an ``euler_bernoulli`` model, a BaseExcitation ``kind``)
+    raises ValueError."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+
+    result = ParameterSet(name=PARAMETER_SET)
+    for component in read_ssd(str(path)).system.elements:
+        model = dict(COMPONENTS, **dict([EXCITATION]))[component.name]
+        declared = {var.name: var for var in FMUS[model]}
+        values = {p.name: _typed(declared[p.name], p.value)
+                  for binding in component.parameterBindings
+                  for values in binding.parameterValues for p in values.parameters}
+        values = _without_geometry(component.name, declared, values)
+        for name, value in values.items():
+            var = declared[name]
+            if var.kind == "String":
+                if value != var.start:
+                    raise ValueError(
+                        f"fmpy.ssp cannot set String parameters: {component.name}.{name} = "
+                        f"{value!r} (the FMU's start value is {var.start!r}); run this "
+                        "archive in libcosim or Ecos")
+                continue
+            parameter = Parameter(name=f"{component.name}.{name}")
+            parameter.type, parameter.value = var.kind, value
+            result.parameters.append(parameter)
+    return result
+
+
+def _typed(var, text):
+    if var.kind == "Boolean":
+        return str(text).lower() == "true"
+    return float(text) if var.kind == "Real" else text
+
+
+def _without_geometry(component: str, declared: dict, values: dict) -> dict:
+    """A lumped beam's geometry replaced by the lumped values it yields (see above)."""
+    from ..fmi.beam_slave import driving_beam_from, piezo_bimorph_from
+
+    factory = {"driving": driving_beam_from, "piezo": piezo_bimorph_from}.get(component)
+    full = {var.name: var.start for var in declared.values() if var.causality == "parameter"}
+    full.update(values)
+    if factory is None or full["parameters_from"] != "geometry" or full["model"] != "lumped":
+        return values
+    model = factory(full).model
+    lumped = {"mass": model.mass_q, "stiffness": model.stiffness_q}
+    if model.electrical is not None:
+        lumped.update(coupling=model.electrical.theta,
+                      capacitance=model.electrical.capacitance)
+    return {**{k: v for k, v in values.items() if k != "parameters_from"}, **lumped}
+
+
+def _ssp_unit(var) -> str | None:
+    """The unit of ``var`` for the SSD: SSP units need base-unit exponents (N/m^n has none)."""
+    return var.unit if var.unit and UNITS[var.unit] is not None else None
 
 
 def _format(value) -> str:
@@ -167,13 +251,14 @@ def _format(value) -> str:
 
 def system_structure(parameters: dict, connections: list, step_size: float, stop_time: float,
                      name: str = "piezofmu", worker_threads: int | None = None,
-                     step_hints: dict | None = None) -> bytes:
+                     step_hints: dict | None = None, components: dict | None = None) -> bytes:
     """SystemStructure.ssd (bytes) for ``parameters`` {component: {variable: value}}.
 
     ``step_hints`` {component: step (s)}: OSP ``osp:StepSizeHint`` annotations (libcosim
     steps such a component every round(hint / step_size) base steps).
     """
     step_hints = step_hints or {}
+    components = COMPONENTS if components is None else components
     root = ET.Element("ssd:SystemStructureDescription", {
         "xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV, "xmlns:osp": OSP,
         "version": "1.0", "name": name,
@@ -183,19 +268,22 @@ def system_structure(parameters: dict, connections: list, step_size: float, stop
         "description": "Impact-driven piezoelectric energy harvester with a compliant contact"})
     elements = ET.SubElement(system, "ssd:Elements")
     used_units = set()
-    for component, model in COMPONENTS.items():
+    for component, model in components.items():
         element = ET.SubElement(elements, "ssd:Component", {
             "name": component, "type": "application/x-fmu-sharedlibrary",
             "source": f"resources/{model}.fmu"})
         connectors = ET.SubElement(element, "ssd:Connectors")
         declared = {var.name: var for var in FMUS[model]}
+        connected = {(end, into) for _, _, end, into in connections}
         for var in FMUS[model]:
             if var.causality not in ("input", "output", "parameter"):
                 continue
+            if var.causality == "input" and (component, var.name) not in connected:
+                continue     # fmpy.ssp would wire an unconnected input to some output
             connector = ET.SubElement(connectors, "ssd:Connector",
                                       {"name": var.name, "kind": var.causality})
             typed = ET.SubElement(connector, f"ssc:{var.kind}")
-            if var.kind == "Real" and var.unit:
+            if var.kind == "Real" and _ssp_unit(var):
                 typed.set("unit", var.unit)
                 used_units.add(var.unit)
         values = parameters.get(component, {})
@@ -204,14 +292,14 @@ def system_structure(parameters: dict, connections: list, step_size: float, stop
             binding = ET.SubElement(bindings, "ssd:ParameterBinding")
             inline = ET.SubElement(binding, "ssd:ParameterValues")
             pset = ET.SubElement(inline, "ssv:ParameterSet",
-                                 {"version": "1.0", "name": f"{component}_config"})
+                                 {"version": "1.0", "name": PARAMETER_SET})
             params = ET.SubElement(pset, "ssv:Parameters")
             for variable, value in values.items():
                 var = declared[variable]       # KeyError: a parameter the FMU lacks
                 param = ET.SubElement(params, "ssv:Parameter", {"name": variable})
                 if var.kind == "Real":
                     attrib = {"value": _format(value)}
-                    if var.unit:
+                    if _ssp_unit(var):
                         attrib["unit"] = var.unit
                     ET.SubElement(param, "ssv:Real", attrib)
                 elif var.kind == "Boolean":

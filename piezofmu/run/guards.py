@@ -78,7 +78,7 @@ def check_output_size(config: dict, max_output_gb=None):
     if size > gb * 1e9:
         raise ConfigError(
             f"simulation.stop_time_s / simulation.output_interval_s give {rows:.4g} rows "
-            f"(about {size / 1e9:.3g} GB, kept in memory too), above the limit of {gb:g} GB: "
+            f"(about {size / 1e9:.3g} GB), above the limit of {gb:g} GB: "
             f"raise simulation.output_interval_s, shorten the run, or raise --max-output-gb")
 
 

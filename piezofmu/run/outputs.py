@@ -7,8 +7,8 @@
   naming its pid (sweeps lock their folder the same way);
 * it removes every file an older run wrote there (``RUN_FILES`` and the files that run's
   summary lists), so no old file is left beside the new ones;
-* it writes ``summary.json`` with ``"complete": false`` at once, and ``finish`` rewrites it
-  at the end (atomically: temporary file and rename). A folder whose summary says
+* it writes ``summary.json`` with ``"complete": false`` when the run starts (``start``); the
+  run rewrites it at its end (``write_json``: strict JSON, temporary file and rename). A folder whose summary says
   ``complete: false`` holds a run that was killed, failed or is still running.
 
 ``stop_signals()`` turns SIGINT and SIGTERM into a request that the run checks between
@@ -32,7 +32,8 @@ except ImportError:     # Windows: no lock (documented in the README as untested
     fcntl = None
 
 LOCK_NAME = ".piezofmu.lock"
-#: files a run writes into its folder (all replaced or removed by the next run)
+#: files a run writes into its folder (all replaced or removed by the next run); the
+#: exporter's list (run/export.py OUTPUT_FILES) is removed by the run itself
 RUN_FILES = ("timeseries.csv", "impacts.csv", "phases.csv", "summary.json")
 
 
@@ -128,7 +129,8 @@ class FolderLock:
 
 
 class RunFolder(FolderLock):
-    """One run's output folder (``out_dir`` None: no files, nothing to do)."""
+    """One run's output folder (``out_dir`` None: no files, nothing to do): locked on
+    entry; ``remove_older_run`` and ``start`` (the start summary) at a new run's start."""
 
     def __init__(self, out_dir, header: dict | None = None):
         super().__init__(out_dir if out_dir is not None else ".")
@@ -136,24 +138,20 @@ class RunFolder(FolderLock):
         self.header = dict(header or {})
 
     def __enter__(self):
-        if self.out is None:
-            return self
-        prepare_folder(self.out)
-        self._acquire()
-        try:
-            self._remove_older_run()
-            write_json(self.out / "summary.json", {"complete": False, **self.header})
-        except BaseException:
-            self._release()
-            raise
+        if self.out is not None:
+            prepare_folder(self.out)
+            self._acquire()
         return self
 
-    def finish(self, summary: dict):
-        """Write the final summary (``complete`` is the caller's to set)."""
+    def start(self):
+        """At the start of the run: summary.json says ``"complete": false``."""
         if self.out is not None:
-            write_json(self.out / "summary.json", {**self.header, **summary})
+            write_json(self.out / "summary.json", {"complete": False, **self.header})
 
-    def _remove_older_run(self):
+    def remove_older_run(self):
+        """Remove the files of an older run: ``RUN_FILES`` and those its summary lists."""
+        if self.out is None:
+            return
         names = set(RUN_FILES)
         try:
             listed = json.loads((self.out / "summary.json").read_text()).get("files", [])
