@@ -52,6 +52,11 @@ def configs(draw):
         table = {}
         source = draw(st.sampled_from(["values", "geometry"]))
         for name, key in keys.items():
+            if section == "output" or (section == "excitation"
+                                       and name not in ("amplitude_m", "frequency_hz")):
+                continue        # defaults: a sine base motion, CSV output of every row
+            if key.kind not in (float, bool, str) or (key.kind is str and not key.choices):
+                continue
             if name == "parameters_from":
                 table[name] = source
             elif key.kind is bool:
@@ -60,7 +65,8 @@ def configs(draw):
                 table[name] = draw(st.sampled_from(key.choices))
             elif section == "simulation" and name in SHORT:
                 table[name] = draw(_number(key, SHORT[name]))
-            elif key.default in (REQUIRED, LUMPED_VALUE) or draw(st.booleans()):
+            elif key.default in (REQUIRED, LUMPED_VALUE) or section == "excitation" \
+                    or draw(st.booleans()):
                 table[name] = draw(_number(key))
         raw[section] = table
     # a slider crank that closes (rod_length >= crank_radius + |crank_offset|), mostly

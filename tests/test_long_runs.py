@@ -79,7 +79,8 @@ def _kill_when(config, overrides, out, fmu_dir, ready):
     run.wait()
     assert killed_after is not None, "the run ended before it could be killed mid-way"
     assert run.returncode == -signal.SIGKILL
-    assert not (out / "summary.json").exists()
+    # a killed run's folder says so (issue 11): the summary written at the start stays
+    assert json.loads((out / "summary.json").read_text())["complete"] is False
     resumed = subprocess.run(command + ["--resume"], env=env, capture_output=True, text=True,
                              timeout=300)
     assert resumed.returncode == 0, resumed.stderr

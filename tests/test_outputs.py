@@ -159,8 +159,9 @@ def test_runaway_sizes_are_refused_naming_the_keys(tmp_path, capsys):
     assert code == 2 and len(err) == 1 and time.monotonic() - started < 5.0
     rows = 1e6 / 5e-4 + 1
     assert err[0] == (f"piezofmu: error: simulation.stop_time_s / simulation.output_interval_s "
-                      f"give {rows:.4g} rows (about {rows * 288 / 1e9:.3g} GB), above the limit of 1 GB: raise simulation.output_interval_s, "
-                      f"shorten the run, or raise --max-output-gb")
+                      f"give {rows:.4g} rows (about {rows * 288 / 1e9:.3g} GB), above the "
+                      f"limit of 1 GB: raise simulation.output_interval_s, shorten the run, "
+                      f"or raise --max-output-gb")
     assert not (tmp_path / "big").exists()
     assert main(["simulate", str(BOUNCE), "--out", str(tmp_path), "--set",
                  "simulation.output_interval_s=1e-12"]) == 2

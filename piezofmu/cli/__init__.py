@@ -1,7 +1,7 @@
 """The piezofmu command line: simulate, demo, analyses, sweeps, FMU build and SSP export.
 
-Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 1 another
-failure."""
+Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 130 stopped
+by Ctrl-C or SIGTERM, 1 another failure."""
 import argparse
 import json
 import sys

@@ -10,10 +10,10 @@ Every number is bounded to where the model means something: a linear beam of a b
 harvester (tips within 0.5 m, speeds within 100 m/s, amplitudes up to 0.2 m, voltages within
 10 kV, event tolerances no coarser than 1 us; masses 0.1 mg to 100 t and stiffnesses up to
 1e12 N/m, so that a beam can stand for a rigid stop: the ledger still closes to 1e-12 there).
-Outside the bounds the key is an error. Combinations that stay inside the bounds but may still mislead are warned
-at run time (``run.guards.config_warnings``: a step longer than the periods it must resolve,
-``piezo.backward_coupling = false``); the output size is checked before a run
-(``run.guards.check_output_size``).
+Outside the bounds the key is an error. Combinations that stay inside the bounds but may
+still mislead are warned at run time (``run.guards.config_warnings``: a step longer than
+the periods it must resolve, ``piezo.backward_coupling = false``); the output size is
+checked before a run (``run.guards.check_output_size``).
 """
 from dataclasses import dataclass
 import math

@@ -8,8 +8,9 @@
 * it removes every file an older run wrote there (``RUN_FILES`` and the files that run's
   summary lists), so no old file is left beside the new ones;
 * it writes ``summary.json`` with ``"complete": false`` when the run starts (``start``); the
-  run rewrites it at its end (``write_json``: strict JSON, temporary file and rename). A folder whose summary says
-  ``complete: false`` holds a run that was killed, failed or is still running.
+  run rewrites it at its end (``write_json``: strict JSON, temporary file and rename). A
+  folder whose summary says ``complete: false`` holds a run that was killed, failed or is
+  still running.
 
 ``stop_signals()`` turns SIGINT and SIGTERM into a request that the run checks between
 communication steps (``check``), so a stop never lands inside an FMU's Python code (which

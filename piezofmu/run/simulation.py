@@ -116,6 +116,8 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
         for key, path in paths.items():
             if key != "excitation":
                 instances[key] = FmuInstance(path, key, params[key])
+        # the stored energy at the run's start (before a checkpoint moves the FMUs on)
+        initial_stored = sum(instances[key].get("energy_stored") for key in WATCHED)
         if saved:
             checkpoint.restore_fmus(instances, saved)
         probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()}
@@ -159,7 +161,6 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
                                             output["checkpoint_interval_s"],
                                             output["checkpoint_wall_s"])
         watch = guards.FiniteWatch({key: (instances[key], WATCHED[key]) for key in WATCHED})
-        initial_stored = sum(instances[key].get("energy_stored") for key in WATCHED)
         after_step = [bar, *([saver] if saver is not None else []), watch, stop]
 
         def on_step(time):
