@@ -2,8 +2,16 @@
 
 Errors from the FMU (status worse than warning) are raised as ``FmuError`` carrying the
 messages the FMU logged, so callers can report the cause in one line.
+
+Cost: a master calls doStep and reads outputs thousands of times per simulated second, so
+the hot calls (doStep, the output reads, getFMUstate/setFMUstate/freeFMUstate) go straight
+to the ctypes functions fmpy loaded, with preallocated argument arrays, instead of through
+fmpy's per-call wrappers; and all Real (and Boolean) outputs are read in one call per
+communication point and kept until the FMU is stepped, set or restored (the outputs read
+so far: the batch grows with the first read of another output).
 """
 import atexit
+import ctypes
 import itertools
 import os
 import shutil
@@ -12,11 +20,14 @@ from pathlib import Path
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE)
+from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2CallbackAllocateMemoryTYPE, fmi2FMUstate, fmi2Real,
+                       fmi2ValueReference)
 from fmpy import calloc, free
 
 _counter = itertools.count()
+_WARNING = 1          # fmi2Warning: worse statuses are errors
 _extracted: dict = {}
 _PREFIX = "piezofmu-fmu-"       # + pid: the extraction folders of one process
 
@@ -94,6 +105,7 @@ class FmuInstance:
                              instanceName=self.name)
         self._call("instantiate", lambda: self.fmu.instantiate(callbacks=self._callbacks,
                                                                loggingOn=True))
+        self._bind_fast_calls()
         self.time = float(start_time)
         try:
             self.set(**(parameters or {}))
@@ -103,6 +115,59 @@ class FmuInstance:
         except BaseException:
             self.close()
             raise
+
+    def _bind_fast_calls(self):
+        """The ctypes functions and argument arrays of the hot calls (see the module doc)."""
+        functions, self._component = self.fmu._functions, self.fmu.component
+        self._do_step = functions["fmi2DoStep"]
+        self._get_real = functions["fmi2GetReal"]
+        self._get_boolean = functions["fmi2GetBoolean"]
+        self._get_state = functions["fmi2GetFMUstate"]
+        self._set_state = functions["fmi2SetFMUstate"]
+        self._free_state = functions["fmi2FreeFMUstate"]
+        self._outputs = {}        # {name: value} of the batched outputs now, {} when unknown
+        self._batch = {"Real": [], "Boolean": []}
+        self._arrays = {}         # kind -> (getter, vr array, value array)
+
+    def _watch(self, names):
+        """Add outputs to the batch read by ``outputs()``."""
+        for name in names:
+            var = self.variables.get(name)
+            if var is None or var.causality != "output" or var.type not in self._batch \
+                    or name in self._batch[var.type]:
+                continue
+            self._batch[var.type].append(name)
+            batch = self._batch[var.type]
+            ctype, getter = ((fmi2Real, self._get_real) if var.type == "Real"
+                             else (fmi2Boolean, self._get_boolean))
+            self._arrays[var.type] = (getter, (fmi2ValueReference * len(batch))(
+                *(self.vr(n) for n in batch)), (ctype * len(batch))())
+        self._outputs = {}
+
+    def _check(self, what: str, status: int, start: int):
+        """Raise FmuError for a status worse than warning, in the context of fmpy's
+        FMICallException (as the calls through fmpy's wrappers do)."""
+        if status > _WARNING:
+            try:
+                raise FMICallException(function=what, status=status)
+            except FMICallException as error:
+                raise FmuError(self.name, what, self.messages[start:] or [str(error)]) \
+                    from None
+
+    def outputs(self) -> dict:
+        """The batched outputs now, {name: value}: one getReal (and one getBoolean) per
+        communication point, kept until the next step, set or state restore."""
+        if not self._outputs:
+            values = {}
+            for kind, (getter, vrs, buffer) in self._arrays.items():
+                start = len(self.messages)
+                self._check("get outputs", getter(self._component, vrs, len(vrs), buffer),
+                            start)
+                batch = self._batch[kind]
+                values.update(zip(batch, buffer) if kind == "Real"
+                              else ((n, bool(v)) for n, v in zip(batch, buffer)))
+            self._outputs = values
+        return self._outputs
 
     def _log(self, env, instance, status, category, message):
         self.messages.append(message.decode("utf-8", "replace") if message else "")
@@ -122,6 +187,7 @@ class FmuInstance:
 
     def set(self, **values):
         """Set variables by name; the FMI type follows the model description."""
+        self._outputs = {}        # outputs may depend on inputs (direct feedthrough)
         for name, value in values.items():
             kind = self.variables[name].type if name in self.variables else None
             vr = [self.vr(name)]
@@ -134,7 +200,16 @@ class FmuInstance:
                 self._call(f"setReal({name})", lambda: self.fmu.setReal(vr, [float(value)]))
 
     def get(self, *names):
-        """Values by name (a single value for one name); all Reals in one getReal call."""
+        """Values by name (a single value for one name); outputs from ``outputs()``, the
+        other Reals in one getReal call."""
+        outputs = self.outputs()
+        try:
+            return outputs[names[0]] if len(names) == 1 else [outputs[n] for n in names]
+        except KeyError:
+            if any(n not in self._batch.get(self.variables[n].type, ()) for n in names
+                   if n in self.variables and self.variables[n].causality == "output"):
+                self._watch(names)
+                return self.get(*names)
         reals = [n for n in names if self.variables[n].type == "Real"]
         values = dict(zip(reals, self.fmu.getReal([self.vr(n) for n in reals]))) if reals else {}
         for name in names:
@@ -149,6 +224,7 @@ class FmuInstance:
     def set_derivative(self, name: str, value: float):
         """First time derivative of the Real input ``name`` over the next doStep
         (fmi2SetRealInputDerivatives, order 1)."""
+        self._outputs = {}
         self._call(f"setRealInputDerivatives({name})",
                    lambda: self.fmu.setRealInputDerivatives([self.vr(name)], [1], [float(value)]))
 
@@ -159,25 +235,34 @@ class FmuInstance:
 
     def step(self, h: float):
         """doStep from the current time by h (s), allowing later rollback."""
-        self._call("doStep", lambda: self.fmu.doStep(self.time, h,
-                                                     noSetFMUStatePriorToCurrentPoint=False))
+        self._outputs = {}
+        start = len(self.messages)
+        self._check("doStep", self._do_step(self._component, self.time, h, 0), start)
         self.time += h
 
     def get_state(self):
         """(FMU state handle, time); free it with ``free_state``."""
-        return self._call("getFMUstate", self.fmu.getFMUstate), self.time
+        handle, start = fmi2FMUstate(), len(self.messages)
+        self._check("getFMUstate", self._get_state(self._component, ctypes.byref(handle)),
+                    start)
+        return handle, self.time
 
     def set_state(self, state):
         handle, self.time = state
-        self._call("setFMUstate", lambda: self.fmu.setFMUstate(handle))
+        self._outputs = {}
+        start = len(self.messages)
+        self._check("setFMUstate", self._set_state(self._component, handle), start)
 
     def free_state(self, state):
-        self._call("freeFMUstate", lambda: self.fmu.freeFMUstate(state[0]))
+        start = len(self.messages)
+        self._check("freeFMUstate", self._free_state(self._component, ctypes.byref(state[0])),
+                    start)
 
     def serialize(self, state) -> bytes:
         return bytes(self._call("serializeFMUstate", lambda: self.fmu.serializeFMUstate(state[0])))
 
     def deserialize(self, data: bytes, time: float):
+        self._outputs = {}
         return self._call("deSerializeFMUstate", lambda: self.fmu.deSerializeFMUstate(data)), time
 
     def close(self):

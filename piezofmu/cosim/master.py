@@ -15,7 +15,9 @@ a touch-and-return inside a step is excluded with a bound on |g''|, else the ste
 and searched again. The bound is the largest relative acceleration seen so far (a probe
 step at the start, then every step), doubled: an estimate, as the master knows nothing of
 the FMUs' equations. A zero is located by rollback (get/set FMU state) and safeguarded
-Newton on g with the exact rate g' to ``event_tolerance`` seconds.
+Newton on g with the exact rate g', from the zero of the cubic Hermite interpolant, to far
+inside ``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
+saved state (``_clear_step``): saving the FMUs' state costs about as much as a step.
 
 Impacts exchange the Newton restitution impulse through the FMUs' ``impulse`` inputs.
 Chatter predicted to accumulate within ``chatter_time``, or an impact slower than
@@ -42,6 +44,39 @@ _RELEASE_TOLERANCE = 1e-8     # s: a predicted release this close is taken
 _RELEASE_PROBE = 1e-7         # s: step over which the force at a release is checked
 _FIT_MIN_STEP = 1e-6          # s: below this the force's sign is read directly, not fitted
 _GRAZE_CLEARANCE = 1e-10      # m: after a grazing touch, contact returns beyond this gap
+_ANCHOR_STEPS = 32            # clear steps taken from one saved state at most
+_CLEAR_MARGIN = 2.0           # a clear step's bound on |g''|: this times the search's
+
+
+def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
+    """Zero in (lo, hi) of the cubic Hermite interpolant of g, g' (g(lo) > 0 >= g(hi)),
+    by bisection-safeguarded Newton on the cubic; the midpoint if the data do not bracket."""
+    h = hi - lo
+    if not h > 0.0:
+        return lo
+
+    def cubic(s):      # value and slope at lo + s h (s in [0, 1]), slopes scaled by h
+        s2, s3 = s * s, s * s * s
+        value = ((2 * s3 - 3 * s2 + 1) * glo + (s3 - 2 * s2 + s) * h * rlo
+                 + (-2 * s3 + 3 * s2) * ghi + (s3 - s2) * h * rhi)
+        slope = ((6 * s2 - 6 * s) * glo + (3 * s2 - 4 * s + 1) * h * rlo
+                 + (-6 * s2 + 6 * s) * ghi + (3 * s2 - 2 * s) * h * rhi)
+        return value, slope
+    a, b = 0.0, 1.0
+    s = glo / (glo - ghi) if glo > ghi else 0.5
+    for _ in range(30):
+        value, slope = cubic(s)
+        if value > 0.0:
+            a = s
+        else:
+            b = s
+        nxt = s - value / slope if slope != 0.0 else 0.5 * (a + b)
+        if not a < nxt < b:
+            nxt = 0.5 * (a + b)
+        if abs(nxt - s) < 1e-15:
+            break
+        s = nxt
+    return lo + s * h
 
 
 @dataclass
@@ -70,6 +105,8 @@ class Stats:
                                                   "wrong_side_engage": 0,
                                                   "reversal": 0})
     wall_time_s: float = 0.0
+    clear_steps: int = 0        # steps taken without their own saved state (clear of contact)
+    replays: int = 0            # of those, re-run from their anchor: the bound did not hold
 
 
 class Master:
@@ -99,6 +136,7 @@ class Master:
         self._stick_limit = math.inf    # s: shorter stick steps while homing in on a release
         self._held_force = 0.0      # f_contact currently set in the FMUs
         self._gap_per_force = {}    # step length -> dg/dF of a force held over it
+        self._anchor = None         # (saved state, [(start time, h)] of the clear steps since)
         self._propagate()
         if self.s.mode == "pluck":
             self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
@@ -216,8 +254,10 @@ class Master:
                                                           target - self.time)))
                 t_end = self.time + h
                 if self.stuck:
+                    self._drop_anchor()
                     self._stick_step(h)
-                else:
+                elif not self._clear_step(h):
+                    self._drop_anchor()
                     self._free_step(h)
                 self.stats.communication_steps += 1
                 if self.time == t_end and abs(t_end - target) <= 1e-12 * max(1.0, target):
@@ -227,7 +267,11 @@ class Master:
                     self._outputs += 1
                 if on_step is not None:
                     on_step(self.time)
+        except BaseException:
+            self._anchor = None    # freeing could fail too and hide why: freeInstance frees it
+            raise
         finally:
+            self._drop_anchor()
             self.stats.wall_time_s += wallclock.perf_counter() - start
 
     # --- checkpoints -----------------------------------------------------------------
@@ -277,6 +321,61 @@ class Master:
         return h
 
     # --- free flight -----------------------------------------------------------------
+    def _clear_step(self, h: float) -> bool:
+        """A free step that needs no state of its own to come back to: True when taken.
+
+        Saving the FMUs' state before every step costs as much as the step. When the bound
+        on |g''| (here twice the one the search uses) keeps g > 0 over the whole step from
+        its start, g(t0) + g'(t0) t - A t^2 / 2 > 0 on [0, h], the step is unlikely to
+        need a rollback, so up to ``_ANCHOR_STEPS`` such steps share the state saved before
+        the first (the anchor). The step's end is then judged exactly as ``_free_step``
+        judges it (a crossing, or a dip the updated bound allows); if it would search, the
+        FMUs are re-run from the anchor to the step's start, the same steps bit for bit
+        (each FMU is deterministic), and False lets the caller take the step with its own
+        saved state. A run gives the same numbers either way.
+        """
+        if self.gate is not None or (self.s.mode == "pluck" and not self.armed) \
+                or self._pending_rate is not None:
+            return False
+        t0, enabled = self.time, self._contact_enabled()
+        g0, r0 = self._signed()
+        wide = _CLEAR_MARGIN * (2.0 * self.accel_bound + 1e-9)
+        if enabled and not (g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0):
+            return False
+        if self._anchor is None or len(self._anchor[1]) >= _ANCHOR_STEPS:
+            self._drop_anchor()
+            self._anchor = (self._save(), [])
+        self._advance(h)
+        g1, r1 = self._signed()
+        bound, self.accel_bound = self.accel_bound, max(self.accel_bound, abs(r1 - r0) / h)
+        # what the search of a saved step would look at: a crossing, or a possible dip
+        if enabled and (g1 <= 0.0 or self._dip_possible(g0, r0, g1, r1, h)):
+            self.accel_bound = bound
+            self._replay(t0)
+            return False
+        self._anchor[1].append((t0, h))
+        self.stats.clear_steps += 1
+        self._after_free_step()
+        return True
+
+    def _replay(self, t0: float):
+        """Back to t0 through the anchor: restore it and re-run the clear steps since."""
+        saved, steps = self._anchor
+        self._restore(saved)
+        for start, h in steps:
+            for instance in self.instances:
+                instance.time = start
+            self._advance(h)
+        for instance in self.instances:
+            instance.time = t0
+        self.stats.replays += 1
+        self._drop_anchor()
+
+    def _drop_anchor(self):
+        if self._anchor is not None:
+            self._free(self._anchor[0])
+            self._anchor = None
+
     def _free_step(self, h: float):
         t0 = self.time
         saved = self._save()
@@ -360,6 +459,8 @@ class Master:
         The bound g >= g(ta) + g'(ta) t - a t^2 / 2 keeps the gap open up to the peak of
         the bound, t = g'/a; the search restarts from there, where g > 0.
         """
+        if gb > 0.0 and not self._dip_possible(ga, ra, gb, rb, tb - ta):
+            return None     # the bounds from both ends keep the gap open: no probe needed
         a = 2.0 * self.accel_bound + 1e-9
         step = min(ra / a, 0.5 * (tb - ta))
         while True:
@@ -375,9 +476,18 @@ class Master:
         return self._search(saved, t0, tp, gp, rp, tb, gb, rb)
 
     def _locate(self, saved, t0, lo, glo, rlo, hi, ghi, rhi):
-        """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi))."""
+        """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi)).
+
+        The first guess is the zero of the cubic Hermite interpolant of g and g' at both
+        ends. Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
+        (with the acceleration bound): once that is below a thousandth of the tolerance,
+        the last step is taken without another evaluation, so impact times are far inside
+        the tolerance (a time error grows from impact to impact) at no extra iteration.
+        """
         tol = self.s.event_tolerance
-        tau = lo - glo / rlo if rlo < 0.0 else 0.5 * (lo + hi)
+        polish = 1e-3 * tol
+        curvature = 2.0 * self.accel_bound + 1e-9
+        tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
         while True:
             if not lo < tau < hi:
                 tau = 0.5 * (lo + hi)
@@ -388,9 +498,15 @@ class Master:
                 lo = tau
             else:
                 hi = tau
-            if hi - lo <= tol or abs(g) <= abs(r) * tol:
+            if hi - lo <= tol or r == 0.0:
                 return tau
-            tau = tau - g / r if r != 0.0 else 0.5 * (lo + hi)
+            step = -g / r
+            if abs(step) <= polish:
+                return tau
+            if curvature * step * step <= 2.0 * abs(r) * polish and lo < tau + step < hi:
+                self._go(saved, t0, tau + step - t0)
+                return tau + step
+            tau += step
 
     def _bisect(self, saved, t0, h, passed) -> float:
         """Time in (t0, t0 + h] at which ``passed()`` turns true, bisected to the switch

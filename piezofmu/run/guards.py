@@ -110,9 +110,8 @@ def config_warnings(config: dict, models: dict) -> list[str]:
 
 
 BACKWARD_COUPLING_WARNING = (
-    "piezo.backward_coupling = false: the harvested energy is not drawn from the mechanics "
-    "(the bimorph is not damped by its load), so the power is not bounded by the work done "
-    "on the harvester and the energy ledger does not close")
+    "piezo.backward_coupling = false: the load draws no energy from the mechanics, so the "
+    "harvested energy is an upper bound and the energy ledger does not close")
 
 
 # --- during a run -------------------------------------------------------------------------

@@ -106,6 +106,8 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
     folder.start()
     piezo = build_models(config)["piezo"].model
     instances = {}
+    # the controller only where it gates contact: an FMU nobody reads is not stepped
+    used = ("driving", "piezo") + (("controller",) if c["mode"] == "controlled" else ())
     try:
         if external:   # BaseExcitation drives the beams and the controller
             instances["excitation"] = FmuInstance(paths["excitation"], "excitation",
@@ -114,13 +116,14 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
             for key in ("driving", "piezo", "controller"):
                 params[key].update(z_base_start=zb, zdot_base_start=zbd)
         for key, path in paths.items():
-            if key != "excitation":
+            if key in used:
                 instances[key] = FmuInstance(path, key, params[key])
         # the stored energy at the run's start (before a checkpoint moves the FMUs on)
         initial_stored = sum(instances[key].get("energy_stored") for key in WATCHED)
         if saved:
             checkpoint.restore_fmus(instances, saved)
-        probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()}
+        probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()
+                  if i in instances}
         window = output["window_s"] or _base_period(config)
         tracker = PhaseTracker(2 * math.pi / piezo.natural_frequency)
         try:
@@ -137,18 +140,16 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
                             event_tolerance=sim["event_tolerance_s"],
                             max_step=min(sim["max_step_s"], sim["output_interval_s"]),
                             output_interval=sim["output_interval_s"])
-        controller = instances["controller"]
+        controller = instances.get("controller")
         source = instances.get("excitation")
-        gated = c["mode"] == "controlled"
+        followers = [k for k in ("driving", "piezo", "controller") if k in instances]
         master = Master(instances["driving"], instances["piezo"], settings, recorder,
-                        gate=controller if gated else None,
-                        connections=[] if external else
+                        gate=controller,
+                        connections=[] if external or controller is None else
                         [(instances["driving"], "z_base", controller, "z_base")],
-                        others=([source] + ([] if gated else [controller])) if external
-                        else [],
+                        others=[source] if external else [],
                         held_slopes=[(source, "a_base", instances[k], "a_base")
-                                     for k in ("driving", "piezo", "controller")]
-                        if external else [],
+                                     for k in followers] if external else [],
                         breakpoints=source)
         if saved:
             master.set_state(saved["master"])
