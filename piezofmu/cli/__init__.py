@@ -1,7 +1,7 @@
 """The piezofmu command line: simulate, demo, analyses, sweeps, FMU build and SSP export.
 
-Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 1 another
-failure."""
+Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 130 stopped
+by Ctrl-C or SIGTERM, 1 another failure."""
 import argparse
 import json
 import sys
@@ -41,8 +41,11 @@ def cmd_simulate(args):
     from ..run.simulation import simulate
     config = load_config(args.config, _overrides(args.set))
     result = simulate(config, out_dir=args.out, fmu_dir=args.fmu_dir,
-                      progress=False if args.quiet else None, resume=args.resume)
+                      progress=False if args.quiet else None, resume=args.resume,
+                      max_output_gb=args.max_output_gb)
     s = result.summary
+    for warning in s.get("warnings", []):
+        print(f"piezofmu: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         print(json.dumps({k: s[k] for k in ("average_power_w", "energy_j", "impacts",
                                             "simulated_time_s")}, indent=2))
@@ -64,8 +67,10 @@ def cmd_direct(args):
     import math
     from ..studies import direct
     from ..packaging.cache import ensure_fmus
+    from .checks import check_direct
+    check_direct(args)
     fmu = ensure_fmus(args.fmu_dir) / "PiezoBimorph.fmu"
-    if args.frequency:
+    if args.frequency is not None:
         cases = [(args.frequency, args.amplitude or 0.02)]
     else:
         resonance = direct.natural_frequency_hz()
@@ -144,6 +149,8 @@ def parser():
     s.add_argument("--out", type=Path, required=True, help="folder for the results")
     s.add_argument("--fmu-dir", type=Path, default=None,
                    help="folder of built FMUs (default: a cache, built when missing)")
+    s.add_argument("--max-output-gb", type=float, default=None, metavar="GB",
+                   help="refuse a run whose timeseries would be larger (default 1)")
     s.add_argument("--plot", action="store_true",
                    help="also write the standard figures into OUT/figures")
     s.add_argument("--resume", action="store_true",
@@ -191,11 +198,24 @@ def parser():
 
 
 def main(argv=None) -> int:
+    from .checks import check_paths
     args = parser().parse_args(argv)
     try:
+        check_paths(args)
         return args.run(args)
     except ConfigError as error:
         print(f"piezofmu: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as stop:   # SIGINT, or SIGTERM during a run (run.outputs)
+        from ..run.outputs import Interrupted
+        where = getattr(args, "out", None)
+        written = f"; what was simulated is in {where}" \
+            if isinstance(stop, Interrupted) and where is not None else ""
+        print(f"piezofmu: {stop or 'interrupted'}{written}", file=sys.stderr)
+        return 130
+    except OSError as error:            # a path the checks could not foresee
+        print(f"piezofmu: error: {error.filename or ''}: {error.strerror or error}",
+              file=sys.stderr)
         return 2
     except Exception as error:  # an FMU that failed to load or instantiate, and the like
         from ..cosim.instance import FmuError

@@ -5,7 +5,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from . import checkpoint, export
+from . import checkpoint, export, guards, outputs
 from ..packaging.cache import ensure_fmus
 from .config import load_config
 from ..cosim.instance import FmuError, FmuInstance
@@ -25,6 +25,9 @@ PROBES = {"driving.z": ("driving", "z"), "driving.zdot": ("driving", "zdot"),
           "piezo.energy": ("piezo", "energy"), "controller.x": ("controller", "x"),
           "controller.engaged": ("controller", "engaged")}
 LEDGER = ("work_base", "work_contact", "energy_dissipated", "energy_stored")
+#: checked finite after every communication step
+WATCHED = {"driving": ("z", "zdot", "energy_stored"),
+           "piezo": ("z", "zdot", "voltage", "energy", "energy_stored")}
 
 
 class _Progress:
@@ -56,7 +59,7 @@ class _Progress:
 
 
 def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate",
-             resume=False) -> Result:
+             resume=False, max_output_gb=None) -> Result:
     """Run a config (dict from ``load_config`` or a path to a TOML file).
 
     With ``out_dir`` the rows go to ``out_dir/spool`` as they are made (constant memory),
@@ -64,14 +67,29 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     CSV (timeseries, impacts, phases, windows; units in units.json) and/or results.h5, with
     summary.json. ``resume``: continue from the checkpoint in ``out_dir`` (CheckpointError if
     it belongs to another config or FMU build; from the start if there is none).
-    ``progress``: a progress bar (None: when stderr is a terminal). An FMU error ends the
-    run; what was simulated until then is kept and written, and ``Result.error`` says why.
+    ``progress``: a progress bar (None: when stderr is a terminal). An FMU error or a
+    non-finite state ends the run; what was simulated until then is kept and written, and
+    ``Result.error`` says why. ``run.outputs``: the folder is locked, and summary.json says
+    ``"complete": false`` until the run has ended; SIGINT/SIGTERM end the run the same way,
+    then raise ``outputs.Interrupted`` (a KeyboardInterrupt carrying the Result). A run
+    whose timeseries would exceed ``max_output_gb`` (default 1) is refused (ConfigError).
     """
     if not isinstance(config, dict):
         config = load_config(config)
     if resume and out_dir is None:
         raise ValueError("resume needs out_dir")
-    fmu_dir = ensure_fmus(fmu_dir)
+    if config["output"]["record"] == "full":
+        guards.check_output_size(config, max_output_gb)
+    with outputs.RunFolder(out_dir, {"label": label}) as folder, \
+            outputs.stop_signals() as stop:
+        result = _run(config, out_dir, ensure_fmus(fmu_dir), progress, label, resume, folder,
+                      stop)
+    if result.summary.get("interrupted"):
+        raise outputs.Interrupted(result.error, result)
+    return result
+
+
+def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Result:
     params = fmu_parameters(config)
     c, sim, output = config["contact"], config["simulation"], config["output"]
     external = "excitation" in params
@@ -80,10 +98,12 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     stamp = checkpoint.fingerprint(config, paths) if out_dir is not None else None
     saved = checkpoint.load(out_dir, stamp) if resume else None
     if out_dir is not None and not saved:      # a new run: nothing of an older one stays
+        folder.remove_older_run()
         checkpoint.discard(out_dir)
         export.remove_outputs(out_dir)
     if saved and saved["complete"]:
         return open_finished(out_dir, config)
+    folder.start()
     piezo = build_models(config)["piezo"].model
     instances = {}
     # the controller only where it gates contact: an FMU nobody reads is not stepped
@@ -98,6 +118,8 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
         for key, path in paths.items():
             if key in used:
                 instances[key] = FmuInstance(path, key, params[key])
+        # the stored energy at the run's start (before a checkpoint moves the FMUs on)
+        initial_stored = sum(instances[key].get("energy_stored") for key in WATCHED)
         if saved:
             checkpoint.restore_fmus(instances, saved)
         probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()
@@ -131,23 +153,29 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
                         breakpoints=source)
         if saved:
             master.set_state(saved["master"])
-        on_step = bar = _Progress(progress, master.time if saved else 0.0, sim["stop_time_s"],
-                                  label, lambda: _status(master, tracker))
+        bar = _Progress(progress, master.time if saved else 0.0, sim["stop_time_s"],
+                        label, lambda: _status(master, tracker))
         saver = None
         if out_dir is not None and (output["checkpoint_interval_s"] or
                                     output["checkpoint_wall_s"]):
             saver = checkpoint.Checkpointer(out_dir, stamp, master, instances, store,
                                             output["checkpoint_interval_s"],
                                             output["checkpoint_wall_s"])
+        watch = guards.FiniteWatch({key: (instances[key], WATCHED[key]) for key in WATCHED})
+        after_step = [bar, *([saver] if saver is not None else []), watch, stop]
 
-            def on_step(time):
-                bar(time)
-                saver(time)
-        error = None
+        def on_step(time):
+            for call in after_step:
+                call(time)
+        error = interrupted = None
         try:
+            stop(master.time)
             master.run(sim["stop_time_s"], on_step=on_step, resume=bool(saved))
-        except FmuError as failure:
+        except (FmuError, guards.NonFiniteState) as failure:
             error = str(failure)
+        except outputs.StopRequested as request:
+            error = interrupted = str(request)
+            recorder.row(master, "interrupted")     # the timeseries reaches the stop
         finally:
             bar.close()
         ledger = {f"{k}.{name}": instances[k].get(name) for k in ("driving", "piezo")
@@ -158,8 +186,10 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     finally:
         for instance in instances.values():
             instance.close()
+    checks = {"complete": error is None, "interrupted": interrupted is not None,
+              "initial_stored": initial_stored}
     try:
-        result = _finish(config, master, store, tracker, ledger, error, out_dir, stamp)
+        result = _finish(config, master, store, tracker, ledger, error, out_dir, stamp, checks)
     finally:
         store.close()
     if saver is not None and error is None:
@@ -168,14 +198,6 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
             store.remove_tables()
             return open_result(out_dir)
     return result
-
-
-def _ledger_warnings(config) -> list:
-    """What makes the energy ledger not close (the figures are then upper bounds)."""
-    if config["piezo"]["backward_coupling"]:
-        return []
-    return ["piezo.backward_coupling = false: the load draws no energy from the mechanics, "
-            "so the harvested energy is an upper bound and the energy ledger does not close"]
 
 
 def _base_period(config) -> float:
@@ -205,9 +227,12 @@ def _status(master, tracker) -> str:
     return f"impacts={events['impact'] + events['pluck']}, energy={energy:.4g} J"
 
 
-def _finish(config, master, store, tracker, ledger, error, out_dir, stamp) -> Result:
+def _finish(config, master, store, tracker, ledger, error, out_dir, stamp, checks) -> Result:
     (t0, e0), (t1, e1) = tracker.first, tracker.last
     energy = e1 - e0
+    totals = guards.run_ledger(ledger, checks["initial_stored"], energy)
+    ledger = {**ledger, "initial_stored_j": checks["initial_stored"],
+              "imbalance_j": totals.residual}
     summary = {
         "average_power_w": energy / (t1 - t0) if t1 > t0 else 0.0,
         "energy_j": energy,
@@ -218,7 +243,11 @@ def _finish(config, master, store, tracker, ledger, error, out_dir, stamp) -> Re
         "energy_ledger": ledger,
         "log": master.log,
         "error": error,
-        "warnings": _ledger_warnings(config),
+        "complete": checks["complete"],
+        "interrupted": checks["interrupted"],
+        "warnings": (guards.config_warnings(config, build_models(config))
+                     + guards.ledger_warnings(totals, config["piezo"]["backward_coupling"])),
+        "files": list(export.OUTPUT_FILES) if out_dir is not None else [],
     }
     if out_dir is not None:
         out = Path(out_dir)
@@ -226,7 +255,7 @@ def _finish(config, master, store, tracker, ledger, error, out_dir, stamp) -> Re
             export.write_csv(out, store)
         if config["output"]["format"] in ("hdf5", "both"):
             export.write_hdf5(out / export.RESULTS_H5, store, config, summary, stamp)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        outputs.write_json(out / "summary.json", summary)
     return from_store(store, summary, config, error, out_dir)
 
 

@@ -24,9 +24,10 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
   so an interrupted-then-resumed sweep gives the same bytes as an uninterrupted one.
 
 Columns: ``index``, the axis keys, ``average_power_w``, ``energy_j``, ``impacts``,
-``peak_voltage_v`` (max |piezo.voltage| over the run's recorded rows) and ``error`` (empty
-when the point ran to the end). Values of a failed run are what was simulated until the
-failure (empty when nothing was).
+``peak_voltage_v`` (max |piezo.voltage| over the run's recorded rows), ``error`` (empty
+when the point ran to the end) and ``warnings`` (the run's ``summary.json`` warnings, joined
+by "; ": an open energy ledger, ``backward_coupling = false``, a suspect step). Values of a
+failed run are what was simulated until the failure (empty when nothing was).
 """
 import json
 import os
@@ -34,6 +35,7 @@ import sys
 from pathlib import Path
 
 from ...run.config import ConfigError, load_config
+from ...run.outputs import FolderLock
 from .grid import _check_key, _plain, axis_values, grid_points, normalize_axes
 from .plots import plot_sweep
 from .runners import RESULT_COLUMNS, SweepError, _fmu_spec, _run_dask, _run_local, run_point
@@ -58,10 +60,22 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     Each row: ``index``, the axis keys with their values, ``average_power_w``, ``energy_j``,
     ``impacts``, ``peak_voltage_v`` and ``error`` (None when the point ran to the end).
     Raises ConfigError (a bad key or value, naming it; a resume of another sweep) before
-    any point runs; SweepError when a local worker process dies.
+    any point runs; SweepError when a local worker process dies. The folder of
+    ``results_path`` is locked for the sweep (``run.outputs.FolderLock``): a second sweep
+    into it is refused (ConfigError) while the first runs.
     """
     from ...packaging.cache import ensure_fmus
     config_path, results_path = Path(config_path), Path(results_path)
+    overrides, axes, points, configs = _validated(config_path, axes, overrides, workers)
+    fmu_dir = ensure_fmus(fmu_dir)
+    results_path.parent.mkdir(parents=True, exist_ok=True)
+    with FolderLock(results_path.parent):
+        return _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir,
+                      workers=workers, scheduler=scheduler, resume=resume, progress=progress)
+
+
+def _validated(config_path, axes, overrides, workers):
+    """(overrides, axes, points, configs), every point's config validated (ConfigError)."""
     overrides = {key: _plain(value) for key, value in (overrides or {}).items()}
     for key in overrides:
         _check_key(key, "an override")
@@ -73,13 +87,15 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
                                 or workers < 1):
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
     points = grid_points(axes)
-    configs = [load_config(config_path, {**overrides, **point}) for point in points]
+    return overrides, axes, points, [load_config(config_path, {**overrides, **point})
+                                     for point in points]
 
-    fmu_dir = ensure_fmus(fmu_dir)
+
+def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir, *, workers,
+           scheduler, resume, progress) -> list[dict]:
     spec = _fmu_spec(fmu_dir)
     signature = _signature(config_path, axes, overrides, spec)
     meta_path = _meta_path(results_path)
-    results_path.parent.mkdir(parents=True, exist_ok=True)
     done = {}
     if resume and results_path.exists():
         done = _read_existing(results_path, axes, points, signature)

@@ -1,6 +1,7 @@
 """Where sweep points run: local worker processes or a Dask cluster, each with its FMUs."""
 import hashlib
 import json
+import math
 import os
 import tempfile
 import threading
@@ -8,7 +9,8 @@ from pathlib import Path
 
 from ...run.config import ConfigError
 
-RESULT_COLUMNS = ("average_power_w", "energy_j", "impacts", "peak_voltage_v", "error")
+RESULT_COLUMNS = ("average_power_w", "energy_j", "impacts", "peak_voltage_v", "error",
+                  "warnings")
 
 
 class SweepError(RuntimeError):
@@ -80,11 +82,13 @@ def run_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None) -> di
         with _sim_lock:
             result = simulate(config, fmu_dir=fmu_dir, progress=False)
         s = result.summary
-        out["average_power_w"] = float(s["average_power_w"])
-        out["energy_j"] = float(s["energy_j"])
+        finite = lambda value: value if math.isfinite(value) else None  # noqa: E731
+        out["average_power_w"] = finite(float(s["average_power_w"]))
+        out["energy_j"] = finite(float(s["energy_j"]))
         out["impacts"] = int(s["impacts"])
-        out["peak_voltage_v"] = result.peak_voltage_after(0.0)
+        out["peak_voltage_v"] = finite(result.peak_voltage_after(0.0))
         out["error"] = _one_line(result.error) if result.error else None
+        out["warnings"] = _one_line("; ".join(s["warnings"])) or None
     except BaseException as failure:  # noqa: BLE001 - recorded, the sweep goes on
         if isinstance(failure, (KeyboardInterrupt, SystemExit)):
             raise
@@ -92,10 +96,36 @@ def run_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None) -> di
     return out
 
 
-def _ignore_sigint():
-    """Worker initializer: Ctrl-C is the master's to handle (it stops the workers)."""
+def _ignore_sigint(parent: int | None = None):
+    """Worker initializer: Ctrl-C is the master's to handle (it stops the workers); the
+    worker dies with the master (pid ``parent``), however the master ends (SIGKILL too)."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent(os.getppid() if parent is None else parent)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int, poll_s: float = 0.5):
+    """Linux: the kernel sends SIGKILL when the parent exits (prctl PR_SET_PDEATHSIG);
+    everywhere: a daemon thread ends the process once the parent is gone (the parent's
+    pid changes when it dies)."""
+    import ctypes
+    import signal
+    import time
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL))
+    except (OSError, AttributeError):
+        pass
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)
+    if os.getppid() != parent:      # it died before the prctl took effect
+        os._exit(1)
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _stop_workers(pool):
@@ -114,6 +144,7 @@ def _run_local(jobs, spec, workers, on_result):
     import multiprocessing
     workers = max(1, min(int(workers or os.cpu_count() or 1), len(jobs)))
     pool = cf.ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint,
+                                  initargs=(os.getpid(),),
                                   mp_context=multiprocessing.get_context("spawn"))
     try:
         futures = {pool.submit(run_point, config, spec): index for index, config in jobs}
