@@ -319,7 +319,7 @@ def test_quasi_periodic_motion_past_the_neimark_sacker_point(ns_branch):
 
 def test_tip_mass_out_of_range_is_a_config_error():
     from piezofmu.run.config import ConfigError
-    with pytest.raises(ConfigError, match=r"driving_beam.tip_mass_kg must be in \[0.0, inf\)"):
+    with pytest.raises(ConfigError, match=r"driving_beam.tip_mass_kg must be in \[0.0, 100000.0\]"):
         load_config(MODEL1, {"driving_beam.tip_mass_kg": -1e-3})
     # with lumped values the tip mass is part of mass_kg (0.5 g here)
     with pytest.raises(ConfigError, match=r"tip_mass must be in \[0, mass = 0.0005\) kg"):
