@@ -211,14 +211,21 @@ def test_coupling_example_first_order_hold_beats_holding(fmu_dir):
     assert example.with_libcosim(fmu_dir, 0.02, 1e-4) < 1e-6
 
 
-def test_demo_with_a_chirp(fmu_dir, tmp_path):
-    """demo --config with kind = chirp: the three cases under the same motion."""
-    from piezofmu.studies import demo
+def _chirp_config(tmp_path, duration_s: float):
+    """model1_bounce.toml with a 6-9 Hz chirp of ``duration_s`` (s), as tmp_path/c.toml."""
     text = BOUNCE.read_text().replace(
         "amplitude_m = 0.002          # base amplitude Q\nfrequency_hz = 7.96          # at "
         "the driving beam's resonance",
-        'kind = "chirp"\nstart_hz = 6.0\nstop_hz = 9.0\nduration_s = 0.3\namplitude_m = 0.002')
+        f'kind = "chirp"\nstart_hz = 6.0\nstop_hz = 9.0\nduration_s = {duration_s}\n'
+        'amplitude_m = 0.002')
     (tmp_path / "c.toml").write_text(text)
+    return tmp_path / "c.toml"
+
+
+def test_demo_with_a_chirp(fmu_dir, tmp_path):
+    """demo --config with kind = chirp: the three cases under the same motion."""
+    from piezofmu.studies import demo
+    _chirp_config(tmp_path, 0.3)
     lines = []
     table = demo.run(tmp_path / "out", tmp_path / "c.toml", {"simulation.stop_time_s": 0.3},
                      progress=False, echo=lines.append)
@@ -232,11 +239,7 @@ def test_demo_with_a_chirp(fmu_dir, tmp_path):
 
 def test_sweep_over_a_chirp_key(fmu_dir, tmp_path):
     from piezofmu.studies.sweep import run_sweep
-    text = BOUNCE.read_text().replace(
-        "amplitude_m = 0.002          # base amplitude Q\nfrequency_hz = 7.96          # at "
-        "the driving beam's resonance",
-        'kind = "chirp"\nstart_hz = 6.0\nstop_hz = 9.0\nduration_s = 0.2\namplitude_m = 0.002')
-    (tmp_path / "c.toml").write_text(text)
+    _chirp_config(tmp_path, 0.2)
     rows = run_sweep(tmp_path / "c.toml", [("excitation.stop_hz", [8.0, 10.0])],
                      tmp_path / "sweep.csv", overrides={"simulation.stop_time_s": 0.2},
                      workers=1, progress=False, fmu_dir=fmu_dir)

@@ -132,6 +132,11 @@ def _config_options():
     return options
 
 
+def _fmu_dir_option(sub):
+    sub.add_argument("--fmu-dir", type=Path, default=None,
+                     help="folder of built FMUs (default: a cache, built when missing)")
+
+
 def parser():
     common, config = _common(), _config_options()
     p = argparse.ArgumentParser(prog="piezofmu", description=__doc__, parents=[_common(False)],
@@ -147,8 +152,7 @@ def parser():
                        help="co-simulate a config through the FMUs")
     s.add_argument("config", type=Path)
     s.add_argument("--out", type=Path, required=True, help="folder for the results")
-    s.add_argument("--fmu-dir", type=Path, default=None,
-                   help="folder of built FMUs (default: a cache, built when missing)")
+    _fmu_dir_option(s)
     s.add_argument("--max-output-gb", type=float, default=None, metavar="GB",
                    help="refuse a run whose timeseries would be larger (default 1)")
     s.add_argument("--plot", action="store_true",
@@ -171,7 +175,7 @@ def parser():
     d.add_argument("--amplitude", type=float, default=None,
                    help="base amplitude, m (default 0.02 with --frequency)")
     d.add_argument("--resistance", type=float, default=33e3, help="load, ohm")
-    d.add_argument("--fmu-dir", type=Path, default=None)
+    _fmu_dir_option(d)
     d.add_argument("--plot", action="store_true",
                    help="write the voltage over the last ten periods into --out")
     d.add_argument("--out", type=Path, default=Path("out/direct"),
@@ -187,7 +191,7 @@ def parser():
                    help="Hunt-Crossley stiffness k_c, N/m^1.5")
     x.add_argument("--step-size", type=float, default=None,
                    help="fixed communication step, s (default: resolves a contact)")
-    x.add_argument("--fmu-dir", type=Path, default=None)
+    _fmu_dir_option(x)
     x.set_defaults(run=cmd_export_ssp)
 
     from .analysis import add_commands
