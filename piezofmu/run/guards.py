@@ -7,6 +7,7 @@ warning string (``summary.json`` ``warnings`` and stderr).
 """
 import math
 
+from ..cosim.contact import gap
 from ..physics.ledger import TOLERANCE, Ledger
 from .config import ConfigError
 
@@ -30,7 +31,7 @@ class NonFiniteState(RuntimeError):
 def initial_gap(config: dict) -> float:
     """g(0) = piezo_z_m - driving_z_m + contact.gap_m (m)."""
     ini = config["initial"]
-    return ini["piezo_z_m"] - ini["driving_z_m"] + config["contact"]["gap_m"]
+    return gap(ini["driving_z_m"], ini["piezo_z_m"], config["contact"]["gap_m"])
 
 
 def check_initial_state(config: dict, models: dict):
