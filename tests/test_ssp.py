@@ -423,3 +423,30 @@ def test_controlled_gate_reaches_the_contact(fmu_dir, tmp_path):
     assert last[("contact", "engaged")] is False
     power = last[("piezo", "energy")] / stop
     assert power == pytest.approx(reference.summary["average_power_w"], rel=0.02)
+
+
+def test_libcosim_steps_in_the_calling_thread_as_with_a_worker_thread(fmu_dir, tmp_path):
+    """The export's numWorkerThreads="0" (every FMU call in the thread that steps: no Python
+    thread state made and freed per call) gives the run a worker thread gives, bit for bit,
+    through the first impact (t = 0.031 s)."""
+    stop, k, h = 0.035, 1.0e7, 8.0e-6
+    config = load_config(BOUNCE, {"simulation.stop_time_s": stop})
+    runs = {}
+    for threads in (0, 1):
+        path = export_ssp(config, tmp_path / f"t{threads}.ssp", fmu_dir=fmu_dir,
+                          contact_stiffness=k, step_size=h, worker_threads=threads)
+        with zipfile.ZipFile(path) as archive:
+            text = archive.read("SystemStructure.ssd").decode()
+        assert f'numWorkerThreads="{threads}"' in text
+        runs[threads] = libcosim_run(path, stop, h, series_of=[("driving", "z"),
+                                                               ("contact", "f_upper")],
+                                     last_of=[("piezo", "energy")])
+    default = export_ssp(config, tmp_path / "default.ssp", fmu_dir=fmu_dir,
+                         contact_stiffness=k, step_size=h)
+    assert default.read_bytes() == (tmp_path / "t0.ssp").read_bytes()
+    (t0, inline, last0), (t1, pooled, last1) = runs[0], runs[1]
+    assert np.array_equal(t0, t1)
+    assert np.max(inline[("contact", "f_upper")]) > 0.0        # the impact is in the run
+    for key in inline:
+        assert np.array_equal(inline[key], pooled[key]), key
+    assert last0 == last1 and last0[("piezo", "energy")] > 0.0

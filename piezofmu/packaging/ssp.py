@@ -38,9 +38,10 @@ Simulation Platform), the annotation ``com.opensimulationplatform`` with
 ``osp:Algorithm/osp:FixedStepAlgorithm baseStepSize``: libcosim's
 ``cosim_ssp_execution_create`` takes its algorithm from there (without it, a step size
 must be passed to the loader). Two more OSP settings, which other tools ignore:
-``numWorkerThreads`` (default 1: the Python FMUs share one interpreter lock, so threads do
-not run them in parallel), and in modes without the gate an ``osp:StepSizeHint`` that lets
-libcosim step the controller, whose outputs nothing reads then, only every max_step_s.
+``numWorkerThreads`` (default 0: libcosim then runs every FMU call in the thread that
+steps the execution; see ``export_ssp``), and in modes without the gate an
+``osp:StepSizeHint`` that lets libcosim step the controller, whose outputs nothing reads
+then, only every max_step_s.
 libcosim (libcosimpy 0.0.6) applies every binding, Booleans and Strings included
 (``tests/test_ssp.py``). Mode 'pluck' (tips passing each other) has no compliant
 counterpart here and is refused.
@@ -133,7 +134,7 @@ def default_step_size(config: dict, contact_stiffness: float = DEFAULT_CONTACT_S
 
 def export_ssp(config, path, fmu_dir=None, contact_stiffness: float = DEFAULT_CONTACT_STIFFNESS,
                contact_exponent: float = DEFAULT_EXPONENT, step_size: float | None = None,
-               stop_time: float | None = None, worker_threads: int | None = 1) -> Path:
+               stop_time: float | None = None, worker_threads: int | None = 0) -> Path:
     """Write the SSP archive of ``config`` (dict or TOML path) to ``path``; return it.
 
     ``fmu_dir``: where the built FMUs are (default: the cache of ``piezofmu.packaging.cache``,
@@ -141,8 +142,13 @@ def export_ssp(config, path, fmu_dir=None, contact_stiffness: float = DEFAULT_CO
     of the compliant contact. ``step_size`` (s) for the OSP fixed-step annotation; default
     ``default_step_size``. ``stop_time`` (s): the DefaultExperiment's, default the
     config's ``simulation.stop_time_s``. ``worker_threads``: libcosim's
-    ``numWorkerThreads`` (None: libcosim's default, one per core); the Python FMUs share one
-    interpreter lock, so more threads do not run them in parallel and only add switching.
+    ``numWorkerThreads`` (None: libcosim's default, one fewer than the cores). The default
+    0 makes libcosim's thread pool run each FMU call in the calling thread: the Python FMUs
+    share one interpreter lock, so worker threads never run them in parallel, and every
+    call from a thread Python does not know makes pythonfmu create and destroy a Python
+    thread state (PyGILState_Ensure/Release: an mmap, a munmap and two thread wake-ups per
+    call), which cost some 300 us of the 400-500 us of a communication step of model I
+    with one worker thread (benchmarks/ssp_step.py measures both).
     """
     if not isinstance(config, dict):
         config = load_config(config)
