@@ -23,13 +23,24 @@ import os as _os
 # before numpy is first imported.
 _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from .analysis import periodic_orbit  # noqa: E402
-from .analysis.continuation import continue_orbit  # noqa: E402
-from .analysis.diagram import bifurcation_diagram  # noqa: E402
-from .packaging.cache import build_fmus  # noqa: E402
-from .run.config import ConfigError, load_config  # noqa: E402
-from .run.result import open_result  # noqa: E402
-from .run.simulation import Result, simulate  # noqa: E402
+#: The public names and the modules that define them, imported on first use (PEP 562): a
+#: sweep worker or an FMU host that needs one run imports neither the analyses nor h5py.
+_API = {"simulate": ".run.simulation", "Result": ".run.simulation",
+        "open_result": ".run.result", "load_config": ".run.config",
+        "ConfigError": ".run.config", "build_fmus": ".packaging.cache",
+        "periodic_orbit": ".analysis", "continue_orbit": ".analysis.continuation",
+        "bifurcation_diagram": ".analysis.diagram"}
+__all__ = [*_API, "__version__"]
 
-__all__ = ["simulate", "Result", "open_result", "load_config", "ConfigError", "build_fmus",
-           "periodic_orbit", "continue_orbit", "bifurcation_diagram", "__version__"]
+
+def __getattr__(name):
+    if name not in _API:
+        raise AttributeError(f"module 'piezofmu' has no attribute {name!r}")
+    import importlib
+    value = getattr(importlib.import_module(_API[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted([*globals(), *_API])

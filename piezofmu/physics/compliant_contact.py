@@ -48,8 +48,6 @@ an unbounded damping coefficient k_c d^n alpha / u0.
 from dataclasses import dataclass, field
 import math
 
-from scipy.optimize import brentq
-
 from . import checks
 
 #: alpha (1 + e) = ln((1 + alpha)/(1 - alpha e)) is solved to this relative accuracy.
@@ -84,6 +82,7 @@ def hysteresis_factor(restitution: float) -> float:
     hi = (1.0 - 1e-15) / e      # the residual -> +inf as alpha -> 1/e
     if _restitution_residual(hi, e) <= 0.0:
         return hi                # root within 1e-15 relative of 1/e (very small e)
+    from scipy.optimize import brentq     # here: scipy.optimize is slow to import
     return brentq(_restitution_residual, lo, hi, args=(e,), xtol=1e-300, rtol=_RTOL,
                   maxiter=200)
 
@@ -97,6 +96,7 @@ def hunt_crossley_restitution(alpha: float) -> float:
     top = min(1.0, (1.0 - 1e-15) / alpha)
     if _restitution_residual(alpha, top) <= 0.0:
         return top               # within 1e-15 relative of 1/alpha (very large alpha)
+    from scipy.optimize import brentq
     return brentq(lambda e: -_restitution_residual(alpha, e), 1e-300, top, xtol=1e-300,
                   rtol=_RTOL, maxiter=200)
 

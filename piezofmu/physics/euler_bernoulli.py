@@ -17,12 +17,13 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from . import checks
 
-#: First root of the clamped-free frequency equation 1 + cos(b) cosh(b) = 0 (-).
-BETA1 = brentq(lambda b: 1.0 + math.cos(b) * math.cosh(b), 1.5, 2.5, xtol=1e-15)
+#: First root of the clamped-free frequency equation 1 + cos(b) cosh(b) = 0 (-), as brentq
+#: finds it (tests/test_physics_beams.py solves it again): a literal, so that importing the
+#: physics (every FMU, every sweep worker) does not import scipy.optimize.
+BETA1 = 1.8751040687119611
 #: Mode shape constant (sinh b - sin b) / (cosh b + cos b) (-).
 LAMBDA1 = (math.sinh(BETA1) - math.sin(BETA1)) / (math.cosh(BETA1) + math.cos(BETA1))
 
@@ -87,6 +88,7 @@ def eigenvalue(tip_ratio: float) -> float:
     if r == 0.0:
         return BETA1
     # f(0+) = 2 > 0 and f(BETA1) = BETA1 r (cos sinh - sin cosh)(BETA1) < 0: one root between
+    from scipy.optimize import brentq     # here: scipy.optimize is slow to import
     return brentq(frequency_equation, 1e-3 * min(1.0, r**-0.25), BETA1, args=(r,), xtol=1e-15)
 
 

@@ -15,7 +15,6 @@ import csv
 import json
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from .phases import PHASES
@@ -46,6 +45,7 @@ def units(store) -> dict:
 
 def write_hdf5(path, store, config: dict, summary: dict, stamp: dict) -> Path:
     """Write the store's tables and the run's metadata to ``path`` (HDF5)."""
+    import h5py                 # here: a run without HDF5 output does not import it
     from .. import __version__
     path = Path(path)
     scratch = path.with_suffix(".h5.tmp")

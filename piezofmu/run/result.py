@@ -17,7 +17,6 @@ import json
 from collections.abc import Mapping
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from .export import RESULTS_H5, units as store_units
@@ -39,11 +38,13 @@ class _H5Table:
     """One group of a results.h5, read dataset by dataset."""
 
     def __init__(self, path, name):
+        import h5py             # here: a run without HDF5 output does not import it
         self.path, self.name = path, name
         with h5py.File(path, "r") as h5:
             self.names = tuple(h5[name].keys())
 
     def column(self, field):
+        import h5py
         with h5py.File(self.path, "r") as h5:
             return h5[self.name][field][()]      # enums read as their uint8 codes
 
@@ -202,6 +203,7 @@ def open_result(out_dir) -> Result:
 
 def read_hdf5_meta(path) -> dict:
     """config, summary, fingerprint and units of a results.h5, without its data."""
+    import h5py
     with h5py.File(path, "r") as h5:
         units = {name: {f: d.attrs["unit"] or None for f, d in h5[name].items()}
                  for name in ("timeseries", "impacts", "phases", "windows")}
