@@ -1,16 +1,24 @@
 """Sweep throughput: points per second on 1 and 2 local worker processes and on a Dask
-LocalCluster with 2 workers.
+LocalCluster with 2 workers, and where the time goes.
 
-    python benchmarks/sweep_throughput.py [--points 16] [--stop 2.0]
+    python benchmarks/sweep_throughput.py [--points 16] [--stop 2.0] [--repeat 2]
 
 A 1-D sweep of model I (examples/model1_bounce.toml, ``--stop`` s per point) over the
 excitation frequency from 6 to 10 Hz, ``run_sweep`` as ``piezofmu sweep`` runs it. Local
 workers are fresh 'spawn' processes started by the sweep (their start-up is part of the
 figure, as for a user); the Dask cluster (2 worker processes, 1 thread each) is started
 before the timing, as a long-lived cluster would be. The machine has 2 cores, shared: the
-ratio 2 workers / 1 worker is measured in this one run, and bounded by what else runs.
+ratio 2 workers / 1 worker is measured in this one run, and bounded by what else runs. The
+three sweeps run ``--repeat`` times in turn; each line is the best (fastest) of its sweep.
+
+Per sweep, from the workers' own clocks (``run_sweep(timings=...)``): the start-up (from
+the call until the first point starts on a worker: the workers' start and imports), the
+mean wall time of a point (the first point of each worker, which loads the FMUs, apart),
+and the end (from the last point's end until run_sweep returns: the workers' exit and the
+results file written).
 """
 import logging
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -22,36 +30,55 @@ from piezofmu.studies.sweep import axis_values, run_sweep
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
 
 
-def timed_sweep(points: int, stop: float, **where) -> float:
+def timed_sweep(points: int, stop: float, **where) -> dict:
+    """The sweep's wall time (s) and its parts."""
     axes = [("excitation.frequency_hz", axis_values(6.0, 10.0, points))]
+    timings = []
     with tempfile.TemporaryDirectory() as tmp:
-        start = time.perf_counter()
+        start = time.time()
         rows = run_sweep(EXAMPLE, axes, Path(tmp) / "sweep.csv", progress=False,
-                         overrides={"simulation.stop_time_s": stop}, **where)
-        wall = time.perf_counter() - start
+                         overrides={"simulation.stop_time_s": stop}, timings=timings, **where)
+        end = time.time()
     failed = [row for row in rows if row["error"]]
     if failed:
         raise SystemExit(f"point {failed[0]['index']} failed: {failed[0]['error']}")
-    return wall
+    by_worker = {}
+    for point in sorted(timings, key=lambda p: p["start"]):
+        by_worker.setdefault(point["pid"], []).append(point["end"] - point["start"])
+    return {"wall": end - start, "workers": len(by_worker),
+            "startup": min(p["start"] for p in timings) - start,
+            "end": end - max(p["end"] for p in timings),
+            "first": statistics.mean(walls[0] for walls in by_worker.values()),
+            "point": statistics.mean(w for walls in by_worker.values() for w in walls[1:])}
 
 
-def main(argv=None):
-    args = timing.arguments(__doc__, argv, points=16, stop=2.0)
-    ensure_fmus()
-    rates = {}
-    for workers in (1, 2):
-        wall = timed_sweep(args.points, args.stop, workers=workers)
-        rates[f"{workers} local worker{'s' if workers > 1 else ''}"] = args.points / wall
+def dask_sweep(points: int, stop: float) -> dict:
+    """On a LocalCluster started (its workers up) before the timing, and closed after."""
     from distributed import Client, LocalCluster
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None, silence_logs=logging.CRITICAL) as cluster, \
             Client(cluster) as client:
-        client.run(lambda: None)                        # workers up before the timing
-        wall = timed_sweep(args.points, args.stop, scheduler=client)
-        rates["Dask LocalCluster, 2 workers"] = args.points / wall
-    for label, rate in rates.items():
+        client.run(lambda: None)
+        return timed_sweep(points, stop, scheduler=client)
+
+
+def main(argv=None):
+    args = timing.arguments(__doc__, argv, points=16, stop=2.0, repeat=2)
+    ensure_fmus()
+    best = {}
+    for _ in range(args.repeat):
+        runs = {"1 local worker": timed_sweep(args.points, args.stop, workers=1),
+                "2 local workers": timed_sweep(args.points, args.stop, workers=2),
+                "Dask LocalCluster, 2 workers": dask_sweep(args.points, args.stop)}
+        for label, run in runs.items():
+            if label not in best or run["wall"] < best[label]["wall"]:
+                best[label] = run
+    rates = {label: args.points / run["wall"] for label, run in best.items()}
+    for label, run in best.items():
         print(f"sweep of {args.points} points ({args.stop:g} s each), {label}: "
-              f"{rate:.2f} points/s")
+              f"{rates[label]:.2f} points/s ({run['wall']:.2f} s: start-up "
+              f"{run['startup']:.2f} s, a point {run['point']:.3f} s, the first of each of "
+              f"the {run['workers']} workers {run['first']:.3f} s, end {run['end']:.2f} s)")
     print(f"2 local workers / 1: {rates['2 local workers'] / rates['1 local worker']:.2f}x; "
           f"Dask 2 workers / 1 local: "
           f"{rates['Dask LocalCluster, 2 workers'] / rates['1 local worker']:.2f}x")

@@ -55,6 +55,29 @@ def test_pool_sweep_equals_simulate(pool_sweep, fmu_dir):
     assert all(p.stat().st_size > 1000 for p in paths)
 
 
+def test_one_worker_gives_what_two_give_and_the_workers_clean_up(pool_sweep, fmu_dir,
+                                                                 tmp_path):
+    """workers=1 and workers=2: the same rows and the same file. ``timings`` has every
+    point once, as a worker process measured it; the workers end without the interpreter's
+    teardown, but after their exit handlers: no FMU extraction folder of theirs is left."""
+    import tempfile
+    from piezofmu.cosim.instance import _PREFIX
+
+    rows, out = pool_sweep
+    timings = []
+    before = time.time()
+    got = run_sweep(CONFIG, [("excitation.frequency_hz", FREQUENCIES)], tmp_path / "sweep.csv",
+                    overrides=SHORT, workers=1, progress=False, fmu_dir=fmu_dir,
+                    timings=timings)
+    assert got == rows
+    assert (tmp_path / "sweep.csv").read_bytes() == (out / "sweep.csv").read_bytes()
+    assert sorted(t["index"] for t in timings) == [0, 1, 2, 3]
+    (pid,) = {t["pid"] for t in timings}
+    assert pid != os.getpid()
+    assert all(before < t["start"] < t["end"] < time.time() for t in timings)
+    assert not list(Path(tempfile.gettempdir()).glob(f"{_PREFIX}{pid}-*"))
+
+
 def test_dask_cluster_equals_pool(pool_sweep, fmu_dir, tmp_path):
     distributed = pytest.importorskip("distributed")
     rows, _ = pool_sweep

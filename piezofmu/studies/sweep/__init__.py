@@ -47,7 +47,8 @@ __all__ = ["run_sweep", "axis_values", "grid_points", "normalize_axes", "plot_sw
 
 
 def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
-              scheduler=None, resume=False, progress=True, fmu_dir=None) -> list[dict]:
+              scheduler=None, resume=False, progress=True, fmu_dir=None,
+              timings=None) -> list[dict]:
     """Run the config at every point of the grid of ``axes``; rows sorted by index.
 
     ``axes``: ``[(dotted_key, values), ...]`` (any key of the config schema); ``overrides``:
@@ -55,7 +56,9 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     number of CPUs); ``scheduler``: a Dask scheduler address (or a ``distributed.Client``)
     to run on instead. ``resume``: keep the rows already in ``results_path`` (refused when
     it belongs to another sweep); without it an existing file is replaced. ``progress``: a
-    tqdm bar over the points when stderr is a terminal.
+    tqdm bar over the points when stderr is a terminal. ``timings``: a list to which
+    ``{"index", "pid", "start", "end"}`` of every computed point is appended, as the worker
+    process ``pid`` measured it (``time.time()``, s; not for a point whose worker died).
 
     Each row: ``index``, the axis keys with their values, ``average_power_w``, ``energy_j``,
     ``impacts``, ``peak_voltage_v`` and ``error`` (None when the point ran to the end).
@@ -71,7 +74,8 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     results_path.parent.mkdir(parents=True, exist_ok=True)
     with FolderLock(results_path.parent):
         return _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir,
-                      workers=workers, scheduler=scheduler, resume=resume, progress=progress)
+                      workers=workers, scheduler=scheduler, resume=resume, progress=progress,
+                      timings=timings)
 
 
 def _validated(config_path, axes, overrides, workers):
@@ -92,7 +96,7 @@ def _validated(config_path, axes, overrides, workers):
 
 
 def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir, *, workers,
-           scheduler, resume, progress) -> list[dict]:
+           scheduler, resume, progress, timings) -> list[dict]:
     spec = _fmu_spec(fmu_dir)
     signature = _signature(config_path, axes, overrides, spec)
     meta_path = _meta_path(results_path)
@@ -119,8 +123,11 @@ def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir,
     handle = open(results_path, "a", newline="")
     computed = 0
 
-    def on_result(index, outcome):
+    def on_result(index, outcome, timing=None):
         nonlocal computed
+        if timings is not None and timing is not None:
+            pid, start, end = timing
+            timings.append({"index": index, "pid": pid, "start": start, "end": end})
         row = {"index": index, **points[index], **outcome}
         handle.write(_line(_row_fields(row, axes)))
         handle.flush()

@@ -1,10 +1,13 @@
 """Where sweep points run: local worker processes or a Dask cluster, each with its FMUs."""
+import atexit
 import hashlib
 import json
 import math
 import os
+import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 from ...run.config import ConfigError
@@ -96,12 +99,39 @@ def run_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None) -> di
     return out
 
 
+def timed_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None):
+    """``run_point`` and when it ran: (outcome, (worker pid, start, end)), times in s of
+    ``time.time()`` (one clock for all processes of the machine)."""
+    start = time.time()
+    outcome = run_point(config, fmu_spec, fmu_blobs)
+    return outcome, (os.getpid(), start, time.time())
+
+
 def _ignore_sigint(parent: int | None = None):
     """Worker initializer: Ctrl-C is the master's to handle (it stops the workers); the
-    worker dies with the master (pid ``parent``), however the master ends (SIGKILL too)."""
+    worker dies with the master (pid ``parent``), however the master ends (SIGKILL too),
+    and it ends without the interpreter's teardown (``_exit_without_teardown``)."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(os.getppid() if parent is None else parent)
+    atexit.register(_exit_without_teardown)
+
+
+def _exit_without_teardown():
+    """The worker's last exit handler (registered first, run last: the FMU extractions are
+    removed before it): flush and end the process. The interpreter's teardown of numpy,
+    scipy and the loaded FMU libraries takes 0.1-0.2 s, which the master waits for at the
+    end of every sweep; a process made by fork skips it too (os._exit). The pool reads no
+    exit code of a worker it shut down."""
+    logging = sys.modules.get("logging")
+    if logging is not None:
+        logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+    os._exit(0)
 
 
 _PR_SET_PDEATHSIG = 1
@@ -147,15 +177,15 @@ def _run_local(jobs, spec, workers, on_result):
                                   initargs=(os.getpid(),),
                                   mp_context=multiprocessing.get_context("spawn"))
     try:
-        futures = {pool.submit(run_point, config, spec): index for index, config in jobs}
+        futures = {pool.submit(timed_point, config, spec): index for index, config in jobs}
         for future in cf.as_completed(futures):
             try:
-                outcome = future.result()
+                outcome, timing = future.result()
             except cf.process.BrokenProcessPool:
                 raise SweepError("a sweep worker process died (a crash inside an FMU?); the "
                                  "finished points are saved: rerun with resume to go on") \
                     from None
-            on_result(futures[future], outcome)
+            on_result(futures[future], outcome, timing)
     except BaseException:        # Ctrl-C and the like: the running points are abandoned
         _stop_workers(pool)
         raise
@@ -182,17 +212,17 @@ def _run_dask(jobs, spec, scheduler, fmu_dir, on_result):
         blobs = client.scatter([_fmu_bytes(fmu_dir)], broadcast=True)[0]
         index_of = {}
         for index, config in jobs:
-            future = client.submit(run_point, config, spec, blobs, pure=False,
+            future = client.submit(timed_point, config, spec, blobs, pure=False,
                                    key=f"piezofmu-point-{index}-{os.urandom(6).hex()}")
             index_of[future.key] = index
             futures.append(future)
         for future in as_completed(futures):
             try:
-                outcome = future.result()
+                outcome, timing = future.result()
             except Exception as failure:  # the worker died while running it, and the like
-                outcome = dict.fromkeys(RESULT_COLUMNS)
+                outcome, timing = dict.fromkeys(RESULT_COLUMNS), None
                 outcome["error"] = _one_line(f"{type(failure).__name__}: {failure}")
-            on_result(index_of[future.key], outcome)
+            on_result(index_of[future.key], outcome, timing)
     finally:
         if futures:
             client.cancel(futures)
