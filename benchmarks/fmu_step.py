@@ -1,15 +1,22 @@
-"""One FMU doStep through fmpy: a repeated step length and a new one, per beam FMU.
+"""The FMU-side cost of each call a master makes on a beam FMU, through fmpy.
 
     python benchmarks/fmu_step.py [--batch 200] [--repeat 30]
 
 DrivingBeam and PiezoBimorph of issue 13's impact-rich run (benchmarks/impact_rich.toml).
-"repeated": every doStep 1 ms; "new": every doStep a length not used before (as event
-location asks), 1 ms (1 + k 1e-9). Each figure is the best batch mean of ``--repeat``
-batches of ``--batch`` calls (the machine is shared: the best batch is the least
-disturbed). Paths compared in the same run: fmpy's ``FMU2Slave.doStep`` (its Python
-wrapper), the master's ``FmuInstance.step`` (fmpy's ctypes function called directly), and
-the Python physics alone in this process (``BeamSubsystem.step``), which the FMU call
-cannot go below.
+doStep: "repeated": every doStep 1 ms; "new": every doStep a length not used before (as
+event location asks), 1 ms (1 + k 1e-9). Paths compared in the same run: fmpy's
+``FMU2Slave.doStep`` (its Python wrapper), the master's ``FmuInstance.step`` (fmpy's ctypes
+function called directly), and the Python physics alone in this process
+(``BeamSubsystem.step``), which the FMU call cannot go below.
+
+The other calls of a communication point: the batched read of every Real output in one
+fmi2GetReal (the master's ``FmuInstance.outputs``: fmpy's ctypes function with
+preallocated arrays; and fmpy's ``FMU2Slave.getReal``, which builds them per call), an
+fmi2SetReal of one input (``FMU2Slave.setReal``), and the state calls of a rollback
+(``FmuInstance.get_state`` + ``free_state``, and ``set_state``).
+
+Each figure is the best batch mean of ``--repeat`` batches of ``--batch`` calls (the
+machine is shared: the best batch is the least disturbed).
 """
 import itertools
 
@@ -23,38 +30,73 @@ CONFIG = __import__("pathlib").Path(__file__).resolve().parent / "impact_rich.to
 H = 1e-3
 
 
+def step_paths(inst, sub):
+    """{path: (repeated step, new step length)} of the doStep paths."""
+    fresh = itertools.count(1)
+    clock = [0.0]
+
+    def fmpy_step(h):
+        inst.fmu.doStep(clock[0], h)
+        clock[0] += h
+    return {
+        "fmpy FMU2Slave.doStep": (lambda: fmpy_step(H),
+                                  lambda: fmpy_step(H * (1 + 1e-9 * next(fresh)))),
+        "FmuInstance.step": (lambda: inst.step(H),
+                             lambda: inst.step(H * (1 + 1e-9 * next(fresh)))),
+        "physics alone": (lambda: sub.step(H),
+                          lambda: sub.step(H * (1 + 1e-9 * next(fresh)))),
+    }
+
+
+def call_paths(inst):
+    """{label: call} of the reads, sets and state calls (after a few steps)."""
+    from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+    outputs = [v for v in inst.description.modelVariables
+               if v.causality == "output" and v.type == "Real"]
+    vrs = [v.valueReference for v in outputs]
+    raw = inst.fmu._functions["fmi2GetReal"]
+    vr_array, values = (fmi2ValueReference * len(vrs))(*vrs), (fmi2Real * len(vrs))()
+    component, f_contact = inst.fmu.component, [inst.vr("f_contact")]
+
+    def batched_read():
+        assert raw(component, vr_array, len(vrs), values) == 0
+    saved = inst.get_state()
+
+    def save_and_free():
+        inst.free_state(inst.get_state())
+    n = len(vrs)
+    return {
+        f"getReal of the {n} Real outputs in one call (preallocated ctypes arrays)":
+            batched_read,
+        f"fmpy FMU2Slave.getReal of the {n} Real outputs": lambda: inst.fmu.getReal(vrs),
+        "fmpy FMU2Slave.setReal of one input": lambda: inst.fmu.setReal(f_contact, [0.0]),
+        "getFMUstate + freeFMUstate (FmuInstance)": save_and_free,
+        "setFMUstate (FmuInstance)": lambda: inst.set_state(saved),
+    }
+
+
 def main(argv=None):
     args = timing.arguments(__doc__, argv, batch=200, repeat=30)
     fmu_dir = ensure_fmus()
     config = load_config(CONFIG)
     params, models = fmu_parameters(config), build_models(config)
-    figures = {}
+    figures, calls = {}, {}
     for key, name in (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph")):
         inst = FmuInstance(fmu_dir / f"{name}.fmu", key, params[key])
         sub = models[key]
         sub.set_initial(0.0, 0.0, 0.0)
-        fresh = itertools.count(1)
-        clock = [0.0]
-
-        def fmpy_step(h):
-            inst.fmu.doStep(clock[0], h)
-            clock[0] += h
-        row = {
-            "fmpy FMU2Slave.doStep": (lambda: fmpy_step(H),
-                                      lambda: fmpy_step(H * (1 + 1e-9 * next(fresh)))),
-            "FmuInstance.step": (lambda: inst.step(H),
-                                 lambda: inst.step(H * (1 + 1e-9 * next(fresh)))),
-            "physics alone": (lambda: sub.step(H),
-                              lambda: sub.step(H * (1 + 1e-9 * next(fresh)))),
-        }
-        for path, (repeated, new) in row.items():
+        for path, (repeated, new) in step_paths(inst, sub).items():
             figures[(name, path)] = (timing.best_batch_us(repeated, args.batch, args.repeat),
                                      timing.best_batch_us(new, args.batch, args.repeat))
+        for label, call in call_paths(inst).items():
+            calls[(name, label)] = timing.best_batch_us(call, args.batch, args.repeat)
         inst.close()
     for (name, path), (repeated, new) in figures.items():
         print(f"{name}, {path}: repeated step length {repeated:.1f} us, new step length "
               f"{new:.1f} us")
-    return figures
+    for (name, label), us in calls.items():
+        print(f"{name}, {label}: {us:.1f} us")
+    return figures, calls
 
 
 if __name__ == "__main__":
