@@ -46,6 +46,12 @@ class SineBase:
         wt = self.omega * time
         return np.array([self.amplitude * math.sin(wt), self.amplitude * math.cos(wt)])
 
+    def write_generator(self, y: np.ndarray, offset: int, time: float):
+        """Write ``generator(time)`` into y[offset:] (the beam's augmented state)."""
+        wt = self.omega * time
+        y[offset] = self.amplitude * math.sin(wt)
+        y[offset + 1] = self.amplitude * math.cos(wt)
+
     def motion(self, time: float) -> tuple[float, float]:
         """(zb (m), zb' (m/s)) at ``time`` (s)."""
         wt = self.omega * time
@@ -54,7 +60,7 @@ class SineBase:
     def start(self, time: float):
         """Nothing to set: the sine is a function of time."""
 
-    def advance(self, generator: np.ndarray):
+    def advance(self, y: np.ndarray, offset: int = 0):
         """Nothing to keep: the sine is a function of time."""
 
     def get_state(self) -> dict:
@@ -95,15 +101,20 @@ class ExternalBase:
     def generator(self, time: float) -> np.ndarray:
         return np.array([self.z, self.zdot, self.acceleration, self.slope])
 
+    def write_generator(self, y: np.ndarray, offset: int, time: float):
+        """Write ``generator(time)`` into y[offset:] (the beam's augmented state)."""
+        y[offset:offset + 4] = self.z, self.zdot, self.acceleration, self.slope
+
     def motion(self, time: float) -> tuple[float, float]:
         return self.z, self.zdot
 
     def start(self, time: float):
         self.z, self.zdot = self.z_start, self.zdot_start
 
-    def advance(self, generator: np.ndarray):
-        """Keep zb, zb' from the end of a step (the input stays as set)."""
-        self.z, self.zdot = float(generator[0]), float(generator[1])
+    def advance(self, y: np.ndarray, offset: int = 0):
+        """Keep zb, zb' = y[offset], y[offset + 1] from the end of a step (the input stays
+        as set)."""
+        self.z, self.zdot = y[offset:offset + 2].tolist()
 
     def step(self, h: float):
         """Advance the base alone by h (s), exactly, with the same block a beam embeds."""

@@ -6,25 +6,24 @@ F' = 0. The augmented system y' = M y is autonomous, so y(t + h) = expm(M h) y(t
 this is the matrix exponential plus the particular solution of Appendix A in one matrix.
 
 Integrals of quadratic forms, int_0^h y^T Q y dt (harvested energy, dissipation, work), are
-exact too: G(h) = int_0^h expm(M^T t) Q expm(M t) dt.
+exact too: int_0^h y(t)^T Q y(t) dt = y(0)^T G(h) y(0), G(h) = int_0^h expm(M^T t) Q
+expm(M t) dt.
 
-Two ways to evaluate both, same results to rounding:
-  * spectral (default): M = V diag(l) V^-1 once; then expm(M h) = V diag(exp(l h)) V^-1 and
+Two ways to evaluate Phi = expm(M h) and G, same results to rounding:
+  * spectral (default): M = V diag(l) V^-1 once; then Phi = V diag(exp(l h)) V^-1 and
     G = V^-T [(V^T Q V)_ij (exp((l_i + l_j) h) - 1) / (l_i + l_j)] V^-1, a few 6x6 products
     for each new h (event location asks for many);
   * block exponential, when V is ill-conditioned (an undamped beam driven at resonance is
     defective): Van Loan's block exponential on a short step, then doubled,
     G(2h) = G(h) + Phi(h)^T G(h) Phi(h), which stays accurate where expm(-M^T h) overflows.
 
-Cost (an FMU steps thousands of times per simulated second, and event location asks for
-new lengths): ``advance`` evaluates the spectral form on the state alone, with w = V^-1 y:
-y(h) = V (exp(l h) w) and int y^T Q y = sum_ij w_i w_j (V^T Q V)_ij
-(exp((l_i + l_j) h) - 1) / (l_i + l_j), all forms as one stack; only exp(l h) and the
-weights are kept per length. That is a few vector operations for a new length too, and a
-step's bits do not depend on which lengths came before (a state restored in another
-instance steps identically). The block exponential keeps one matrix per length in physical
-coordinates, [Phi, 0; 0, vec(G_1); ...] over [y, vec(y y^T)] (the balancing scale is a power
-of two: leaving the balanced coordinates changes no bit).
+Cost (an FMU steps thousands of times per simulated second): each step length has one real
+matrix in physical coordinates, P(h) = [Phi; G_1; ...; G_k] ((k + 1) N x N), kept in a
+small cache; a step is r = P y, then y(h) = r[:N] and the integrals y^T G_i y are
+(r reshaped to (k + 1, N)) y: two small matrix-vector products. P(h) is a function of
+(M, Q, h) alone, so a step's bits do not depend on which lengths came before (a state
+restored in another instance steps identically). The balancing scale is a power of two:
+leaving the balanced coordinates changes no bit.
 """
 from collections import OrderedDict
 
@@ -60,72 +59,74 @@ class ExactLTI:
             factor = np.linalg.norm(qs, 1) / max(self._norm, 1e-300) or 1.0
             self._forms[name] = (qs / factor, factor)
         self.form_names = tuple(self._forms)
-        n = self._matrix.shape[0]
-        self._factors = np.array([f for _, f in self._forms.values()]).reshape(-1, 1, 1)
-        # y^T G y = (G / (scale scale^T)) . (y y^T) in physical coordinates
-        self._unscale = 1.0 / (scale[:, None] * scale[None, :])
-        self._cache = OrderedDict()      # h -> (exp(l h), weights): spectral steps
-        self._matrices = OrderedDict()   # h -> (Phi, G stack, fused matrix)
+        n = self._n = self._matrix.shape[0]
+        self._rows = (len(self._forms) + 1, n)
+        # Phi and y^T G y in physical coordinates: Phi_ij s_i / s_j, G_ij / (s_i s_j)
+        self._to_physical = np.concatenate(
+            (scale[:, None] / scale[None, :],
+             np.broadcast_to(1.0 / (scale[:, None] * scale[None, :]),
+                             (len(self._forms), n, n)).reshape(-1, n)))
+        self._steps = OrderedDict()      # h -> P(h), the step matrix (module doc)
+        self._last = (None, None)        # (h, P(h)) of the last step: the common case
         self._spectral = None
         values, vectors = np.linalg.eig(self._matrix)
         if np.linalg.cond(vectors) < self._MAX_CONDITION:
-            inverse = np.linalg.inv(vectors)
-            stack = np.array([q for q, _ in self._forms.values()]).reshape(-1, n, n)
-            self._spectral = (values, vectors, inverse, vectors.T @ stack @ vectors,
-                              (values[:, None] + values[None, :]))
-            # advance() in physical coordinates: w = V^-1 (y / scale), y1 = scale V (e w)
-            self._to_modal = inverse / scale[None, :]
-            self._from_modal = vectors * scale[:, None]
-            self._modal_forms = self._spectral[3].reshape(stack.shape[0], -1)
-            self._modal_factors = self._factors.ravel()
-            sums = self._spectral[4]
-            self._zero_sums = (sums == 0).astype(float)
-            self._inverse_sums = np.where(sums == 0, 0.0, 1.0 / np.where(sums == 0, 1.0, sums))
+            self._spectral = self._spectral_maps(values, vectors)
 
-    def _propagator(self, h: float):
-        """(Phi, (k, N, N) stack of G, fused step matrix) of a step h, cached by h; Phi and
-        G in balanced coordinates, the fused matrix in physical ones."""
-        hit = self._matrices.get(h)
-        if hit is not None:
-            self._matrices.move_to_end(h)
-            return hit
-        phi, grams = (self._spectral_propagator(h) if self._spectral
-                      else self._block_propagator(h))
-        n, k = phi.shape[0], grams.shape[0]
-        fused = np.zeros((n + k, n + n * n))
-        fused[:n, :n] = phi * self._scale[:, None] / self._scale[None, :]
-        fused[n:, n:] = (grams * self._unscale).reshape(k, n * n)
-        result = self._matrices[h] = (phi, grams, fused)
-        if len(self._matrices) > self._CACHE_SIZE:
-            self._matrices.popitem(last=False)
-        return result
+    @property
+    def spectral(self) -> bool:
+        """True: P(h) from the eigendecomposition; False: from the block exponential."""
+        return self._spectral is not None
 
-    def _weights(self, h: float) -> np.ndarray:
-        """(exp((l_i + l_j) h) - 1) / (l_i + l_j), h where l_i + l_j = 0."""
-        sums, inverse_sums, zero = self._spectral[4], self._inverse_sums, self._zero_sums
-        return np.expm1(sums * h) * inverse_sums + h * zero
+    def _spectral_maps(self, values, vectors):
+        """The linear maps from exp(l h) and the weights to P(h) (module doc), in physical
+        coordinates y = s y_b: Phi_ij = sum_m s_i V_im e_m (V^-1)_mj / s_j, and
+        G_ab = sum_ij R_ia R_jb (V^T Q V)_ij w_ij with R = V^-1 / s, symmetrised in (a, b)."""
+        n, scale = self._n, self._scale
+        left, right = vectors * scale[:, None], np.linalg.inv(vectors) / scale[None, :]
+        phi_map = np.einsum("im,mj->ijm", left, right).reshape(n * n, n)
+        gram_map = np.einsum("ia,jb->ijab", right, right)
+        gram_map = (0.5 * (gram_map + gram_map.transpose(0, 1, 3, 2))).reshape(n * n, n * n)
+        # the forms in modal coordinates, their normalising factors multiplied back
+        forms = np.array([factor * (vectors.T @ q @ vectors)
+                          for q, factor in self._forms.values()]).reshape(-1, n * n)
+        sums = (values[:, None] + values[None, :]).ravel()
+        zero = sums == 0
+        return (values, phi_map, gram_map, forms, sums,
+                np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, sums)), zero.astype(float))
 
-    def _spectral_propagator(self, h: float):
-        values, vectors, inverse, stack, _ = self._spectral
-        phi = ((vectors * np.exp(values * h)) @ inverse).real
-        g = (inverse.T @ (stack * self._weights(h)) @ inverse).real * self._factors
-        return phi, 0.5 * (g + g.transpose(0, 2, 1))
+    def step_matrix(self, h: float) -> np.ndarray:
+        """P(h) = [Phi; G_1; ...; G_k] in physical coordinates ((k + 1) N x N, read-only),
+        cached by h (least recently used out)."""
+        if h == self._last[0]:
+            return self._last[1]
+        matrix = self._steps.get(h)
+        if matrix is None:
+            matrix = self._spectral_matrix(h) if self._spectral else self._block_matrix(h)
+            matrix.flags.writeable = False
+            self._steps[h] = matrix
+            if len(self._steps) > self._CACHE_SIZE:
+                self._steps.popitem(last=False)
+        else:
+            self._steps.move_to_end(h)
+        self._last = (h, matrix)
+        return matrix
 
-    def _spectral_step(self, y: np.ndarray, h: float):
-        """One step on the state alone (module doc); exp(l h) and the weights cached by h."""
-        hit = self._cache.get(h)
-        if hit is None:
-            hit = self._cache[h] = (np.exp(self._spectral[0] * h), self._weights(h))
-            if len(self._cache) > self._CACHE_SIZE:
-                self._cache.popitem(last=False)
-        growth, weights = hit
-        w = self._to_modal @ y
-        y1 = (self._from_modal @ (growth * w)).real
-        increments = (self._modal_forms @ (w[:, None] * w * weights).ravel()).real
-        return y1, increments * self._modal_factors
+    def _spectral_matrix(self, h: float) -> np.ndarray:
+        """P(h) from the spectral maps: two complex matrix-vector products."""
+        values, phi_map, gram_map, forms, sums, inverse_sums, zero = self._spectral
+        weights = np.expm1(sums * h) * inverse_sums + h * zero   # h where l_i + l_j = 0
+        phi = phi_map.dot(np.exp(values * h))
+        grams = (forms * weights).dot(gram_map)
+        return np.concatenate((phi.real, grams.real.ravel())).reshape(-1, self._n)
+
+    def _block_matrix(self, h: float) -> np.ndarray:
+        phi, grams = self._block_propagator(h)
+        return np.concatenate((phi, grams.reshape(-1, self._n))) * self._to_physical
 
     def _block_propagator(self, h: float):
-        n = self._matrix.shape[0]
+        """(Phi, (k, N, N) stack of G) of a step h in balanced coordinates."""
+        n = self._n
         doublings = max(0, int(np.ceil(np.log2(max(self._norm * h, 1e-300)))))
         h0 = h / 2.0**doublings
         phi = expm(self._matrix * h0)
@@ -145,21 +146,26 @@ class ExactLTI:
 
     def transition(self, h: float) -> np.ndarray:
         """State transition matrix expm(M h) in physical coordinates."""
-        return self._propagator(h)[2][:self._scale.size, :self._scale.size].copy()
+        return self.step_matrix(h)[:self._n].copy()
+
+    def gram(self, h: float, name: str) -> np.ndarray:
+        """G(h) of the quadratic form ``name`` in physical coordinates (int y^T Q y dt
+        = y(0)^T G y(0))."""
+        i = self.form_names.index(name) + 1
+        return self.step_matrix(h)[i * self._n:(i + 1) * self._n].copy()
 
     def advance(self, y: np.ndarray, h: float):
-        """Advance y by h (s): (y(t+h), array of int_t^{t+h} y^T Q y dt in the order of
-        ``form_names``), with one matrix product."""
-        n = self._scale.size
-        if h == 0.0:
-            return np.array(y, dtype=float), np.zeros(len(self.form_names))
-        y = np.asarray(y, dtype=float)
-        if self._spectral is not None:
-            return self._spectral_step(y, h)
-        out = self._propagator(h)[2] @ np.concatenate((y, (y[:, None] * y).ravel()))
-        return out[:n], out[n:]
+        """Advance y (a float array) by h (s): (y(t+h), array of int_t^{t+h} y^T Q y dt in
+        the order of ``form_names``), with two matrix-vector products."""
+        last, matrix = self._last
+        if h != last:
+            if h == 0.0:
+                return np.array(y, dtype=float), np.zeros(len(self.form_names))
+            matrix = self.step_matrix(h)
+        r = matrix.dot(y)
+        return r[:self._n], r.reshape(self._rows).dot(y)[1:]
 
     def step(self, y: np.ndarray, h: float):
         """Advance y by h (s). Returns (y(t+h), {name: int_t^{t+h} y^T Q y dt})."""
-        y1, increments = self.advance(y, h)
+        y1, increments = self.advance(np.asarray(y, dtype=float), h)
         return y1, dict(zip(self.form_names, increments.tolist()))

@@ -37,8 +37,20 @@ class BeamSubsystem:
         self.size = BASE + self.base.size
         self.lti = ExactLTI(self.state_matrix(), self.quadratic_forms())
         self.time = 0.0
-        self.x = np.zeros(3)
+        # y of the next step: x = y[:3] is the state; F and the generator are written at
+        # each step (no array is built per step)
+        self._y = np.zeros(self.size)
         self.ledger = dict.fromkeys(LEDGER, 0.0)
+
+    @property
+    def x(self) -> np.ndarray:
+        """The state [q, q', v] (a view: writing its items changes the state)."""
+        return self._y[:3]
+
+    @x.setter
+    def x(self, value):
+        self._y = self._y.copy()      # earlier views of x keep their values
+        self._y[:3] = value
 
     # --- equations -------------------------------------------------------------------
     @property
@@ -117,8 +129,11 @@ class BeamSubsystem:
 
     # --- state -----------------------------------------------------------------------
     def augmented(self, force: float = 0.0) -> np.ndarray:
-        """y at the current time with tip force ``force`` (N)."""
-        return np.concatenate((self.x, (force,), self.base.generator(self.time)))
+        """y at the current time with tip force ``force`` (N) (a new array)."""
+        y = self._y.copy()
+        y[F] = force
+        self.base.write_generator(y, BASE, self.time)
+        return y
 
     def base_motion(self) -> tuple[float, float]:
         """(zb (m), zb' (m/s)) at the current time."""
@@ -145,31 +160,42 @@ class BeamSubsystem:
     def z(self) -> float:
         """Absolute tip position (m): ``tip_position_row`` over y, in scalars (hot path)."""
         zb, _ = self.base.motion(self.time)
-        return self.model.tip_gain * float(self.x[Q_]) + float(self.model.base_excited) * zb
+        return self.model.tip_gain * float(self._y[Q_]) + float(self.model.base_excited) * zb
 
     @property
     def zdot(self) -> float:
         """Absolute tip velocity (m/s): ``tip_velocity_row`` over y, in scalars."""
         _, zbd = self.base.motion(self.time)
-        return self.model.tip_gain * float(self.x[QD]) + float(self.model.base_excited) * zbd
+        return self.model.tip_gain * float(self._y[QD]) + float(self.model.base_excited) * zbd
+
+    def kinematics(self) -> tuple:
+        """(z (m), zdot (m/s), zb (m), zb' (m/s), stored energy (J)) now, from one
+        evaluation of the base motion (what an FMU publishes after each step)."""
+        m = self.model
+        zb, zbd = self.base.motion(self.time)
+        q, qd, v = self._y[:3].tolist()
+        t, be = m.tip_gain, float(m.base_excited)
+        return (t * q + be * zb, t * qd + be * zbd, zb, zbd,
+                self._stored(q, qd, v, be * zbd))
 
     @property
     def voltage(self) -> float:
         """Voltage across the load (V); 0 for a beam without electrics."""
-        return float(self.x[V])
+        return float(self._y[V])
 
     @property
     def power(self) -> float:
         """Instantaneous harvested power v^2 / R (W)."""
         el = self.model.electrical
-        return self.x[V] ** 2 / el.resistance if el else 0.0
+        return float(self._y[V]) ** 2 / el.resistance if el else 0.0
 
     def stored_energy(self) -> float:
         """Kinetic + strain + electric energy (J), kinetic energy in the absolute frame."""
+        return self.kinematics()[4]
+
+    def _stored(self, q: float, qd: float, v: float, zbd: float) -> float:
+        """Stored energy (J) of q (-), q' (1/s), v (V) with the clamp moving at zbd (m/s)."""
         m, el = self.model, self.model.electrical
-        _, zbd = self.base_motion()
-        zbd *= float(m.base_excited)
-        q, qd, v = self.x
         return (0.5 * m.rigid_mass * zbd**2 + m.base_inertia * zbd * qd + 0.5 * m.mass_q * qd**2
                 + 0.5 * m.stiffness_q * q**2 + (0.5 * el.capacitance * v**2 if el else 0.0))
 
@@ -180,7 +206,7 @@ class BeamSubsystem:
             return
         m = self.model
         before = self.zdot
-        self.x[QD] += m.tip_gain * impulse / m.mass_q
+        self._y[QD] += m.tip_gain * impulse / m.mass_q
         self.ledger["work_contact"] += impulse * 0.5 * (before + self.zdot)
         # The root force zb'(M zb'' + I_q q'' - F) has an impulsive part too: q' jumps by
         # T J / m_q, so the clamp transmits (I_q T / m_q - 1) J while moving at zb'. Zero
@@ -192,9 +218,13 @@ class BeamSubsystem:
 
     def step(self, h: float, force: float = 0.0):
         """Advance exactly by h (s) with the tip force ``force`` (N) held over the step."""
-        y, increments = self.lti.advance(self.augmented(force), h)
-        self.x = y[:3]
-        self.base.advance(y[BASE:])
+        y = self._y
+        y[F] = force
+        base = self.base
+        base.write_generator(y, BASE, self.time)
+        y, increments = self.lti.advance(y, h)
+        self._y = y                   # a new array: earlier views of x keep their values
+        base.advance(y, BASE)
         self.time += h
         ledger = self.ledger
         for name, value in zip(self.lti.form_names, increments.tolist()):
@@ -202,8 +232,8 @@ class BeamSubsystem:
 
     def get_state(self) -> dict:
         """Everything that evolves, as JSON-safe Python floats (for FMU state handling)."""
-        return {"time": float(self.time), "x": [float(v) for v in self.x],
-                "ledger": {k: float(v) for k, v in self.ledger.items()},
+        return {"time": float(self.time), "x": self._y[:3].tolist(),
+                "ledger": dict(self.ledger),     # Python floats (step adds tolist() values)
                 "initial_stored": float(self.initial_stored),
                 "base": self.base.get_state()}
 

@@ -1,0 +1,150 @@
+"""The exact propagator (physics.exact.ExactLTI) and the beam step built on it: the step
+matrices P(h) = [Phi; G_1; ...] against scipy's expm and a Gauss-Legendre quadrature of the
+quadratic forms, for a fresh and a cached step length and for both evaluations (spectral,
+block exponential); and bits that depend on (model, h) alone, not on the cache's history."""
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from piezofmu.fmi.beam_slave import driving_beam_from, piezo_bimorph_from
+from piezofmu.fmi.variables import DRIVING_BEAM, PIEZO_BIMORPH
+from piezofmu.physics import ExactLTI
+
+# the impact-rich run of issue 13 (benchmarks/impact_rich.toml)
+DRIVING = dict(mass=2e-3, stiffness=12.0, damping_ratio=0.02, base_amplitude=4e-3,
+               base_frequency=14.0)
+PIEZO = dict(mass=1e-3, stiffness=400.0, damping_ratio=0.01, coupling=1e-4,
+             capacitance=20e-9, resistance=5e4, base_amplitude=4e-3, base_frequency=14.0)
+
+
+def _values(variables, **values):
+    out = {v.name: v.start for v in variables if v.causality == "parameter"}
+    out.update(values)
+    return out
+
+
+def driving(**values):
+    return driving_beam_from(_values(DRIVING_BEAM, **{**DRIVING, **values}))
+
+
+def piezo(**values):
+    return piezo_bimorph_from(_values(PIEZO_BIMORPH, **{**PIEZO, **values}))
+
+
+def resonant_undamped():
+    """An undamped beam driven at its natural frequency: M is defective (the block
+    exponential is used)."""
+    frequency = math.sqrt(12.0 / 2e-3) / (2 * math.pi)
+    return driving(damping_ratio=0.0, base_frequency=frequency, base_correction=False)
+
+
+def quadrature_gram(matrix, form, h, nodes=24):
+    """int_0^h expm(M^T t) Q expm(M t) dt by Gauss-Legendre (exact to rounding for the
+    smooth integrands of steps much shorter than the periods)."""
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    total = np.zeros_like(form)
+    for xi, wi in zip(x, w):
+        phi = expm(matrix * h * (xi + 1) / 2)
+        total += wi * h / 2 * phi.T @ form @ phi
+    return total
+
+
+def relative(a, b) -> float:
+    """Relative distance in the Frobenius norm (0 if both are zero)."""
+    scale = np.linalg.norm(b)
+    return float(np.linalg.norm(a - b) / scale) if scale else float(np.linalg.norm(a))
+
+
+@pytest.mark.parametrize("make, spectral", [(driving, True), (piezo, True),
+                                            (resonant_undamped, False)])
+@pytest.mark.parametrize("h", [1e-3, 3.7e-4])
+def test_step_matrix_is_expm_and_the_quadratic_form_integrals(make, spectral, h):
+    sub = make()
+    matrix, forms, lti = sub.state_matrix(), sub.quadratic_forms(), sub.lti
+    assert lti.spectral is spectral
+    n = matrix.shape[0]
+    for _ in ("fresh", "cached"):
+        p = lti.step_matrix(h)
+        assert p.shape == ((len(forms) + 1) * n, n)
+        assert relative(p[:n], expm(matrix * h)) < 1e-13
+        for name in lti.form_names:
+            gram = lti.gram(h, name)
+            assert np.array_equal(gram, gram.T)
+            # the quadrature is accurate to ~1e-15 (checked in extended precision); the
+            # spectral evaluation loses ~1e-11 on the driving beam's dissipation, whose
+            # excitation (14 Hz) is close to its resonance (12.3 Hz): V is less well
+            # conditioned there (main's modal evaluation: the same)
+            assert relative(gram, quadrature_gram(matrix, forms[name], h)) < 5e-11, name
+    assert np.array_equal(lti.transition(h), lti.step_matrix(h)[:n])
+
+
+def test_advance_gives_the_state_and_the_integrals_along_the_exact_path():
+    sub = piezo()
+    sub.set_initial(0.0, 1e-3, -0.2, 0.5)
+    y0, h = sub.augmented(force=0.01), 1e-3
+    y1, increments = sub.lti.advance(y0, h)
+    assert relative(y1, expm(sub.state_matrix() * h) @ y0) < 1e-14
+    x, w = np.polynomial.legendre.leggauss(24)
+    path = [expm(sub.state_matrix() * h * (xi + 1) / 2) @ y0 for xi in x]
+    for name, value in zip(sub.lti.form_names, increments):
+        form = sub.quadratic_forms()[name]
+        exact = sum(wi * h / 2 * y @ form @ y for wi, y in zip(w, path))
+        assert value == pytest.approx(exact, rel=1e-11, abs=1e-22), name
+
+
+@pytest.mark.parametrize("make", [driving, piezo, resonant_undamped])
+def test_bits_depend_on_the_step_length_alone(make):
+    """A seasoned propagator (many lengths, its cache overflowed, the last length reused)
+    and a fresh one give the same bits for the same (y, h)."""
+    seasoned, fresh = make().lti, make().lti
+    y = np.linspace(-1e-3, 2e-3, seasoned.step_matrix(1e-3).shape[1])
+    lengths = [1e-3 * (1 + 1e-9 * k) for k in range(ExactLTI._CACHE_SIZE + 5)]
+    for h in [1e-3, *lengths, 1e-3, 1e-3]:
+        seasoned.advance(y, h)
+    for h in (1e-3, lengths[0], lengths[-1], 2.5e-4):
+        a, b = seasoned.advance(y, h), fresh.advance(y, h)
+        assert a[0].tobytes() == b[0].tobytes() and a[1].tobytes() == b[1].tobytes()
+
+
+def test_a_restored_beam_steps_as_the_original_bit_for_bit():
+    seasoned, fresh = piezo(), piezo()
+    seasoned.set_initial(0.0, 1e-3, 0.0, 0.1)
+    for h in (1e-3, 1e-3, 3.7e-4, 1e-3):          # 1 ms known to one, new to the other
+        seasoned.step(h, force=0.02)
+    seasoned.apply_impulse(1e-5)
+    fresh.set_state(seasoned.get_state())
+    for sub in (seasoned, fresh):
+        sub.step(1e-3, force=-0.01)
+    assert seasoned.x.tobytes() == fresh.x.tobytes()
+    assert seasoned.ledger == fresh.ledger
+    assert seasoned.kinematics() == fresh.kinematics()
+
+
+def test_earlier_views_of_the_state_keep_their_values():
+    sub = driving()
+    sub.set_initial(0.0, 1e-3, 0.0)
+    before = sub.x
+    kept = before.copy()
+    sub.step(1e-3)
+    assert np.array_equal(before, kept) and not np.array_equal(sub.x, kept)
+    sub.x = [0.0, 0.0, 0.0]
+    assert np.array_equal(before, kept) and sub.z == pytest.approx(sub.base_motion()[0])
+
+
+def test_kinematics_are_the_rows_and_the_stored_energy():
+    sub = piezo(base_excited=True)
+    sub.set_initial(0.3, 1e-3, -0.2, 0.5)
+    y = sub.augmented()
+    z, zdot, zb, zbd, stored = sub.kinematics()
+    rows = sub.base_rows()
+    assert z == pytest.approx(sub.tip_position_row() @ y, rel=1e-15)
+    assert zdot == pytest.approx(sub.tip_velocity_row() @ y, rel=1e-15)
+    assert (zb, zbd) == pytest.approx((rows[0] @ y, rows[1] @ y), rel=1e-15)
+    assert (z, zdot, stored) == (sub.z, sub.zdot, sub.stored_energy())
+    m, el = sub.model, sub.model.electrical
+    q, qd, v = sub.x
+    expected = (0.5 * m.rigid_mass * zbd**2 + m.base_inertia * zbd * qd + 0.5 * m.mass_q * qd**2
+                + 0.5 * m.stiffness_q * q**2 + 0.5 * el.capacitance * v**2)
+    assert stored == pytest.approx(expected, rel=1e-14)
