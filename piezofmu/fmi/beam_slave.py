@@ -74,27 +74,31 @@ class BeamFmu(InterpolatingSlave):
     def advance(self, current_time, step_size):
         sub, v = self.core.model, self.core.values
         sub.time = current_time          # the master's clock is authoritative
-        impulse, v["impulse"] = float(v["impulse"]), 0.0
+        impulse, v["impulse"] = v["impulse"], 0.0
         if sub.base.external:
             # the input polynomial of this step; its derivative applies to this step only
             key = derivative_key("a_base")
             slope, v[key] = float(v[key]), 0.0
             sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
-        sub.apply_impulse(impulse)
+        if impulse:
+            sub.apply_impulse(float(impulse))
         sub.step(step_size, float(v["f_contact"]))
         self.publish()
 
     def publish(self):
-        """Copy the subsystem's outputs into the output variables."""
+        """Copy the subsystem's outputs into the output variables (one evaluation of the
+        base motion; called after every doStep)."""
         sub, v = self.core.model, self.core.values
-        zb, zbd = sub.base_motion()
-        v.update(z=sub.z, zdot=sub.zdot, m_eff=sub.model.effective_tip_mass, z_base=zb,
-                 zdot_base=zbd, energy_stored=sub.stored_energy(),
-                 energy_dissipated=sub.ledger["energy_dissipated"],
-                 work_base=sub.ledger["work_base"], work_contact=sub.ledger["work_contact"])
+        ledger = sub.ledger
+        (v["z"], v["zdot"], v["z_base"], v["zdot_base"],
+         v["energy_stored"]) = sub.kinematics()
+        v["m_eff"] = sub.model.effective_tip_mass
+        v["energy_dissipated"] = ledger["energy_dissipated"]
+        v["work_base"] = ledger["work_base"]
+        v["work_contact"] = ledger["work_contact"]
         if "voltage" in v:
-            v.update(voltage=sub.voltage, power=sub.power,
-                     energy=sub.ledger["energy_harvested"])
+            v["voltage"], v["power"] = sub.voltage, sub.power
+            v["energy"] = ledger["energy_harvested"]
 
     def slave_state(self) -> dict:
         return self.core.model.get_state()

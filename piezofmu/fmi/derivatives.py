@@ -51,9 +51,9 @@ class DerivativeChannel:
         return order, (var.name if var is not None else None)
 
     def set_real(self, vrs, values):
-        plain, encoded = self._split(vrs)
-        if not encoded:
+        if not vrs or max(vrs) < DERIVATIVE_VR_STRIDE:    # the fast path: no derivatives
             return super().set_real(vrs, values)
+        plain, encoded = self._split(vrs)
         if not self._allowed("fmi2SetRealInputDerivatives", INSTANTIATED, INITIALIZATION,
                              STEPPING):
             return None
@@ -76,9 +76,9 @@ class DerivativeChannel:
                 self.core.values[derivative_key(name)] = value
 
     def get_real(self, vrs, *args):
-        plain, encoded = self._split(vrs)
-        if not encoded:
+        if not vrs or max(vrs) < DERIVATIVE_VR_STRIDE:    # the fast path: no derivatives
             return super().get_real(vrs, *args)
+        plain, encoded = self._split(vrs)
         if not self._allowed("fmi2GetRealOutputDerivatives", STEPPING, TERMINATED, ERROR):
             return [0.0] * len(vrs)
         out = [0.0] * len(vrs)

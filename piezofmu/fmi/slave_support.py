@@ -16,6 +16,7 @@ until fmi2Reset or fmi2SetFMUstate with a state saved before the failure.
 """
 import json
 import math
+import operator
 
 from pythonfmu import Boolean, Fmi2Slave, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
@@ -32,6 +33,7 @@ SETTABLE = {INSTANTIATED: ("parameter", "input"), INITIALIZATION: ("parameter", 
 #: states in which fmi2GetXXX may be called
 READABLE = (INITIALIZATION, STEPPING, TERMINATED, ERROR)
 STATE_FORMAT = 1
+_INF = math.inf
 
 
 class SlaveCore:
@@ -43,6 +45,7 @@ class SlaveCore:
         self.declared = {}         # value reference -> Var
         self.by_kind = {kind: {} for kind in _PYTHON}   # FMI type -> {value reference: Var}
         self.model = None          # the physics object, built at exit_initialization_mode
+        self.names = {kind: {} for kind in _PYTHON}     # FMI type -> {value reference: name}
         for var in variables:
             self.values[var.name] = var.start if var.start is not None else _zero(var.kind)
             kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
@@ -53,7 +56,13 @@ class SlaveCore:
                 kwargs["start"] = var.start
             slave.register_variable(_TYPES[var.kind](var.name, **kwargs))
             self.by_kind[var.kind][len(self.declared)] = var
+            self.names[var.kind][len(self.declared)] = var.name
             self.declared[len(self.declared)] = var
+        parameters = [var.name for var in variables if var.causality == "parameter"]
+        #: the parameter values of a values dict, as one tuple (restores compare them; the
+        #: first name twice so that one parameter gives a tuple too)
+        self.parameter_values = (operator.itemgetter(*parameters, parameters[0]) if parameters
+                                 else lambda values: ())
 
     def _getter(self, name):
         return lambda: self.values[name]
@@ -157,19 +166,27 @@ class FmiSlave(Fmi2Slave):
         return self.core.model
 
     def do_step(self, current_time, step_size):
-        if not self._allowed("fmi2DoStep", STEPPING):
-            return False
-        if not (math.isfinite(current_time) and math.isfinite(step_size) and step_size >= 0):
-            self.core.reject("fmi2DoStep: currentCommunicationPoint must be finite and the "
-                             "communication step size must be >= 0 and finite, got "
-                             f"{current_time!r} and {step_size!r}; the state is unchanged")
-            return False
+        # the fast path: stepping, finite time, finite step >= 0 (comparisons are False
+        # for NaN); anything else is refused below with its reason
+        if not (self.phase == STEPPING and -_INF < current_time < _INF
+                and 0.0 <= step_size < _INF):
+            return self._refuse_step(current_time, step_size)
         try:
             self.advance(float(current_time), float(step_size))
         except Exception as error:  # noqa: BLE001 - the FMU boundary (else fmi2Fatal)
             self.core.fail(f"fmi2DoStep failed: {type(error).__name__}: {error}")
             return False
         return True
+
+    def _refuse_step(self, current_time, step_size) -> bool:
+        """Log why an fmi2DoStep is refused (False: the state is unchanged)."""
+        if not self._allowed("fmi2DoStep", STEPPING):
+            return False
+        if not (math.isfinite(current_time) and math.isfinite(step_size) and step_size >= 0):
+            self.core.reject("fmi2DoStep: currentCommunicationPoint must be finite and the "
+                             "communication step size must be >= 0 and finite, got "
+                             f"{current_time!r} and {step_size!r}; the state is unchanged")
+        return False
 
     def terminate(self):
         if self._allowed("fmi2Terminate", STEPPING):
@@ -195,9 +212,9 @@ class FmiSlave(Fmi2Slave):
 
     def _get(self, kind: str, vrs, zero):
         if self.phase in READABLE:                       # the fast path: all known
-            table, values = self.core.by_kind[kind], self.core.values
+            names, values = self.core.names[kind], self.core.values
             try:
-                return [values[table[vr].name] for vr in vrs]
+                return [values[names[vr]] for vr in vrs]
             except KeyError:
                 pass
         call = f"fmi2Get{kind}"
@@ -282,10 +299,8 @@ class FmiSlave(Fmi2Slave):
             # costs about a millisecond, and the propagators cached per step length go too).
             self.core.model = None
             if state["slave"] is not None:
-                parameters = [v.name for v in self.core.declared.values()
-                              if v.causality == "parameter"]
-                same = model is not None and all(self.core.values[name] == old.get(name)
-                                                 for name in parameters)
+                parameters = self.core.parameter_values
+                same = model is not None and parameters(self.core.values) == parameters(old)
                 self.core.model = model if same else self.make_model()
                 self.restore_slave_state(state["slave"])
         except Exception as error:  # noqa: BLE001 - a damaged state; else fmi2Fatal
@@ -301,7 +316,10 @@ class FmiSlave(Fmi2Slave):
             return reason or "not an FMU state of piezofmu"
         if state.get("fmu") != self.state_owner():
             return f"the state belongs to {state.get('fmu')!r}, not to {self.state_owner()!r}"
-        declared, saved = {v.name for v in self.core.declared.values()}, state.get("values")
+        saved = state.get("values")
+        if isinstance(saved, dict) and saved.keys() == self.core.values.keys():
+            return ""                    # the fast path: the names this instance has now
+        declared = {v.name for v in self.core.declared.values()}
         if not isinstance(saved, dict) or not declared <= set(saved) or any(
                 name not in declared and not name.startswith("der(") for name in saved):
             return "the state's variables are not this FMU's"     # der(x): input derivatives
