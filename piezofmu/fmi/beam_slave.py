@@ -90,8 +90,8 @@ class BeamFmu(InterpolatingSlave):
         base motion; called after every doStep)."""
         sub, v = self.core.model, self.core.values
         ledger = sub.ledger
-        (v["z"], v["zdot"], v["z_base"], v["zdot_base"],
-         v["energy_stored"]) = sub.kinematics()
+        z, zdot, zb, zbd, e = sub.kinematics()
+        v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"] = z, zdot, zb, zbd, e
         v["m_eff"] = sub.model.effective_tip_mass
         v["energy_dissipated"] = ledger["energy_dissipated"]
         v["work_base"] = ledger["work_base"]

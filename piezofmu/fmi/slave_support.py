@@ -39,6 +39,8 @@ _INF = math.inf
 class SlaveCore:
     """The values of the declared variables (``piezofmu.fmi.variables``) of a slave."""
 
+    _READERS = 64          # batches of value references with a reader (remember_reader)
+
     def __init__(self, slave, variables):
         self.slave = slave
         self.values = {}
@@ -46,6 +48,7 @@ class SlaveCore:
         self.by_kind = {kind: {} for kind in _PYTHON}   # FMI type -> {value reference: Var}
         self.model = None          # the physics object, built at exit_initialization_mode
         self.names = {kind: {} for kind in _PYTHON}     # FMI type -> {value reference: name}
+        self.readers = {}          # (FMI type, *value references) -> reader (remember_reader)
         for var in variables:
             self.values[var.name] = var.start if var.start is not None else _zero(var.kind)
             kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
@@ -63,6 +66,16 @@ class SlaveCore:
         #: first name twice so that one parameter gives a tuple too)
         self.parameter_values = (operator.itemgetter(*parameters, parameters[0]) if parameters
                                  else lambda values: ())
+
+    def remember_reader(self, key, names):
+        """Keep a reader of ``names`` (one C-level itemgetter) for the getXXX of ``key``:
+        a master reads the same batch of outputs at every communication point."""
+        if len(self.readers) >= self._READERS:
+            return
+        if len(names) > 1:
+            self.readers[key] = operator.itemgetter(*names)     # a tuple of the values
+        else:
+            self.readers[key] = lambda values: tuple(values[name] for name in names)
 
     def _getter(self, name):
         return lambda: self.values[name]
@@ -212,11 +225,18 @@ class FmiSlave(Fmi2Slave):
 
     def _get(self, kind: str, vrs, zero):
         if self.phase in READABLE:                       # the fast path: all known
+            key = (kind, *vrs)
+            reader = self.core.readers.get(key)
+            if reader is not None:
+                return list(reader(self.core.values))
             names, values = self.core.names[kind], self.core.values
             try:
-                return [values[names[vr]] for vr in vrs]
+                found = [values[names[vr]] for vr in vrs]
             except KeyError:
                 pass
+            else:
+                self.core.remember_reader(key, [names[vr] for vr in vrs])
+                return found
         call = f"fmi2Get{kind}"
         if self._allowed(call, *READABLE):
             self._lookup(call, vrs, kind)                # logs what is wrong
