@@ -1,4 +1,4 @@
-"""The FMU-side cost of each call a master makes on a beam FMU, through fmpy.
+"""The FMU-side cost of each call a master makes on the FMUs, through fmpy.
 
     python benchmarks/fmu_step.py [--batch 200] [--repeat 30]
 
@@ -9,11 +9,13 @@ event location asks), 1 ms (1 + k 1e-9). Paths compared in the same run: fmpy's
 function called directly), and the Python physics alone in this process
 (``BeamSubsystem.step``), which the FMU call cannot go below.
 
-The other calls of a communication point: the batched read of every Real output in one
-fmi2GetReal (the master's ``FmuInstance.outputs``: fmpy's ctypes function with
-preallocated arrays; and fmpy's ``FMU2Slave.getReal``, which builds them per call), an
-fmi2SetReal of one input (``FMU2Slave.setReal``), and the state calls of a rollback
-(``FmuInstance.get_state`` + ``free_state``, and ``set_state``).
+The other calls of a communication point, on the beams and on the other FMUs of
+piezofmu.fmi (ImpactController, ContactForce, BaseExcitation, each also timed for a doStep
+of 1 ms): the batched read of every Real output in one fmi2GetReal (the master's
+``FmuInstance.outputs``: fmpy's ctypes function with preallocated arrays; and fmpy's
+``FMU2Slave.getReal``, which builds them per call), an fmi2SetReal of one input
+(``FMU2Slave.setReal``), and the state calls of a rollback (``FmuInstance.get_state`` +
+``free_state``, and ``set_state``).
 
 Each figure is the best batch mean of ``--repeat`` batches of ``--batch`` calls (the
 machine is shared: the best batch is the least disturbed).
@@ -28,6 +30,10 @@ from piezofmu.run.wiring import build_models, fmu_parameters
 
 CONFIG = __import__("pathlib").Path(__file__).resolve().parent / "impact_rich.toml"
 H = 1e-3
+#: the other FMUs of piezofmu.fmi: (name, start values from the run's, an input to set)
+OTHERS = (("ImpactController", lambda params: params["controller"], "z_base"),
+          ("ContactForce", lambda params: {}, "z_lower"),
+          ("BaseExcitation", lambda params: {"amplitude": 4e-3, "frequency": 14.0}, None))
 
 
 def step_paths(inst, sub):
@@ -48,15 +54,16 @@ def step_paths(inst, sub):
     }
 
 
-def call_paths(inst):
-    """{label: call} of the reads, sets and state calls (after a few steps)."""
+def call_paths(inst, an_input):
+    """{label: call} of the reads, of a set of ``an_input`` (None: the FMU has no input)
+    and of the state calls."""
     from fmpy.fmi2 import fmi2Real, fmi2ValueReference
     outputs = [v for v in inst.description.modelVariables
                if v.causality == "output" and v.type == "Real"]
     vrs = [v.valueReference for v in outputs]
     raw = inst.fmu._functions["fmi2GetReal"]
     vr_array, values = (fmi2ValueReference * len(vrs))(*vrs), (fmi2Real * len(vrs))()
-    component, f_contact = inst.fmu.component, [inst.vr("f_contact")]
+    component = inst.fmu.component
 
     def batched_read():
         assert raw(component, vr_array, len(vrs), values) == 0
@@ -65,14 +72,18 @@ def call_paths(inst):
     def save_and_free():
         inst.free_state(inst.get_state())
     n = len(vrs)
-    return {
+    paths = {
         f"getReal of the {n} Real outputs in one call (preallocated ctypes arrays)":
             batched_read,
         f"fmpy FMU2Slave.getReal of the {n} Real outputs": lambda: inst.fmu.getReal(vrs),
-        "fmpy FMU2Slave.setReal of one input": lambda: inst.fmu.setReal(f_contact, [0.0]),
-        "getFMUstate + freeFMUstate (FmuInstance)": save_and_free,
-        "setFMUstate (FmuInstance)": lambda: inst.set_state(saved),
     }
+    if an_input:
+        vr = [inst.vr(an_input)]
+        paths[f"fmpy FMU2Slave.setReal of one input ({an_input})"] = \
+            lambda: inst.fmu.setReal(vr, [0.0])
+    paths["getFMUstate + freeFMUstate (FmuInstance)"] = save_and_free
+    paths["setFMUstate (FmuInstance)"] = lambda: inst.set_state(saved)
+    return paths
 
 
 def main(argv=None):
@@ -81,15 +92,23 @@ def main(argv=None):
     config = load_config(CONFIG)
     params, models = fmu_parameters(config), build_models(config)
     figures, calls = {}, {}
+
+    def measure(fn):
+        return timing.best_batch_us(fn, args.batch, args.repeat)
     for key, name in (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph")):
         inst = FmuInstance(fmu_dir / f"{name}.fmu", key, params[key])
         sub = models[key]
         sub.set_initial(0.0, 0.0, 0.0)
         for path, (repeated, new) in step_paths(inst, sub).items():
-            figures[(name, path)] = (timing.best_batch_us(repeated, args.batch, args.repeat),
-                                     timing.best_batch_us(new, args.batch, args.repeat))
-        for label, call in call_paths(inst).items():
-            calls[(name, label)] = timing.best_batch_us(call, args.batch, args.repeat)
+            figures[(name, path)] = (measure(repeated), measure(new))
+        for label, call in call_paths(inst, "f_contact").items():
+            calls[(name, label)] = measure(call)
+        inst.close()
+    for name, start, an_input in OTHERS:
+        inst = FmuInstance(fmu_dir / f"{name}.fmu", name, start(params))
+        calls[(name, "FmuInstance.step (1 ms)")] = measure(lambda: inst.step(H))
+        for label, call in call_paths(inst, an_input).items():
+            calls[(name, label)] = measure(call)
         inst.close()
     for (name, path), (repeated, new) in figures.items():
         print(f"{name}, {path}: repeated step length {repeated:.1f} us, new step length "
