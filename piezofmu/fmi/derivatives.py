@@ -76,9 +76,12 @@ class DerivativeChannel:
                 self.core.values[derivative_key(name)] = value
 
     def get_real(self, vrs, *args):
-        if not vrs or max(vrs) < DERIVATIVE_VR_STRIDE:    # the fast path: no derivatives
-            return super().get_real(vrs, *args)
+        found = self._read("Real", vrs)                    # the fast path: plain values
+        if found is not None:
+            return found
         plain, encoded = self._split(vrs)
+        if not encoded:
+            return super().get_real(vrs, *args)            # logs what is wrong
         if not self._allowed("fmi2GetRealOutputDerivatives", STEPPING, TERMINATED, ERROR):
             return [0.0] * len(vrs)
         out = [0.0] * len(vrs)

@@ -49,6 +49,7 @@ class SlaveCore:
         self.model = None          # the physics object, built at exit_initialization_mode
         self.names = {kind: {} for kind in _PYTHON}     # FMI type -> {value reference: name}
         self.readers = {}          # (FMI type, *value references) -> reader (remember_reader)
+        self._settable = {}        # (FMI type, state) -> settable(...)
         for var in variables:
             self.values[var.name] = var.start if var.start is not None else _zero(var.kind)
             kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
@@ -67,6 +68,17 @@ class SlaveCore:
         self.parameter_values = (operator.itemgetter(*parameters, parameters[0]) if parameters
                                  else lambda values: ())
 
+    def settable(self, kind: str, phase: str) -> dict:
+        """{value reference: name} of the variables of FMI type ``kind`` that a master may
+        set in state ``phase``."""
+        key = (kind, phase)
+        table = self._settable.get(key)
+        if table is None:
+            table = self._settable[key] = {
+                vr: var.name for vr, var in self.by_kind[kind].items()
+                if var.causality in SETTABLE[phase]}
+        return table
+
     def remember_reader(self, key, names):
         """Keep a reader of ``names`` (one C-level itemgetter) for the getXXX of ``key``:
         a master reads the same batch of outputs at every communication point."""
@@ -74,8 +86,11 @@ class SlaveCore:
             return
         if len(names) > 1:
             self.readers[key] = operator.itemgetter(*names)     # a tuple of the values
+        elif names:
+            name = names[0]
+            self.readers[key] = lambda values: (values[name],)
         else:
-            self.readers[key] = lambda values: tuple(values[name] for name in names)
+            self.readers[key] = lambda values: ()
 
     def _getter(self, name):
         return lambda: self.values[name]
@@ -223,37 +238,47 @@ class FmiSlave(Fmi2Slave):
             found.append(var)
         return found
 
+    def _read(self, kind: str, vrs):
+        """The values of ``vrs`` if the FMU is readable and all are known variables of FMI
+        type ``kind``, else None (nothing logged): the fast path of every fmi2GetXXX."""
+        if self.phase not in READABLE:
+            return None
+        key = (kind, *vrs)
+        reader = self.core.readers.get(key)
+        if reader is not None:
+            return list(reader(self.core.values))
+        names, values = self.core.names[kind], self.core.values
+        try:
+            found = [values[names[vr]] for vr in vrs]
+        except KeyError:
+            return None
+        self.core.remember_reader(key, [names[vr] for vr in vrs])
+        return found
+
     def _get(self, kind: str, vrs, zero):
-        if self.phase in READABLE:                       # the fast path: all known
-            key = (kind, *vrs)
-            reader = self.core.readers.get(key)
-            if reader is not None:
-                return list(reader(self.core.values))
-            names, values = self.core.names[kind], self.core.values
-            try:
-                found = [values[names[vr]] for vr in vrs]
-            except KeyError:
-                pass
-            else:
-                self.core.remember_reader(key, [names[vr] for vr in vrs])
-                return found
+        found = self._read(kind, vrs)
+        if found is not None:
+            return found
         call = f"fmi2Get{kind}"
         if self._allowed(call, *READABLE):
             self._lookup(call, vrs, kind)                # logs what is wrong
         return [zero] * len(vrs)
 
     def _set(self, kind: str, vrs, values):
-        table, settable = self.core.by_kind[kind], SETTABLE[self.phase]
-        names = []
-        for vr, value in zip(vrs, values):
-            var = table.get(vr)
-            if var is None or var.causality not in settable or (
-                    kind == "Real" and not math.isfinite(value)):
-                return self._reject_set(kind, vrs, values)
-            names.append(var.name)
+        settable = self.core.settable(kind, self.phase)
+        try:
+            names = [settable[vr] for vr in vrs]
+        except KeyError:                 # unknown, of another type, or not settable now
+            return self._reject_set(kind, vrs, values)
         stored = self.core.values
-        for name, value in zip(names, values):
-            stored[name] = bool(value) if kind == "Boolean" else value
+        if kind == "Real":
+            for value in values:
+                if not -_INF < value < _INF:         # False for NaN
+                    return self._reject_set(kind, vrs, values)
+            stored.update(zip(names, values))
+        else:
+            for name, value in zip(names, values):
+                stored[name] = bool(value) if kind == "Boolean" else value
         self.inputs_changed()
 
     def _reject_set(self, kind: str, vrs, values):
