@@ -1,15 +1,24 @@
-"""One FMU doStep through fmpy: a repeated step length and a new one, per beam FMU.
+"""The FMU-side cost of each call a master makes on the FMUs, through fmpy.
 
     python benchmarks/fmu_step.py [--batch 200] [--repeat 30]
 
 DrivingBeam and PiezoBimorph of issue 13's impact-rich run (benchmarks/impact_rich.toml).
-"repeated": every doStep 1 ms; "new": every doStep a length not used before (as event
-location asks), 1 ms (1 + k 1e-9). Each figure is the best batch mean of ``--repeat``
-batches of ``--batch`` calls (the machine is shared: the best batch is the least
-disturbed). Paths compared in the same run: fmpy's ``FMU2Slave.doStep`` (its Python
-wrapper), the master's ``FmuInstance.step`` (fmpy's ctypes function called directly), and
-the Python physics alone in this process (``BeamSubsystem.step``), which the FMU call
-cannot go below.
+doStep: "repeated": every doStep 1 ms; "new": every doStep a length not used before (as
+event location asks), 1 ms (1 + k 1e-9). Paths compared in the same run: fmpy's
+``FMU2Slave.doStep`` (its Python wrapper), the master's ``FmuInstance.step`` (fmpy's ctypes
+function called directly), and the Python physics alone in this process
+(``BeamSubsystem.step``), which the FMU call cannot go below.
+
+The other calls of a communication point, on the beams and on the other FMUs of
+piezofmu.fmi (ImpactController, ContactForce, BaseExcitation, each also timed for a doStep
+of 1 ms): the batched read of every Real output in one fmi2GetReal (the master's
+``FmuInstance.outputs``: fmpy's ctypes function with preallocated arrays; and fmpy's
+``FMU2Slave.getReal``, which builds them per call), an fmi2SetReal of one input
+(``FMU2Slave.setReal``), and the state calls of a rollback (``FmuInstance.get_state`` +
+``free_state``, and ``set_state``).
+
+Each figure is the best batch mean of ``--repeat`` batches of ``--batch`` calls (the
+machine is shared: the best batch is the least disturbed).
 """
 import itertools
 
@@ -21,6 +30,60 @@ from piezofmu.run.wiring import build_models, fmu_parameters
 
 CONFIG = __import__("pathlib").Path(__file__).resolve().parent / "impact_rich.toml"
 H = 1e-3
+#: the other FMUs of piezofmu.fmi: (name, start values from the run's, an input to set)
+OTHERS = (("ImpactController", lambda params: params["controller"], "z_base"),
+          ("ContactForce", lambda params: {}, "z_lower"),
+          ("BaseExcitation", lambda params: {"amplitude": 4e-3, "frequency": 14.0}, None))
+
+
+def step_paths(inst, sub):
+    """{path: (repeated step, new step length)} of the doStep paths."""
+    fresh = itertools.count(1)
+    clock = [0.0]
+
+    def fmpy_step(h):
+        inst.fmu.doStep(clock[0], h)
+        clock[0] += h
+    return {
+        "fmpy FMU2Slave.doStep": (lambda: fmpy_step(H),
+                                  lambda: fmpy_step(H * (1 + 1e-9 * next(fresh)))),
+        "FmuInstance.step": (lambda: inst.step(H),
+                             lambda: inst.step(H * (1 + 1e-9 * next(fresh)))),
+        "physics alone": (lambda: sub.step(H),
+                          lambda: sub.step(H * (1 + 1e-9 * next(fresh)))),
+    }
+
+
+def call_paths(inst, an_input):
+    """{label: call} of the reads, of a set of ``an_input`` (None: the FMU has no input)
+    and of the state calls."""
+    from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+    outputs = [v for v in inst.description.modelVariables
+               if v.causality == "output" and v.type == "Real"]
+    vrs = [v.valueReference for v in outputs]
+    raw = inst.fmu._functions["fmi2GetReal"]
+    vr_array, values = (fmi2ValueReference * len(vrs))(*vrs), (fmi2Real * len(vrs))()
+    component = inst.fmu.component
+
+    def batched_read():
+        assert raw(component, vr_array, len(vrs), values) == 0
+    saved = inst.get_state()
+
+    def save_and_free():
+        inst.free_state(inst.get_state())
+    n = len(vrs)
+    paths = {
+        f"getReal of the {n} Real outputs in one call (preallocated ctypes arrays)":
+            batched_read,
+        f"fmpy FMU2Slave.getReal of the {n} Real outputs": lambda: inst.fmu.getReal(vrs),
+    }
+    if an_input:
+        vr = [inst.vr(an_input)]
+        paths[f"fmpy FMU2Slave.setReal of one input ({an_input})"] = \
+            lambda: inst.fmu.setReal(vr, [0.0])
+    paths["getFMUstate + freeFMUstate (FmuInstance)"] = save_and_free
+    paths["setFMUstate (FmuInstance)"] = lambda: inst.set_state(saved)
+    return paths
 
 
 def main(argv=None):
@@ -28,33 +91,31 @@ def main(argv=None):
     fmu_dir = ensure_fmus()
     config = load_config(CONFIG)
     params, models = fmu_parameters(config), build_models(config)
-    figures = {}
+    figures, calls = {}, {}
+
+    def measure(fn):
+        return timing.best_batch_us(fn, args.batch, args.repeat)
     for key, name in (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph")):
         inst = FmuInstance(fmu_dir / f"{name}.fmu", key, params[key])
         sub = models[key]
         sub.set_initial(0.0, 0.0, 0.0)
-        fresh = itertools.count(1)
-        clock = [0.0]
-
-        def fmpy_step(h):
-            inst.fmu.doStep(clock[0], h)
-            clock[0] += h
-        row = {
-            "fmpy FMU2Slave.doStep": (lambda: fmpy_step(H),
-                                      lambda: fmpy_step(H * (1 + 1e-9 * next(fresh)))),
-            "FmuInstance.step": (lambda: inst.step(H),
-                                 lambda: inst.step(H * (1 + 1e-9 * next(fresh)))),
-            "physics alone": (lambda: sub.step(H),
-                              lambda: sub.step(H * (1 + 1e-9 * next(fresh)))),
-        }
-        for path, (repeated, new) in row.items():
-            figures[(name, path)] = (timing.best_batch_us(repeated, args.batch, args.repeat),
-                                     timing.best_batch_us(new, args.batch, args.repeat))
+        for path, (repeated, new) in step_paths(inst, sub).items():
+            figures[(name, path)] = (measure(repeated), measure(new))
+        for label, call in call_paths(inst, "f_contact").items():
+            calls[(name, label)] = measure(call)
+        inst.close()
+    for name, start, an_input in OTHERS:
+        inst = FmuInstance(fmu_dir / f"{name}.fmu", name, start(params))
+        calls[(name, "FmuInstance.step (1 ms)")] = measure(lambda: inst.step(H))
+        for label, call in call_paths(inst, an_input).items():
+            calls[(name, label)] = measure(call)
         inst.close()
     for (name, path), (repeated, new) in figures.items():
         print(f"{name}, {path}: repeated step length {repeated:.1f} us, new step length "
               f"{new:.1f} us")
-    return figures
+    for (name, label), us in calls.items():
+        print(f"{name}, {label}: {us:.1f} us")
+    return figures, calls
 
 
 if __name__ == "__main__":
