@@ -27,6 +27,10 @@ above the orchestrator's with the inputs held, 4 % with output_lead = 0, 0.04 % 
 
 State: whether a contact is in progress and its latched u0, taken at the start of each
 doStep from the inputs (extrapolated to that time, never ahead of it).
+
+Cost: a host sets the four tip inputs before every doStep (libcosim: one fmi2SetReal), so
+the outputs that follow the inputs are computed when they are next read (or the state is
+saved), not at every set: once per communication step instead of twice.
 """
 from piezofmu.fmi.slave_support import FmiSlave as Fmi2Slave, bool_param  # the loader
 from piezofmu.fmi.variables import CONTACT_FORCE        # looks for "class X(Fmi2Slave)"
@@ -46,6 +50,8 @@ class ContactForce(Fmi2Slave):
         self.input_time = 0.0    # when the inputs were last set
         self.last_step = 0.0     # length of the last doStep (s)
         self.latched = None      # u0 (m/s) of the contact in progress, None when apart
+        self.stale = False       # inputs set since the outputs were last published
+        self.extrapolate, self.lead = True, 0.5     # the parameters, from make_model
 
     def make_model(self):
         v = self.core.values
@@ -53,46 +59,62 @@ class ContactForce(Fmi2Slave):
         lead = float(v["output_lead"])
         if not lead >= 0.0 or lead == float("inf"):
             raise ValueError(f"output_lead must be >= 0 (allowed range [0, inf)), got {lead!r}")
+        self.extrapolate, self.lead = bool_param(v["extrapolate_inputs"]), lead
         return CompliantContact(**{name: v[name] for name in _PARAMETERS})
 
     def advance(self, current_time, step_size):
         self.time = current_time
-        self.latched = self._evaluate(self.time)[2]      # commit the contact state at t
+        inputs = self._inputs()
+        self.latched = self._evaluate(inputs, self.time)[1]   # commit the contact state at t
         self.time += step_size
         self.last_step = step_size
-        self.publish()
+        self._publish(inputs)
 
     def inputs_changed(self):
         self.input_time = self.time
-        if self.core.model is not None:
+        self.stale = self.core.model is not None
+
+    def get_real(self, vrs):
+        if self.stale:
             self.publish()
+        return super().get_real(vrs)
 
-    def _point(self, time):
-        """Penetration and rate at ``time``, extrapolated from the inputs' time."""
+    def _get_fmu_state(self):
+        if self.stale:
+            self.publish()
+        return super()._get_fmu_state()
+
+    def _inputs(self) -> ContactPoint:
+        """Penetration and rate at the inputs' time."""
         v = self.core.values
-        point = self.core.model.point(float(v["z_lower"]), float(v["zdot_lower"]),
-                                      float(v["z_upper"]), float(v["zdot_upper"]))
-        if bool_param(v["extrapolate_inputs"]) and time != self.input_time:
-            point = ContactPoint(point.penetration + (time - self.input_time) * point.rate,
-                                 point.rate)
-        return point
+        return self.core.model.point(float(v["z_lower"]), float(v["zdot_lower"]),
+                                     float(v["z_upper"]), float(v["zdot_upper"]))
 
-    def _evaluate(self, time):
-        """(point, force, u0) at ``time`` from the inputs and the committed contact state."""
-        point = self._point(time)
+    def _at(self, inputs: ContactPoint, time: float) -> ContactPoint:
+        """The inputs' point extrapolated to ``time`` (with extrapolate_inputs)."""
+        if self.extrapolate and time != self.input_time:
+            return ContactPoint(inputs.penetration + (time - self.input_time) * inputs.rate,
+                                inputs.rate)
+        return inputs
+
+    def _evaluate(self, inputs: ContactPoint, time: float):
+        """(force, u0) at ``time`` from the inputs and the committed contact state."""
         if not bool_param(self.core.values["engaged"]):
-            return point, 0.0, None
+            return 0.0, None
+        point = self._at(inputs, time)
         u0 = self.core.model.approach_speed(point, self.latched)
-        return point, self.core.model.force(point, u0), u0
+        return self.core.model.force(point, u0), u0
 
     def publish(self):
-        v = self.core.values
-        lead = float(v["output_lead"]) * self.last_step if bool_param(v["extrapolate_inputs"]) \
-            else 0.0
-        point = self._point(self.time)
-        force = self._evaluate(self.time + lead)[1]
-        v.update(f_upper=force, f_lower=-force, penetration=point.penetration,
-                 penetration_rate=point.rate)
+        self._publish(self._inputs())
+
+    def _publish(self, inputs: ContactPoint):
+        lead = self.lead * self.last_step if self.extrapolate else 0.0
+        point = self._at(inputs, self.time)
+        force = self._evaluate(inputs, self.time + lead)[0]
+        self.core.values.update(f_upper=force, f_lower=-force, penetration=point.penetration,
+                                penetration_rate=point.rate)
+        self.stale = False
 
     def slave_state(self):
         return {name: getattr(self, name) for name in _EVOLVING}
@@ -100,3 +122,4 @@ class ContactForce(Fmi2Slave):
     def restore_slave_state(self, state):
         for name in _EVOLVING:
             setattr(self, name, state[name])
+        self.stale = False       # the restored outputs are those of the restored inputs

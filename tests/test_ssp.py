@@ -220,6 +220,21 @@ def test_state_round_trip(instantiate):
     inst.free_state(saved)
 
 
+def test_state_saved_right_after_a_set_holds_the_outputs_of_those_inputs(instantiate):
+    """The outputs follow a set when they are read or the state is saved: a state saved
+    before any read restores the forces of the inputs set before it."""
+    inst = instantiate("ContactForce", **CONTACT, extrapolate_inputs=False)
+    d, u = 2.0e-5, 0.2
+    inst.set(**tips(d, u))
+    saved = inst.get_state()                       # no read since the set
+    inst.set(**tips(-1e-5, 0.1))
+    assert forces(inst) == 0.0
+    inst.set_state(saved)
+    assert forces(inst) == pytest.approx(K * d**N * (1 + hysteresis_factor(E)), rel=1e-9)
+    assert inst.get("penetration") == pytest.approx(d, rel=1e-9)
+    inst.free_state(saved)
+
+
 BAD = [({"stiffness": 0.0}, "stiffness", "(0, inf)"),
        ({"restitution": 0.0}, "restitution", "(0, 1]"),
        ({"restitution": 1.5}, "restitution", "(0, 1]"),
