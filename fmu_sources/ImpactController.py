@@ -4,7 +4,9 @@ Input: the base displacement z_base, or with ``external_base`` the base accelera
 a_base (held or first-order hold, integrated exactly from z_base_start, zdot_base_start).
 Outputs: the piezo beam's longitudinal offset x and whether the tips overlap (``engaged``).
 With z_base it is stateless, with direct feedthrough: the outputs follow the input as
-soon as it is set; with a_base the outputs follow the integrated base at each doStep.
+soon as it is set (computed when they are next read or the state is saved: a host that sets
+z_base before every doStep does not pay for them twice); with a_base the outputs follow
+the integrated base at each doStep.
 """
 from piezofmu.fmi.derivatives import InterpolatingSlave as Fmi2Slave  # see its docstring
 from piezofmu.fmi.derivatives import derivative_key
@@ -26,6 +28,7 @@ class ImpactController(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.base = None        # ExternalBase with external_base, else None
+        self.stale = False      # z_base set since the outputs were last published
 
     def make_model(self):
         v = self.core.values
@@ -44,17 +47,31 @@ class ImpactController(Fmi2Slave):
         self.publish()
 
     def inputs_changed(self):
-        if self.core.model is not None:
+        self.stale = self.core.model is not None and self.base is None
+
+    def get_real(self, vrs):
+        if self.stale:
             self.publish()
+        return super().get_real(vrs)
+
+    def get_boolean(self, vrs):
+        if self.stale:
+            self.publish()
+        return super().get_boolean(vrs)
+
+    def _get_fmu_state(self):
+        if self.stale:
+            self.publish()
+        return super()._get_fmu_state()
 
     def _base_displacement(self) -> float:
         return self.base.z if self.base is not None else float(self.core.values["z_base"])
 
     def publish(self):
         crank, v = self.core.model, self.core.values
-        zb = self._base_displacement()
-        v["x"] = crank.offset(zb)
-        v["engaged"] = crank.engaged(zb)
+        x = crank.offset(self._base_displacement())
+        v["x"], v["engaged"] = x, crank.overlaps(x)
+        self.stale = False
 
     def slave_state(self):
         return self.base.get_state() if self.base is not None else {}
@@ -62,3 +79,4 @@ class ImpactController(Fmi2Slave):
     def restore_slave_state(self, state):
         if self.base is not None:
             self.base.set_state(state)
+        self.stale = False      # the restored outputs are those of the restored input

@@ -92,3 +92,18 @@ def test_engaged_once_per_cycle(instantiate):
     threshold = 2.0 / math.pi * math.asin(DEFAULT["engage_offset"] / 4.0e-3)
     width = (math.pi - 2 * math.asin(threshold)) / (2 * math.pi * f)
     check("engaged window width (s)", float(np.max(np.abs(off - on - width))), 1.01 * h)
+
+
+def test_state_saved_right_after_a_set_holds_the_outputs_of_that_input(instantiate):
+    """The outputs follow z_base when read or when the state is saved: a state saved before
+    any read restores x and engaged of the z_base set before it."""
+    inst = instantiate("ImpactController")
+    inst.set(z_base=1.9e-3)
+    saved = inst.get_state()                         # no read since the set
+    inst.set(z_base=-1.0e-3)
+    assert inst.get("engaged") is False
+    inst.set_state(saved)
+    x, engaged = inst.get("x", "engaged")
+    assert x == pytest.approx(slider_crank_offset(1.9e-3, DEFAULT), rel=1e-12)
+    assert engaged is True
+    inst.free_state(saved)

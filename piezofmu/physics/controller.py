@@ -11,7 +11,7 @@ amplitude) the slider dwells at s = 0 while zb < 0 and rises to its top dead cen
 zb = +Q, so the tips overlap once per cycle, around the base's upper turning point, where a
 driving beam near resonance (lagging the base by about 90 degrees) moves fastest.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 from . import checks
@@ -28,6 +28,7 @@ class SliderCrank:
     crank_angle_at_rest: float = -math.pi / 2        #: phi_0, crank angle at zb = 0
     lever_gain: float = 2.0                          #: G, lever amplification
     engage_offset: float = 3.0e-3                    #: x_engage: overlap starts here
+    rest_slider: float = field(init=False, repr=False)   #: s(phi_0) (m), kept
 
     def __post_init__(self):
         checks.positive("pinion_radius", self.pinion_radius)
@@ -43,6 +44,7 @@ class SliderCrank:
                 "rod_length must be >= crank_radius + |crank_offset| = "
                 f"{reach!r} m so that the slider crank closes at every crank angle, "
                 f"got {self.rod_length!r}")
+        object.__setattr__(self, "rest_slider", self.slider(self.crank_angle_at_rest))
 
     def crank_angle(self, zb: float) -> float:
         """phi (rad) for base displacement zb (m)."""
@@ -57,9 +59,12 @@ class SliderCrank:
 
     def offset(self, zb: float) -> float:
         """Longitudinal offset x (m) of the piezo beam for base displacement zb (m)."""
-        return self.lever_gain * (self.slider(self.crank_angle(zb))
-                                  - self.slider(self.crank_angle_at_rest))
+        return self.lever_gain * (self.slider(self.crank_angle(zb)) - self.rest_slider)
+
+    def overlaps(self, x: float) -> bool:
+        """True when the offset x (m) makes the tips overlap, x >= x_engage."""
+        return x >= self.engage_offset
 
     def engaged(self, zb: float) -> bool:
-        """True while the tips overlap, x >= x_engage."""
-        return self.offset(zb) >= self.engage_offset
+        """True while the tips overlap at base displacement zb (m)."""
+        return self.overlaps(self.offset(zb))
