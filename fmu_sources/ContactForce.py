@@ -30,8 +30,10 @@ doStep from the inputs (extrapolated to that time, never ahead of it).
 
 Cost: a host sets the four tip inputs before every doStep (libcosim: one fmi2SetReal), so
 the outputs that follow the inputs are computed when they are next read (or the state is
-saved), not at every set: once per communication step instead of twice.
+saved), not at every set (``piezofmu.fmi.feedthrough``): once per communication step
+instead of twice.
 """
+from piezofmu.fmi.feedthrough import OutputsOnRead
 from piezofmu.fmi.slave_support import FmiSlave as Fmi2Slave, bool_param  # the loader
 from piezofmu.fmi.variables import CONTACT_FORCE        # looks for "class X(Fmi2Slave)"
 from piezofmu.physics import CompliantContact, ContactPoint
@@ -40,7 +42,7 @@ _PARAMETERS = ("stiffness", "exponent", "restitution", "rest_gap", "min_approach
 _EVOLVING = ("time", "input_time", "last_step", "latched")
 
 
-class ContactForce(Fmi2Slave):
+class ContactForce(OutputsOnRead, Fmi2Slave):
     description = "Compliant Hunt-Crossley contact between the driving and the piezo tip"
     VARIABLES = CONTACT_FORCE
 
@@ -50,7 +52,6 @@ class ContactForce(Fmi2Slave):
         self.input_time = 0.0    # when the inputs were last set
         self.last_step = 0.0     # length of the last doStep (s)
         self.latched = None      # u0 (m/s) of the contact in progress, None when apart
-        self.stale = False       # inputs set since the outputs were last published
         self.extrapolate, self.lead = True, 0.5     # the parameters, from make_model
 
     def make_model(self):
@@ -72,17 +73,7 @@ class ContactForce(Fmi2Slave):
 
     def inputs_changed(self):
         self.input_time = self.time
-        self.stale = self.core.model is not None
-
-    def get_real(self, vrs):
-        if self.stale:
-            self.publish()
-        return super().get_real(vrs)
-
-    def _get_fmu_state(self):
-        if self.stale:
-            self.publish()
-        return super()._get_fmu_state()
+        self.mark_stale()
 
     def _inputs(self) -> ContactPoint:
         """Penetration and rate at the inputs' time."""

@@ -4,12 +4,14 @@ Input: the base displacement z_base, or with ``external_base`` the base accelera
 a_base (held or first-order hold, integrated exactly from z_base_start, zdot_base_start).
 Outputs: the piezo beam's longitudinal offset x and whether the tips overlap (``engaged``).
 With z_base it is stateless, with direct feedthrough: the outputs follow the input as
-soon as it is set (computed when they are next read or the state is saved: a host that sets
-z_base before every doStep does not pay for them twice); with a_base the outputs follow
+soon as it is set (computed when they are next read or the state is saved,
+``piezofmu.fmi.feedthrough``: a host that sets z_base before every doStep does not pay for
+them twice); with a_base the outputs follow
 the integrated base at each doStep.
 """
 from piezofmu.fmi.derivatives import InterpolatingSlave as Fmi2Slave  # see its docstring
 from piezofmu.fmi.derivatives import derivative_key
+from piezofmu.fmi.feedthrough import OutputsOnRead
 from piezofmu.fmi.slave_support import bool_param
 from piezofmu.fmi.variables import IMPACT_CONTROLLER
 from piezofmu.physics import ExternalBase, SliderCrank
@@ -18,7 +20,7 @@ _GEOMETRY = ("pinion_radius", "crank_radius", "rod_length", "crank_offset",
              "crank_angle_at_rest", "lever_gain", "engage_offset")
 
 
-class ImpactController(Fmi2Slave):
+class ImpactController(OutputsOnRead, Fmi2Slave):
     description = "Rack-pinion and in-line slider crank that gates the impacts"
     VARIABLES = IMPACT_CONTROLLER
     INTERPOLATED = ("a_base",)
@@ -28,7 +30,6 @@ class ImpactController(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.base = None        # ExternalBase with external_base, else None
-        self.stale = False      # z_base set since the outputs were last published
 
     def make_model(self):
         v = self.core.values
@@ -47,22 +48,8 @@ class ImpactController(Fmi2Slave):
         self.publish()
 
     def inputs_changed(self):
-        self.stale = self.core.model is not None and self.base is None
-
-    def get_real(self, vrs):
-        if self.stale:
-            self.publish()
-        return super().get_real(vrs)
-
-    def get_boolean(self, vrs):
-        if self.stale:
-            self.publish()
-        return super().get_boolean(vrs)
-
-    def _get_fmu_state(self):
-        if self.stale:
-            self.publish()
-        return super()._get_fmu_state()
+        if self.base is None:           # with a_base the outputs change only at a doStep
+            self.mark_stale()
 
     def _base_displacement(self) -> float:
         return self.base.z if self.base is not None else float(self.core.values["z_base"])
