@@ -1,6 +1,7 @@
 """Parameter sweeps: process pool and Dask give what ``simulate`` gives; kill and resume
 gives the same file as an uninterrupted sweep; bad input fails before any work."""
 import json
+import multiprocessing
 import os
 import shutil
 import signal
@@ -76,6 +77,15 @@ def test_one_worker_gives_what_two_give_and_the_workers_clean_up(pool_sweep, fmu
     assert pid != os.getpid()
     assert all(before < t["start"] < t["end"] < time.time() for t in timings)
     assert not list(Path(tempfile.gettempdir()).glob(f"{_PREFIX}{pid}-*"))
+    assert multiprocessing.active_children() == []
+
+    # a resume with every point done: the workers started at once are stopped, none runs
+    timings.clear()
+    again = run_sweep(CONFIG, [("excitation.frequency_hz", FREQUENCIES)],
+                      tmp_path / "sweep.csv", overrides=SHORT, workers=2, resume=True,
+                      progress=False, fmu_dir=fmu_dir, timings=timings)
+    assert again == rows and timings == []
+    assert multiprocessing.active_children() == []
 
 
 def test_dask_cluster_equals_pool(pool_sweep, fmu_dir, tmp_path):

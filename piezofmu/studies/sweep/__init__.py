@@ -9,7 +9,9 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
 * Points run on local worker processes (``ProcessPoolExecutor``, 'spawn' context: never
   threads, FMUs in one process share its interpreter, and never a fork of a process that
   loaded pythonfmu FMUs), or on an existing Dask cluster (``scheduler='tcp://HOST:PORT'``).
-  The FMUs are built once (``ensure_fmus``) before dispatching. Dask workers use the FMU
+  Local workers start as soon as the configs are valid (their start overlaps the FMU check
+  and the results file's set-up); a worker ends without the interpreter's teardown. The
+  FMUs are built once (``ensure_fmus``) before dispatching. Dask workers use the FMU
   folder when they see it with the same bytes; otherwise the FMU files are broadcast to the
   workers, which write them into a local temporary folder. Dask workers must have piezofmu
   (same version) and its dependencies installed, and should run one thread each
@@ -38,7 +40,8 @@ from ...run.config import ConfigError, load_config
 from ...run.outputs import FolderLock
 from .grid import _check_key, _plain, axis_values, grid_points, normalize_axes
 from .plots import plot_sweep
-from .runners import RESULT_COLUMNS, SweepError, _fmu_spec, _run_dask, _run_local, run_point
+from .runners import (RESULT_COLUMNS, SweepError, _fmu_spec, _run_dask, _run_local,
+                      close_local, run_point, start_local)
 from .store import (META_VERSION, SweepMismatch, _atomic_write, _header, _line, _meta_path,
                     _read_existing, _row_fields, _signature)
 
@@ -70,12 +73,20 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     from ...packaging.cache import ensure_fmus
     config_path, results_path = Path(config_path), Path(results_path)
     overrides, axes, points, configs = _validated(config_path, axes, overrides, workers)
-    fmu_dir = ensure_fmus(fmu_dir)
-    results_path.parent.mkdir(parents=True, exist_ok=True)
-    with FolderLock(results_path.parent):
-        return _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir,
-                      workers=workers, scheduler=scheduler, resume=resume, progress=progress,
-                      timings=timings)
+    pool = start_local(workers, len(points)) if scheduler is None else None
+    ran = False
+    try:
+        fmu_dir = ensure_fmus(fmu_dir)
+        results_path.parent.mkdir(parents=True, exist_ok=True)
+        with FolderLock(results_path.parent):
+            rows = _sweep(config_path, axes, results_path, overrides, points, configs,
+                          fmu_dir, pool=pool, scheduler=scheduler, resume=resume,
+                          progress=progress, timings=timings)
+        ran = True
+        return rows
+    finally:
+        if pool is not None:
+            close_local(pool, stop=not ran)
 
 
 def _validated(config_path, axes, overrides, workers):
@@ -95,7 +106,7 @@ def _validated(config_path, axes, overrides, workers):
                                      for point in points]
 
 
-def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir, *, workers,
+def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir, *, pool,
            scheduler, resume, progress, timings) -> list[dict]:
     spec = _fmu_spec(fmu_dir)
     signature = _signature(config_path, axes, overrides, spec)
@@ -140,8 +151,10 @@ def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir,
                 bar.write(f"point {index}: {row['error']}")
 
     try:
+        if pool is not None and not jobs:
+            close_local(pool, stop=True)         # nothing to run: not even the warm-up
         if jobs and scheduler is None:
-            _run_local(jobs, spec, workers, on_result)
+            _run_local(jobs, spec, pool, on_result)
         elif jobs:
             _run_dask(jobs, spec, scheduler, fmu_dir, on_result)
     finally:

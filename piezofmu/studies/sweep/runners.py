@@ -167,15 +167,38 @@ def _stop_workers(pool):
         process.terminate()
 
 
-def _run_local(jobs, spec, workers, on_result):
-    """On fresh local processes ('spawn': nothing of this process, FMUs included, is
-    inherited)."""
+def _warm_up():
+    """A worker's first task: import what a point needs while the master sets up."""
+    from ...run import simulation  # noqa: F401
+
+
+def start_local(workers, points: int):
+    """Start the local worker processes (fresh: 'spawn', nothing of this process, FMUs
+    included, is inherited) of a sweep of ``points`` points, now: their start (interpreter,
+    imports, some 0.3-0.5 s) overlaps the master's own set-up (FMU check, results file).
+    Pass the pool to ``_run_local``, then to ``close_local``."""
     import concurrent.futures as cf
     import multiprocessing
-    workers = max(1, min(int(workers or os.cpu_count() or 1), len(jobs)))
-    pool = cf.ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint,
+    count = max(1, min(int(workers or os.cpu_count() or 1), points))
+    pool = cf.ProcessPoolExecutor(max_workers=count, initializer=_ignore_sigint,
                                   initargs=(os.getpid(),),
                                   mp_context=multiprocessing.get_context("spawn"))
+    for _ in range(count):
+        pool.submit(_warm_up)           # a process each (spawned while none is idle)
+    return pool
+
+
+def close_local(pool, stop: bool):
+    """Shut the workers down (again: no harm); ``stop``: end them at once (a failure, an
+    interrupt, or no point to run)."""
+    if stop:
+        _stop_workers(pool)
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_local(jobs, spec, pool, on_result):
+    """On the local worker processes of ``start_local``."""
+    import concurrent.futures as cf
     try:
         futures = {pool.submit(timed_point, config, spec): index for index, config in jobs}
         for future in cf.as_completed(futures):
@@ -189,8 +212,6 @@ def _run_local(jobs, spec, workers, on_result):
     except BaseException:        # Ctrl-C and the like: the running points are abandoned
         _stop_workers(pool)
         raise
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _run_dask(jobs, spec, scheduler, fmu_dir, on_result):
