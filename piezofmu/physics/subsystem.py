@@ -187,7 +187,8 @@ class BeamSubsystem:
     def power(self) -> float:
         """Instantaneous harvested power v^2 / R (W)."""
         el = self.model.electrical
-        return float(self._y[V]) ** 2 / el.resistance if el else 0.0
+        v = float(self._y[V])
+        return v * v / el.resistance if el else 0.0
 
     def stored_energy(self) -> float:
         """Kinetic + strain + electric energy (J), kinetic energy in the absolute frame."""
@@ -196,8 +197,10 @@ class BeamSubsystem:
     def _stored(self, q: float, qd: float, v: float, zbd: float) -> float:
         """Stored energy (J) of q (-), q' (1/s), v (V) with the clamp moving at zbd (m/s)."""
         m, el = self.model, self.model.electrical
-        return (0.5 * m.rigid_mass * zbd**2 + m.base_inertia * zbd * qd + 0.5 * m.mass_q * qd**2
-                + 0.5 * m.stiffness_q * q**2 + (0.5 * el.capacitance * v**2 if el else 0.0))
+        # products, not **: a Python float's ** raises OverflowError where * gives inf
+        return (0.5 * m.rigid_mass * zbd * zbd + m.base_inertia * zbd * qd
+                + 0.5 * m.mass_q * qd * qd + 0.5 * m.stiffness_q * q * q
+                + (0.5 * el.capacitance * v * v if el else 0.0))
 
     # --- dynamics --------------------------------------------------------------------
     def apply_impulse(self, impulse: float):
