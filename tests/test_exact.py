@@ -68,6 +68,7 @@ def test_step_matrix_is_expm_and_the_quadratic_form_integrals(make, spectral, h)
     for _ in ("fresh", "cached"):
         p = lti.step_matrix(h)
         assert p.shape == ((len(forms) + 1) * n, n)
+        assert p.flags.c_contiguous and not p.flags.writeable     # the fast product per step
         assert relative(p[:n], expm(matrix * h)) < 1e-13
         for name in lti.form_names:
             gram = lti.gram(h, name)

@@ -69,14 +69,12 @@ class SlaveCore:
                                  else lambda values: ())
 
     def settable(self, kind: str, phase: str) -> dict:
-        """{value reference: name} of the variables of FMI type ``kind`` that a master may
-        set in state ``phase``."""
-        key = (kind, phase)
-        table = self._settable.get(key)
+        """{value reference: name} of the ``kind`` variables a master may set in ``phase``."""
+        table = self._settable.get((kind, phase))
         if table is None:
-            table = self._settable[key] = {
-                vr: var.name for vr, var in self.by_kind[kind].items()
-                if var.causality in SETTABLE[phase]}
+            table = self._settable[kind, phase] = {vr: var.name for vr, var in
+                                                   self.by_kind[kind].items()
+                                                   if var.causality in SETTABLE[phase]}
         return table
 
     def remember_reader(self, key, names):

@@ -93,7 +93,7 @@ class ExactLTI:
         sums = (values[:, None] + values[None, :]).ravel()
         zero = sums == 0
         return (values, phi_map, gram_map, forms, sums,
-                np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, sums)), zero.astype(float))
+                np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, sums)), np.flatnonzero(zero))
 
     def step_matrix(self, h: float) -> np.ndarray:
         """P(h) = [Phi; G_1; ...; G_k] in physical coordinates ((k + 1) N x N, read-only),
@@ -113,12 +113,18 @@ class ExactLTI:
         return matrix
 
     def _spectral_matrix(self, h: float) -> np.ndarray:
-        """P(h) from the spectral maps: two complex matrix-vector products."""
+        """P(h) from the spectral maps: two complex matrix-vector products (in place where
+        numpy allows: a new length costs about ten small numpy calls)."""
         values, phi_map, gram_map, forms, sums, inverse_sums, zero = self._spectral
-        weights = np.expm1(sums * h) * inverse_sums + h * zero   # h where l_i + l_j = 0
-        phi = phi_map.dot(np.exp(values * h))
-        grams = (forms * weights).dot(gram_map)
-        return np.concatenate((phi.real, grams.real.ravel())).reshape(-1, self._n)
+        n2 = self._n * self._n
+        weights = sums * h
+        np.expm1(weights, out=weights)
+        weights *= inverse_sums
+        weights[zero] = h                        # the weight where l_i + l_j = 0
+        out = np.empty(n2 * self._rows[0], complex)
+        np.dot(phi_map, np.exp(values * h), out=out[:n2])
+        np.dot(forms * weights, gram_map, out=out[n2:].reshape(-1, n2))
+        return out.real.reshape(-1, self._n).copy()   # contiguous: a faster product per step
 
     def _block_matrix(self, h: float) -> np.ndarray:
         phi, grams = self._block_propagator(h)
