@@ -57,8 +57,14 @@ def relative(a, b) -> float:
     return float(np.linalg.norm(a - b) / scale) if scale else float(np.linalg.norm(a))
 
 
+def external_piezo():
+    """A bimorph whose base follows an input acceleration: the generator is a Jordan chain
+    (the block exponential is used)."""
+    return piezo(external_base=True, base_excited=True)
+
+
 @pytest.mark.parametrize("make, spectral", [(driving, True), (piezo, True),
-                                            (resonant_undamped, False)])
+                                            (resonant_undamped, False), (external_piezo, False)])
 @pytest.mark.parametrize("h", [1e-3, 3.7e-4])
 def test_step_matrix_is_expm_and_the_quadratic_form_integrals(make, spectral, h):
     sub = make()
@@ -95,7 +101,7 @@ def test_advance_gives_the_state_and_the_integrals_along_the_exact_path():
         assert value == pytest.approx(exact, rel=1e-11, abs=1e-22), name
 
 
-@pytest.mark.parametrize("make", [driving, piezo, resonant_undamped])
+@pytest.mark.parametrize("make", [driving, piezo, resonant_undamped, external_piezo])
 def test_bits_depend_on_the_step_length_alone(make):
     """A seasoned propagator (many lengths, its cache overflowed, the last length reused)
     and a fresh one give the same bits for the same (y, h)."""

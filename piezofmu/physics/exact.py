@@ -131,24 +131,27 @@ class ExactLTI:
         return np.concatenate((phi, grams.reshape(-1, self._n))) * self._to_physical
 
     def _block_propagator(self, h: float):
-        """(Phi, (k, N, N) stack of G) of a step h in balanced coordinates."""
-        n = self._n
+        """(Phi, (k, N, N) stack of G) of a step h in balanced coordinates: one (stacked)
+        exponential of the k Van Loan blocks [[-M^T, Q_i], [0, M]] h0, whose lower right
+        block is Phi(h0), then doubled."""
+        n, forms = self._n, list(self._forms.values())
         doublings = max(0, int(np.ceil(np.log2(max(self._norm * h, 1e-300)))))
         h0 = h / 2.0**doublings
-        phi = expm(self._matrix * h0)
-        grams = {}
-        block = np.zeros((2 * n, 2 * n))
-        block[:n, :n] = -self._matrix.T * h0
-        block[n:, n:] = self._matrix * h0
-        for name, (q, factor) in self._forms.items():
-            block[:n, n:] = q * h0
-            e = expm(block)
-            grams[name] = factor * (e[n:, n:].T @ e[:n, n:])
+        if not forms:
+            phi, grams = expm(self._matrix * h0), np.zeros((0, n, n))
+        else:
+            blocks = np.zeros((len(forms), 2 * n, 2 * n))
+            blocks[:, :n, :n] = -self._matrix.T * h0
+            blocks[:, n:, n:] = self._matrix * h0
+            blocks[:, :n, n:] = np.array([q for q, _ in forms]) * h0
+            e = expm(blocks)
+            phi = e[0, n:, n:]
+            factors = np.array([factor for _, factor in forms]).reshape(-1, 1, 1)
+            grams = factors * (e[:, n:, n:].transpose(0, 2, 1) @ e[:, :n, n:])
         for _ in range(doublings):
-            grams = {name: g + phi.T @ g @ phi for name, g in grams.items()}
+            grams = grams + phi.T @ grams @ phi
             phi = phi @ phi
-        stack = np.array([grams[name] for name in self.form_names]).reshape(-1, n, n)
-        return phi, 0.5 * (stack + stack.transpose(0, 2, 1))
+        return phi, 0.5 * (grams + grams.transpose(0, 2, 1))
 
     def transition(self, h: float) -> np.ndarray:
         """State transition matrix expm(M h) in physical coordinates."""
