@@ -18,7 +18,6 @@ and the end (from the last point's end until run_sweep returns: the workers' exi
 results file written).
 """
 import logging
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -32,6 +31,7 @@ EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.t
 
 def timed_sweep(points: int, stop: float, **where) -> dict:
     """The sweep's wall time (s) and its parts."""
+    import statistics     # here: 'spawn' workers import this script again (decimal: ~20 ms)
     axes = [("excitation.frequency_hz", axis_values(6.0, 10.0, points))]
     timings = []
     with tempfile.TemporaryDirectory() as tmp:
