@@ -15,7 +15,8 @@ Per sweep, from the workers' own clocks (``run_sweep(timings=...)``): the start-
 the call until the first point starts on a worker: the workers' start and imports), the
 mean wall time of a point (the first point of each worker, which loads the FMUs, apart),
 and the end (from the last point's end until run_sweep returns: the workers' exit and the
-results file written).
+results file written). The last line: what 2 workers could give at best with the 1-worker
+sweep's serial part (start-up, the first point's extra time, end) and point time.
 """
 import logging
 import tempfile
@@ -82,6 +83,13 @@ def main(argv=None):
     print(f"2 local workers / 1: {rates['2 local workers'] / rates['1 local worker']:.2f}x; "
           f"Dask 2 workers / 1 local: "
           f"{rates['Dask LocalCluster, 2 workers'] / rates['1 local worker']:.2f}x")
+    one = best["1 local worker"]
+    serial = one["startup"] + one["first"] - one["point"] + one["end"]
+    work = args.points * one["point"]
+    print(f"the serial part of the 1-worker sweep: {serial:.2f} s (start-up, the first point's "
+          f"extra {one['first'] - one['point']:.2f} s, end); with it and {args.points} points "
+          f"of {one['point']:.3f} s, 2 perfectly parallel workers would give "
+          f"{(serial + work) / (serial + work / 2):.2f}x")
     return rates
 
 
