@@ -78,7 +78,9 @@ def test_step_matrix_is_expm_and_the_quadratic_form_integrals(make, spectral, h)
         assert relative(p[:n], expm(matrix * h)) < 1e-13
         for name in lti.form_names:
             gram = lti.gram(h, name)
-            assert np.array_equal(gram, gram.T)
+            # symmetric to the rounding of its cancelling modal sums (G_ab and G_ba are
+            # summed in different orders)
+            assert relative(gram, gram.T) < 1e-12
             # the quadrature is accurate to ~1e-15 (checked in extended precision); the
             # spectral evaluation loses ~1e-11 on the driving beam's dissipation, whose
             # excitation (14 Hz) is close to its resonance (12.3 Hz): V is less well

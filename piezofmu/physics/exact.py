@@ -84,7 +84,7 @@ class ExactLTI:
         G_ab = sum_ij R_ia R_jb (V^T Q V)_ij w_ij with R = V^-1 / s, symmetrised in (a, b)."""
         n, scale = self._n, self._scale
         left, right = vectors * scale[:, None], np.linalg.inv(vectors) / scale[None, :]
-        phi_map = np.einsum("im,mj->ijm", left, right).reshape(n * n, n)
+        phi_map = np.einsum("im,mj->mij", left, right).reshape(n, n * n)
         gram_map = np.einsum("ia,jb->ijab", right, right)
         gram_map = (0.5 * (gram_map + gram_map.transpose(0, 1, 3, 2))).reshape(n * n, n * n)
         # the forms in modal coordinates, their normalising factors multiplied back
@@ -92,7 +92,7 @@ class ExactLTI:
                           for q, factor in self._forms.values()]).reshape(-1, n * n)
         sums = (values[:, None] + values[None, :]).ravel()
         zero = sums == 0
-        return (values, phi_map, gram_map, forms, sums,
+        return (values, _real_part_map(phi_map), _real_part_map(gram_map), forms, sums,
                 np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, sums)), np.flatnonzero(zero))
 
     def step_matrix(self, h: float) -> np.ndarray:
@@ -113,18 +113,19 @@ class ExactLTI:
         return matrix
 
     def _spectral_matrix(self, h: float) -> np.ndarray:
-        """P(h) from the spectral maps: two complex matrix-vector products (in place where
-        numpy allows: a new length costs about ten small numpy calls)."""
+        """P(h) from the spectral maps: the real parts of two complex products, each one
+        real product on the complex vector's float view (a new length costs about ten
+        small numpy calls)."""
         values, phi_map, gram_map, forms, sums, inverse_sums, zero = self._spectral
         n2 = self._n * self._n
         weights = sums * h
         np.expm1(weights, out=weights)
         weights *= inverse_sums
         weights[zero] = h                        # the weight where l_i + l_j = 0
-        out = np.empty(n2 * self._rows[0], complex)
-        np.dot(phi_map, np.exp(values * h), out=out[:n2])
-        np.dot(forms * weights, gram_map, out=out[n2:].reshape(-1, n2))
-        return out.real.reshape(-1, self._n).copy()   # contiguous: a faster product per step
+        out = np.empty(n2 * self._rows[0])
+        np.dot(np.exp(values * h).view(float), phi_map, out=out[:n2])
+        np.dot((forms * weights).view(float), gram_map, out=out[n2:].reshape(-1, n2))
+        return out.reshape(-1, self._n)
 
     def _block_matrix(self, h: float) -> np.ndarray:
         phi, grams = self._block_propagator(h)
@@ -178,3 +179,11 @@ class ExactLTI:
         """Advance y by h (s). Returns (y(t+h), {name: int_t^{t+h} y^T Q y dt})."""
         y1, increments = self.advance(np.asarray(y, dtype=float), h)
         return y1, dict(zip(self.form_names, increments.tolist()))
+
+
+def _real_part_map(complex_map: np.ndarray) -> np.ndarray:
+    """The real matrix R with Re(z @ C) = z.view(float) @ R for complex z (C: inputs x
+    outputs): rows 2i = Re C_i, rows 2i + 1 = -Im C_i."""
+    real = np.empty((2 * complex_map.shape[0], complex_map.shape[1]))
+    real[0::2], real[1::2] = complex_map.real, -complex_map.imag
+    return real
