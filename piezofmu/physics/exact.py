@@ -11,10 +11,13 @@ expm(M t) dt.
 
 Two ways to evaluate Phi = expm(M h) and G, same results to rounding:
   * spectral (default): M = V diag(l) V^-1 once; then Phi = V diag(exp(l h)) V^-1 and
-    G = V^-T [(V^T Q V)_ij (exp((l_i + l_j) h) - 1) / (l_i + l_j)] V^-1, a few 6x6 products
-    for each new h (event location asks for many);
-  * block exponential, when V is ill-conditioned (an undamped beam driven at resonance is
-    defective): Van Loan's block exponential on a short step, then doubled,
+    G = V^-T [(V^T Q V)_ij (exp((l_i + l_j) h) - 1) / (l_i + l_j)] V^-1. Both are linear
+    in exp(l h) and in the weighted forms, so the maps are made once and a new h costs two
+    real matrix-vector products on the complex vectors' float views (event location asks
+    for many lengths);
+  * block exponential, when V is ill-conditioned (an undamped beam driven at resonance, an
+    external base's polynomial generator: M is defective): Van Loan's block exponentials
+    (one stacked call for all forms) on a short step, then doubled,
     G(2h) = G(h) + Phi(h)^T G(h) Phi(h), which stays accurate where expm(-M^T h) overflows.
 
 Cost (an FMU steps thousands of times per simulated second): each step length has one real
