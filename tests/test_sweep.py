@@ -88,6 +88,16 @@ def test_one_worker_gives_what_two_give_and_the_workers_clean_up(pool_sweep, fmu
     assert multiprocessing.active_children() == []
 
 
+def test_a_bad_later_point_stops_the_workers_started_for_the_sweep(fmu_dir, tmp_path):
+    """The workers start once the first point's config is valid; a later point's bad
+    value is refused (naming it) before any point runs, and they are stopped."""
+    with pytest.raises(ConfigError, match=r"contact\.gap_m"):
+        run_sweep(CONFIG, [("contact.gap_m", [0.001, -0.001])], tmp_path / "sweep.csv",
+                  overrides=SHORT, workers=2, progress=False, fmu_dir=fmu_dir)
+    assert multiprocessing.active_children() == []
+    assert not (tmp_path / "sweep.csv").exists()
+
+
 def test_dask_cluster_equals_pool(pool_sweep, fmu_dir, tmp_path):
     distributed = pytest.importorskip("distributed")
     rows, _ = pool_sweep

@@ -9,8 +9,10 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
 * Points run on local worker processes (``ProcessPoolExecutor``, 'spawn' context: never
   threads, FMUs in one process share its interpreter, and never a fork of a process that
   loaded pythonfmu FMUs), or on an existing Dask cluster (``scheduler='tcp://HOST:PORT'``).
-  Local workers start as soon as the configs are valid (their start overlaps the FMU check
-  and the results file's set-up); a worker ends without the interpreter's teardown. The
+  Local workers start as soon as the first point's config is valid (their start overlaps
+  the other points' validation, the FMU check and the results file's set-up; a config
+  found bad then stops them before any point runs); a worker ends without the
+  interpreter's teardown. The
   FMUs are built once (``ensure_fmus``) before dispatching. Dask workers use the FMU
   folder when they see it with the same bytes; otherwise the FMU files are broadcast to the
   workers, which write them into a local temporary folder. Dask workers must have piezofmu
@@ -72,10 +74,12 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     """
     from ...packaging.cache import ensure_fmus
     config_path, results_path = Path(config_path), Path(results_path)
-    overrides, axes, points, configs = _validated(config_path, axes, overrides, workers)
+    overrides, axes, points, configs = _validated(config_path, axes, overrides, workers,
+                                                  count=1)
     pool = start_local(workers, len(points)) if scheduler is None else None
     ran = False
-    try:
+    try:       # the other points are validated while the workers start
+        configs += [load_config(config_path, {**overrides, **point}) for point in points[1:]]
         fmu_dir = ensure_fmus(fmu_dir)
         results_path.parent.mkdir(parents=True, exist_ok=True)
         with FolderLock(results_path.parent):
@@ -89,8 +93,9 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
             close_local(pool, stop=not ran)
 
 
-def _validated(config_path, axes, overrides, workers):
-    """(overrides, axes, points, configs), every point's config validated (ConfigError)."""
+def _validated(config_path, axes, overrides, workers, count=None):
+    """(overrides, axes, points, configs): the options checked and the configs of the first
+    ``count`` points (default all) validated (ConfigError)."""
     overrides = {key: _plain(value) for key, value in (overrides or {}).items()}
     for key in overrides:
         _check_key(key, "an override")
@@ -103,7 +108,7 @@ def _validated(config_path, axes, overrides, workers):
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
     points = grid_points(axes)
     return overrides, axes, points, [load_config(config_path, {**overrides, **point})
-                                     for point in points]
+                                     for point in points[:count]]
 
 
 def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir, *, pool,
