@@ -81,3 +81,22 @@ def test_do_step_fast_path_steps_and_a_zero_step_changes_nothing(instantiate, le
     beam.step(length)
     after = beam.get(*outputs(beam))
     assert (after == before) == (length == 0.0)
+
+
+def test_output_derivatives_asked_again_answer_and_refuse_alike(instantiate):
+    """The derivative channel keeps a plan per batch: the same batch asked twice gives the
+    same values, and what it cannot give is refused each time, naming it."""
+    base = instantiate("BaseExcitation", amplitude=4e-3, frequency=14.0)
+    base.step(1e-3)
+    fmu, a_base, z_base = base.fmu, base.vr("a_base"), base.vr("z_base")
+    rate = fmu.getRealOutputDerivatives([a_base, z_base], [1, 1])
+    assert rate == fmu.getRealOutputDerivatives([a_base, z_base], [1, 1])
+    assert rate[1] == pytest.approx(base.get("zdot_base"), rel=1e-14)
+    omega = 2 * math.pi * 14.0
+    assert rate[0] == pytest.approx(-omega**2 * rate[1], rel=1e-12)      # a = -w^2 z
+    for _ in range(2):
+        start = len(base.messages)
+        assert status(fmu.getRealOutputDerivatives, [a_base, z_base], [1, 2]) == ERROR
+        assert any("no derivative of order 2 for z_base" in m for m in base.messages[start:])
+        assert status(fmu.getRealOutputDerivatives, [9999], [1]) == ERROR
+        assert "no derivative of order 1 for value reference 9999" in base.messages[-1]

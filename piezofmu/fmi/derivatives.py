@@ -28,7 +28,8 @@ class DerivativeChannel:
     """Mixin for an Fmi2Slave with a ``core`` (SlaveCore).
 
     ``INTERPOLATED``: names of Real inputs that accept a first derivative. Subclasses that
-    give output derivatives override ``output_derivative(name, order)``.
+    give output derivatives override ``output_derivative(name, order)`` (or, to compute
+    the derivatives of one call together, ``output_derivatives(asked)``).
     """
 
     INTERPOLATED = ()
@@ -39,28 +40,39 @@ class DerivativeChannel:
         for name in self.INTERPOLATED:
             self.core.values[derivative_key(name)] = 0.0
 
-    def _split(self, vrs):
-        plain, encoded = [], []
-        for index, vr in enumerate(vrs):
-            (encoded if vr >= DERIVATIVE_VR_STRIDE else plain).append(index)
-        return plain, encoded
+    _PLANS = 64         # batches of value references with a kept plan (``_plan``)
 
-    def _decode(self, vr):
-        order, target = divmod(int(vr), DERIVATIVE_VR_STRIDE)
-        var = self.vars.get(target)
-        return order, (var.name if var is not None else None)
+    def _plan(self, vrs):
+        """(indices of the plain references, [(index, reference, order, name or None)] of
+        the encoded ones) of a batch, kept per batch (a master asks for the same
+        derivatives at every communication point)."""
+        plans = self.__dict__.setdefault("_plans", {})
+        key = tuple(vrs)
+        plan = plans.get(key)
+        if plan is None:
+            plain, encoded = [], []
+            for index, vr in enumerate(key):
+                if vr < DERIVATIVE_VR_STRIDE:
+                    plain.append(index)
+                    continue
+                order, target = divmod(int(vr), DERIVATIVE_VR_STRIDE)
+                var = self.vars.get(target)
+                encoded.append((index, vr, order, var.name if var is not None else None))
+            plan = (plain, encoded)
+            if len(plans) < self._PLANS:
+                plans[key] = plan
+        return plan
 
     def set_real(self, vrs, values):
         if not vrs or max(vrs) < DERIVATIVE_VR_STRIDE:    # the fast path: no derivatives
             return super().set_real(vrs, values)
-        plain, encoded = self._split(vrs)
+        plain, encoded = self._plan(vrs)
         if not self._allowed("fmi2SetRealInputDerivatives", INSTANTIATED, INITIALIZATION,
                              STEPPING):
             return None
         if plain:
             super().set_real([vrs[i] for i in plain], [values[i] for i in plain])
-        for i in encoded:
-            order, name = self._decode(vrs[i])
+        for i, _, order, name in encoded:
             value = float(values[i])
             if name not in self.INTERPOLATED:
                 accepted = ", ".join(self.INTERPOLATED) or "none"
@@ -79,7 +91,7 @@ class DerivativeChannel:
         found = self._read("Real", vrs)                    # the fast path: plain values
         if found is not None:
             return found
-        plain, encoded = self._split(vrs)
+        plain, encoded = self._plan(vrs)
         if not encoded:
             return super().get_real(vrs, *args)            # logs what is wrong
         if not self._allowed("fmi2GetRealOutputDerivatives", STEPPING, TERMINATED, ERROR):
@@ -88,12 +100,11 @@ class DerivativeChannel:
         if plain:
             for i, value in zip(plain, super().get_real([vrs[i] for i in plain], *args)):
                 out[i] = value
-        for i in encoded:
-            order, name = self._decode(vrs[i])
-            value = self.output_derivative(name, order) if name is not None else None
+        asked = [(name, order) for _, _, order, name in encoded]
+        for (i, vr, order, name), value in zip(encoded, self.output_derivatives(asked)):
             if value is None:
                 self.core.reject(f"fmi2GetRealOutputDerivatives: no derivative of order "
-                               f"{self._order(order)} for {self._label(vrs[i], name)}")
+                               f"{self._order(order)} for {self._label(vr, name)}")
                 value = 0.0
             out[i] = float(value)
         return out
@@ -109,6 +120,12 @@ class DerivativeChannel:
     def output_derivative(self, name: str, order: int):
         """The order-th time derivative of output ``name`` now, or None if not given."""
         return None
+
+    def output_derivatives(self, asked) -> list:
+        """The derivatives of ``asked``, (output name or None, order) pairs, in one call
+        (each a value or None); slaves that compute them together override this."""
+        return [self.output_derivative(name, order) if name is not None else None
+                for name, order in asked]
 
 
 class InterpolatingSlave(DerivativeChannel, FmiSlave):
