@@ -8,7 +8,10 @@ the hot calls (doStep, the output reads, getFMUstate/setFMUstate/freeFMUstate) g
 to the ctypes functions fmpy loaded, with preallocated argument arrays, instead of through
 fmpy's per-call wrappers; and all Real (and Boolean) outputs are read in one call per
 communication point and kept until the FMU is stepped, set or restored (the outputs read
-so far: the batch grows with the first read of another output).
+so far: the batch grows with the first read of another output). Callers on the hot path
+(the master, the recorder, the guards) take their outputs' positions once (``slots``) and
+index the one list ``read()`` returns. The model description is parsed once per FMU file
+and process.
 """
 import atexit
 import ctypes
@@ -29,6 +32,7 @@ from fmpy import calloc, free
 _counter = itertools.count()
 _WARNING = 1          # fmi2Warning: worse statuses are errors
 _extracted: dict = {}
+_descriptions: dict = {}      # (path, mtime, size) -> fmpy ModelDescription (read-only)
 _PREFIX = "piezofmu-fmu-"       # + pid: the extraction folders of one process
 
 
@@ -52,6 +56,15 @@ def _unzipped(path: Path) -> str:
             shutil.rmtree(folder, ignore_errors=True)
             raise
     return _extracted[key]
+
+
+def _description(path: Path):
+    """The FMU's model description, parsed once per file version and process."""
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    if key not in _descriptions:
+        _descriptions[key] = read_model_description(str(path))
+    return _descriptions[key]
 
 
 def _remove_extractions():
@@ -91,7 +104,7 @@ class FmuInstance:
     def __init__(self, path, instance_name: str | None = None, parameters: dict | None = None,
                  start_time: float = 0.0):
         self.path = Path(path)
-        self.description = read_model_description(str(self.path))
+        self.description = _description(self.path)
         self.name = instance_name or f"{self.description.modelName}_{next(_counter)}"
         self.variables = {v.name: v for v in self.description.modelVariables}
         self.messages: list[str] = []
@@ -125,24 +138,35 @@ class FmuInstance:
         self._get_state = functions["fmi2GetFMUstate"]
         self._set_state = functions["fmi2SetFMUstate"]
         self._free_state = functions["fmi2FreeFMUstate"]
-        self._outputs = {}        # {name: value} of the batched outputs now, {} when unknown
+        self._values = None       # the batched outputs now (list in slot order), None: unknown
+        self._slot = {}           # output name -> its position in ``read()``'s list
         self._batch = {"Real": [], "Boolean": []}
-        self._arrays = {}         # kind -> (getter, vr array, value array)
+        self._arrays = {}         # kind -> (vr array, value array)
 
     def _watch(self, names):
-        """Add outputs to the batch read by ``outputs()``."""
+        """Add outputs to the batch read by ``read()`` (slots are kept: appended only)."""
         for name in names:
             var = self.variables.get(name)
             if var is None or var.causality != "output" or var.type not in self._batch \
-                    or name in self._batch[var.type]:
+                    or name in self._slot:
                 continue
-            self._batch[var.type].append(name)
+            self._slot[name] = len(self._slot)
             batch = self._batch[var.type]
-            ctype, getter = ((fmi2Real, self._get_real) if var.type == "Real"
-                             else (fmi2Boolean, self._get_boolean))
-            self._arrays[var.type] = (getter, (fmi2ValueReference * len(batch))(
+            batch.append(name)
+            ctype = fmi2Real if var.type == "Real" else fmi2Boolean
+            self._arrays[var.type] = ((fmi2ValueReference * len(batch))(
                 *(self.vr(n) for n in batch)), (ctype * len(batch))())
-        self._outputs = {}
+        self._values = None
+
+    def slots(self, *names) -> tuple:
+        """Positions of the outputs ``names`` in the list ``read()`` returns (they join
+        the batch; a position never changes)."""
+        self._watch(names)
+        try:
+            return tuple(self._slot[name] for name in names)
+        except KeyError as missing:
+            raise KeyError(f"FMU {self.name!r} has no Real or Boolean output {missing}") \
+                from None
 
     def _check(self, what: str, status: int, start: int):
         """Raise FmuError for a status worse than warning, in the context of fmpy's
@@ -154,20 +178,39 @@ class FmuInstance:
                 raise FmuError(self.name, what, self.messages[start:] or [str(error)]) \
                     from None
 
+    def read(self) -> list:
+        """The batched outputs now, in slot order (``slots``): one getReal (and one
+        getBoolean, if any is batched) per communication point, kept until the next step,
+        set or state restore. The list is the instance's: read it, do not change it."""
+        values = self._values
+        if values is None:
+            start = len(self.messages)
+            reals = self._arrays.get("Real")
+            if reals is not None:
+                vrs, buffer = reals
+                self._check("get outputs", self._get_real(self._component, vrs, len(vrs),
+                                                          buffer), start)
+                values = buffer[:]
+            if "Boolean" in self._arrays:
+                values = self._with_booleans(values, start)
+            self._values = values = values if values is not None else []
+        return values
+
+    def _with_booleans(self, reals, start) -> list:
+        """Reals and Booleans merged in slot order (the rare FMU with Boolean outputs)."""
+        vrs, buffer = self._arrays["Boolean"]
+        self._check("get outputs", self._get_boolean(self._component, vrs, len(vrs), buffer),
+                    start)
+        merged = [None] * len(self._slot)
+        for kind, values in (("Real", reals or ()), ("Boolean", [bool(v) for v in buffer])):
+            for name, value in zip(self._batch[kind], values):
+                merged[self._slot[name]] = value
+        return merged
+
     def outputs(self) -> dict:
-        """The batched outputs now, {name: value}: one getReal (and one getBoolean) per
-        communication point, kept until the next step, set or state restore."""
-        if not self._outputs:
-            values = {}
-            for kind, (getter, vrs, buffer) in self._arrays.items():
-                start = len(self.messages)
-                self._check("get outputs", getter(self._component, vrs, len(vrs), buffer),
-                            start)
-                batch = self._batch[kind]
-                values.update(zip(batch, buffer) if kind == "Real"
-                              else ((n, bool(v)) for n, v in zip(batch, buffer)))
-            self._outputs = values
-        return self._outputs
+        """The batched outputs now, {name: value} (``read()`` by name)."""
+        values = self.read()
+        return {name: values[slot] for name, slot in self._slot.items()}
 
     def _log(self, env, instance, status, category, message):
         self.messages.append(message.decode("utf-8", "replace") if message else "")
@@ -187,7 +230,7 @@ class FmuInstance:
 
     def set(self, **values):
         """Set variables by name; the FMI type follows the model description."""
-        self._outputs = {}        # outputs may depend on inputs (direct feedthrough)
+        self._values = None        # outputs may depend on inputs (direct feedthrough)
         for name, value in values.items():
             kind = self.variables[name].type if name in self.variables else None
             vr = [self.vr(name)]
@@ -200,14 +243,16 @@ class FmuInstance:
                 self._call(f"setReal({name})", lambda: self.fmu.setReal(vr, [float(value)]))
 
     def get(self, *names):
-        """Values by name (a single value for one name); outputs from ``outputs()``, the
+        """Values by name (a single value for one name); outputs from ``read()``, the
         other Reals in one getReal call."""
-        outputs = self.outputs()
+        values, slot = self.read(), self._slot
         try:
-            return outputs[names[0]] if len(names) == 1 else [outputs[n] for n in names]
+            return values[slot[names[0]]] if len(names) == 1 else \
+                [values[slot[n]] for n in names]
         except KeyError:
-            if any(n not in self._batch.get(self.variables[n].type, ()) for n in names
-                   if n in self.variables and self.variables[n].causality == "output"):
+            if any(n not in slot for n in names if n in self.variables
+                   and self.variables[n].causality == "output"
+                   and self.variables[n].type in self._batch):
                 self._watch(names)
                 return self.get(*names)
         reals = [n for n in names if self.variables[n].type == "Real"]
@@ -224,7 +269,7 @@ class FmuInstance:
     def set_derivative(self, name: str, value: float):
         """First time derivative of the Real input ``name`` over the next doStep
         (fmi2SetRealInputDerivatives, order 1)."""
-        self._outputs = {}
+        self._values = None
         self._call(f"setRealInputDerivatives({name})",
                    lambda: self.fmu.setRealInputDerivatives([self.vr(name)], [1], [float(value)]))
 
@@ -235,9 +280,11 @@ class FmuInstance:
 
     def step(self, h: float):
         """doStep from the current time by h (s), allowing later rollback."""
-        self._outputs = {}
+        self._values = None
         start = len(self.messages)
-        self._check("doStep", self._do_step(self._component, self.time, h, 0), start)
+        status = self._do_step(self._component, self.time, h, 0)
+        if status > _WARNING:
+            self._check("doStep", status, start)
         self.time += h
 
     def get_state(self):
@@ -249,7 +296,7 @@ class FmuInstance:
 
     def set_state(self, state):
         handle, self.time = state
-        self._outputs = {}
+        self._values = None
         start = len(self.messages)
         self._check("setFMUstate", self._set_state(self._component, handle), start)
 
@@ -262,7 +309,7 @@ class FmuInstance:
         return bytes(self._call("serializeFMUstate", lambda: self.fmu.serializeFMUstate(state[0])))
 
     def deserialize(self, data: bytes, time: float):
-        self._outputs = {}
+        self._values = None
         return self._call("deSerializeFMUstate", lambda: self.fmu.deSerializeFMUstate(data)), time
 
     def close(self):

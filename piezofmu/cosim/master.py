@@ -137,6 +137,7 @@ class Master:
         self._held_force = 0.0      # f_contact currently set in the FMUs
         self._gap_per_force = {}    # step length -> dg/dF of a force held over it
         self._anchor = None         # (saved state, [(start time, h)] of the clear steps since)
+        self._tip_slots = lower.slots("z", "zdot") + upper.slots("z", "zdot")
         self._propagate()
         if self.s.mode == "pluck":
             self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
@@ -203,18 +204,22 @@ class Master:
             self._advance(h, force)
 
     def _tips(self):
-        """(z_lower, zdot_lower, z_upper, zdot_upper), one getReal per FMU."""
-        return (*self.lower.get("z", "zdot"), *self.upper.get("z", "zdot"))
+        """(z_lower, zdot_lower, z_upper, zdot_upper), from one batched read per FMU."""
+        lower, upper = self.lower.read(), self.upper.read()
+        lz, lv, uz, uv = self._tip_slots
+        return lower[lz], lower[lv], upper[uz], upper[uv]
 
     def gap(self) -> float:
         """g = z_upper - z_lower + rest_gap (m), ``contact.gap``."""
-        return gap(self.lower.get("z"), self.upper.get("z"), self.s.rest_gap)
+        zl, _, zu, _ = self._tips()
+        return gap(zl, zu, self.s.rest_gap)
 
     def gap_rate(self) -> float:
         """g' (m/s), including impulses set but not yet applied by a doStep."""
         if self._pending_rate is not None:
             return self._pending_rate
-        return self.upper.get("zdot") - self.lower.get("zdot")
+        _, vl, _, vu = self._tips()
+        return vu - vl
 
     def _signed(self):
         """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it."""
@@ -419,17 +424,27 @@ class Master:
             self._note("tips back on the right side: contact enabled")
 
     def _dip_possible(self, ga, ra, gb, rb, h) -> bool:
-        """Can g, known at both ends of an interval of length h, reach 0 inside it?"""
+        """Can g, known at both ends of an interval of length h, reach 0 inside it?
+
+        With |g''| <= a, g(tau) >= max(left, right): left = ga + ra tau - a tau^2 / 2 from
+        the start, right = gb - rb (h - tau) - a (h - tau)^2 / 2 from the end. Both are
+        concave, so the lowest point of their maximum lies at an end or where they cross;
+        left - right is affine in tau (the squares cancel): one crossing at most.
+        """
         a = 2.0 * self.accel_bound + 1e-9
-        # each bound alone is a concave parabola: positive at both ends means positive on all
         tol = -self.s.gap_tolerance
+        # each bound alone is a concave parabola: positive at both ends means positive on all
         if min(ga, ga + ra * h - 0.5 * a * h * h) > tol or \
                 min(gb, gb - rb * h - 0.5 * a * h * h) > tol:
             return False
-        tau = np.linspace(0.0, h, 65)
-        left = ga + ra * tau - 0.5 * a * tau**2
-        right = gb - rb * (h - tau) - 0.5 * a * (h - tau)**2
-        return float(np.min(np.maximum(left, right))) < -self.s.gap_tolerance
+        lowest = min(max(ga, gb - rb * h - 0.5 * a * h * h),
+                     max(ga + ra * h - 0.5 * a * h * h, gb))
+        slope = ra - rb - a * h
+        if slope != 0.0:
+            tau = -(ga - gb + rb * h + 0.5 * a * h * h) / slope
+            if 0.0 < tau < h:
+                lowest = min(lowest, ga + ra * tau - 0.5 * a * tau * tau)
+        return lowest < tol
 
     def _search(self, saved, t0, ta, ga, ra, tb, gb, rb):
         """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry.

@@ -18,9 +18,22 @@ class Recorder:
     def __init__(self, out_dir, probes: dict, lower: str = "driving", upper: str = "piezo",
                  flush_every: int = 200, sink=None):
         self.probes = probes
-        self._by_instance = {}
+        by_instance = {}
         for column, (instance, variable) in probes.items():
-            self._by_instance.setdefault(instance, []).append((column, variable))
+            by_instance.setdefault(instance, []).append((column, variable))
+        # per FMU: (instance, [(column, slot in its batched read, is Boolean)]), or the
+        # variables read by name where one is not a batched output
+        self._reads = []
+        for instance, columns in by_instance.items():
+            try:
+                slots = instance.slots(*(variable for _, variable in columns))
+            except KeyError:
+                self._reads.append((instance, columns, None))
+                continue
+            self._reads.append((instance, [(column, slot, instance.variables[variable].type
+                                            == "Boolean")
+                                           for (column, variable), slot in zip(columns, slots)],
+                                True))
         self.columns = ["time", "event", *probes, "contact.force"]
         self.lower, self.upper = lower, upper
         self.rows: list[dict] = []
@@ -54,7 +67,12 @@ class Recorder:
 
     def snapshot(self, master, event: str) -> dict:
         row = {"time": master.time, "event": event}
-        for instance, columns in self._by_instance.items():
+        for instance, columns, batched in self._reads:
+            if batched:
+                values = instance.read()
+                for column, slot, boolean in columns:
+                    row[column] = int(values[slot]) if boolean else values[slot]
+                continue
             values = instance.get(*(variable for _, variable in columns))
             values = values if len(columns) > 1 else [values]
             for (column, _), value in zip(columns, values):

@@ -123,17 +123,19 @@ class FiniteWatch:
     (FmuInstance, variable names)."""
 
     def __init__(self, watched: dict):
-        self.watched = [(label, instance, tuple(names))
+        self.watched = [(label, instance, tuple(names), instance.slots(*names))
                         for label, (instance, names) in watched.items()]
 
     def __call__(self, time: float):
-        for label, instance, names in self.watched:
-            values = instance.get(*names)
-            values = values if len(names) > 1 else [values]
-            for name, value in zip(names, values):
-                if not math.isfinite(value):
-                    raise NonFiniteState(f"{label}.{name} became {value!r} at t = "
-                                         f"{time:.12g} s")
+        for label, instance, names, slots in self.watched:
+            values = instance.read()
+            # one test for all: a sum is finite when every term is (an overflow of finite
+            # terms is told apart below)
+            if not math.isfinite(sum([values[slot] for slot in slots])):
+                for name, slot in zip(names, slots):
+                    if not math.isfinite(values[slot]):
+                        raise NonFiniteState(f"{label}.{name} became {values[slot]!r} at "
+                                             f"t = {time:.12g} s")
 
 
 # --- after a run --------------------------------------------------------------------------

@@ -31,8 +31,7 @@ class Table:
 
     def __init__(self, path, dtype: np.dtype, truncate_to: int | None = None):
         self.path, self.dtype = (Path(path) if path else None), np.dtype(dtype)
-        self._buffer = np.zeros(BUFFER_ROWS, self.dtype)
-        self._fill = 0
+        self._pending = []          # records not yet written, as tuples (cheap to append)
         if self.path is None:
             self._file = io.BytesIO()
             self._written = 0
@@ -49,24 +48,24 @@ class Table:
             self._written = truncate_to if resume else 0
 
     def append(self, values: tuple):
-        self._buffer[self._fill] = values
-        self._fill += 1
-        if self._fill == BUFFER_ROWS:
+        pending = self._pending
+        pending.append(values)
+        if len(pending) == BUFFER_ROWS:
             self.flush()
 
     def flush(self, sync: bool = False):
         if self._file.closed:
             return
-        if self._fill:
-            self._file.write(self._buffer[:self._fill].tobytes())
-            self._written += self._fill
-            self._fill = 0
+        if self._pending:
+            self._file.write(np.array(self._pending, self.dtype).tobytes())
+            self._written += len(self._pending)
+            self._pending = []
         self._file.flush()
         if sync and self.path is not None:
             os.fsync(self._file.fileno())
 
     def __len__(self) -> int:
-        return self._written + self._fill
+        return self._written + len(self._pending)
 
     def chunks(self, size: int = 1 << 14):
         """The records in order, ``size`` at a time (memory bounded by the chunk)."""
@@ -117,6 +116,7 @@ class RunStore:
         self.units = {name: unit for name, _, unit in columns}
         self.keep_rows = keep_rows
         self._event_code = {name: i for i, name in enumerate(EVENTS)}
+        self._event_at = self.columns.index("event")
         dtypes = {"timeseries": np.dtype([(n, "<u1" if n == "event" else np.dtype(t).str)
                                           for n, t, _ in columns]),
                   "impacts": _dtype(IMPACT_FIELDS),
@@ -125,6 +125,7 @@ class RunStore:
         counts = counts or {}
         self.tables = {name: Table(self._path(name), dtype, counts.get(name))
                        for name, dtype in dtypes.items()}
+        self._timeseries = self.tables["timeseries"]
         self.observers = list(observers)
         for observer in self.observers:
             observer.table = self.tables[observer.name]
@@ -140,9 +141,9 @@ class RunStore:
 
     def row(self, row: dict):
         if self.keep_rows:
-            values = tuple(self._event_code[row[c]] if c == "event" else row[c]
-                           for c in self.columns)
-            self.tables["timeseries"].append(values)
+            values = [row[c] for c in self.columns]
+            values[self._event_at] = self._event_code[values[self._event_at]]
+            self._timeseries.append(tuple(values))
         for observer in self.observers:
             observer.row(row)
 
