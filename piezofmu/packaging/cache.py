@@ -6,6 +6,7 @@ file and rename, ``build.write_deterministic_zip``) under an exclusive lock on t
 its CRC, with a model description) before use; a broken one is rebuilt.
 """
 import os
+import time
 import zipfile
 import zlib
 from contextlib import contextmanager
@@ -27,14 +28,28 @@ def fmu_cache_dir() -> Path:
     return base / "piezofmu" / "fmus" / fmu_build.source_hash()
 
 
+#: FMU files found whole in this process, by (path, inode, size, mtime): a build replaces
+#: a file by a rename, so one check per version suffices (it costs ~5 ms per FMU). Files
+#: changed in the last seconds are checked every time (timestamps may be coarse).
+_verified: set = set()
+_SETTLED_S = 2.0
+
+
 def fmu_is_usable(path: Path) -> bool:
     """Is ``path`` a whole FMU archive (every member's CRC right, a model description)?"""
     try:
+        stat = os.stat(path)
+        key = (str(path), stat.st_ino, stat.st_size, stat.st_mtime_ns)
+        if key in _verified:
+            return True
         with zipfile.ZipFile(path) as archive:
-            return ("modelDescription.xml" in archive.namelist()
-                    and archive.testzip() is None)
+            whole = ("modelDescription.xml" in archive.namelist()
+                     and archive.testzip() is None)
     except (OSError, zipfile.BadZipFile, EOFError, ValueError, zlib.error):
         return False
+    if whole and time.time() - stat.st_mtime > _SETTLED_S:
+        _verified.add(key)
+    return whole
 
 
 @contextmanager

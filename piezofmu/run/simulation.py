@@ -104,7 +104,8 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
     if saved and saved["complete"]:
         return open_finished(out_dir, config)
     folder.start()
-    piezo = build_models(config)["piezo"].model
+    models = build_models(config)
+    piezo = models["piezo"].model
     instances = {}
     # the controller only where it gates contact: an FMU nobody reads is not stepped
     used = ("driving", "piezo") + (("controller",) if c["mode"] == "controlled" else ())
@@ -187,7 +188,7 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
         for instance in instances.values():
             instance.close()
     checks = {"complete": error is None, "interrupted": interrupted is not None,
-              "initial_stored": initial_stored}
+              "initial_stored": initial_stored, "models": models}
     try:
         result = _finish(config, master, store, tracker, ledger, error, out_dir, stamp, checks)
     finally:
@@ -245,7 +246,7 @@ def _finish(config, master, store, tracker, ledger, error, out_dir, stamp, check
         "error": error,
         "complete": checks["complete"],
         "interrupted": checks["interrupted"],
-        "warnings": (guards.config_warnings(config, build_models(config))
+        "warnings": (guards.config_warnings(config, checks["models"])
                      + guards.ledger_warnings(totals, config["piezo"]["backward_coupling"])),
         "files": list(export.OUTPUT_FILES) if out_dir is not None else [],
     }
