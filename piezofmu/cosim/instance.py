@@ -25,7 +25,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
-                       fmi2CallbackAllocateMemoryTYPE, fmi2FMUstate, fmi2Real,
+                       fmi2CallbackAllocateMemoryTYPE, fmi2FMUstate, fmi2Integer, fmi2Real,
                        fmi2ValueReference)
 from fmpy import calloc, free
 
@@ -138,7 +138,10 @@ class FmuInstance:
         self._get_state = functions["fmi2GetFMUstate"]
         self._set_state = functions["fmi2SetFMUstate"]
         self._free_state = functions["fmi2FreeFMUstate"]
+        self._get_derivatives = functions["fmi2GetRealOutputDerivatives"]
         self._values = None       # the batched outputs now (list in slot order), None: unknown
+        self._derived = None      # (name, order, [derivatives 1..order]) now, None: unknown
+        self._derivative_arrays = {}  # (name, order) -> (vr array, order array, value array)
         self._slot = {}           # output name -> its position in ``read()``'s list
         self._batch = {"Real": [], "Boolean": []}
         self._arrays = {}         # kind -> (vr array, value array)
@@ -156,7 +159,7 @@ class FmuInstance:
             ctype = fmi2Real if var.type == "Real" else fmi2Boolean
             self._arrays[var.type] = ((fmi2ValueReference * len(batch))(
                 *(self.vr(n) for n in batch)), (ctype * len(batch))())
-        self._values = None
+        self._values = self._derived = None
 
     def slots(self, *names) -> tuple:
         """Positions of the outputs ``names`` in the list ``read()`` returns (they join
@@ -230,7 +233,7 @@ class FmuInstance:
 
     def set(self, **values):
         """Set variables by name; the FMI type follows the model description."""
-        self._values = None        # outputs may depend on inputs (direct feedthrough)
+        self._values = self._derived = None   # outputs may depend on inputs (feedthrough)
         for name, value in values.items():
             kind = self.variables[name].type if name in self.variables else None
             vr = [self.vr(name)]
@@ -269,7 +272,7 @@ class FmuInstance:
     def set_derivative(self, name: str, value: float):
         """First time derivative of the Real input ``name`` over the next doStep
         (fmi2SetRealInputDerivatives, order 1)."""
-        self._values = None
+        self._values = self._derived = None
         self._call(f"setRealInputDerivatives({name})",
                    lambda: self.fmu.setRealInputDerivatives([self.vr(name)], [1], [float(value)]))
 
@@ -278,9 +281,33 @@ class FmuInstance:
         return self._call(f"getRealOutputDerivatives({name})",
                           lambda: self.fmu.getRealOutputDerivatives([self.vr(name)], [1]))[0]
 
+    @property
+    def max_output_derivative_order(self) -> int:
+        """maxOutputDerivativeOrder of the model description (0: none)."""
+        return int(self.description.coSimulation.maxOutputDerivativeOrder or 0)
+
+    def output_derivatives(self, name: str, order: int) -> list:
+        """[d/dt, ..., d^order/dt^order] of the Real output ``name`` now, in one
+        fmi2GetRealOutputDerivatives call, kept until the next step, set or restore."""
+        derived = self._derived
+        if derived is not None and derived[0] == name and derived[1] == order:
+            return derived[2]
+        arrays = self._derivative_arrays.get((name, order))
+        if arrays is None:
+            arrays = self._derivative_arrays[(name, order)] = (
+                (fmi2ValueReference * order)(*([self.vr(name)] * order)),
+                (fmi2Integer * order)(*range(1, order + 1)), (fmi2Real * order)())
+        vrs, orders, buffer = arrays
+        start = len(self.messages)
+        self._check(f"getRealOutputDerivatives({name})", self._get_derivatives(
+            self._component, vrs, order, orders, buffer), start)
+        values = buffer[:]
+        self._derived = (name, order, values)
+        return values
+
     def step(self, h: float):
         """doStep from the current time by h (s), allowing later rollback."""
-        self._values = None
+        self._values = self._derived = None
         start = len(self.messages)
         status = self._do_step(self._component, self.time, h, 0)
         if status > _WARNING:
@@ -296,7 +323,7 @@ class FmuInstance:
 
     def set_state(self, state):
         handle, self.time = state
-        self._values = None
+        self._values = self._derived = None
         start = len(self.messages)
         self._check("setFMUstate", self._set_state(self._component, handle), start)
 
@@ -309,7 +336,7 @@ class FmuInstance:
         return bytes(self._call("serializeFMUstate", lambda: self.fmu.serializeFMUstate(state[0])))
 
     def deserialize(self, data: bytes, time: float):
-        self._values = None
+        self._values = self._derived = None
         return self._call("deSerializeFMUstate", lambda: self.fmu.deSerializeFMUstate(data)), time
 
     def close(self):

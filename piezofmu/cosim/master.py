@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from . import prediction
 from .contact import accumulation_time, gap, restitution_impulse
 
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
@@ -46,6 +47,9 @@ _FIT_MIN_STEP = 1e-6          # s: below this the force's sign is read directly,
 _GRAZE_CLEARANCE = 1e-10      # m: after a grazing touch, contact returns beyond this gap
 _ANCHOR_STEPS = 32            # clear steps taken from one saved state at most
 _CLEAR_MARGIN = 2.0           # a clear step's bound on |g''|: this times the search's
+_FAR_MARGIN = 2.0             # steps this margin keeps clear are left to _clear_step
+_ROUNDING_GAP = 1e-15         # m: a predicted gap this close to the actual one is rounding
+_WINDOW_STEPS = 4             # a series read is looked ahead over this many steps
 
 
 def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
@@ -92,6 +96,8 @@ class Settings:
     gap_tolerance: float = 1e-12    # m: a gap this far below zero is a contact; closer to
                                     # zero is rounding (g is a difference of ~1e-3 m values)
     output_interval: float = 1e-3   # s
+    output_derivatives: bool = True  # predict contacts from the FMUs' output derivatives
+                                     # where both give them (``prediction``)
 
 
 @dataclass
@@ -107,6 +113,7 @@ class Stats:
     wall_time_s: float = 0.0
     clear_steps: int = 0        # steps taken without their own saved state (clear of contact)
     replays: int = 0            # of those, re-run from their anchor: the bound did not hold
+    predicted_steps: int = 0    # steps chosen from the gap's Taylor series (``prediction``)
 
 
 class Master:
@@ -138,6 +145,13 @@ class Master:
         self._gap_per_force = {}    # step length -> dg/dF of a force held over it
         self._anchor = None         # (saved state, [(start time, h)] of the clear steps since)
         self._tip_slots = lower.slots("z", "zdot") + upper.slots("z", "zdot")
+        self._order = prediction.order_of(lower, upper) if settings.output_derivatives else 0
+        self.derivative_bound = 0.0     # largest |g^(N)| seen (N = self._order)
+        # (start, end, GapSeries): free flight known clear to end; a rollback keeps it (the
+        # FMUs fly the same way again), impulses and a change of the held force end it
+        self._window = None
+        # without inputs passed between the FMUs, a series holds beyond the step it was read
+        self._free_inputs = not (self.connections or self.held_slopes)
         self._propagate()
         if self.s.mode == "pluck":
             self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
@@ -176,6 +190,7 @@ class Master:
     def _advance(self, h: float, force: float = 0.0):
         self._pending_rate = self.pending_velocities = None
         if force != self._held_force:      # after a rollback the FMUs hold what was saved
+            self._window = None
             self.lower.set(f_contact=-force)
             self.upper.set(f_contact=force)
             self._held_force = force
@@ -261,7 +276,7 @@ class Master:
                 if self.stuck:
                     self._drop_anchor()
                     self._stick_step(h)
-                elif not self._clear_step(h):
+                elif not (self._predicted_step(h) or self._clear_step(h)):
                     self._drop_anchor()
                     self._free_step(h)
                 self.stats.communication_steps += 1
@@ -282,13 +297,14 @@ class Master:
     # --- checkpoints -----------------------------------------------------------------
     _STATE = ("stuck", "force", "accel_bound", "wrong_side", "stroke", "armed", "grazed",
               "log", "_pending_rate", "pending_velocities", "_stick_limit", "_held_force",
-              "_start_time", "_outputs", "_segment_lengths")
+              "_start_time", "_outputs", "_segment_lengths", "derivative_bound")
 
     def get_state(self) -> dict:
         """The master's own state between steps, JSON-safe (the FMUs' states are theirs)."""
         state = {key: getattr(self, key) for key in self._STATE}
         state["gap_per_force"] = list(self._gap_per_force.items())
         state["stats"] = asdict(self.stats)
+        state["window"] = self._window and [*self._window[:2], self._window[2].c]
         return state
 
     def set_state(self, state: dict):
@@ -300,6 +316,8 @@ class Master:
         self.log = list(self.log)
         self._gap_per_force = {h: slope for h, slope in state["gap_per_force"]}
         self.stats = Stats(**state["stats"])
+        window = state["window"]
+        self._window = window and (window[0], window[1], prediction.GapSeries(window[2]))
 
     def _trial(self, h: float):
         """(g, g') now and after a free trial step of length h, which is rolled back."""
@@ -344,8 +362,7 @@ class Master:
             return False
         t0, enabled = self.time, self._contact_enabled()
         g0, r0 = self._signed()
-        wide = _CLEAR_MARGIN * (2.0 * self.accel_bound + 1e-9)
-        if enabled and not (g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0):
+        if enabled and not self._clear_by_bound(g0, r0, h, _CLEAR_MARGIN):
             return False
         if self._anchor is None or len(self._anchor[1]) >= _ANCHOR_STEPS:
             self._drop_anchor()
@@ -362,6 +379,106 @@ class Master:
         self.stats.clear_steps += 1
         self._after_free_step()
         return True
+
+    def _clear_by_bound(self, g0: float, r0: float, h: float, margin: float) -> bool:
+        """Does ``margin`` times the search's bound on |g''| keep g > 0 over a step h?"""
+        wide = margin * (2.0 * self.accel_bound + 1e-9)
+        return g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0
+
+    def _predicted_step(self, h: float) -> bool:
+        """A step chosen from the gap's Taylor series (``prediction``): True when taken.
+
+        Only near a contact (where ``_clear_by_bound`` fails) and with FMUs that give the
+        derivatives. The series read at a step's start keeps the gap open up to the first
+        zero of its lower bound L: while the FMUs fly free from there with the same inputs
+        (``_window``), later steps inside that time need no new read. A step ends where L
+        keeps the gap open, else at L's first zero, short of the contact; at the contact
+        (the Newton distance -g/g' within a thousandth of the event tolerance) the impact
+        is applied and the step after it left to the search. Like a clear step it shares
+        the anchor's saved state: if its end shows the gap crossed or a larger |g^(N)| than
+        the bound, it is re-run from the anchor and False lets the search take it.
+        """
+        if not self._order or self.gate is not None \
+                or (self.s.mode == "pluck" and not self.armed) or not self._contact_enabled():
+            return False
+        if self._pending_rate is not None:
+            return self._separation_step(h)
+        g0, r0 = self._signed()
+        if self._clear_by_bound(g0, r0, h, _FAR_MARGIN):
+            return False                 # far from contact: a clear step, no derivatives
+        polish = 1e-3 * self.s.event_tolerance
+        if r0 < 0.0 and g0 <= -polish * r0:
+            self._impact()               # at the contact (to rounding), closing
+            if self.stuck or self._pending_rate is None:
+                return True              # stuck or grazing: the next step says how on
+            return self._separation_step(h)
+        if not g0 > 0.0:
+            return False
+        t0 = self.time
+        window = self._window
+        if window is None or not window[0] <= t0 or t0 + h > window[1]:
+            window = self._read_window(g0, r0, h)
+        start, until, series = window
+        bound = prediction.MARGIN * self.derivative_bound
+        length = min(h, until - t0)
+        if not t0 < t0 + length:
+            return False
+        if self._anchor is None or len(self._anchor[1]) >= _ANCHOR_STEPS:
+            self._drop_anchor()
+            self._anchor = (self._save(), [])
+        self._advance(length)
+        g1, r1 = self._signed()
+        sample = series.remainder_sample(self.time - start, g1, _ROUNDING_GAP)
+        self.derivative_bound = max(self.derivative_bound, sample)
+        if sample > bound or (g1 < 0.0 and not (r1 < 0.0 and -g1 <= -polish * r1)):
+            self._replay(t0)             # the bound did not hold: the search takes the step
+            return False
+        self._window = window if length < until - t0 and self._free_inputs else None
+        self.accel_bound = max(self.accel_bound, abs(r1 - r0) / length)
+        self._anchor[1].append((t0, length))
+        self.stats.predicted_steps += 1
+        self._after_free_step()
+        return True
+
+    def _separation_step(self, h: float) -> bool:
+        """The step after an impact, while its impulses wait for the next doStep (the
+        derivatives do not show them yet): only as long as the search's bound keeps the
+        opening gap open, g >= g' t - a t^2 / 2 up to its peak t = g' / a, so that the next
+        step starts with derivatives of the motion after the impact. Its own saved state
+        (the impulses are set after any anchor): if the search would look inside it, it is
+        rolled back and False lets the search take it."""
+        g0, r0 = self._signed()
+        length = min(h, r0 / (2.0 * self.accel_bound + 1e-9)) if r0 > 0.0 else 0.0
+        if length < _MIN_SEARCH_INTERVAL:
+            return False
+        t0 = self.time
+        self._drop_anchor()
+        self._anchor = (self._save(), [])
+        self._advance(length)
+        g1, r1 = self._signed()
+        self.accel_bound = max(self.accel_bound, abs(r1 - r0) / length)
+        if g1 <= 0.0 or self._dip_possible(g0, r0, g1, r1, length):
+            self._replay(t0)
+            return False
+        self._anchor[1].append((t0, length))
+        self.stats.predicted_steps += 1
+        self._after_free_step()
+        return True
+
+    def _read_window(self, g0: float, r0: float, h: float):
+        """(start, end, series): the gap's series now and the time up to which its lower
+        bound keeps the gap open (looked for over ``_WINDOW_STEPS`` steps of length h)."""
+        sign = self.stroke if self.s.mode == "pluck" else 1.0
+        series = prediction.GapSeries.of_tips(
+            g0, r0, self.lower.output_derivatives("z", self._order),
+            self.upper.output_derivatives("z", self._order), sign)
+        self.derivative_bound = max(self.derivative_bound, series.top)
+        bound = prediction.MARGIN * self.derivative_bound
+        horizon = h * (_WINDOW_STEPS if self._free_inputs else 1)
+        clear = horizon if series.clear_by_norm(horizon, bound, 0.0) else \
+            (series.first_zero(horizon, bound) or horizon)
+        self._window = (self.time, self.time + clear, series)
+        return self._window
 
     def _replay(self, t0: float):
         """Back to t0 through the anchor: restore it and re-run the clear steps since."""
@@ -716,6 +833,7 @@ class Master:
         self.lower.set(impulse=md * (outcome.vd_after - outcome.vd_before))
         self.upper.set(impulse=mp * (outcome.vp_after - outcome.vp_before))
         self._pending_rate = outcome.vp_after - outcome.vd_after
+        self._window = None
         self.pending_velocities = (outcome.vd_after, outcome.vp_after)
 
     def _release(self, why: str):

@@ -7,6 +7,7 @@ from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBas
                        driving_beam, piezo_bimorph)
 from .derivatives import InterpolatingSlave, derivative_key
 from .slave_support import bool_param
+from .variables import BEAM_DERIVATIVE_ORDER, BEAM_OUTPUT_DERIVATIVES
 
 _SOURCES = ("values", "geometry")
 
@@ -95,6 +96,30 @@ class BeamFmu(InterpolatingSlave):
         if "voltage" in v:
             v.update(voltage=sub.voltage, power=sub.power,
                      energy=sub.ledger["energy_harvested"])
+
+    def output_derivative(self, name, order):
+        """The order-th time derivative of z or zdot now (order 1..BEAM_DERIVATIVE_ORDER),
+        exact from the state and the inputs held over the next step (f_contact, a_base and
+        its derivative), before an impulse that the next doStep applies; None otherwise."""
+        if name not in BEAM_OUTPUT_DERIVATIVES or not 1 <= order <= BEAM_DERIVATIVE_ORDER \
+                or self.core.model is None:
+            return None
+        return float(self._tip_derivatives()[order - (name == "z")])
+
+    def _tip_derivatives(self):
+        """[z', z'', ...] up to zdot's highest order, computed once per state and inputs (a
+        master asks for all orders of both outputs in one call)."""
+        sub, v = self.core.model, self.core.values
+        x, base = sub.x, sub.base
+        key = (sub.time, x[0], x[1], x[2], v["f_contact"], base.external and (
+            v["a_base"], v[derivative_key("a_base")], *base.motion(sub.time)))
+        memo = getattr(self, "_derivative_memo", None)
+        if memo is None or memo[0] != key:
+            base_input = ((float(v["a_base"]), float(v[derivative_key("a_base")]))
+                          if base.external else None)
+            memo = self._derivative_memo = (key, sub.tip_derivatives(
+                BEAM_DERIVATIVE_ORDER + 1, float(v["f_contact"]), base_input).tolist())
+        return memo[1]
 
     def slave_state(self) -> dict:
         return self.core.model.get_state()

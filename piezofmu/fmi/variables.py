@@ -265,6 +265,15 @@ INTERPOLATED_INPUTS = {"DrivingBeam": ("a_base",), "PiezoBimorph": ("a_base",),
 #: that is that derivative, or None for one computed): maxOutputDerivativeOrder = 1.
 OUTPUT_DERIVATIVES = {"BaseExcitation": {"z_base": "zdot_base", "zdot_base": "a_base",
                                          "a_base": None}}
+#: The beams give every derivative of z and zdot up to this order, exact from their state
+#: (a master predicts the gap's zero from them): maxOutputDerivativeOrder. 7 at most: the
+#: shim's encoded reference vr + order 2^28 reaches the Python side as a signed 32-bit
+#: value, negative from order 8 on.
+BEAM_DERIVATIVE_ORDER = 7
+BEAM_OUTPUT_DERIVATIVES = ("z", "zdot")
+#: maxOutputDerivativeOrder of each FMU that gives output derivatives.
+OUTPUT_DERIVATIVE_ORDER = {"BaseExcitation": 1, "DrivingBeam": BEAM_DERIVATIVE_ORDER,
+                           "PiezoBimorph": BEAM_DERIVATIVE_ORDER}
 
 FMUS = {"DrivingBeam": DRIVING_BEAM, "PiezoBimorph": PIEZO_BIMORPH,
         "ImpactController": IMPACT_CONTROLLER, "ContactForce": CONTACT_FORCE,

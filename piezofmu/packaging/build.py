@@ -32,7 +32,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from ..fmi.variables import (FEEDTHROUGH, FMUS, INITIAL_DEPENDENCIES, INTERPOLATED_INPUTS,
-                              OUTPUT_DERIVATIVES, UNITS)
+                              OUTPUT_DERIVATIVE_ORDER, UNITS)
 
 ROOT = Path(__file__).resolve().parents[2]
 SOURCES = ROOT / "fmu_sources"
@@ -154,8 +154,8 @@ def finish_model_description(xml: bytes, name: str) -> bytes:
     # input/output derivatives: the shim's derivative channel (piezofmu/fmi/derivatives.py)
     cosim = root.find("CoSimulation")
     cosim.set("canInterpolateInputs", "true" if name in INTERPOLATED_INPUTS else "false")
-    if name in OUTPUT_DERIVATIVES:
-        cosim.set("maxOutputDerivativeOrder", "1")
+    if name in OUTPUT_DERIVATIVE_ORDER:
+        cosim.set("maxOutputDerivativeOrder", str(OUTPUT_DERIVATIVE_ORDER[name]))
 
     variables = root.find("ModelVariables")
     used_units = set()

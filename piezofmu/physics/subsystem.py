@@ -120,6 +120,23 @@ class BeamSubsystem:
         """y at the current time with tip force ``force`` (N)."""
         return np.concatenate((self.x, (force,), self.base.generator(self.time)))
 
+    def tip_derivatives(self, order: int, force: float = 0.0, base_input=None) -> np.ndarray:
+        """z^(1), ..., z^(order) of the absolute tip position now (m/s, m/s^2, ...), exact:
+        z^(k) = (tip_position_row M^k) . y, y' = M y, with the tip force ``force`` (N) and,
+        for an external base, ``base_input`` = (a_base (m/s^2), its slope (m/s^3)) as they
+        will be held over the next step. zdot's k-th derivative is z^(k + 1)."""
+        rows = getattr(self, "_derivative_rows", None)
+        if rows is None or len(rows) < order:
+            row, matrix, stacked = self.tip_position_row(), self.state_matrix(), []
+            for _ in range(order):
+                row = row @ matrix
+                stacked.append(row)
+            rows = self._derivative_rows = np.array(stacked)
+        y = self.augmented(force)
+        if base_input is not None and self.base.external:
+            y[BASE + 2], y[BASE + 3] = base_input
+        return rows[:order] @ y
+
     def base_motion(self) -> tuple[float, float]:
         """(zb (m), zb' (m/s)) at the current time."""
         return self.base.motion(self.time)
