@@ -16,6 +16,7 @@ until fmi2Reset or fmi2SetFMUstate with a state saved before the failure.
 """
 import json
 import math
+import operator
 
 from pythonfmu import Boolean, Fmi2Slave, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
@@ -32,10 +33,13 @@ SETTABLE = {INSTANTIATED: ("parameter", "input"), INITIALIZATION: ("parameter", 
 #: states in which fmi2GetXXX may be called
 READABLE = (INITIALIZATION, STEPPING, TERMINATED, ERROR)
 STATE_FORMAT = 1
+_INF = math.inf
 
 
 class SlaveCore:
     """The values of the declared variables (``piezofmu.fmi.variables``) of a slave."""
+
+    _READERS = 64          # batches of value references with a reader (remember_reader)
 
     def __init__(self, slave, variables):
         self.slave = slave
@@ -43,6 +47,9 @@ class SlaveCore:
         self.declared = {}         # value reference -> Var
         self.by_kind = {kind: {} for kind in _PYTHON}   # FMI type -> {value reference: Var}
         self.model = None          # the physics object, built at exit_initialization_mode
+        self.names = {kind: {} for kind in _PYTHON}     # FMI type -> {value reference: name}
+        self.readers = {}          # (FMI type, *value references) -> reader (remember_reader)
+        self._settable = {}        # (FMI type, state) -> settable(...)
         for var in variables:
             self.values[var.name] = var.start if var.start is not None else _zero(var.kind)
             kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
@@ -53,7 +60,35 @@ class SlaveCore:
                 kwargs["start"] = var.start
             slave.register_variable(_TYPES[var.kind](var.name, **kwargs))
             self.by_kind[var.kind][len(self.declared)] = var
+            self.names[var.kind][len(self.declared)] = var.name
             self.declared[len(self.declared)] = var
+        parameters = [var.name for var in variables if var.causality == "parameter"]
+        #: the parameter values of a values dict, as one tuple (restores compare them; the
+        #: first name twice so that one parameter gives a tuple too)
+        self.parameter_values = (operator.itemgetter(*parameters, parameters[0]) if parameters
+                                 else lambda values: ())
+
+    def settable(self, kind: str, phase: str) -> dict:
+        """{value reference: name} of the ``kind`` variables a master may set in ``phase``."""
+        table = self._settable.get((kind, phase))
+        if table is None:
+            table = self._settable[kind, phase] = {vr: var.name for vr, var in
+                                                   self.by_kind[kind].items()
+                                                   if var.causality in SETTABLE[phase]}
+        return table
+
+    def remember_reader(self, key, names):
+        """Keep a reader of ``names`` (one C-level itemgetter) for the getXXX of ``key``:
+        a master reads the same batch of outputs at every communication point."""
+        if len(self.readers) >= self._READERS:
+            return
+        if len(names) > 1:
+            self.readers[key] = operator.itemgetter(*names)     # a tuple of the values
+        elif names:
+            name = names[0]
+            self.readers[key] = lambda values: (values[name],)
+        else:
+            self.readers[key] = lambda values: ()
 
     def _getter(self, name):
         return lambda: self.values[name]
@@ -157,19 +192,27 @@ class FmiSlave(Fmi2Slave):
         return self.core.model
 
     def do_step(self, current_time, step_size):
-        if not self._allowed("fmi2DoStep", STEPPING):
-            return False
-        if not (math.isfinite(current_time) and math.isfinite(step_size) and step_size >= 0):
-            self.core.reject("fmi2DoStep: currentCommunicationPoint must be finite and the "
-                             "communication step size must be >= 0 and finite, got "
-                             f"{current_time!r} and {step_size!r}; the state is unchanged")
-            return False
+        # the fast path: stepping, finite time, finite step >= 0 (comparisons are False
+        # for NaN); anything else is refused below with its reason
+        if not (self.phase == STEPPING and -_INF < current_time < _INF
+                and 0.0 <= step_size < _INF):
+            return self._refuse_step(current_time, step_size)
         try:
             self.advance(float(current_time), float(step_size))
         except Exception as error:  # noqa: BLE001 - the FMU boundary (else fmi2Fatal)
             self.core.fail(f"fmi2DoStep failed: {type(error).__name__}: {error}")
             return False
         return True
+
+    def _refuse_step(self, current_time, step_size) -> bool:
+        """Log why an fmi2DoStep is refused (False: the state is unchanged)."""
+        if not self._allowed("fmi2DoStep", STEPPING):
+            return False
+        if not (math.isfinite(current_time) and math.isfinite(step_size) and step_size >= 0):
+            self.core.reject("fmi2DoStep: currentCommunicationPoint must be finite and the "
+                             "communication step size must be >= 0 and finite, got "
+                             f"{current_time!r} and {step_size!r}; the state is unchanged")
+        return False
 
     def terminate(self):
         if self._allowed("fmi2Terminate", STEPPING):
@@ -193,30 +236,47 @@ class FmiSlave(Fmi2Slave):
             found.append(var)
         return found
 
+    def _read(self, kind: str, vrs):
+        """The values of ``vrs`` if the FMU is readable and all are known variables of FMI
+        type ``kind``, else None (nothing logged): the fast path of every fmi2GetXXX."""
+        if self.phase not in READABLE:
+            return None
+        key = (kind, *vrs)
+        reader = self.core.readers.get(key)
+        if reader is not None:
+            return list(reader(self.core.values))
+        names, values = self.core.names[kind], self.core.values
+        try:
+            found = [values[names[vr]] for vr in vrs]
+        except KeyError:
+            return None
+        self.core.remember_reader(key, [names[vr] for vr in vrs])
+        return found
+
     def _get(self, kind: str, vrs, zero):
-        if self.phase in READABLE:                       # the fast path: all known
-            table, values = self.core.by_kind[kind], self.core.values
-            try:
-                return [values[table[vr].name] for vr in vrs]
-            except KeyError:
-                pass
+        found = self._read(kind, vrs)
+        if found is not None:
+            return found
         call = f"fmi2Get{kind}"
         if self._allowed(call, *READABLE):
             self._lookup(call, vrs, kind)                # logs what is wrong
         return [zero] * len(vrs)
 
     def _set(self, kind: str, vrs, values):
-        table, settable = self.core.by_kind[kind], SETTABLE[self.phase]
-        names = []
-        for vr, value in zip(vrs, values):
-            var = table.get(vr)
-            if var is None or var.causality not in settable or (
-                    kind == "Real" and not math.isfinite(value)):
-                return self._reject_set(kind, vrs, values)
-            names.append(var.name)
+        settable = self.core.settable(kind, self.phase)
+        try:
+            names = [settable[vr] for vr in vrs]
+        except KeyError:                 # unknown, of another type, or not settable now
+            return self._reject_set(kind, vrs, values)
         stored = self.core.values
-        for name, value in zip(names, values):
-            stored[name] = bool(value) if kind == "Boolean" else value
+        if kind == "Real":
+            for value in values:
+                if not -_INF < value < _INF:         # False for NaN
+                    return self._reject_set(kind, vrs, values)
+            stored.update(zip(names, values))
+        else:
+            for name, value in zip(names, values):
+                stored[name] = bool(value) if kind == "Boolean" else value
         self.inputs_changed()
 
     def _reject_set(self, kind: str, vrs, values):
@@ -282,10 +342,8 @@ class FmiSlave(Fmi2Slave):
             # costs about a millisecond, and the propagators cached per step length go too).
             self.core.model = None
             if state["slave"] is not None:
-                parameters = [v.name for v in self.core.declared.values()
-                              if v.causality == "parameter"]
-                same = model is not None and all(self.core.values[name] == old.get(name)
-                                                 for name in parameters)
+                parameters = self.core.parameter_values
+                same = model is not None and parameters(self.core.values) == parameters(old)
                 self.core.model = model if same else self.make_model()
                 self.restore_slave_state(state["slave"])
         except Exception as error:  # noqa: BLE001 - a damaged state; else fmi2Fatal
@@ -301,7 +359,10 @@ class FmiSlave(Fmi2Slave):
             return reason or "not an FMU state of piezofmu"
         if state.get("fmu") != self.state_owner():
             return f"the state belongs to {state.get('fmu')!r}, not to {self.state_owner()!r}"
-        declared, saved = {v.name for v in self.core.declared.values()}, state.get("values")
+        saved = state.get("values")
+        if isinstance(saved, dict) and saved.keys() == self.core.values.keys():
+            return ""                    # the fast path: the names this instance has now
+        declared = {v.name for v in self.core.declared.values()}
         if not isinstance(saved, dict) or not declared <= set(saved) or any(
                 name not in declared and not name.startswith("der(") for name in saved):
             return "the state's variables are not this FMU's"     # der(x): input derivatives
