@@ -2,7 +2,9 @@
 
 Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 15 impacts):
   * clear steps (no saved state of their own, ``Master._clear_step``) and their re-runs from
-    the anchor give exactly, bit for bit, the run in which every step saves its state;
+    the anchor give exactly, bit for bit, the run in which every step saves its state
+    (with the predicted steps near contacts, and with the search alone); predicted steps
+    whose bound fails are re-run and searched, with the same impacts;
   * impact times agree with the exact event-driven reference (matrix exponentials of the
     coupled flow, ``analysis.trajectory.EventSimulation``) to 1e-13 s;
   * batched output reads (``FmuInstance.outputs``) return what single getReal calls return,
@@ -18,6 +20,7 @@ import pytest
 from piezofmu.analysis.system import CoupledSystem
 from piezofmu.analysis.trajectory import EventSimulation
 from piezofmu.cosim import master as master_module
+from piezofmu.cosim import prediction
 from piezofmu.cosim.master import Master
 from piezofmu.run.config import load_config
 from piezofmu.run.simulation import simulate
@@ -63,13 +66,41 @@ def test_clear_steps_give_the_run_of_saved_steps(fmu_dir, saved_every_step):
     same_run(fast, saved_every_step)
 
 
-def test_re_runs_from_the_anchor_give_the_same_run(fmu_dir, saved_every_step, monkeypatch):
+@pytest.fixture(scope="module")
+def searched_every_step(fmu_dir):
+    """The reference of the search alone (FMUs taken to give no output derivatives, which
+    would leave the steps near a contact to the prediction): every step saves its state."""
+    patch = pytest.MonkeyPatch()
+    patch.setattr(Master, "_clear_step", lambda self, h: False)
+    patch.setattr(prediction, "order_of", lambda *instances: 0)
+    try:
+        return run(fmu_dir, short_config())
+    finally:
+        patch.undo()
+
+
+def test_re_runs_from_the_anchor_give_the_same_run(fmu_dir, searched_every_step,
+                                                   monkeypatch):
     """With no margin on the bound many clear steps find a possible contact at their end
     and are re-run from their anchor: still the same numbers."""
     monkeypatch.setattr(master_module, "_CLEAR_MARGIN", 0.0)
+    monkeypatch.setattr(prediction, "order_of", lambda *instances: 0)
     replayed = run(fmu_dir, short_config())
     assert replayed.summary["statistics"]["replays"] >= 5
-    same_run(replayed, saved_every_step)
+    same_run(replayed, searched_every_step)
+
+
+def test_predicted_steps_re_run_where_their_bound_fails(fmu_dir, saved_every_step,
+                                                        monkeypatch):
+    """With a bound on |g^(N)| far too small, predicted steps find it broken at their end,
+    are re-run from their anchor and left to the search: the impacts stay those of the
+    run whose bound held, to 1e-12 s."""
+    monkeypatch.setattr(prediction, "MARGIN", 1e-3)
+    replayed = run(fmu_dir, short_config())
+    stats = replayed.summary["statistics"]
+    assert stats["replays"] >= 5 and stats["predicted_steps"] > 0
+    assert len(replayed.impacts) == len(saved_every_step.impacts)
+    assert np.max(np.abs(replayed.impacts["t"] - saved_every_step.impacts["t"])) < 1e-12
 
 
 def test_impact_times_match_the_exact_reference(saved_every_step):

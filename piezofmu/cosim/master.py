@@ -49,6 +49,8 @@ _ANCHOR_STEPS = 32            # clear steps taken from one saved state at most
 _CLEAR_MARGIN = 2.0           # a clear step's bound on |g''|: this times the search's
 _FAR_MARGIN = 2.0             # steps this margin keeps clear are left to _clear_step
 _ROUNDING_GAP = 1e-15         # m: a predicted gap this close to the actual one is rounding
+_CREEP = 1e-3                # predicted steps this much shorter than h, far from a
+                              # contact, are left to the search
 _WINDOW_STEPS = 4             # a series read is looked ahead over this many steps
 
 
@@ -421,8 +423,9 @@ class Master:
         start, until, series = window
         bound = prediction.MARGIN * self.derivative_bound
         length = min(h, until - t0)
-        if not t0 < t0 + length:
-            return False
+        if not t0 < t0 + length or (length < _CREEP * h and not (r0 < 0.0 and
+                                                                -g0 < _CREEP * h * -r0)):
+            return False                 # a bound too loose to help: the search decides
         if self._anchor is None or len(self._anchor[1]) >= _ANCHOR_STEPS:
             self._drop_anchor()
             self._anchor = (self._save(), [])
