@@ -65,35 +65,27 @@ class GapSeries:
         when L stays positive. Roots with a small imaginary part count as real (a near
         touch is stopped at, not stepped over)."""
         n = self.order
-        # in u = s / h (coefficients of comparable size for the companion matrix)
-        scaled = [c * h ** k for k, c in enumerate(self.c[:n])] + [-bound * h ** n
-                                                                    / self.factorial]
-        roots = np.roots(scaled[::-1])
-        candidates = [r.real for r in roots
+        # in u = s / h (coefficients of comparable size), highest power first
+        scaled = [-bound * h ** n / self.factorial] + [self.c[k] * h ** k
+                                                      for k in range(n - 1, -1, -1)]
+        while scaled and scaled[0] == 0.0:
+            scaled.pop(0)
+        if len(scaled) < 2:
+            return None
+        companion = np.diag(np.ones(len(scaled) - 2), -1)
+        companion[0, :] = [-x / scaled[0] for x in scaled[1:]]
+        roots = np.linalg.eigvals(companion)
+        candidates = [r.real for r in roots.tolist()
                       if 0.0 < r.real <= 1.0 and abs(r.imag) <= 1e-6 * abs(r)]
         if not candidates:
             return None
-        first = s = h * min(candidates)
-        # the eigenvalues are accurate to the companion matrix's rounding: polish with
-        # Newton on L itself (kept only if it stays at that root), then stay on L >= 0
-        for _ in range(3):
-            slope = self._lower_slope(s, bound)
-            if slope == 0.0:
-                break
-            s -= self.lower(s, bound) / slope
-        if not abs(s - first) <= 1e-6 * first:
-            s = first
+        s = h * min(candidates)
+        # the eigenvalues are accurate to the companion matrix's rounding: stay on L >= 0
         for _ in range(8):
             if self.lower(s, bound) >= 0.0:
                 break
             s *= 1.0 - 1e-12
         return s
-
-    def _lower_slope(self, s: float, bound: float) -> float:
-        c, value = self.c, 0.0
-        for k in range(self.order - 1, 0, -1):
-            value = value * s + k * c[k]
-        return value - bound * self.order * s ** (self.order - 1) / self.factorial
 
     def remainder_sample(self, s: float, gap_end: float, noise: float) -> float:
         """|g^(N)(xi)| for some xi in (0, s), from the gap at the step's end; 0 when the
