@@ -68,7 +68,8 @@ def main(argv=None):
     stats = result.summary["statistics"]
     print(f"co-simulation, {args.interval * 1e3:g} ms output: {cosim_wall:.3f} s wall, "
           f"{len(result.time)} rows, {len(ours)} impacts, {stats['communication_steps']} "
-          f"steps, {stats['rollbacks']} rollbacks, {stats['root_iterations']} root iterations")
+          f"steps ({stats['predicted_steps']} predicted from output derivatives), "
+          f"{stats['rollbacks']} rollbacks, {stats['root_iterations']} root iterations")
     print(f"solve_ivp DOP853 rtol 1e-12 atol 1e-14 (t_eval on the same grid): "
           f"{ivp_wall:.3f} s wall, {len(ivp_t)} impacts")
     print(f"speed ratio solve_ivp / co-simulation: {ivp_wall / cosim_wall:.1f}x")

@@ -420,6 +420,8 @@ class Master:
         window = self._window
         if window is None or not window[0] <= t0 or t0 + h > window[1]:
             window = self._read_window(g0, r0, h)
+            if window is None:
+                return False             # not finite: the search, then the guards, say so
         start, until, series = window
         bound = prediction.MARGIN * self.derivative_bound
         length = min(h, until - t0)
@@ -470,11 +472,14 @@ class Master:
 
     def _read_window(self, g0: float, r0: float, h: float):
         """(start, end, series): the gap's series now and the time up to which its lower
-        bound keeps the gap open (looked for over ``_WINDOW_STEPS`` steps of length h)."""
+        bound keeps the gap open (looked for over ``_WINDOW_STEPS`` steps of length h);
+        None if a derivative is not finite."""
         sign = self.stroke if self.s.mode == "pluck" else 1.0
         series = prediction.GapSeries.of_tips(
             g0, r0, self.lower.output_derivatives("z", self._order),
             self.upper.output_derivatives("z", self._order), sign)
+        if not math.isfinite(sum(series.c)):
+            return None
         self.derivative_bound = max(self.derivative_bound, series.top)
         bound = prediction.MARGIN * self.derivative_bound
         horizon = h * (_WINDOW_STEPS if self._free_inputs else 1)
