@@ -110,6 +110,13 @@ class BeamFmu(InterpolatingSlave):
             return None
         return float(self._tip_derivatives()[order - (name == "z")])
 
+    def output_derivatives(self, asked) -> list:
+        """All derivatives of one fmi2GetRealOutputDerivatives call from one evaluation."""
+        values = self._tip_derivatives() if self.core.model is not None else None
+        return [values[order - (name == "z")] if values is not None and name in
+                BEAM_OUTPUT_DERIVATIVES and 1 <= order <= BEAM_DERIVATIVE_ORDER else None
+                for name, order in asked]
+
     def _tip_derivatives(self):
         """[z', z'', ...] up to zdot's highest order, computed once per state and inputs (a
         master asks for all orders of both outputs in one call)."""
