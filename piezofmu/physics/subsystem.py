@@ -150,7 +150,8 @@ class BeamSubsystem:
         y = self.augmented(force)
         if base_input is not None and self.base.external:
             y[BASE + 2], y[BASE + 3] = base_input
-        return rows[:order] @ y
+        with np.errstate(over="ignore", invalid="ignore"):   # a diverged state: the master
+            return rows[:order] @ y                           # sees inf/NaN and says so
 
     def base_motion(self) -> tuple[float, float]:
         """(zb (m), zb' (m/s)) at the current time."""
