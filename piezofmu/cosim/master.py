@@ -377,8 +377,12 @@ class Master:
             self.accel_bound = bound
             self._replay(t0)
             return False
+        return self._keep(t0, h, "clear_steps")
+
+    def _keep(self, t0: float, h: float, counter: str) -> bool:
+        """A step from t0 without a saved state of its own: its anchor re-runs it."""
         self._anchor[1].append((t0, h))
-        self.stats.clear_steps += 1
+        setattr(self.stats, counter, getattr(self.stats, counter) + 1)
         self._after_free_step()
         return True
 
@@ -440,10 +444,7 @@ class Master:
             return False
         self._window = window if length < until - t0 and self._free_inputs else None
         self.accel_bound = max(self.accel_bound, abs(r1 - r0) / length)
-        self._anchor[1].append((t0, length))
-        self.stats.predicted_steps += 1
-        self._after_free_step()
-        return True
+        return self._keep(t0, length, "predicted_steps")
 
     def _separation_step(self, h: float) -> bool:
         """The step after an impact, while its impulses wait for the next doStep (the
@@ -465,10 +466,7 @@ class Master:
         if g1 <= 0.0 or self._dip_possible(g0, r0, g1, r1, length):
             self._replay(t0)
             return False
-        self._anchor[1].append((t0, length))
-        self.stats.predicted_steps += 1
-        self._after_free_step()
-        return True
+        return self._keep(t0, length, "predicted_steps")
 
     def _read_window(self, g0: float, r0: float, h: float):
         """(start, end, series): the gap's series now and the time up to which its lower
