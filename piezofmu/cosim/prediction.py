@@ -13,6 +13,11 @@ rounding, with no rollback. B is an estimate, as the master knows nothing of the
 equations: the largest |g^(N)| seen (at step starts, and g^(N)(xi) inside each predicted
 step, from its end: g(s) - P_{N-1}(s) = g^(N)(xi) s^N / N!), times a margin; a step whose
 end shows a larger g^(N) broke the bound and is taken again by the search.
+
+``PredictedSteps`` are the master's steps built on this (mixed into ``master.Master``):
+near a contact only, where the search's bound on |g''| cannot keep the step clear; the
+step after an impact is a short separation step, so that the next one starts with
+derivatives of the motion after it. FMUs without the derivatives keep the search.
 """
 import math
 
@@ -21,6 +26,13 @@ import numpy as np
 MIN_ORDER = 3       # g, g', g'', g''': the least that makes the bound useful
 MAX_ORDER = 7       # what the beam FMUs give; more costs reads for little gain
 MARGIN = 2.0        # B = MARGIN * the largest |g^(N)| seen
+_FAR_MARGIN = 2.0   # steps this margin on the search's |g''| bound keeps clear: not here
+_ROUNDING_GAP = 1e-15  # m: a predicted gap this close to the actual one is rounding
+_CREEP = 1e-3       # predicted steps this much shorter than h, far from a
+                    # contact, are left to the search
+_WINDOW_STEPS = 4   # a series read is looked ahead over this many steps
+_MIN_STEP = 1e-9    # s: separation steps shorter than this are left to the search
+ANCHOR_STEPS = 32   # steps taken from one saved state at most (the master's anchor)
 
 
 def order_of(*instances) -> int:
@@ -93,3 +105,103 @@ class GapSeries:
         quotient would be rounding over s^N)."""
         remainder = abs(gap_end - self.lower(s, 0.0))
         return remainder * self.factorial / s ** self.order if remainder > noise else 0.0
+
+
+class PredictedSteps:
+    """The master's steps near a contact from the gap's series (mixed into ``Master``,
+    whose state and helpers they use: ``_signed``, ``_advance``, the anchor)."""
+
+    def _predicted_step(self, h: float) -> bool:
+        """A step chosen from the gap's Taylor series (``prediction``): True when taken.
+
+        Only near a contact (where ``_clear_by_bound`` fails) and with FMUs that give the
+        derivatives. The series read at a step's start keeps the gap open up to the first
+        zero of its lower bound L: while the FMUs fly free from there with the same inputs
+        (``_window``), later steps inside that time need no new read. A step ends where L
+        keeps the gap open, else at L's first zero, short of the contact; at the contact
+        (the Newton distance -g/g' within a thousandth of the event tolerance) the impact
+        is applied and the step after it left to the search. Like a clear step it shares
+        the anchor's saved state: if its end shows the gap crossed or a larger |g^(N)| than
+        the bound, it is re-run from the anchor and False lets the search take it.
+        """
+        if not self._order or self.gate is not None \
+                or (self.s.mode == "pluck" and not self.armed) or not self._contact_enabled():
+            return False
+        if self._pending_rate is not None:
+            return self._separation_step(h)
+        g0, r0 = self._signed()
+        if self._clear_by_bound(g0, r0, h, _FAR_MARGIN):
+            return False                 # far from contact: a clear step, no derivatives
+        polish = 1e-3 * self.s.event_tolerance
+        if r0 < 0.0 and g0 <= -polish * r0:
+            self._impact()               # at the contact (to rounding), closing
+            if self.stuck or self._pending_rate is None:
+                return True              # stuck or grazing: the next step says how on
+            return self._separation_step(h)
+        if not g0 > 0.0:
+            return False
+        t0 = self.time
+        window = self._window
+        if window is None or not window[0] <= t0 or t0 + h > window[1]:
+            window = self._read_window(g0, r0, h)
+            if window is None:
+                return False             # not finite: the search, then the guards, say so
+        start, until, series = window
+        bound = MARGIN * self.derivative_bound
+        length = min(h, until - t0)
+        if not t0 < t0 + length or (length < _CREEP * h and not (r0 < 0.0 and
+                                                                -g0 < _CREEP * h * -r0)):
+            return False                 # a bound too loose to help: the search decides
+        if self._anchor is None or len(self._anchor[1]) >= ANCHOR_STEPS:
+            self._drop_anchor()
+            self._anchor = (self._save(), [])
+        self._advance(length)
+        g1, r1 = self._signed()
+        sample = series.remainder_sample(self.time - start, g1, _ROUNDING_GAP)
+        self.derivative_bound = max(self.derivative_bound, sample)
+        if sample > bound or (g1 < 0.0 and not (r1 < 0.0 and -g1 <= -polish * r1)):
+            self._replay(t0)             # the bound did not hold: the search takes the step
+            return False
+        self._window = window if length < until - t0 and self._free_inputs else None
+        self.accel_bound = max(self.accel_bound, abs(r1 - r0) / length)
+        return self._keep(t0, length, "predicted_steps")
+
+    def _separation_step(self, h: float) -> bool:
+        """The step after an impact, while its impulses wait for the next doStep (the
+        derivatives do not show them yet): only as long as the search's bound keeps the
+        opening gap open, g >= g' t - a t^2 / 2 up to its peak t = g' / a, so that the next
+        step starts with derivatives of the motion after the impact. Its own saved state
+        (the impulses are set after any anchor): if the search would look inside it, it is
+        rolled back and False lets the search take it."""
+        g0, r0 = self._signed()
+        length = min(h, r0 / (2.0 * self.accel_bound + 1e-9)) if r0 > 0.0 else 0.0
+        if length < _MIN_STEP:
+            return False
+        t0 = self.time
+        self._drop_anchor()
+        self._anchor = (self._save(), [])
+        self._advance(length)
+        g1, r1 = self._signed()
+        self.accel_bound = max(self.accel_bound, abs(r1 - r0) / length)
+        if g1 <= 0.0 or self._dip_possible(g0, r0, g1, r1, length):
+            self._replay(t0)
+            return False
+        return self._keep(t0, length, "predicted_steps")
+
+    def _read_window(self, g0: float, r0: float, h: float):
+        """(start, end, series): the gap's series now and the time up to which its lower
+        bound keeps the gap open (looked for over ``_WINDOW_STEPS`` steps of length h);
+        None if a derivative is not finite."""
+        sign = self.stroke if self.s.mode == "pluck" else 1.0
+        series = GapSeries.of_tips(
+            g0, r0, self.lower.output_derivatives("z", self._order),
+            self.upper.output_derivatives("z", self._order), sign)
+        if not math.isfinite(sum(series.c)):
+            return None
+        self.derivative_bound = max(self.derivative_bound, series.top)
+        bound = MARGIN * self.derivative_bound
+        horizon = h * (_WINDOW_STEPS if self._free_inputs else 1)
+        clear = horizon if series.clear_by_norm(horizon, bound, 0.0) else \
+            (series.first_zero(horizon, bound) or horizon)
+        self._window = (self.time, self.time + clear, series)
+        return self._window
