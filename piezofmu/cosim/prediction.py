@@ -26,6 +26,7 @@ import numpy as np
 MIN_ORDER = 3       # g, g', g'', g''': the least that makes the bound useful
 MAX_ORDER = 7       # what the beam FMUs give; more costs reads for little gain
 MARGIN = 2.0        # B = MARGIN * the largest |g^(N)| seen
+_WALK_ROUNDS = 4    # expansions of L on the way to its first zero before its roots decide
 _FAR_MARGIN = 2.0   # steps this margin on the search's |g''| bound keeps clear: not here
 _ROUNDING_GAP = 1e-15  # m: a predicted gap this close to the actual one is rounding
 _CREEP = 1e-3       # predicted steps this much shorter than h, far from a
@@ -33,6 +34,42 @@ _CREEP = 1e-3       # predicted steps this much shorter than h, far from a
 _WINDOW_STEPS = 4   # a series read is looked ahead over this many steps
 _MIN_STEP = 1e-9    # s: separation steps shorter than this are left to the search
 ANCHOR_STEPS = 32   # steps taken from one saved state at most (the master's anchor)
+
+
+def _shifted(a, d: float) -> list:
+    """Coefficients of p(d + u) in u from those of p(s) (repeated synthetic division)."""
+    e = list(a)
+    n = len(e) - 1
+    for i in range(n):
+        for k in range(n - 1, i - 1, -1):
+            e[k] += d * e[k + 1]
+    return e
+
+
+def _concave_zero(e, span: float):
+    """A point in (0, span] at or below the first zero of the concave minorant
+    f(u) = e0 + e1 u - u T(u), T(u) = sum_{j>=2} |e_j| u^(j-1) (increasing), or None when
+    f stays positive on [0, span] (e0 > 0). u <- e0 / (T(u) - e1) from a point past the
+    zero lands at or below it (T is then an overestimate) and from there at or above it:
+    the better of the two safe iterates is returned."""
+    e0, e1, rest = e[0], e[1], [abs(x) for x in e[2:]]
+
+    def grow(u):
+        value = 0.0
+        for x in reversed(rest):
+            value = value * u + x
+        return value * u
+
+    if not e0 > 0.0:
+        return 0.0
+    if e0 + e1 * span - span * grow(span) > 0.0:
+        return None
+    past = span if e1 >= 0.0 else min(span, e0 / -e1)   # f(past) <= 0
+    safe = e0 / (grow(past) - e1)
+    beyond = grow(safe) - e1
+    if beyond > 0.0:
+        safe = max(safe, e0 / (grow(e0 / beyond) - e1))
+    return safe
 
 
 def order_of(*instances) -> int:
@@ -73,8 +110,32 @@ class GapSeries:
             c[0] + c[1] * h - worst - bound * h ** self.order / self.factorial > tolerance
 
     def first_zero(self, h: float, bound: float):
-        """The first s in (0, h] where L falls to zero (L(s) >= 0 up to rounding), or None
-        when L stays positive. Roots with a small imaginary part count as real (a near
+        """The first s in (0, h] where L falls to zero (L >= 0 on [0, s] up to rounding),
+        or None when L stays positive: by ``_walk`` where it settles in a few rounds (an
+        approach), else from the polynomial's roots."""
+        settled, s = self._walk(h, bound)
+        return s if settled else self._root_zero(h, bound)
+
+    def _walk(self, h: float, bound: float):
+        """(settled, s): L expanded about the point reached, d (a polynomial shift), and
+        stepped to the zero of its concave minorant e0 + e1 u - sum_{j>=2} |e_j| u^j,
+        which cannot pass a zero of L; near L's zero that is Newton's step with an O(u^2)
+        shortfall, so it settles in two or three rounds. Not settled (L held up by terms
+        the minorant counts against it): ``_root_zero`` decides."""
+        a = self.c[:self.order] + [-bound / self.factorial]    # L's coefficients at 0
+        d = 0.0
+        for _ in range(_WALK_ROUNDS):
+            u = _concave_zero(_shifted(a, d) if d else a, h - d)
+            if u is None:
+                return d == 0.0, None     # after a round, L may still dip: not settled
+            if u <= 1e-12 * (d + u):
+                return True, d + u
+            d += u
+        return False, d
+
+    def _root_zero(self, h: float, bound: float):
+        """First zero of L in (0, h] from the roots of the polynomial (the companion
+        matrix's eigenvalues); roots with a small imaginary part count as real (a near
         touch is stopped at, not stepped over)."""
         n = self.order
         # in u = s / h (coefficients of comparable size), highest power first
