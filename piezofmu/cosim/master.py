@@ -144,6 +144,7 @@ class Master(prediction.PredictedSteps):
         self._gap_per_force = {}    # step length -> dg/dF of a force held over it
         self._anchor = None         # (saved state, [(start time, h)] of the clear steps since)
         self._tip_slots = lower.slots("z", "zdot") + upper.slots("z", "zdot")
+        self._signed_memo = (None, None, None, None)
         self._order = prediction.order_of(lower, upper) if settings.output_derivatives else 0
         self.derivative_bound = 0.0     # largest |g^(N)| seen (N = self._order)
         # (start, end, GapSeries): free flight known clear to end; a rollback keeps it (the
@@ -236,11 +237,18 @@ class Master(prediction.PredictedSteps):
         return vu - vl
 
     def _signed(self):
-        """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it."""
+        """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it;
+        kept while the FMUs' batched reads (the same lists) and what else it uses hold."""
+        lower, upper = self.lower.read(), self.upper.read()
         sign = self.stroke if self.s.mode == "pluck" else 1.0
-        zl, vl, zu, vu = self._tips()
-        rate = self._pending_rate if self._pending_rate is not None else vu - vl
-        return sign * gap(zl, zu, self.s.rest_gap), sign * rate
+        memo = self._signed_memo
+        if memo[0] is lower and memo[1] is upper and memo[2] == (self._pending_rate, sign):
+            return memo[3]
+        lz, lv, uz, uv = self._tip_slots
+        rate = self._pending_rate if self._pending_rate is not None else upper[uv] - lower[lv]
+        signed = sign * gap(lower[lz], upper[uz], self.s.rest_gap), sign * rate
+        self._signed_memo = (lower, upper, (self._pending_rate, sign), signed)
+        return signed
 
     def _engaged(self) -> bool:
         return bool(self.gate.get("engaged")) if self.gate is not None else True
