@@ -29,8 +29,8 @@ MARGIN = 2.0        # B = MARGIN * the largest |g^(N)| seen
 _WALK_ROUNDS = 4    # expansions of L on the way to its first zero before its roots decide
 _FAR_MARGIN = 2.0   # steps this margin on the search's |g''| bound keeps clear: not here
 _ROUNDING_GAP = 1e-15  # m: a predicted gap this close to the actual one is rounding
-_CREEP = 1e-3       # predicted steps this much shorter than h, far from a
-                    # contact, are left to the search
+_CREEP = 1.0        # predicted steps this much shorter than h, with no contact in
+                    # sight over h (g + g' h > 0), are left to the search
 _WINDOW_STEPS = 4   # a series read is looked ahead over this many steps
 _MIN_STEP = 1e-9    # s: separation steps shorter than this are left to the search
 ANCHOR_STEPS = 32   # steps taken from one saved state at most (the master's anchor)
@@ -211,7 +211,7 @@ class PredictedSteps:
         bound = MARGIN * self.derivative_bound
         length = min(h, until - t0)
         if not t0 < t0 + length or (length < _CREEP * h and not (r0 < 0.0 and
-                                                                -g0 < _CREEP * h * -r0)):
+                                                                -g0 < h * -r0)):
             return False                 # a bound too loose to help: the search decides
         if self._anchor is None or len(self._anchor[1]) >= ANCHOR_STEPS:
             self._drop_anchor()
