@@ -100,3 +100,16 @@ def test_output_derivatives_asked_again_answer_and_refuse_alike(instantiate):
         assert any("no derivative of order 2 for z_base" in m for m in base.messages[start:])
         assert status(fmu.getRealOutputDerivatives, [9999], [1]) == ERROR
         assert "no derivative of order 1 for value reference 9999" in base.messages[-1]
+
+
+def test_input_derivatives_of_high_order_are_refused_naming_the_order(instantiate):
+    """Orders from 8 on reach the slave as negative C ints (vr + order 2^28 >= 2^31): they
+    are refused as orders, not as unknown value references, and nothing is set."""
+    beam = instantiate("DrivingBeam", external_base=True)
+    fmu, a_base = beam.fmu, beam.vr("a_base")
+    for order, shown in ((2, "2"), (8, "8"), (14, "14"), (15, "out of 1..14")):
+        start = len(beam.messages)
+        assert status(fmu.setRealInputDerivatives, [a_base], [order], [1.0]) == ERROR
+        assert any(f"a_base: only order 1 is supported, got order {shown}" in m
+                   for m in beam.messages[start:])
+    assert status(fmu.setRealInputDerivatives, [a_base], [1], [2.0]) == 0

@@ -62,8 +62,11 @@ def test_beam_declares_its_derivative_order(instantiate):
     assert beam.max_output_derivative_order == ORDER
     beam.step(1e-3)
     assert len(beam.output_derivatives("z", ORDER)) == ORDER
-    with pytest.raises(FmuError, match="getRealOutputDerivatives"):
-        beam.output_derivatives("z", ORDER + 1)
+    for order in (ORDER + 1, 14, 15):     # 8 and above travel as negative C ints
+        with pytest.raises(FmuError, match=f"no derivative of order "
+                                           f"{order if 1 <= order <= 14 else 'out of 1..14'} "
+                                           f"for z"):
+            beam.output_derivatives("z", order)
 
 
 def test_derivatives_satisfy_the_oscillator_equation(instantiate):

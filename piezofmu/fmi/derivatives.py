@@ -17,6 +17,8 @@ import math
 from .slave_support import ERROR, INITIALIZATION, INSTANTIATED, STEPPING, TERMINATED, FmiSlave
 
 DERIVATIVE_VR_STRIDE = 1 << 28      # must equal DERIVATIVE_VR_STRIDE in status_shim.c
+_UINT32 = (1 << 32) - 1             # pythonfmu passes references as C ints: from order 8 on
+                                    # the encoded reference arrives negative
 _INVALID_ORDER = 15
 
 
@@ -52,10 +54,11 @@ class DerivativeChannel:
         if plan is None:
             plain, encoded = [], []
             for index, vr in enumerate(key):
-                if vr < DERIVATIVE_VR_STRIDE:
+                if 0 <= vr < DERIVATIVE_VR_STRIDE:
                     plain.append(index)
                     continue
-                order, target = divmod(int(vr), DERIVATIVE_VR_STRIDE)
+                vr = int(vr) & _UINT32
+                order, target = divmod(vr, DERIVATIVE_VR_STRIDE)
                 var = self.vars.get(target)
                 encoded.append((index, vr, order, var.name if var is not None else None))
             plan = (plain, encoded)
@@ -64,7 +67,7 @@ class DerivativeChannel:
         return plan
 
     def set_real(self, vrs, values):
-        if not vrs or max(vrs) < DERIVATIVE_VR_STRIDE:    # the fast path: no derivatives
+        if not vrs or (max(vrs) < DERIVATIVE_VR_STRIDE and min(vrs) >= 0):   # no derivatives
             return super().set_real(vrs, values)
         plain, encoded = self._plan(vrs)
         if not self._allowed("fmi2SetRealInputDerivatives", INSTANTIATED, INITIALIZATION,
