@@ -9,8 +9,10 @@ terminal gap event and a restitution restart at each impact, output on the same 
 (t_eval), written from docs/design.md's equations (tests/solve_ivp_reference.py). Exact
 reference for the impact times: ``analysis.trajectory.EventSimulation`` (matrix
 exponentials of the coupled flow, the gap's zeros found on that analytic function). Each
-wall time is the best of ``--repeat`` rounds in this one process, the two alternating; the
-ratio compares the two measured here.
+wall time is the best of ``--repeat`` rounds in this one process, the runs alternating; the
+ratio compares the two measured here. The co-simulation runs as configured (event search with
+rollbacks) and with ``simulation.predict_events`` (steps chosen from the beams' output
+derivatives near a contact).
 """
 import sys
 import time
@@ -52,12 +54,14 @@ def main(argv=None):
     config = load_config(CONFIG, {"simulation.output_interval_s": args.interval,
                                   "simulation.max_step_s": args.interval})
     stop = config["simulation"]["stop_time_s"]
+    predicting = dict(config, simulation=dict(config["simulation"], predict_events=True))
     simulate(config, progress=False)                        # warm: FMUs extracted, imported
     grid = np.arange(0.0, stop + 0.5 * args.interval, args.interval)
     params = lumped_parameters(config)
-    (cosim_wall, ivp_wall), (result, ivp) = best_of_interleaved(
+    (cosim_wall, ivp_wall, predicted_wall), (result, ivp, predicted) = best_of_interleaved(
         args.repeat, lambda: simulate(config, progress=False),
-        lambda: impact_times(params, stop, atol=1e-14, t_eval=grid))
+        lambda: impact_times(params, stop, atol=1e-14, t_eval=grid),
+        lambda: simulate(predicting, progress=False))
     system = CoupledSystem(config)
     exact = EventSimulation(system).run(system.from_tips(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
                                         0.0, stop)
@@ -68,11 +72,17 @@ def main(argv=None):
     stats = result.summary["statistics"]
     print(f"co-simulation, {args.interval * 1e3:g} ms output: {cosim_wall:.3f} s wall, "
           f"{len(result.time)} rows, {len(ours)} impacts, {stats['communication_steps']} "
-          f"steps ({stats['predicted_steps']} predicted from output derivatives), "
+          f"steps, "
           f"{stats['rollbacks']} rollbacks, {stats['root_iterations']} root iterations")
     print(f"solve_ivp DOP853 rtol 1e-12 atol 1e-14 (t_eval on the same grid): "
           f"{ivp_wall:.3f} s wall, {len(ivp_t)} impacts")
     print(f"speed ratio solve_ivp / co-simulation: {ivp_wall / cosim_wall:.1f}x")
+    p_stats, p_t = predicted.summary["statistics"], predicted.impacts["t"]
+    print(f"with simulation.predict_events = true: {predicted_wall:.3f} s wall "
+          f"({ivp_wall / predicted_wall:.1f}x solve_ivp), {p_stats['predicted_steps']} of "
+          f"{p_stats['communication_steps']} steps predicted from output derivatives, "
+          f"{p_stats['rollbacks']} rollbacks; its first 10 impact times within "
+          f"{np.max(np.abs(p_t[:10] - ref[:10])):.1e} s of the exact reference")
     print(f"first {n} impact times, co-simulation vs exact event-driven reference: largest "
           f"difference {np.max(np.abs(ours[:n] - ref[:n])):.1e} s "
           f"(solve_ivp: {np.max(np.abs(ivp_t[:n] - ref[:n])):.1e} s)")

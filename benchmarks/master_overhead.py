@@ -45,11 +45,16 @@ def main(argv=None):
                      for _ in range(args.repeat))
         bare = min(bare_loop(fmu_dir, config, stats["communication_steps"], h)
                    for _ in range(args.repeat))
+        predicting = dict(config, simulation=dict(config["simulation"], predict_events=True))
+        predicted = min(simulate(predicting, progress=False).summary["statistics"]
+                        ["wall_time_s"] for _ in range(args.repeat))
         ratios.append(master / bare)
         print(f"{label}, step {h * 1e3:g} ms: master {master:.3f} s "
               f"({stats['communication_steps']} steps, {sum(stats['events'].values())} events, "
               f"{stats['rollbacks']} rollbacks, {stats['root_iterations']} root iterations), "
-              f"bare doStep loop {bare:.3f} s, ratio {master / bare:.2f}")
+              f"bare doStep loop {bare:.3f} s, ratio {master / bare:.2f} (with "
+              f"simulation.predict_events: master {predicted:.3f} s, ratio "
+              f"{predicted / bare:.2f})")
     return ratios
 
 

@@ -3,8 +3,8 @@
 Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 15 impacts):
   * clear steps (no saved state of their own, ``Master._clear_step``) and their re-runs from
     the anchor give exactly, bit for bit, the run in which every step saves its state
-    (with the predicted steps near contacts, and with the search alone); predicted steps
-    whose bound fails are re-run and searched, with the same impacts;
+    (the search near contacts, the default); with ``simulation.predict_events``, predicted
+    steps whose bound fails are re-run and searched, with the same impacts;
   * impact times agree with the exact event-driven reference (matrix exponentials of the
     coupled flow, ``analysis.trajectory.EventSimulation``) to 1e-13 s;
   * batched output reads (``FmuInstance.outputs``) return what single getReal calls return,
@@ -96,7 +96,7 @@ def test_predicted_steps_re_run_where_their_bound_fails(fmu_dir, saved_every_ste
     are re-run from their anchor and left to the search: the impacts stay those of the
     run whose bound held, to 1e-12 s."""
     monkeypatch.setattr(prediction, "MARGIN", 1e-3)
-    replayed = run(fmu_dir, short_config())
+    replayed = run(fmu_dir, short_config(**{"simulation.predict_events": True}))
     stats = replayed.summary["statistics"]
     assert stats["replays"] >= 5 and stats["predicted_steps"] > 0
     assert len(replayed.impacts) == len(saved_every_step.impacts)

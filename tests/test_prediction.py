@@ -20,7 +20,6 @@ import pytest
 
 from piezofmu.analysis.system import CoupledSystem
 from piezofmu.analysis.trajectory import EventSimulation
-from piezofmu.cosim import prediction
 from piezofmu.cosim.instance import FmuError
 from piezofmu.run.config import load_config
 from piezofmu.run.simulation import simulate
@@ -31,8 +30,9 @@ STOP = 0.4
 ORDER = 7
 
 
-def short_config():
-    return load_config(IMPACT_RICH, {"simulation.stop_time_s": STOP})
+def short_config(predict=True):
+    return load_config(IMPACT_RICH, {"simulation.stop_time_s": STOP,
+                                     "simulation.predict_events": predict})
 
 
 def run(fmu_dir, config=None):
@@ -48,13 +48,8 @@ def predicted(fmu_dir):
 
 @pytest.fixture(scope="module")
 def searched(fmu_dir):
-    """The same run with FMUs taken to give no derivatives: today's search alone."""
-    patch = pytest.MonkeyPatch()
-    patch.setattr(prediction, "order_of", lambda *instances: 0)
-    try:
-        return run(fmu_dir)
-    finally:
-        patch.undo()
+    """The same run with prediction switched off (the default): the search alone."""
+    return run(fmu_dir, short_config(predict=False))
 
 
 def test_beam_declares_its_derivative_order(instantiate):

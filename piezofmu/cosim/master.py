@@ -95,8 +95,9 @@ class Settings:
     gap_tolerance: float = 1e-12    # m: a gap this far below zero is a contact; closer to
                                     # zero is rounding (g is a difference of ~1e-3 m values)
     output_interval: float = 1e-3   # s
-    output_derivatives: bool = True  # predict contacts from the FMUs' output derivatives
-                                     # where both give them (``prediction``)
+    output_derivatives: bool = False  # predict contacts from the FMUs' output derivatives
+                                      # where both give them (``prediction``); off by default:
+                                      # with cheap rollbacks the search is faster
 
 
 @dataclass

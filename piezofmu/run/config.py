@@ -152,6 +152,10 @@ SCHEMA = {
         "output_interval_s": _in(1e-9, 1e7),
         "event_tolerance_s": _in(1e-15, 1e-6, 1e-12, "impact times to this accuracy"),
         "max_step_s": _in(1e-7, 1.0, 1e-3, "longest communication step (event detection)"),
+        "predict_events": Key(False, bool, doc="near a contact, step to the zero of the gap's "
+                              "Taylor bound from the FMUs' output derivatives instead of "
+                              "stepping and rolling back (slower on piezofmu's own FMUs, "
+                              "whose rollbacks are cheap: README 'Measured figures')"),
     },
     "output": {   # what is written and when checkpoints are taken (README "Long runs")
         "format": Key("csv", str, choices=("csv", "hdf5", "both"),

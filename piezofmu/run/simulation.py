@@ -140,7 +140,8 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
                             stick_velocity=c["stick_velocity_m_per_s"],
                             event_tolerance=sim["event_tolerance_s"],
                             max_step=min(sim["max_step_s"], sim["output_interval_s"]),
-                            output_interval=sim["output_interval_s"])
+                            output_interval=sim["output_interval_s"],
+                            output_derivatives=sim["predict_events"])
         controller = instances.get("controller")
         source = instances.get("excitation")
         followers = [k for k in ("driving", "piezo", "controller") if k in instances]
