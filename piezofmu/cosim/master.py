@@ -17,7 +17,9 @@ step at the start, then every step), doubled: an estimate, as the master knows n
 the FMUs' equations. A zero is located by rollback (get/set FMU state) and safeguarded
 Newton on g with the exact rate g', from the zero of the cubic Hermite interpolant, to far
 inside ``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
-saved state (``_clear_step``): saving the FMUs' state costs about as much as a step.
+saved state (``_clear_step``): saving the FMUs' state costs about as much as a step. FMUs
+that give output derivatives (maxOutputDerivativeOrder >= 3) let the master step to the
+gap's zero instead, from its Taylor series, without rollbacks (``prediction``).
 
 Impacts exchange the Newton restitution impulse through the FMUs' ``impulse`` inputs.
 Chatter predicted to accumulate within ``chatter_time``, or an impact slower than
@@ -36,6 +38,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from . import prediction
 from .contact import accumulation_time, gap, restitution_impulse
 
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
@@ -44,7 +47,7 @@ _RELEASE_TOLERANCE = 1e-8     # s: a predicted release this close is taken
 _RELEASE_PROBE = 1e-7         # s: step over which the force at a release is checked
 _FIT_MIN_STEP = 1e-6          # s: below this the force's sign is read directly, not fitted
 _GRAZE_CLEARANCE = 1e-10      # m: after a grazing touch, contact returns beyond this gap
-_ANCHOR_STEPS = 32            # clear steps taken from one saved state at most
+_ANCHOR_STEPS = prediction.ANCHOR_STEPS  # clear steps taken from one saved state at most
 _CLEAR_MARGIN = 2.0           # a clear step's bound on |g''|: this times the search's
 
 
@@ -92,6 +95,9 @@ class Settings:
     gap_tolerance: float = 1e-12    # m: a gap this far below zero is a contact; closer to
                                     # zero is rounding (g is a difference of ~1e-3 m values)
     output_interval: float = 1e-3   # s
+    output_derivatives: bool = False  # predict contacts from the FMUs' output derivatives
+                                      # where both give them (``prediction``); off by default:
+                                      # with cheap rollbacks the search is faster
 
 
 @dataclass
@@ -107,9 +113,10 @@ class Stats:
     wall_time_s: float = 0.0
     clear_steps: int = 0        # steps taken without their own saved state (clear of contact)
     replays: int = 0            # of those, re-run from their anchor: the bound did not hold
+    predicted_steps: int = 0    # steps chosen from the gap's Taylor series (``prediction``)
 
 
-class Master:
+class Master(prediction.PredictedSteps):
     """Couples ``lower`` and ``upper`` (FmuInstance) and records through ``recorder``."""
 
     def __init__(self, lower, upper, settings: Settings, recorder, gate=None,
@@ -137,6 +144,15 @@ class Master:
         self._held_force = 0.0      # f_contact currently set in the FMUs
         self._gap_per_force = {}    # step length -> dg/dF of a force held over it
         self._anchor = None         # (saved state, [(start time, h)] of the clear steps since)
+        self._tip_slots = lower.slots("z", "zdot") + upper.slots("z", "zdot")
+        self._signed_memo = (None, None, None, None)
+        self._order = prediction.order_of(lower, upper) if settings.output_derivatives else 0
+        self.derivative_bound = 0.0     # largest |g^(N)| seen (N = self._order)
+        # (start, end, GapSeries): free flight known clear to end; a rollback keeps it (the
+        # FMUs fly the same way again), impulses and a change of the held force end it
+        self._window = None
+        # without inputs passed between the FMUs, a series holds beyond the step it was read
+        self._free_inputs = not (self.connections or self.held_slopes)
         self._propagate()
         if self.s.mode == "pluck":
             self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
@@ -175,6 +191,7 @@ class Master:
     def _advance(self, h: float, force: float = 0.0):
         self._pending_rate = self.pending_velocities = None
         if force != self._held_force:      # after a rollback the FMUs hold what was saved
+            self._window = None
             self.lower.set(f_contact=-force)
             self.upper.set(f_contact=force)
             self._held_force = force
@@ -203,25 +220,36 @@ class Master:
             self._advance(h, force)
 
     def _tips(self):
-        """(z_lower, zdot_lower, z_upper, zdot_upper), one getReal per FMU."""
-        return (*self.lower.get("z", "zdot"), *self.upper.get("z", "zdot"))
+        """(z_lower, zdot_lower, z_upper, zdot_upper), from one batched read per FMU."""
+        lower, upper = self.lower.read(), self.upper.read()
+        lz, lv, uz, uv = self._tip_slots
+        return lower[lz], lower[lv], upper[uz], upper[uv]
 
     def gap(self) -> float:
         """g = z_upper - z_lower + rest_gap (m), ``contact.gap``."""
-        return gap(self.lower.get("z"), self.upper.get("z"), self.s.rest_gap)
+        zl, _, zu, _ = self._tips()
+        return gap(zl, zu, self.s.rest_gap)
 
     def gap_rate(self) -> float:
         """g' (m/s), including impulses set but not yet applied by a doStep."""
         if self._pending_rate is not None:
             return self._pending_rate
-        return self.upper.get("zdot") - self.lower.get("zdot")
+        _, vl, _, vu = self._tips()
+        return vu - vl
 
     def _signed(self):
-        """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it."""
+        """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it;
+        kept while the FMUs' batched reads (the same lists) and what else it uses hold."""
+        lower, upper = self.lower.read(), self.upper.read()
         sign = self.stroke if self.s.mode == "pluck" else 1.0
-        zl, vl, zu, vu = self._tips()
-        rate = self._pending_rate if self._pending_rate is not None else vu - vl
-        return sign * gap(zl, zu, self.s.rest_gap), sign * rate
+        memo = self._signed_memo
+        if memo[0] is lower and memo[1] is upper and memo[2] == (self._pending_rate, sign):
+            return memo[3]
+        lz, lv, uz, uv = self._tip_slots
+        rate = self._pending_rate if self._pending_rate is not None else upper[uv] - lower[lv]
+        signed = sign * gap(lower[lz], upper[uz], self.s.rest_gap), sign * rate
+        self._signed_memo = (lower, upper, (self._pending_rate, sign), signed)
+        return signed
 
     def _engaged(self) -> bool:
         return bool(self.gate.get("engaged")) if self.gate is not None else True
@@ -256,7 +284,7 @@ class Master:
                 if self.stuck:
                     self._drop_anchor()
                     self._stick_step(h)
-                elif not self._clear_step(h):
+                elif not (self._predicted_step(h) or self._clear_step(h)):
                     self._drop_anchor()
                     self._free_step(h)
                 self.stats.communication_steps += 1
@@ -277,13 +305,14 @@ class Master:
     # --- checkpoints -----------------------------------------------------------------
     _STATE = ("stuck", "force", "accel_bound", "wrong_side", "stroke", "armed", "grazed",
               "log", "_pending_rate", "pending_velocities", "_stick_limit", "_held_force",
-              "_start_time", "_outputs", "_segment_lengths")
+              "_start_time", "_outputs", "_segment_lengths", "derivative_bound")
 
     def get_state(self) -> dict:
         """The master's own state between steps, JSON-safe (the FMUs' states are theirs)."""
         state = {key: getattr(self, key) for key in self._STATE}
         state["gap_per_force"] = list(self._gap_per_force.items())
         state["stats"] = asdict(self.stats)
+        state["window"] = self._window and [*self._window[:2], self._window[2].c]
         return state
 
     def set_state(self, state: dict):
@@ -295,6 +324,8 @@ class Master:
         self.log = list(self.log)
         self._gap_per_force = {h: slope for h, slope in state["gap_per_force"]}
         self.stats = Stats(**state["stats"])
+        window = state["window"]
+        self._window = window and (window[0], window[1], prediction.GapSeries(window[2]))
 
     def _trial(self, h: float):
         """(g, g') now and after a free trial step of length h, which is rolled back."""
@@ -339,8 +370,7 @@ class Master:
             return False
         t0, enabled = self.time, self._contact_enabled()
         g0, r0 = self._signed()
-        wide = _CLEAR_MARGIN * (2.0 * self.accel_bound + 1e-9)
-        if enabled and not (g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0):
+        if enabled and not self._clear_by_bound(g0, r0, h, _CLEAR_MARGIN):
             return False
         if self._anchor is None or len(self._anchor[1]) >= _ANCHOR_STEPS:
             self._drop_anchor()
@@ -353,10 +383,19 @@ class Master:
             self.accel_bound = bound
             self._replay(t0)
             return False
+        return self._keep(t0, h, "clear_steps")
+
+    def _keep(self, t0: float, h: float, counter: str) -> bool:
+        """A step from t0 without a saved state of its own: its anchor re-runs it."""
         self._anchor[1].append((t0, h))
-        self.stats.clear_steps += 1
+        setattr(self.stats, counter, getattr(self.stats, counter) + 1)
         self._after_free_step()
         return True
+
+    def _clear_by_bound(self, g0: float, r0: float, h: float, margin: float) -> bool:
+        """Does ``margin`` times the search's bound on |g''| keep g > 0 over a step h?"""
+        wide = margin * (2.0 * self.accel_bound + 1e-9)
+        return g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0
 
     def _replay(self, t0: float):
         """Back to t0 through the anchor: restore it and re-run the clear steps since."""
@@ -419,17 +458,27 @@ class Master:
             self._note("tips back on the right side: contact enabled")
 
     def _dip_possible(self, ga, ra, gb, rb, h) -> bool:
-        """Can g, known at both ends of an interval of length h, reach 0 inside it?"""
+        """Can g, known at both ends of an interval of length h, reach 0 inside it?
+
+        With |g''| <= a, g(tau) >= max(left, right): left = ga + ra tau - a tau^2 / 2 from
+        the start, right = gb - rb (h - tau) - a (h - tau)^2 / 2 from the end. Both are
+        concave, so the lowest point of their maximum lies at an end or where they cross;
+        left - right is affine in tau (the squares cancel): one crossing at most.
+        """
         a = 2.0 * self.accel_bound + 1e-9
-        # each bound alone is a concave parabola: positive at both ends means positive on all
         tol = -self.s.gap_tolerance
+        # each bound alone is a concave parabola: positive at both ends means positive on all
         if min(ga, ga + ra * h - 0.5 * a * h * h) > tol or \
                 min(gb, gb - rb * h - 0.5 * a * h * h) > tol:
             return False
-        tau = np.linspace(0.0, h, 65)
-        left = ga + ra * tau - 0.5 * a * tau**2
-        right = gb - rb * (h - tau) - 0.5 * a * (h - tau)**2
-        return float(np.min(np.maximum(left, right))) < -self.s.gap_tolerance
+        lowest = min(max(ga, gb - rb * h - 0.5 * a * h * h),
+                     max(ga + ra * h - 0.5 * a * h * h, gb))
+        slope = ra - rb - a * h
+        if slope != 0.0:
+            tau = -(ga - gb + rb * h + 0.5 * a * h * h) / slope
+            if 0.0 < tau < h:
+                lowest = min(lowest, ga + ra * tau - 0.5 * a * tau * tau)
+        return lowest < tol
 
     def _search(self, saved, t0, ta, ga, ra, tb, gb, rb):
         """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry.
@@ -701,6 +750,7 @@ class Master:
         self.lower.set(impulse=md * (outcome.vd_after - outcome.vd_before))
         self.upper.set(impulse=mp * (outcome.vp_after - outcome.vp_before))
         self._pending_rate = outcome.vp_after - outcome.vd_after
+        self._window = None
         self.pending_velocities = (outcome.vd_after, outcome.vp_after)
 
     def _release(self, why: str):
