@@ -157,3 +157,24 @@ def test_kinematics_are_the_rows_and_the_stored_energy():
     expected = (0.5 * m.rigid_mass * zbd**2 + m.base_inertia * zbd * qd + 0.5 * m.mass_q * qd**2
                 + 0.5 * m.stiffness_q * q**2 + 0.5 * el.capacitance * v**2)
     assert stored == pytest.approx(expected, rel=1e-14)
+
+
+@pytest.mark.parametrize("damping_ratio", [5e-324, 1e-200, 1e-120])
+def test_a_vanishing_damping_steps_as_the_undamped_oscillator(damping_ratio):
+    """l_i + l_j of a conjugate pair is -2 zeta omega: for zeta = 5e-324 its inverse
+    overflows, and the ledger weights (exp(s h) - 1) / s must still be h. The free beam
+    (1 kg, 1 N/m, no base) then moves as cos(t), and its ledger stays finite and closes."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")            # no overflow, no invalid value
+        beam = driving(mass=1.0, stiffness=1.0, damping_ratio=damping_ratio,
+                       base_amplitude=0.0, base_excited=False)
+        beam.set_initial(0.0, 1e-3, 0.0)
+        for h in (1e-4, 0.00390625, 0.7):
+            beam.step(h)
+    t = 1e-4 + 0.00390625 + 0.7
+    assert beam.z == pytest.approx(1e-3 * math.cos(t), rel=1e-13)
+    assert beam.zdot == pytest.approx(-1e-3 * math.sin(t), rel=1e-13)
+    dissipated = beam.ledger["energy_dissipated"]
+    assert 0.0 <= dissipated <= 4 * damping_ratio * 1e-6 * t + 1e-300
+    assert beam.stored_energy() + dissipated == pytest.approx(beam.initial_stored, rel=1e-13)

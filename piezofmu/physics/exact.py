@@ -34,6 +34,9 @@ import numpy as np
 from scipy.linalg import expm, matrix_balance
 
 
+_NEGLIGIBLE_RATE = 1e-100   # 1/s: |l_i + l_j| below this counts as 0 (error |s| h / 2)
+
+
 class ExactLTI:
     """Propagator of y' = M y with exact quadratic-form integrals.
 
@@ -94,7 +97,9 @@ class ExactLTI:
         forms = np.array([factor * (vectors.T @ q @ vectors)
                           for q, factor in self._forms.values()]).reshape(-1, n * n)
         sums = (values[:, None] + values[None, :]).ravel()
-        zero = sums == 0
+        # (exp(s h) - 1) / s = h (1 + s h / 2 + ...): h itself where |s| h is far below
+        # rounding for any step (a damping of 1e-323 would overflow 1 / s)
+        zero = np.abs(sums) < _NEGLIGIBLE_RATE
         return (values, _real_part_map(phi_map), _real_part_map(gram_map), forms, sums,
                 np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, sums)), np.flatnonzero(zero))
 
@@ -124,7 +129,7 @@ class ExactLTI:
         weights = sums * h
         np.expm1(weights, out=weights)
         weights *= inverse_sums
-        weights[zero] = h                        # the weight where l_i + l_j = 0
+        weights[zero] = h                        # the weight where l_i + l_j ~ 0
         out = np.empty(n2 * self._rows[0])
         np.dot(np.exp(values * h).view(float), phi_map, out=out[:n2])
         np.dot((forms * weights).view(float), gram_map, out=out[n2:].reshape(-1, n2))
