@@ -4,7 +4,7 @@
 
 The run (benchmarks/impact_rich.toml): f = 14 Hz, Q = 4 mm, a 2 g / 12 N/m driving beam on
 a 1 g / 400 N/m bimorph (theta 1e-4 N/V, Cp 20 nF, R 50 kOhm), gap 2 mm, e = 0.8, 2 s,
-about 89 impacts. Baseline: scipy solve_ivp (DOP853, rtol 1e-12, atol 1e-14) with a
+86 impacts. Baseline: scipy solve_ivp (DOP853, rtol 1e-12, atol 1e-14) with a
 terminal gap event and a restitution restart at each impact, output on the same grid
 (t_eval), written from docs/design.md's equations (tests/solve_ivp_reference.py). Exact
 reference for the impact times: ``analysis.trajectory.EventSimulation`` (matrix

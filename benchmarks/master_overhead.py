@@ -6,7 +6,7 @@ The bare loop instantiates the same FMUs the run uses (the two beams; bounce mod
 controller) and calls doStep on them at the same communication points through the same
 ``FmuInstance``, with no state saving, event search, output reads or recording. Runs:
 model I (examples/model1_bounce.toml, 2 s, 17 impacts) at 10 ms and 0.5 ms steps, and
-issue 13's impact-rich run (benchmarks/impact_rich.toml, 89 impacts) at 1 ms. Each figure
+issue 13's impact-rich run (benchmarks/impact_rich.toml, 86 impacts) at 1 ms. Each figure
 is the best of ``--repeat`` runs in this one process (the machine is shared: the ratio of
 two figures measured side by side is what counts).
 """

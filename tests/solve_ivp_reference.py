@@ -16,13 +16,20 @@ def lumped_parameters(config: dict, models: dict | None = None) -> dict:
     """The reference's parameters from a config: lumped values as given, or (for a piezo
     from geometry) the lumped values of ``piezofmu.run.wiring.build_models``."""
     d, p, ex, c = (config[s] for s in ("driving_beam", "piezo", "excitation", "contact"))
+    from piezofmu.run.wiring import build_models
+    models = models or build_models(config)
+    for key, section in (("driving", d), ("piezo", p)):
+        m = models[key].model
+        if section["base_excited"] and (m.base_inertia != m.mass_q or m.tip_gain != 1.0):
+            # e.g. the Erturk-Inman base correction: other equations than the reference's
+            raise ValueError(f"the solve_ivp reference is the point-mass model: the "
+                             f"base-excited {key} beam of this config is not one (set "
+                             f"base_correction = false for a lumped beam)")
     if p["parameters_from"] == "values" and d["parameters_from"] == "values":
         mp, kp, theta, cp = (p["mass_kg"], p["stiffness_n_per_m"], p["coupling_n_per_v"],
                              p["capacitance_f"])
         md, kd = d["mass_kg"], d["stiffness_n_per_m"]
     else:
-        from piezofmu.run.wiring import build_models
-        models = models or build_models(config)
         dm, pm = models["driving"].model, models["piezo"].model
         md, kd, mp, kp = dm.mass_q, dm.stiffness_q, pm.mass_q, pm.stiffness_q
         theta, cp = pm.electrical.theta, pm.electrical.capacitance

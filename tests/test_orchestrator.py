@@ -251,6 +251,16 @@ def reference_impacts(config, n):
     return out
 
 
+def test_the_solve_ivp_reference_refuses_equations_it_does_not_solve():
+    """The reference is the point-mass model: a base-excited lumped beam with the
+    Erturk-Inman correction (other base forcing) is refused, not silently compared."""
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "impact_rich.toml"
+    assert lumped_parameters(load_config(path))["md"] == 2e-3
+    corrected = load_config(path, {"driving_beam.base_correction": True})
+    with pytest.raises(ValueError, match="base-excited driving beam .* base_correction"):
+        lumped_parameters(corrected)
+
+
 def test_impact_times_agree_with_solve_ivp(values_runs):
     config, result = values_runs[5e-4]
     assert not stick_times(result)

@@ -1,6 +1,6 @@
 """The fast paths of the master and the FMUs give the numbers of the plain paths.
 
-Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 15 impacts):
+Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 20 impacts):
   * clear steps (no saved state of their own, ``Master._clear_step``) and their re-runs from
     the anchor give exactly, bit for bit, the run in which every step saves its state
     (the search near contacts, the default); with ``simulation.predict_events``, predicted
