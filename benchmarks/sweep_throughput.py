@@ -26,6 +26,7 @@ from pathlib import Path
 import timing
 from piezofmu.packaging.cache import ensure_fmus
 from piezofmu.studies.sweep import axis_values, run_sweep
+from piezofmu.studies.sweep.runners import worker_start_method
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
 
@@ -35,6 +36,7 @@ def timed_sweep(points: int, stop: float, **where) -> dict:
     import statistics     # here: 'spawn' workers import this script again (decimal: ~20 ms)
     axes = [("excitation.frequency_hz", axis_values(6.0, 10.0, points))]
     timings = []
+    method = "Dask" if "scheduler" in where else worker_start_method()
     with tempfile.TemporaryDirectory() as tmp:
         start = time.time()
         rows = run_sweep(EXAMPLE, axes, Path(tmp) / "sweep.csv", progress=False,
@@ -46,7 +48,7 @@ def timed_sweep(points: int, stop: float, **where) -> dict:
     by_worker = {}
     for point in sorted(timings, key=lambda p: p["start"]):
         by_worker.setdefault(point["pid"], []).append(point["end"] - point["start"])
-    return {"wall": end - start, "workers": len(by_worker),
+    return {"wall": end - start, "workers": len(by_worker), "method": method,
             "startup": min(p["start"] for p in timings) - start,
             "end": end - max(p["end"] for p in timings),
             "first": statistics.mean(walls[0] for walls in by_worker.values()),
@@ -67,19 +69,23 @@ def main(argv=None):
     args = timing.arguments(__doc__, argv, points=16, stop=2.0, repeat=2)
     ensure_fmus()
     best = {}
-    for _ in range(args.repeat):
-        runs = {"1 local worker": timed_sweep(args.points, args.stop, workers=1),
-                "2 local workers": timed_sweep(args.points, args.stop, workers=2),
-                "Dask LocalCluster, 2 workers": dask_sweep(args.points, args.stop)}
-        for label, run in runs.items():
-            if label not in best or run["wall"] < best[label]["wall"]:
-                best[label] = run
+    # the local rounds first: a LocalCluster leaves threads in this process, after which
+    # local workers are spawned, not forked (runners.worker_start_method)
+    rounds = [lambda: {"1 local worker": timed_sweep(args.points, args.stop, workers=1),
+                       "2 local workers": timed_sweep(args.points, args.stop, workers=2)},
+              lambda: {"Dask LocalCluster, 2 workers": dask_sweep(args.points, args.stop)}]
+    for measure in rounds:
+        for _ in range(args.repeat):
+            for label, run in measure().items():
+                if label not in best or run["wall"] < best[label]["wall"]:
+                    best[label] = run
     rates = {label: args.points / run["wall"] for label, run in best.items()}
     for label, run in best.items():
         print(f"sweep of {args.points} points ({args.stop:g} s each), {label}: "
               f"{rates[label]:.2f} points/s ({run['wall']:.2f} s: start-up "
               f"{run['startup']:.2f} s, a point {run['point']:.3f} s, the first of each of "
-              f"the {run['workers']} workers {run['first']:.3f} s, end {run['end']:.2f} s)")
+              f"the {run['workers']} workers {run['first']:.3f} s, end {run['end']:.2f} s; "
+              f"workers by {run['method']})")
     print(f"2 local workers / 1: {rates['2 local workers'] / rates['1 local worker']:.2f}x; "
           f"Dask 2 workers / 1 local: "
           f"{rates['Dask LocalCluster, 2 workers'] / rates['1 local worker']:.2f}x")

@@ -88,6 +88,40 @@ def test_one_worker_gives_what_two_give_and_the_workers_clean_up(pool_sweep, fmu
     assert multiprocessing.active_children() == []
 
 
+def test_forked_workers_give_the_rows_of_spawned_ones(pool_sweep, fmu_dir, tmp_path):
+    """A fresh process (one thread, no FMU loaded) forks its workers: they start without
+    importing numpy, scipy and fmpy again, give the same rows as the workers of
+    ``pool_sweep``, and remove their FMU extractions though a forked process skips atexit.
+    A process that has loaded an FMU spawns them."""
+    import tempfile
+    import textwrap
+    from piezofmu.cosim.instance import _PREFIX, FmuInstance
+
+    script = textwrap.dedent(f"""
+        import json
+        from piezofmu.studies.sweep import run_sweep
+        from piezofmu.studies.sweep.runners import worker_start_method
+        method, timings = worker_start_method(), []
+        rows = run_sweep({str(CONFIG)!r}, [("excitation.frequency_hz", {FREQUENCIES!r})],
+                         {str(tmp_path / "sweep.csv")!r}, overrides={SHORT!r}, workers=2,
+                         progress=False, fmu_dir={str(fmu_dir)!r}, timings=timings)
+        print(json.dumps({{"method": method, "rows": rows,
+                           "pids": sorted({{t["pid"] for t in timings}})}}, default=float))
+    """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    assert got["method"] == "fork"
+    rows, out = pool_sweep
+    assert got["rows"] == json.loads(json.dumps(rows, default=float))
+    assert (tmp_path / "sweep.csv").read_bytes() == (out / "sweep.csv").read_bytes()
+    assert got["pids"] and all(not list(Path(tempfile.gettempdir()).glob(f"{_PREFIX}{pid}-*"))
+                               for pid in got["pids"])
+    FmuInstance(fmu_dir / "DrivingBeam.fmu", "loaded").close()
+    assert runners.worker_start_method() == "spawn"
+
+
 def test_a_bad_later_point_stops_the_workers_started_for_the_sweep(fmu_dir, tmp_path):
     """The workers start once the first point's config is valid; a later point's bad
     value is refused (naming it) before any point runs, and they are stopped."""

@@ -48,7 +48,7 @@ def _unzipped(path: Path) -> str:
     if key not in _extracted:
         if not _extracted:
             _remove_stale_extractions()
-            atexit.register(_remove_extractions)
+            atexit.register(remove_extractions)
         folder = tempfile.mkdtemp(prefix=f"{_PREFIX}{os.getpid()}-")
         try:
             _extracted[key] = extract(str(path), unzipdir=folder)
@@ -67,7 +67,14 @@ def _description(path: Path):
     return _descriptions[key]
 
 
-def _remove_extractions():
+def loaded_fmus() -> int:
+    """How many FMU files this process has extracted and loaded (never unloaded)."""
+    return len(_extracted)
+
+
+def remove_extractions():
+    """Remove this process's FMU extraction folders (at exit; a forked sweep worker calls
+    it itself)."""
     for folder in _extracted.values():
         shutil.rmtree(folder, ignore_errors=True)
 

@@ -6,9 +6,10 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
 
 * Every point's config is validated before any work, so a bad key or value fails at once
   with the ``ConfigError`` naming the key.
-* Points run on local worker processes (``ProcessPoolExecutor``, 'spawn' context: never
-  threads, FMUs in one process share its interpreter, and never a fork of a process that
-  loaded pythonfmu FMUs), or on an existing Dask cluster (``scheduler='tcp://HOST:PORT'``).
+* Points run on local worker processes (``ProcessPoolExecutor``: never threads, FMUs in
+  one process share its interpreter; forked where this process has loaded no FMU and runs
+  one thread, else spawned, ``runners.worker_start_method``), or on an existing Dask
+  cluster (``scheduler='tcp://HOST:PORT'``).
   Local workers start as soon as the first point's config is valid (their start overlaps
   the other points' validation, the FMU check and the results file's set-up; a config
   found bad then stops them before any point runs); a worker ends without the

@@ -112,9 +112,13 @@ def _ignore_sigint(parent: int | None = None):
     worker dies with the master (pid ``parent``), however the master ends (SIGKILL too),
     and it ends without the interpreter's teardown (``_exit_without_teardown``)."""
     import signal
+    from multiprocessing import util
+    from ...cosim import instance
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(os.getppid() if parent is None else parent)
     atexit.register(_exit_without_teardown)
+    # a forked worker ends by os._exit, without atexit: its FMU extractions go here
+    util.Finalize(None, instance.remove_extractions, exitpriority=10)
 
 
 def _exit_without_teardown():
@@ -172,17 +176,29 @@ def _warm_up():
     from ...run import simulation  # noqa: F401
 
 
+def worker_start_method() -> str:
+    """How local workers start: 'fork' where this process has nothing a fork could inherit
+    wrongly (Linux, a single thread, no FMU loaded through ``cosim.instance``: pythonfmu's
+    libraries hold objects of this interpreter), else 'spawn'. A forked worker starts in
+    milliseconds with this process's imports; a spawned one imports numpy, scipy and fmpy
+    again (0.3-0.5 s, most of a short sweep's serial part)."""
+    from ...cosim import instance
+    if sys.platform.startswith("linux") and threading.active_count() == 1 \
+            and not instance.loaded_fmus():
+        return "fork"
+    return "spawn"
+
+
 def start_local(workers, points: int):
-    """Start the local worker processes (fresh: 'spawn', nothing of this process, FMUs
-    included, is inherited) of a sweep of ``points`` points, now: their start (interpreter,
-    imports, some 0.3-0.5 s) overlaps the master's own set-up (FMU check, results file).
+    """Start the local worker processes (``worker_start_method``) of a sweep of ``points``
+    points, now: their start overlaps the master's own set-up (FMU check, results file).
     Pass the pool to ``_run_local``, then to ``close_local``."""
     import concurrent.futures as cf
     import multiprocessing
     count = max(1, min(int(workers or os.cpu_count() or 1), points))
+    context = multiprocessing.get_context(worker_start_method())
     pool = cf.ProcessPoolExecutor(max_workers=count, initializer=_ignore_sigint,
-                                  initargs=(os.getpid(),),
-                                  mp_context=multiprocessing.get_context("spawn"))
+                                  initargs=(os.getpid(),), mp_context=context)
     for _ in range(count):
         pool.submit(_warm_up)           # a process each (spawned while none is idle)
     return pool
