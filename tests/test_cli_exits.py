@@ -39,6 +39,13 @@ def _children(pid: int) -> set[int]:
     return found
 
 
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
 def _alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -61,8 +68,9 @@ def test_sweep_workers_die_with_the_main_process(fmu_dir, tmp_path, signum):
     try:
         while len(workers) < 2:
             assert process.poll() is None and time.monotonic() < deadline
+            # forked or spawned workers; not multiprocessing's resource tracker
             workers = {pid for pid in _children(process.pid)
-                       if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()}
+                       if b"resource_tracker" not in _cmdline(pid)}
             time.sleep(0.1)
         time.sleep(1.0)                       # the workers are simulating
         process.send_signal(signum)
