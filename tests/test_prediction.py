@@ -84,6 +84,20 @@ def test_derivatives_satisfy_the_oscillator_equation(instantiate):
         assert m * dz[n] == pytest.approx(-c * dz[n - 1] - k * dz[n - 2], rel=1e-12)
 
 
+def test_derivatives_after_restoring_a_state_of_other_parameters(instantiate):
+    """fmi2SetFMUstate with a state saved under other parameters rebuilds the model; the
+    derivatives then follow the restored stiffness (m z'' = -k z), not the one they were
+    last computed with."""
+    common = dict(model="lumped", mass=1e-3, damping_ratio=0.0, base_excited=False,
+                  base_amplitude=0.0, z_start=1e-3, zdot_start=0.0)
+    stiff = instantiate("DrivingBeam", stiffness=40.0, **common)
+    soft = instantiate("DrivingBeam", stiffness=10.0, **common)
+    assert soft.output_derivatives("zdot", 1)[0] == pytest.approx(-10.0, rel=1e-12)
+    data = stiff.serialize(stiff.get_state())
+    soft.set_state(soft.deserialize(data, 0.0))
+    assert soft.output_derivatives("zdot", 1)[0] == pytest.approx(-40.0, rel=1e-12)
+
+
 def test_derivatives_match_finite_differences_of_a_step(instantiate):
     """Piezo bimorph (coupled to its load): d/dt of each derivative, by Richardson's
     extrapolation of forward differences over two exact steps (error O(delta^2), about

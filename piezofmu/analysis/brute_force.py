@@ -174,15 +174,20 @@ def _sweep(config, frequencies, direction, transient, record, first_transient):
     return out
 
 
-def brute_force(config, f_from: float, f_to: float, points: int, transient: int = 100,
-                record: int = 60, workers: int = 2, directions=("up", "down")) -> list:
-    """SweepPoints of the up and down sweeps over [f_from, f_to] (``points`` frequencies),
-    run in ``workers`` local processes (1: in this process)."""
+def check_options(points: int, transient: int, record: int):
+    """ValueError naming the option unless points >= 2, transient >= 1, record >= 4."""
     if points < 2:
         raise ValueError(f"points must be >= 2, got {points}")
     if transient < 1 or record < 4:
         raise ValueError(f"transient must be >= 1 and record >= 4 periods, got {transient}, "
                          f"{record}")
+
+
+def brute_force(config, f_from: float, f_to: float, points: int, transient: int = 100,
+                record: int = 60, workers: int = 2, directions=("up", "down")) -> list:
+    """SweepPoints of the up and down sweeps over [f_from, f_to] (``points`` frequencies),
+    run in ``workers`` local processes (1: in this process)."""
+    check_options(points, transient, record)
     grid = np.linspace(min(f_from, f_to), max(f_from, f_to), points)
     segments = max(1, workers // len(directions))
     jobs = []

@@ -71,15 +71,16 @@ def cmd_direct(args):
     check_direct(args)
     fmu = ensure_fmus(args.fmu_dir) / "PiezoBimorph.fmu"
     if args.frequency is not None:
-        cases = [(args.frequency, args.amplitude or 0.02)]
+        cases = [(args.frequency, 0.02 if args.amplitude is None else args.amplitude)]
     else:
         resonance = direct.natural_frequency_hz()
         cases = [(1.6, 0.02), (resonance, 1.0 / (2 * math.pi * resonance) ** 2)]
     runs = [direct.run(fmu, frequency, amplitude, args.resistance)
             for frequency, amplitude in cases]
-    best = [direct.run(fmu, frequency, amplitude, direct.optimal_resistance(frequency, amplitude))
-            for frequency, amplitude in cases]
-    if not args.quiet:
+    if not args.quiet:      # the same bimorph on its optimal load, for a fair comparison
+        best = [direct.run(fmu, frequency, amplitude,
+                           direct.optimal_resistance(frequency, amplitude))
+                for frequency, amplitude in cases]
         for run, fair in zip(runs, best):
             print(direct.describe(run))
             print("  on its optimal load (closed form): " + direct.describe(fair))

@@ -99,9 +99,11 @@ def cmd_bifurcation(args):
     if args.impacts is not None:
         _positive("--impacts", args.impacts)
     _positive("--max-points", args.max_points)
-    if args.brute_force:
+    if args.brute_force:      # before the continuation, which takes minutes
         for name in ("points", "transient", "record", "workers"):
             _positive(f"--{name}", getattr(args, name))
+        from ..analysis.brute_force import check_options
+        check_options(args.points, args.transient, args.record)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     quiet = getattr(args, "quiet", False)

@@ -101,17 +101,11 @@ class BeamFmu(InterpolatingSlave):
             v["voltage"], v["power"] = sub.voltage, sub.power
             v["energy"] = ledger["energy_harvested"]
 
-    def output_derivative(self, name, order):
-        """The order-th time derivative of z or zdot now (order 1..BEAM_DERIVATIVE_ORDER),
-        exact from the state and the inputs held over the next step (f_contact, a_base and
-        its derivative), before an impulse that the next doStep applies; None otherwise."""
-        if name not in BEAM_OUTPUT_DERIVATIVES or not 1 <= order <= BEAM_DERIVATIVE_ORDER \
-                or self.core.model is None:
-            return None
-        return float(self._tip_derivatives()[order - (name == "z")])
-
     def output_derivatives(self, asked) -> list:
-        """All derivatives of one fmi2GetRealOutputDerivatives call from one evaluation."""
+        """All derivatives of one fmi2GetRealOutputDerivatives call from one evaluation: the
+        order-th time derivative of z or zdot (order 1..BEAM_DERIVATIVE_ORDER), exact from
+        the state and the inputs held over the next step (f_contact, a_base and its
+        derivative), before an impulse that the next doStep applies; None otherwise."""
         values = self._tip_derivatives() if self.core.model is not None else None
         return [values[order - (name == "z")] if values is not None and name in
                 BEAM_OUTPUT_DERIVATIVES and 1 <= order <= BEAM_DERIVATIVE_ORDER else None
@@ -122,7 +116,8 @@ class BeamFmu(InterpolatingSlave):
         master asks for all orders of both outputs in one call)."""
         sub, v = self.core.model, self.core.values
         x, base = sub.x, sub.base
-        key = (sub.time, x[0], x[1], x[2], v["f_contact"], base.external and (
+        # the model is part of the key: fmi2SetFMUstate may rebuild it with other parameters
+        key = (sub, sub.time, x[0], x[1], x[2], v["f_contact"], base.external and (
             v["a_base"], v[derivative_key("a_base")], *base.motion(sub.time)))
         memo = getattr(self, "_derivative_memo", None)
         if memo is None or memo[0] != key:
