@@ -217,11 +217,6 @@ class FmuInstance:
                 merged[self._slot[name]] = value
         return merged
 
-    def outputs(self) -> dict:
-        """The batched outputs now, {name: value} (``read()`` by name)."""
-        values = self.read()
-        return {name: values[slot] for name, slot in self._slot.items()}
-
     def _log(self, env, instance, status, category, message):
         self.messages.append(message.decode("utf-8", "replace") if message else "")
 
@@ -284,9 +279,9 @@ class FmuInstance:
                    lambda: self.fmu.setRealInputDerivatives([self.vr(name)], [1], [float(value)]))
 
     def get_derivative(self, name: str) -> float:
-        """First time derivative of the Real output ``name`` now (fmi2GetRealOutputDerivatives)."""
-        return self._call(f"getRealOutputDerivatives({name})",
-                          lambda: self.fmu.getRealOutputDerivatives([self.vr(name)], [1]))[0]
+        """First time derivative of the Real output ``name`` now (fmi2GetRealOutputDerivatives;
+        kept until the next step, set or restore, like ``output_derivatives``)."""
+        return self.output_derivatives(name, 1)[0]
 
     @property
     def max_output_derivative_order(self) -> int:

@@ -104,15 +104,16 @@ def build_one(name: str, out: Path) -> Path:
         stage, raw = tmp / "stage", tmp / "raw"
         stage.mkdir()
         pkg = _stage(name, stage)
+        module_name = slave_module_name(name)      # hashes the sources: once
         sys.path.insert(0, str(stage))
         try:
-            FmuBuilder.build_FMU(stage / f"{slave_module_name(name)}.py", dest=raw,
+            FmuBuilder.build_FMU(stage / f"{module_name}.py", dest=raw,
                                  project_files=[pkg, stage / "requirements.txt"],
                                  canGetAndSetFMUstate=True, canSerializeFMUstate=True,
                                  needsExecutionTool=False)
         finally:  # forget the staged modules: later FMUs in this process load their own
             sys.path.remove(str(stage))
-            for module in [m for m in sys.modules if m == slave_module_name(name)
+            for module in [m for m in sys.modules if m == module_name
                            or m == pkg.name or m.startswith(pkg.name + ".")]:
                 del sys.modules[module]
         with zipfile.ZipFile(raw / f"{name}.fmu") as archive:

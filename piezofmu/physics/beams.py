@@ -8,6 +8,7 @@ static tip-load shape (Eq. 3.11 corrected) and uses Phi'(L) for the first mode (
 C_p = eps33S b L / (2 t_p) (Eq. 3.13).
 """
 from dataclasses import dataclass
+from functools import cached_property
 
 from . import checks, euler_bernoulli as eb
 from .model import (EULER_BERNOULLI, RAYLEIGH_MASS_FACTOR, Electrical, StructuralModel,
@@ -132,7 +133,7 @@ class Cantilever:
         return cls(_beam_mass_from_lumped(mass, tip_mass), tip_mass,
                    checks.positive("stiffness", stiffness))
 
-    @property
+    @cached_property     # its eigenvalue is a root search
     def mode(self) -> eb.FirstMode:
         return eb.FirstMode(self.beam_mass, self.length, self.tip_mass)
 

@@ -14,6 +14,7 @@ int_0^L m Phi^2 dx + M_t Phi(L)^2 = 1. The participation (effective base forcing
 I_1 = int_0^L m Phi dx + M_t Phi(L).
 """
 from dataclasses import dataclass
+from functools import cached_property
 import math
 
 import numpy as np
@@ -110,12 +111,12 @@ class FirstMode:
         """r = M_t / (m L) (-)."""
         return self.tip_mass / self.beam_mass
 
-    @property
+    @cached_property     # read at every quadrature node
     def beta(self) -> float:
         """First eigenvalue b (-)."""
         return eigenvalue(self.tip_ratio)
 
-    @property
+    @cached_property     # read at every quadrature node
     def sigma(self) -> float:
         """Shape constant (LAMBDA1 without a tip mass) (-)."""
         b, br = self.beta, self.beta * self.tip_ratio
@@ -131,7 +132,7 @@ class FirstMode:
         b, s = self.beta * xi, self.sigma
         return self.beta * (math.sinh(b) + math.sin(b) - s * (math.cosh(b) - math.cos(b)))
 
-    @property
+    @cached_property
     def scale(self) -> float:
         """C of Phi = C psi(x/L) (1/sqrt(kg)): m L int psi^2 + M_t psi(1)^2 = 1 / C^2."""
         squares = _integral(lambda xi: self.unnormalised(xi)**2)
