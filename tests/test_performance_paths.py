@@ -66,28 +66,14 @@ def test_clear_steps_give_the_run_of_saved_steps(fmu_dir, saved_every_step):
     same_run(fast, saved_every_step)
 
 
-@pytest.fixture(scope="module")
-def searched_every_step(fmu_dir):
-    """The reference of the search alone (FMUs taken to give no output derivatives, which
-    would leave the steps near a contact to the prediction): every step saves its state."""
-    patch = pytest.MonkeyPatch()
-    patch.setattr(Master, "_clear_step", lambda self, h: False)
-    patch.setattr(prediction, "order_of", lambda *instances: 0)
-    try:
-        return run(fmu_dir, short_config())
-    finally:
-        patch.undo()
-
-
-def test_re_runs_from_the_anchor_give_the_same_run(fmu_dir, searched_every_step,
+def test_re_runs_from_the_anchor_give_the_same_run(fmu_dir, saved_every_step,
                                                    monkeypatch):
     """With no margin on the bound many clear steps find a possible contact at their end
     and are re-run from their anchor: still the same numbers."""
     monkeypatch.setattr(master_module, "_CLEAR_MARGIN", 0.0)
-    monkeypatch.setattr(prediction, "order_of", lambda *instances: 0)
     replayed = run(fmu_dir, short_config())
     assert replayed.summary["statistics"]["replays"] >= 5
-    same_run(replayed, searched_every_step)
+    same_run(replayed, saved_every_step)
 
 
 def test_predicted_steps_re_run_where_their_bound_fails(fmu_dir, saved_every_step,

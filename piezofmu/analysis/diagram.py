@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import orbits, power
+from . import orbits, power, stability
 from .continuation import BranchPoint, Continuation, halves_distance, switch_period_doubling
 from .orbits import NoOrbitFound
 from .system import NX, CoupledSystem
@@ -139,12 +139,11 @@ BIFURCATIONS = ("SN", "PD", "NS", "grazing", "engagement boundary")
 def _stability(orbit, located: bool) -> str:
     """stable / unstable (largest |multiplier| against 1), critical at a located point,
     grazing when the multipliers are undefined."""
-    values = np.abs(orbit.eigenvalues)
-    if not np.all(np.isfinite(values)):
+    if not np.all(np.isfinite(orbit.eigenvalues)):
         return "grazing"
     if located:
         return "critical"
-    return "stable" if np.max(values) < 1.0 else "unstable"
+    return "stable" if stability.is_stable(orbit.eigenvalues) else "unstable"
 
 
 def unique_points(branches):

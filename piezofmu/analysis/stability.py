@@ -68,7 +68,7 @@ def classify(values, tol: float = UNIT_TOL) -> str:
     complex_ = values[np.abs(values.imag) > tol]
     if np.any(np.abs(np.abs(complex_) - 1.0) < tol):
         return "Neimark-Sacker (complex pair on the unit circle)"
-    return "stable" if np.max(np.abs(values)) < 1.0 else "unstable"
+    return "stable" if is_stable(values) else "unstable"
 
 
 def is_stable(values) -> bool:

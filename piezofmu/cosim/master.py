@@ -17,9 +17,10 @@ step at the start, then every step), doubled: an estimate, as the master knows n
 the FMUs' equations. A zero is located by rollback (get/set FMU state) and safeguarded
 Newton on g with the exact rate g', from the zero of the cubic Hermite interpolant, to far
 inside ``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
-saved state (``_clear_step``): saving the FMUs' state costs about as much as a step. FMUs
-that give output derivatives (maxOutputDerivativeOrder >= 3) let the master step to the
-gap's zero instead, from its Taylor series, without rollbacks (``prediction``).
+saved state (``_clear_step``): saving the FMUs' state costs about as much as a step. With
+``Settings.output_derivatives`` (``simulation.predict_events``; off by default, slower with
+cheap rollbacks), FMUs that give output derivatives (maxOutputDerivativeOrder >= 3) let the
+master step to the gap's zero instead, from its Taylor series (``prediction``).
 
 Impacts exchange the Newton restitution impulse through the FMUs' ``impulse`` inputs.
 Chatter predicted to accumulate within ``chatter_time``, or an impact slower than
@@ -123,7 +124,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
         self.connections = list(connections)
         self.held_slopes = list(held_slopes)
         self.breakpoints = breakpoints
-        self._segment_lengths = []  # s: step lengths recently cut at a breakpoint
+        self._segment_lengths = []  # s: step lengths recently taken (with breakpoints)
         self.instances = [lower, upper] + ([gate] if gate else []) + list(others)
         self.stats = Stats()
         self.stuck = False
@@ -169,7 +170,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
     def _to_breakpoint(self, h: float) -> float:
         """h, shortened to end at the next breakpoint of the input if one is that close.
 
-        With breakpoints, a length within 1e-9 of one taken before is snapped to it: the
+        With breakpoints, a length within 1e-9 (relative) of one taken before is snapped to it: the
         FMUs cache their exact propagator per step length, and BaseExcitation takes a time
         within 1e-7 of a sample interval from a sample as that sample.
         """
@@ -388,9 +389,13 @@ class Master(StickingSteps, prediction.PredictedSteps):
         self._after_free_step()
         return True
 
+    def _curvature(self) -> float:
+        """The search's bound on |g''| (m/s^2): twice the largest seen (and never zero)."""
+        return 2.0 * self.accel_bound + 1e-9
+
     def _clear_by_bound(self, g0: float, r0: float, h: float, margin: float) -> bool:
         """Does ``margin`` times the search's bound on |g''| keep g > 0 over a step h?"""
-        wide = margin * (2.0 * self.accel_bound + 1e-9)
+        wide = margin * self._curvature()
         return g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0
 
     def _replay(self, t0: float):
@@ -461,7 +466,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
         concave, so the lowest point of their maximum lies at an end or where they cross;
         left - right is affine in tau (the squares cancel): one crossing at most.
         """
-        a = 2.0 * self.accel_bound + 1e-9
+        a = self._curvature()
         tol = -self.s.gap_tolerance
         # each bound alone is a concave parabola: positive at both ends means positive on all
         if min(ga, ga + ra * h - 0.5 * a * h * h) > tol or \
@@ -506,7 +511,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
         """
         if gb > 0.0 and not self._dip_possible(ga, ra, gb, rb, tb - ta):
             return None     # the bounds from both ends keep the gap open: no probe needed
-        a = 2.0 * self.accel_bound + 1e-9
+        a = self._curvature()
         step = min(ra / a, 0.5 * (tb - ta))
         while True:
             tp = ta + step
@@ -531,7 +536,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
         """
         tol = self.s.event_tolerance
         polish = 1e-3 * tol
-        curvature = 2.0 * self.accel_bound + 1e-9
+        curvature = self._curvature()
         tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
         while True:
             if not lo < tau < hi:
@@ -637,7 +642,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
 
     def _chatter_predicted(self, u: float, e: float) -> bool:
         """Would the impact sequence accumulate within ``chatter_time``?"""
-        if e >= 1.0 or accumulation_time(e, u, -(2 * self.accel_bound + 1e-9)) \
+        if e >= 1.0 or accumulation_time(e, u, -self._curvature()) \
                 > self.s.chatter_time:
             return False    # even the largest pressing acceleration is too slow
         g0, r0, g1, _ = self._trial(_ACCEL_PROBE)

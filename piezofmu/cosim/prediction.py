@@ -235,7 +235,7 @@ class PredictedSteps:
         (the impulses are set after any anchor): if the search would look inside it, it is
         rolled back and False lets the search take it."""
         g0, r0 = self._signed()
-        length = min(h, r0 / (2.0 * self.accel_bound + 1e-9)) if r0 > 0.0 else 0.0
+        length = min(h, r0 / self._curvature()) if r0 > 0.0 else 0.0
         if length < _MIN_STEP:
             return False
         t0 = self.time

@@ -12,11 +12,11 @@ a base that follows an input acceleration (held or first-order hold over the ste
 import numpy as np
 
 from . import checks
-from .base_motion import ExternalBase, SineBase
+from .base_motion import SineBase
 from .exact import ExactLTI
 from .model import StructuralModel
 
-Q_, QD, V, F, S, C = range(6)    # S, C: the sine generator's states (internal base)
+Q_, QD, V, F = range(4)
 BASE = 4                         # first generator state
 LEDGER = ("energy_harvested", "energy_dissipated", "work_base", "work_contact")
 
@@ -231,7 +231,8 @@ class BeamSubsystem:
         self.ledger["work_contact"] += impulse * 0.5 * (before + self.zdot)
         # The root force zb'(M zb'' + I_q q'' - F) has an impulsive part too: q' jumps by
         # T J / m_q, so the clamp transmits (I_q T / m_q - 1) J while moving at zb'. Zero
-        # for the lumped model (I_q = m_q, T = 1), not for the modal one (I_1 Phi(L) ~ 1.57).
+        # for a point mass on a spring (I_q = m_q, T = 1: base_correction off), mu - 1 for
+        # the corrected lumped model, I_1 Phi(L) - 1 ~ 0.57 for the modal one.
         if m.base_excited:
             _, zbd = self.base_motion()
             self.ledger["work_base"] += zbd * impulse * (m.base_inertia * m.tip_gain / m.mass_q

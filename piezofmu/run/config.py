@@ -50,14 +50,6 @@ class Key:
     doc: str = ""
 
 
-def _pos(default=REQUIRED, doc=""):
-    return Key(default, float, 0.0, None, open_low=True, doc=doc)
-
-
-def _any(default=REQUIRED, doc=""):
-    return Key(default, float, doc=doc)
-
-
 def _in(low, high, default=REQUIRED, doc="", open_low=False):
     """A number in [low, high] (``(low, high]`` with ``open_low``)."""
     return Key(default, float, low, high, open_low=open_low, doc=doc)
@@ -162,7 +154,7 @@ SCHEMA = {
                       doc="CSV files, results.h5, or both"),
         "record": Key("full", str, choices=("full", "statistics"),
                       doc="'statistics': windows, impacts and phases only, no rows"),
-        "window_s": _in(0.0, 1e7, 0.0, "statistics window; 0: one base period"),
+        "window_s": _in(0.0, 1e7, 0.0, "statistics window; 0: one base period (sine), else 1 s"),
         "checkpoint_interval_s": _in(0.0, 1e7, 0.0,
                                      "simulated time between checkpoints; 0: none"),
         "checkpoint_wall_s": _in(0.0, 1e7, 60.0, "wall time between checkpoints; 0: none"),

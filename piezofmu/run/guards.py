@@ -8,11 +8,12 @@ warning string (``summary.json`` ``warnings`` and stderr).
 import math
 
 from ..cosim.contact import gap
+from ..cosim.master import Settings
 from ..physics.ledger import TOLERANCE, Ledger
 from .config import ConfigError
 
 #: m: a gap this far below zero at the start is an overlap (the master's gap tolerance)
-OVERLAP_TOLERANCE = 1e-12
+OVERLAP_TOLERANCE = Settings.gap_tolerance
 #: default limit on the files a run or a sweep writes (``--max-output-gb``)
 DEFAULT_MAX_OUTPUT_GB = 1.0
 #: bytes per value written (CSV, repr of a float, with its separator)

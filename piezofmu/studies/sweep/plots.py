@@ -7,7 +7,7 @@ from .grid import _fmt, normalize_axes
 
 
 #: Unit suffixes of config keys (the schema writes the unit into the name), longest first.
-_UNITS = [("_kg_per_m3", "kg/m³"), ("_m_per_s", "m/s"), ("_n_per_m", "N/m"), ("_n_per_v", "N/V"),
+_UNITS = [("_m2_per_s4_per_hz", "m²/s⁴/Hz"), ("_m_per_s2", "m/s²"), ("_kg_per_m3", "kg/m³"), ("_m_per_s", "m/s"), ("_n_per_m", "N/m"), ("_n_per_v", "N/V"),
           ("_f_per_m", "F/m"), ("_m_per_v", "m/V"), ("_hz", "Hz"), ("_ohm", "Ω"), ("_kg", "kg"),
           ("_pa", "Pa"), ("_rad", "rad"), ("_m", "m"), ("_s", "s"), ("_f", "F"), ("_v", "V")]
 _SECTIONS = {"excitation": "excitation", "driving_beam": "driving beam", "piezo": "bimorph",

@@ -147,7 +147,6 @@ def _die_with_parent(parent: int, poll_s: float = 0.5):
     pid changes when it dies)."""
     import ctypes
     import signal
-    import time
     try:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL))
     except (OSError, AttributeError):
