@@ -1,6 +1,6 @@
 """Issue 13's impact-rich run of model I: co-simulation vs solve_ivp, and impact accuracy.
 
-    python benchmarks/impact_rich_speed.py [--interval 1e-3] [--repeat 3]
+    python benchmarks/impact_rich_speed.py [--interval 1e-3] [--repeat 5]
 
 The run (benchmarks/impact_rich.toml): f = 14 Hz, Q = 4 mm, a 2 g / 12 N/m driving beam on
 a 1 g / 400 N/m bimorph (theta 1e-4 N/V, Cp 20 nF, R 50 kOhm), gap 2 mm, e = 0.8, 2 s,

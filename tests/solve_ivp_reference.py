@@ -14,7 +14,8 @@ from scipy.integrate import solve_ivp
 
 def lumped_parameters(config: dict, models: dict | None = None) -> dict:
     """The reference's parameters from a config: lumped values as given, or (for a piezo
-    from geometry) the lumped values of ``piezofmu.run.wiring.build_models``."""
+    from geometry) the lumped values of ``piezofmu.run.wiring.build_models``. ValueError for
+    a base-excited beam that is not a point mass on a spring (base_correction on)."""
     d, p, ex, c = (config[s] for s in ("driving_beam", "piezo", "excitation", "contact"))
     from piezofmu.run.wiring import build_models
     models = models or build_models(config)

@@ -105,7 +105,7 @@ _BEAM_OUTPUTS = [
 DRIVING_BEAM = [
     ERROR_FLAG, *_STRUCTURE,
     _p("mass", 1.0e-3, "kg", "Lumped: equivalent tip mass m_eq (used when parameters_from "
-       "= 'values'; for euler_bernoulli the beam mass is m_eq * 140/33)", min=POSITIVE),
+       "= 'values'; for euler_bernoulli the beam mass is (m_eq - tip_mass) * 140/33)", min=POSITIVE),
     _p("stiffness", 10.0, "N/m", "Lumped: equivalent tip stiffness k_eq = 3 Y I / L^3",
        min=POSITIVE),
     _p("length", 0.05, "m", "Beam length L (parameters_from = 'geometry')", min=POSITIVE),
@@ -266,9 +266,8 @@ INTERPOLATED_INPUTS = {"DrivingBeam": ("a_base",), "PiezoBimorph": ("a_base",),
 OUTPUT_DERIVATIVES = {"BaseExcitation": {"z_base": "zdot_base", "zdot_base": "a_base",
                                          "a_base": None}}
 #: The beams give every derivative of z and zdot up to this order, exact from their state
-#: (a master predicts the gap's zero from them): maxOutputDerivativeOrder. 7 at most: the
-#: shim's encoded reference vr + order 2^28 reaches the Python side as a signed 32-bit
-#: value, negative from order 8 on.
+#: (a master predicts the gap's zero from them): maxOutputDerivativeOrder. 7: a choice
+#: (the prediction's bound gains little beyond; the channel carries orders up to 14).
 BEAM_DERIVATIVE_ORDER = 7
 BEAM_OUTPUT_DERIVATIVES = ("z", "zdot")
 #: maxOutputDerivativeOrder of each FMU that gives output derivatives.

@@ -195,7 +195,7 @@ def fmpy_parameter_set(path):
     (which applies no inline binding itself): Reals and Booleans named
     ``component.variable``. fmpy.ssp cannot set Strings, so a lumped beam with
     ``parameters_from = 'geometry'`` is given the values its geometry yields (mass,
-    stiffness, coupling, capacitance: the same model, bit for bit); any other String away
+    stiffness, coupling, capacitance: the same model, to rounding); any other String away
     from the FMU's start value (an ``euler_bernoulli`` model, a BaseExcitation ``kind``)
     raises ValueError."""
     from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd

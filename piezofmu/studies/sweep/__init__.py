@@ -67,7 +67,8 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     process ``pid`` measured it (``time.time()``, s; not for a point whose worker died).
 
     Each row: ``index``, the axis keys with their values, ``average_power_w``, ``energy_j``,
-    ``impacts``, ``peak_voltage_v`` and ``error`` (None when the point ran to the end).
+    ``impacts``, ``peak_voltage_v``, ``error`` (None when the point ran to the end) and
+    ``warnings``.
     Raises ConfigError (a bad key or value, naming it; a resume of another sweep) before
     any point runs; SweepError when a local worker process dies. The folder of
     ``results_path`` is locked for the sweep (``run.outputs.FolderLock``): a second sweep
