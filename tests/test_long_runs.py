@@ -269,8 +269,13 @@ def test_statistics_only_windows_close_against_the_full_record(fmu_dir, tmp_path
     assert w["energy_j"].sum() == pytest.approx(full.summary["energy_j"], rel=1e-12)
 
 
+_COLUMNS = ["time", "event", "piezo.energy"]
+
+
 def _rows(events):
-    return [{"time": t, "event": kind, "piezo.energy": 10.0 * t * t} for t, kind in events]
+    """Rows as a RunStore hands them to its observers: tuples, the event as its code."""
+    from piezofmu.run.store import EVENTS
+    return [(t, EVENTS.index(kind), 10.0 * t * t) for t, kind in events]
 
 
 def test_phase_tracker_streams_the_phases_and_resumes_from_its_state():
@@ -286,7 +291,7 @@ def test_phase_tracker_streams_the_phases_and_resumes_from_its_state():
                 ("stick", 0.066, 0.1), ("rapid_impact", 0.1, 0.11),
                 ("free_vibration", 0.11, 0.2)]
     whole = PhaseTracker(0.01)
-    whole.table = []
+    whole.attach([], _COLUMNS)
     for row in _rows(events):
         whole.row(row)
     whole.finish(0.2)
@@ -300,13 +305,13 @@ def test_phase_tracker_streams_the_phases_and_resumes_from_its_state():
     assert sum(v["energy_share"] for v in shares.values()) == pytest.approx(1.0, rel=1e-14)
 
     first = PhaseTracker(0.01)
-    first.table = []
+    first.attach([], _COLUMNS)
     for row in _rows(events[:4]):
         first.row(row)
     assert len(first.pending) == 2              # two rapid impacts not yet classified
     second = PhaseTracker(0.01)
     second.restore(json.loads(json.dumps(first.state())))   # as through checkpoint.json
-    second.table = list(first.table)
+    second.attach(list(first.table), _COLUMNS)
     for row in _rows(events[4:]):
         second.row(row)
     second.finish(0.2)

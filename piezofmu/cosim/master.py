@@ -44,7 +44,7 @@ from .sticking import StickingSteps
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
 _ACCEL_PROBE = 1e-4           # s: trial step that measures the free relative acceleration
 _GRAZE_CLEARANCE = 1e-10      # m: after a grazing touch, contact returns beyond this gap
-_ANCHOR_STEPS = prediction.ANCHOR_STEPS  # clear steps taken from one saved state at most
+_ANCHOR_STEPS = 32            # steps taken from one saved state at most (the anchor)
 _CLEAR_MARGIN = 2.0           # a clear step's bound on |g''|: this times the search's
 
 
@@ -142,7 +142,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
         self._gap_per_force = {}    # step length -> dg/dF of a force held over it
         self._anchor = None         # (saved state, [(start time, h)] of the clear steps since)
         self._tip_slots = lower.slots("z", "zdot") + upper.slots("z", "zdot")
-        self._signed_memo = (None, None, None, None)
+        self._signed_memo = (None, None, None, None, None)
         self._order = prediction.order_of(lower, upper) if settings.output_derivatives else 0
         self.derivative_bound = 0.0     # largest |g^(N)| seen (N = self._order)
         # (start, end, GapSeries): free flight known clear to end; a rollback keeps it (the
@@ -194,7 +194,8 @@ class Master(StickingSteps, prediction.PredictedSteps):
             self._held_force = force
         for instance in self.instances:
             instance.step(h)
-        self._propagate()
+        if not self._free_inputs:
+            self._propagate()
 
     def _save(self):
         return ([instance.get_state() for instance in self.instances], self._held_force,
@@ -236,16 +237,18 @@ class Master(StickingSteps, prediction.PredictedSteps):
 
     def _signed(self):
         """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it;
-        kept while the FMUs' batched reads (the same lists) and what else it uses hold."""
+        kept while the FMUs' batched reads (the same lists), the pending rate (the same
+        object) and the stroke hold (the stroke changes in pluck mode alone)."""
         lower, upper = self.lower.read(), self.upper.read()
+        pending, memo = self._pending_rate, self._signed_memo
+        if memo[0] is lower and memo[1] is upper and memo[2] is pending \
+                and memo[3] == self.stroke:
+            return memo[4]
         sign = self.stroke if self.s.mode == "pluck" else 1.0
-        memo = self._signed_memo
-        if memo[0] is lower and memo[1] is upper and memo[2] == (self._pending_rate, sign):
-            return memo[3]
         lz, lv, uz, uv = self._tip_slots
-        rate = self._pending_rate if self._pending_rate is not None else upper[uv] - lower[lv]
+        rate = pending if pending is not None else upper[uv] - lower[lv]
         signed = sign * gap(lower[lz], upper[uz], self.s.rest_gap), sign * rate
-        self._signed_memo = (lower, upper, (self._pending_rate, sign), signed)
+        self._signed_memo = (lower, upper, pending, self.stroke, signed)
         return signed
 
     def _engaged(self) -> bool:
@@ -271,27 +274,30 @@ class Master(StickingSteps, prediction.PredictedSteps):
             self._start_time, self._outputs = self.time, 1
             self.recorder.row(self, "output")
             self._probe_acceleration(min(self.s.max_step, self.s.output_interval) / 16)
+        # the loop's constants, looked up once (a clear step costs a few microseconds)
+        lower, stats, interval, max_step = self.lower, self.stats, self.s.output_interval, \
+            self.s.max_step
         try:
-            while self.time < stop_time - 1e-13:
-                target = min(self._start_time + self._outputs * self.s.output_interval,
-                             stop_time)
-                h = self._to_breakpoint(self._regular(min(self.s.max_step,
-                                                          target - self.time)))
-                t_end = self.time + h
+            while lower.time < stop_time - 1e-13:
+                target = min(self._start_time + self._outputs * interval, stop_time)
+                h = self._regular(min(max_step, target - lower.time))
+                if self.breakpoints is not None:
+                    h = self._to_breakpoint(h)
+                t_end = lower.time + h
                 if self.stuck:
                     self._drop_anchor()
                     self._stick_step(h)
-                elif not (self._predicted_step(h) or self._clear_step(h)):
+                elif not ((self._order and self._predicted_step(h)) or self._clear_step(h)):
                     self._drop_anchor()
                     self._free_step(h)
-                self.stats.communication_steps += 1
-                if self.time == t_end and abs(t_end - target) <= 1e-12 * max(1.0, target):
+                stats.communication_steps += 1
+                if lower.time == t_end and abs(t_end - target) <= 1e-12 * max(1.0, target):
                     for instance in self.instances:   # onto the output grid, not a sum of
                         instance.time = target        # steps (the FMUs take t from here)
                     self.recorder.row(self, "output")
                     self._outputs += 1
                 if on_step is not None:
-                    on_step(self.time)
+                    on_step(lower.time)
         except BaseException:
             self._anchor = None    # freeing could fail too and hide why: freeInstance frees it
             raise
@@ -343,9 +349,11 @@ class Master(StickingSteps, prediction.PredictedSteps):
     def _regular(self, h: float) -> float:
         """Snap a grid step to the nominal length it differs from only by rounding, so that
         every regular step reuses one cached propagator and is exact for that length."""
-        for nominal in (self.s.max_step, self.s.output_interval):
-            if abs(h - nominal) <= 1e-9 * nominal:
-                return nominal
+        s = self.s
+        if abs(h - s.max_step) <= 1e-9 * s.max_step:
+            return s.max_step
+        if abs(h - s.output_interval) <= 1e-9 * s.output_interval:
+            return s.output_interval
         return h
 
     # --- free flight -----------------------------------------------------------------
@@ -362,40 +370,47 @@ class Master(StickingSteps, prediction.PredictedSteps):
         (each FMU is deterministic), and False lets the caller take the step with its own
         saved state. A run gives the same numbers either way.
         """
-        if self.gate is not None or (self.s.mode == "pluck" and not self.armed) \
-                or self._pending_rate is not None:
+        if self.gate is not None or self._pending_rate is not None \
+                or (self.s.mode == "pluck" and not self.armed):
             return False
-        t0, enabled = self.time, self._contact_enabled()
+        t0, enabled = self.lower.time, self._contact_enabled()
         g0, r0 = self._signed()
-        if enabled and not self._clear_by_bound(g0, r0, h, _CLEAR_MARGIN):
+        if enabled and not self._clear_by_bound(g0, r0, h):
             return False
-        if self._anchor is None or len(self._anchor[1]) >= _ANCHOR_STEPS:
-            self._drop_anchor()
-            self._anchor = (self._save(), [])
+        steps = self._anchored()
         self._advance(h)
         g1, r1 = self._signed()
-        bound, self.accel_bound = self.accel_bound, max(self.accel_bound, abs(r1 - r0) / h)
+        bound = self.accel_bound
+        accel = abs(r1 - r0) / h
+        if accel > bound:           # max(bound, accel), a NaN left out as max() does
+            self.accel_bound = accel
         # what the search of a saved step would look at: a crossing, or a possible dip
         if enabled and (g1 <= 0.0 or self._dip_possible(g0, r0, g1, r1, h)):
             self.accel_bound = bound
             self._replay(t0)
             return False
-        return self._keep(t0, h, "clear_steps")
-
-    def _keep(self, t0: float, h: float, counter: str) -> bool:
-        """A step from t0 without a saved state of its own: its anchor re-runs it."""
-        self._anchor[1].append((t0, h))
-        setattr(self.stats, counter, getattr(self.stats, counter) + 1)
+        steps.append((t0, h))
+        self.stats.clear_steps += 1
         self._after_free_step()
         return True
+
+    def _anchored(self) -> list:
+        """The anchor's list of steps taken since its saved state: a new anchor (the FMUs'
+        state saved now) if there is none or it holds ``_ANCHOR_STEPS`` already. A step from
+        here without a saved state of its own appends (start time, h): a replay re-runs it."""
+        if self._anchor is None or len(self._anchor[1]) >= _ANCHOR_STEPS:
+            self._drop_anchor()
+            self._anchor = (self._save(), [])
+        return self._anchor[1]
 
     def _curvature(self) -> float:
         """The search's bound on |g''| (m/s^2): twice the largest seen (and never zero)."""
         return 2.0 * self.accel_bound + 1e-9
 
-    def _clear_by_bound(self, g0: float, r0: float, h: float, margin: float) -> bool:
-        """Does ``margin`` times the search's bound on |g''| keep g > 0 over a step h?"""
-        wide = margin * self._curvature()
+    def _clear_by_bound(self, g0: float, r0: float, h: float) -> bool:
+        """Does ``_CLEAR_MARGIN`` times the search's bound on |g''| keep g > 0 over a step h
+        (a clear step)?"""
+        wide = _CLEAR_MARGIN * self._curvature()
         return g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0
 
     def _replay(self, t0: float):
@@ -451,9 +466,10 @@ class Master(StickingSteps, prediction.PredictedSteps):
         self._after_free_step()
 
     def _after_free_step(self):
-        g, _ = self._signed()
-        if self.grazed and (g > _GRAZE_CLEARANCE or g < -_GRAZE_CLEARANCE):
-            self.grazed = False     # opened (or closed for real: the next step impacts)
+        if self.grazed:
+            g, _ = self._signed()
+            if g > _GRAZE_CLEARANCE or g < -_GRAZE_CLEARANCE:
+                self.grazed = False     # opened (or closed for real: the next step impacts)
         if self.s.mode == "controlled" and self.wrong_side and self.gap() > 0.0:
             self.wrong_side = False
             self._note("tips back on the right side: contact enabled")

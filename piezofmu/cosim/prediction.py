@@ -27,13 +27,11 @@ MIN_ORDER = 3       # g, g', g'', g''': the least that makes the bound useful
 MAX_ORDER = 7       # what the beam FMUs give; more costs reads for little gain
 MARGIN = 2.0        # B = MARGIN * the largest |g^(N)| seen
 _WALK_ROUNDS = 4    # expansions of L on the way to its first zero before its roots decide
-_FAR_MARGIN = 2.0   # steps this margin on the search's |g''| bound keeps clear: not here
 _ROUNDING_GAP = 1e-15  # m: a predicted gap this close to the actual one is rounding
 _CREEP = 1.0        # predicted steps this much shorter than h, with no contact in
                     # sight over h (g + g' h > 0), are left to the search
 _WINDOW_STEPS = 4   # a series read is looked ahead over this many steps
 _MIN_STEP = 1e-9    # s: separation steps shorter than this are left to the search
-ANCHOR_STEPS = 32   # steps taken from one saved state at most (the master's anchor)
 
 
 def _shifted(a, d: float) -> list:
@@ -191,7 +189,7 @@ class PredictedSteps:
         if self._pending_rate is not None:
             return self._separation_step(h)
         g0, r0 = self._signed()
-        if self._clear_by_bound(g0, r0, h, _FAR_MARGIN):
+        if self._clear_by_bound(g0, r0, h):
             return False                 # far from contact: a clear step, no derivatives
         polish = 1e-3 * self.s.event_tolerance
         if r0 < 0.0 and g0 <= -polish * r0:
@@ -213,9 +211,7 @@ class PredictedSteps:
         if not t0 < t0 + length or (length < _CREEP * h and not (r0 < 0.0 and
                                                                 -g0 < h * -r0)):
             return False                 # a bound too loose to help: the search decides
-        if self._anchor is None or len(self._anchor[1]) >= ANCHOR_STEPS:
-            self._drop_anchor()
-            self._anchor = (self._save(), [])
+        steps = self._anchored()
         self._advance(length)
         g1, r1 = self._signed()
         sample = series.remainder_sample(self.time - start, g1, _ROUNDING_GAP)
@@ -225,7 +221,7 @@ class PredictedSteps:
             return False
         self._window = window if length < until - t0 and self._free_inputs else None
         self.accel_bound = max(self.accel_bound, abs(r1 - r0) / length)
-        return self._keep(t0, length, "predicted_steps")
+        return self._keep(steps, t0, length)
 
     def _separation_step(self, h: float) -> bool:
         """The step after an impact, while its impulses wait for the next doStep (the
@@ -240,14 +236,22 @@ class PredictedSteps:
             return False
         t0 = self.time
         self._drop_anchor()
-        self._anchor = (self._save(), [])
+        steps = self._anchored()
         self._advance(length)
         g1, r1 = self._signed()
         self.accel_bound = max(self.accel_bound, abs(r1 - r0) / length)
         if g1 <= 0.0 or self._dip_possible(g0, r0, g1, r1, length):
             self._replay(t0)
             return False
-        return self._keep(t0, length, "predicted_steps")
+        return self._keep(steps, t0, length)
+
+    def _keep(self, steps: list, t0: float, h: float) -> bool:
+        """A predicted step from t0 without a saved state of its own: its anchor's
+        ``steps`` list it for a replay."""
+        steps.append((t0, h))
+        self.stats.predicted_steps += 1
+        self._after_free_step()
+        return True
 
     def _read_window(self, g0: float, r0: float, h: float):
         """(start, end, series): the gap's series now and the time up to which its lower

@@ -4,8 +4,10 @@ stick: the tips move together; chattering: a sequence of impacts that ends in st
 free vibration: at least three piezo cycles between consecutive events; rapid impact:
 fewer than three cycles between impacts, not ending in stick.
 """
+from .store import EVENTS
+
 PHASES = ("stick", "chattering", "free_vibration", "rapid_impact")
-_EVENTS = ("after_impact", "stick", "release")
+_EVENTS = {EVENTS.index(kind): kind for kind in ("after_impact", "stick", "release")}
 
 
 class PhaseTracker:
@@ -25,15 +27,22 @@ class PhaseTracker:
         self.pending = []           # rapid-impact intervals [start, end, energy]
         self.totals = {p: [0.0, 0.0] for p in PHASES}   # time_s, energy_j
 
-    def row(self, row: dict):
-        point = (row["time"], row[self.energy_key])
+    def attach(self, table, columns):
+        """Write to ``table``; rows are tuples in ``columns`` order (``event`` as its code,
+        ``store.EVENTS``)."""
+        self.table = table
+        self._at = [columns.index(c) for c in ("time", self.energy_key, "event")]
+
+    def row(self, row: tuple):
+        at_t, at_e, at_event = self._at
+        self.last = point = (row[at_t], row[at_e])
         if self.start is None:
             self.start = self.first = point
-        self.last = point
-        if row["event"] in _EVENTS:
-            self._event(point, row["event"])
+        kind = _EVENTS.get(row[at_event])
+        if kind is not None:
+            self._event(point, kind)
 
-    def impact(self, row: dict):
+    def impact(self, values: tuple):
         pass
 
     def _event(self, point, kind: str):

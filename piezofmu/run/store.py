@@ -10,6 +10,7 @@ memory (short runs from Python). ``export.py`` turns the spool into HDF5 and CSV
 import io
 import json
 import os
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ WINDOW_FIELDS = (("start", "s"), ("end", "s"), ("energy_j", "J"), ("average_powe
                  ("peak_voltage_v", "V"), ("impacts", "1"))
 PHASE_FIELDS = (("phase", None), ("start", "s"), ("end", "s"))
 SPOOL = "spool"
+_OUTPUT = EVENTS.index("output")
 
 
 class Table:
@@ -32,6 +34,7 @@ class Table:
     def __init__(self, path, dtype: np.dtype, truncate_to: int | None = None):
         self.path, self.dtype = (Path(path) if path else None), np.dtype(dtype)
         self._pending = []          # records not yet written, as tuples (cheap to append)
+        self._pack = _packer(self.dtype)
         if self.path is None:
             self._file = io.BytesIO()
             self._written = 0
@@ -57,7 +60,10 @@ class Table:
         if self._file.closed:
             return
         if self._pending:
-            self._file.write(np.array(self._pending, self.dtype).tobytes())
+            pack = self._pack
+            self._file.write(b"".join([pack(*record) for record in self._pending])
+                             if pack is not None else
+                             np.array(self._pending, self.dtype).tobytes())
             self._written += len(self._pending)
             self._pending = []
         self._file.flush()
@@ -94,6 +100,19 @@ class Table:
             self._file.close()
 
 
+_STRUCT_CODES = {"<f8": "d", "<u1": "B", "<i1": "b", "<i8": "q", "|u1": "B", "|i1": "b"}
+
+
+def _packer(dtype: np.dtype):
+    """``struct`` packing of one record into ``dtype``'s bytes (twice as fast as numpy's
+    conversion of tuples), or None where a field has another type."""
+    codes = [_STRUCT_CODES.get(dtype[name].str) for name in dtype.names]
+    if None in codes:
+        return None
+    packer = struct.Struct("<" + "".join(codes))
+    return packer.pack if packer.size == dtype.itemsize else None
+
+
 def _dtype(fields) -> np.dtype:
     return np.dtype([(name, "<i8" if name == "impacts" else "<f8") for name, _ in fields])
 
@@ -102,11 +121,15 @@ class RunStore:
     """The tables of a run and the observers that digest rows as they pass.
 
     ``columns``: (name, numpy dtype, unit) of the timeseries in recording order (``event``
-    is stored as its index in EVENTS). ``keep_rows=False`` keeps statistics only (phases,
-    windows, impacts). ``observers`` get ``row(row)`` and ``impact(row)`` with the row dicts;
-    each has ``name``, ``table``, ``state()`` and ``restore(state)`` for checkpoints.
-    ``counts`` (from a checkpoint) truncates existing tables to those record counts.
+    is stored as its index in EVENTS, ``event_code``). ``keep_rows=False`` keeps statistics
+    only (phases, windows, impacts). A row is a tuple in that order (``row(values)``), an
+    impact one in IMPACT_FIELDS order. ``observers`` are told the columns once
+    (``attach(table, columns)``, their table is ``tables[observer.name]``), then get
+    ``row(values)`` and ``impact(values)``; each has ``name``, ``state()`` and
+    ``restore(state)`` for checkpoints. ``counts`` (from a checkpoint) truncates existing
+    tables to those record counts.
     """
+    event_code = {name: i for i, name in enumerate(EVENTS)}
 
     def __init__(self, directory, columns, keep_rows=True, observers=(), counts=None):
         self.directory = Path(directory) / SPOOL if directory is not None else None
@@ -115,8 +138,6 @@ class RunStore:
         self.columns = [name for name, _, _ in columns]
         self.units = {name: unit for name, _, unit in columns}
         self.keep_rows = keep_rows
-        self._event_code = {name: i for i, name in enumerate(EVENTS)}
-        self._event_at = self.columns.index("event")
         dtypes = {"timeseries": np.dtype([(n, "<u1" if n == "event" else np.dtype(t).str)
                                           for n, t, _ in columns]),
                   "impacts": _dtype(IMPACT_FIELDS),
@@ -128,7 +149,10 @@ class RunStore:
         self._timeseries = self.tables["timeseries"]
         self.observers = list(observers)
         for observer in self.observers:
-            observer.table = self.tables[observer.name]
+            observer.attach(self.tables[observer.name], self.columns)
+        # what every row goes to, in order
+        self._row_sinks = ([self._timeseries.append] if keep_rows else []) + \
+            [observer.row for observer in self.observers]
         if self.directory is not None:
             meta = {"format": "piezofmu spool 1", "byte_order": "little",
                     "tables": {name: [list(f) for f in table.dtype.descr]
@@ -139,18 +163,14 @@ class RunStore:
     def _path(self, name):
         return self.directory / f"{name}.bin" if self.directory is not None else None
 
-    def row(self, row: dict):
-        if self.keep_rows:
-            values = [row[c] for c in self.columns]
-            values[self._event_at] = self._event_code[values[self._event_at]]
-            self._timeseries.append(tuple(values))
-        for observer in self.observers:
-            observer.row(row)
+    def row(self, values: tuple):
+        for sink in self._row_sinks:
+            sink(values)
 
-    def impact(self, row: dict):
-        self.tables["impacts"].append(tuple(row[name] for name, _ in IMPACT_FIELDS))
+    def impact(self, values: tuple):
+        self.tables["impacts"].append(values)
         for observer in self.observers:
-            observer.impact(row)
+            observer.impact(values)
 
     def state(self) -> dict:
         """Record counts and observer states, after flushing every table to disk."""
@@ -205,14 +225,23 @@ class WindowStatistics:
         self._open = None           # [start, energy at start, peak |v|, impacts]
         self._last = None           # (time, energy) of the last row
 
-    def row(self, row: dict):
-        t, energy, v = row["time"], row[self.energy_key], abs(row[self.voltage_key])
+    def attach(self, table, columns):
+        """Write to ``table``; rows are tuples in ``columns`` order."""
+        self.table = table
+        self._at = [columns.index(c) for c in ("time", self.energy_key, self.voltage_key,
+                                               "event")]
+
+    def row(self, row: tuple):
+        at_t, at_e, at_v, at_event = self._at
+        t, energy, v = row[at_t], row[at_e], abs(row[at_v])
         self._last = (t, energy)
         if self._open is None:
             self._open = [t, energy, v, 0]
             return
-        self._open[2] = max(self._open[2], v)
-        if row["event"] == "output" and t >= self._open[0] + self.window_s * (1 - 1e-9):
+        window = self._open
+        if v > window[2]:
+            window[2] = v
+        if row[at_event] == _OUTPUT and t >= window[0] + self.window_s * (1 - 1e-9):
             self._close(t, energy)
             self._open = [t, energy, v, 0]
 
@@ -222,7 +251,7 @@ class WindowStatistics:
             self.table.append((start, t, energy - e0, (energy - e0) / (t - start), peak,
                                impacts))
 
-    def impact(self, row: dict):
+    def impact(self, values: tuple):
         if self._open is not None:
             self._open[3] += 1
 
