@@ -33,6 +33,40 @@ def bare_loop(fmu_dir, fmus, steps: int, h: float) -> float:
     return wall
 
 
+def recorded_steps(run) -> list:
+    """Every doStep that ``run()`` makes, in order, as (instance name, time, h): the calls
+    of a master, rollbacks and event location included (this run is not timed)."""
+    calls, step = [], FmuInstance.step
+
+    def recording(instance, h):
+        calls.append((instance.name, instance.time, h))
+        step(instance, h)
+    FmuInstance.step = recording
+    try:
+        run()
+    finally:
+        FmuInstance.step = step
+    return calls
+
+
+def replay(fmu_dir, fmus, calls) -> float:
+    """Wall time (s) of the doSteps ``calls`` ((instance name, time, h), from
+    ``recorded_steps``) on fresh instances, in that order and nothing else: no state saving
+    or restoring, output reads or recording (the FMUs take each call's time as the
+    communication point, so the lengths, and the propagators they cache, are the run's)."""
+    instances = {instance: FmuInstance(fmu_dir / f"{name}.fmu", instance, params)
+                 for name, instance, params in fmus}
+    plan = [(instances[name], t, h) for name, t, h in calls if name in instances]
+    start = time.perf_counter()
+    for instance, t, h in plan:
+        instance.time = t
+        instance.step(h)
+    wall = time.perf_counter() - start
+    for instance in instances.values():
+        instance.close()
+    return wall
+
+
 def arguments(doc: str, argv=None, **defaults):
     """The script's options ``--name value``, typed and defaulted by ``defaults``."""
     import argparse

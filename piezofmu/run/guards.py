@@ -6,6 +6,7 @@ Errors before a run are ``ConfigError`` naming the keys; a non-finite state duri
 warning string (``summary.json`` ``warnings`` and stderr).
 """
 import math
+from operator import itemgetter
 
 from ..cosim.contact import gap
 from ..cosim.master import Settings
@@ -126,17 +127,26 @@ class FiniteWatch:
     def __init__(self, watched: dict):
         self.watched = [(label, instance, tuple(names), instance.slots(*names))
                         for label, (instance, names) in watched.items()]
+        # (batched read, getter of the watched values): one C-level pick per FMU
+        self._picks = [(instance.read, itemgetter(*slots, *slots[:1]))
+                       for _, instance, _, slots in self.watched]
 
     def __call__(self, time: float):
+        # one test for all: a sum is finite when every term is (an overflow of finite
+        # terms, or a slot picked twice, is told apart in ``_name``)
+        total = 0.0
+        for read, pick in self._picks:
+            total += sum(pick(read()))
+        if not math.isfinite(total):
+            self._name(time)
+
+    def _name(self, time: float):
         for label, instance, names, slots in self.watched:
             values = instance.read()
-            # one test for all: a sum is finite when every term is (an overflow of finite
-            # terms is told apart below)
-            if not math.isfinite(sum([values[slot] for slot in slots])):
-                for name, slot in zip(names, slots):
-                    if not math.isfinite(values[slot]):
-                        raise NonFiniteState(f"{label}.{name} became {values[slot]!r} at "
-                                             f"t = {time:.12g} s")
+            for name, slot in zip(names, slots):
+                if not math.isfinite(values[slot]):
+                    raise NonFiniteState(f"{label}.{name} became {values[slot]!r} at "
+                                         f"t = {time:.12g} s")
 
 
 # --- after a run --------------------------------------------------------------------------

@@ -164,7 +164,9 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
                                             output["checkpoint_interval_s"],
                                             output["checkpoint_wall_s"])
         watch = guards.FiniteWatch({key: (instances[key], WATCHED[key]) for key in WATCHED})
-        after_step = [bar, *([saver] if saver is not None else []), watch, stop]
+        # a bar that is not shown, or no checkpoints: nothing to call after each step
+        after_step = [call for call in (bar if bar.bar is not None else None, saver, watch,
+                                        stop) if call is not None]
 
         def on_step(time):
             for call in after_step:
