@@ -14,6 +14,7 @@ index the one list ``read()`` returns. The model description is parsed once per 
 and process.
 """
 import atexit
+import copy
 import ctypes
 import itertools
 import os
@@ -33,6 +34,8 @@ _counter = itertools.count()
 _WARNING = 1          # fmi2Warning: worse statuses are errors
 _extracted: dict = {}
 _descriptions: dict = {}      # (path, mtime, size) -> fmpy ModelDescription (read-only)
+_slaves: dict = {}            # (extraction, model identifier) -> fmpy FMU2Slave, never
+                              # instantiated: the loaded library and its ctypes functions
 _PREFIX = "piezofmu-fmu-"       # + pid: the extraction folders of one process
 
 
@@ -67,6 +70,21 @@ def _description(path: Path):
     return _descriptions[key]
 
 
+def _slave(description, unzipdir: str, instance_name: str) -> FMU2Slave:
+    """An fmpy FMU2Slave for one instance: a copy of one per extracted FMU and process, so
+    that the library is loaded and its functions typed once (fmpy inspects the signature
+    of every FMI function for each FMU2Slave: ~0.9 ms); a copy shares the library and the
+    functions and has its own instance name, component and callbacks."""
+    identifier = description.coSimulation.modelIdentifier
+    key = (unzipdir, identifier)
+    if key not in _slaves:
+        _slaves[key] = FMU2Slave(guid=description.guid, unzipDirectory=unzipdir,
+                                 modelIdentifier=identifier)
+    slave = copy.copy(_slaves[key])
+    slave.instanceName, slave.component, slave.callbacks = instance_name, None, None
+    return slave
+
+
 def loaded_fmus() -> int:
     """How many FMU files this process has extracted and loaded (never unloaded)."""
     return len(_extracted)
@@ -91,6 +109,11 @@ def _remove_stale_extractions():
             shutil.rmtree(folder, ignore_errors=True)
         except PermissionError:
             continue            # alive, another user's
+
+
+#: FMI type -> (conversion of a value, fmpy setter) of ``FmuInstance.set``
+_SETTERS = {"Real": (float, "setReal"), "Boolean": (bool, "setBoolean"),
+            "String": (str, "setString")}
 
 
 class FmuError(RuntimeError):
@@ -120,9 +143,7 @@ class FmuInstance:
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.description.guid, unzipDirectory=_unzipped(self.path),
-                             modelIdentifier=self.description.coSimulation.modelIdentifier,
-                             instanceName=self.name)
+        self.fmu = _slave(self.description, _unzipped(self.path), self.name)
         self._call("instantiate", lambda: self.fmu.instantiate(callbacks=self._callbacks,
                                                                loggingOn=True))
         self._bind_fast_calls()
@@ -234,18 +255,18 @@ class FmuInstance:
             raise KeyError(f"FMU {self.name!r} has no variable {name!r}") from None
 
     def set(self, **values):
-        """Set variables by name; the FMI type follows the model description."""
+        """Set variables by name, one call per FMI type (the type follows the model
+        description; Real where it is another)."""
         self._values = self._derived = None   # outputs may depend on inputs (feedthrough)
+        groups = {}
         for name, value in values.items():
             kind = self.variables[name].type if name in self.variables else None
-            vr = [self.vr(name)]
-            if kind == "Boolean":
-                self._call(f"setBoolean({name})", lambda: self.fmu.setBoolean(vr, [bool(value)]))
-            elif kind == "String":
-                self._call(f"setString({name})",
-                           lambda: self.fmu.setString(vr, [str(value)]))
-            else:
-                self._call(f"setReal({name})", lambda: self.fmu.setReal(vr, [float(value)]))
+            groups.setdefault(kind if kind in _SETTERS else "Real", []).append(name)
+        for kind, names in groups.items():
+            convert, setter = _SETTERS[kind]
+            vrs, converted = [self.vr(n) for n in names], [convert(values[n]) for n in names]
+            self._call(f"set{kind}({', '.join(names)})",
+                       lambda: getattr(self.fmu, setter)(vrs, converted))
 
     def get(self, *names):
         """Values by name (a single value for one name); outputs from ``read()``, the

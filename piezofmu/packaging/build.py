@@ -52,13 +52,22 @@ def source_files() -> list[Path]:
     return files
 
 
+_hashes: dict = {}     # the sources' (path, mtime, size) -> their hash, in this process
+
+
 def source_hash() -> str:
-    """Short SHA-256 over the bundled sources (names and contents)."""
-    digest = hashlib.sha256()
-    for path in source_files():
-        digest.update(path.relative_to(ROOT).as_posix().encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()[:12]
+    """Short SHA-256 over the bundled sources (names and contents); computed once per
+    version of the files (an edit changes a file's mtime or size), as every run asks."""
+    files = source_files()
+    signature = tuple((str(path), stat.st_mtime_ns, stat.st_size)
+                      for path in files for stat in (path.stat(),))
+    if signature not in _hashes:
+        digest = hashlib.sha256()
+        for path in files:
+            digest.update(path.relative_to(ROOT).as_posix().encode())
+            digest.update(path.read_bytes())
+        _hashes[signature] = digest.hexdigest()[:12]
+    return _hashes[signature]
 
 
 def bundled_package_name() -> str:
