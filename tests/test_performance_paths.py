@@ -7,8 +7,9 @@ Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 20 impacts):
     steps whose bound fails are re-run and searched, with the same impacts;
   * impact times agree with the exact event-driven reference (matrix exponentials of the
     coupled flow, ``analysis.trajectory.EventSimulation``) to 1e-13 s;
-  * batched output reads (``FmuInstance.outputs``) return what single getReal calls return,
-    and an FMU the configuration does not use (the controller in bounce mode) is absent;
+  * batched output reads (``FmuInstance.read``) return what single getReal calls return,
+    an event search's (``read_few``) reads the tips alone, and an FMU the configuration does
+    not use (the controller in bounce mode) is absent;
   * a beam FMU steps the same bits whatever step lengths came before (a state restored in
     another instance continues identically).
 """
@@ -117,6 +118,31 @@ def test_batched_outputs_equal_single_reads(instantiate):
     single = [piezo.fmu.getReal([piezo.vr(name)])[0] for name in names]
     assert batched == single
     assert piezo.get("zdot") != 0.0 and piezo.get("work_contact") > 0.0
+
+
+def test_read_few_reads_the_tips_alone_until_a_row_needs_more(instantiate):
+    """``read_few`` (an event search's read): z and zdot in one getReal of those two, the
+    values single getReal calls give, in ``read()``'s layout; the full batch once read
+    serves it; a step makes both stale."""
+    params = fmu_parameters(short_config())["piezo"]
+    piezo = instantiate("PiezoBimorph", **params)
+    tips = piezo.few("z", "zdot")
+    piezo.slots("voltage", "energy")            # a recorder's outputs join the batch
+    calls = []
+    get_real = piezo._get_real
+    piezo._get_real = lambda *args: calls.append(args[2]) or get_real(*args)
+    for _ in range(2):
+        piezo.set(impulse=1e-4)
+        piezo.step(1.3e-3)
+        few = piezo.read_few()
+        assert calls[-1] == 2 and piezo.read_few() is few      # one read of two values
+        assert [few[slot] for slot in tips] == \
+            [piezo.fmu.getReal([piezo.vr(name)])[0] for name in ("z", "zdot")]
+        assert few[tips[1]] != 0.0 and sum(value is None for value in few) == len(few) - 2
+        full = piezo.read()
+        assert calls[-1] == len(full) and piezo.read_few() is full
+        assert [full[slot] for slot in tips] == [few[slot] for slot in tips]
+    assert calls == [2, len(full)] * 2
 
 
 def test_step_bits_do_not_depend_on_earlier_step_lengths(instantiate):

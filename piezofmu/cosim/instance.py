@@ -168,6 +168,8 @@ class FmuInstance:
         self._free_state = functions["fmi2FreeFMUstate"]
         self._get_derivatives = functions["fmi2GetRealOutputDerivatives"]
         self._values = None       # the batched outputs now (list in slot order), None: unknown
+        self._partial = None      # the same list with only the few outputs (``few``) read
+        self._few = None          # (vr array, value array, their slots) of ``read_few``
         self._derived = None      # (name, order, [derivatives 1..order]) now, None: unknown
         self._derivative_arrays = {}  # (name, order) -> (vr array, order array, value array)
         self._slot = {}           # output name -> its position in ``read()``'s list
@@ -187,7 +189,7 @@ class FmuInstance:
             ctype = fmi2Real if var.type == "Real" else fmi2Boolean
             self._arrays[var.type] = ((fmi2ValueReference * len(batch))(
                 *(self.vr(n) for n in batch)), (ctype * len(batch))())
-        self._values = self._derived = None
+        self._values = self._partial = self._derived = None
 
     def slots(self, *names) -> tuple:
         """Positions of the outputs ``names`` in the list ``read()`` returns (they join
@@ -198,6 +200,34 @@ class FmuInstance:
         except KeyError as missing:
             raise KeyError(f"FMU {self.name!r} has no Real or Boolean output {missing}") \
                 from None
+
+    def few(self, *names) -> tuple:
+        """Make the Real outputs ``names`` the ones ``read_few`` reads (they join the batch
+        too); their positions (``slots``)."""
+        slots = self.slots(*names)
+        if any(self.variables[name].type != "Real" for name in names):
+            raise KeyError(f"FMU {self.name!r}: read_few reads Real outputs, not {names}")
+        self._few = ((fmi2ValueReference * len(names))(*(self.vr(n) for n in names)),
+                     (fmi2Real * len(names))(), slots)
+        return slots
+
+    def read_few(self) -> list:
+        """``read()``'s list where it is known; else one getReal of the few outputs alone
+        (``few``; a state inside an event search needs no more), in a list of the same
+        layout whose other positions are None, kept until the next step, set or restore."""
+        if self._values is not None or self._few is None:
+            return self.read()
+        partial = self._partial
+        if partial is None:
+            vrs, buffer, slots = self._few
+            start = len(self.messages)
+            self._check("get outputs", self._get_real(self._component, vrs, len(vrs), buffer),
+                        start)
+            partial = [None] * len(self._slot)
+            for slot, value in zip(slots, buffer):
+                partial[slot] = value
+            self._partial = partial
+        return partial
 
     def _check(self, what: str, status: int, start: int):
         """Raise FmuError for a status worse than warning, in the context of fmpy's
@@ -257,7 +287,8 @@ class FmuInstance:
     def set(self, **values):
         """Set variables by name, one call per FMI type (the type follows the model
         description; Real where it is another)."""
-        self._values = self._derived = None   # outputs may depend on inputs (feedthrough)
+        # outputs may depend on inputs (feedthrough)
+        self._values = self._partial = self._derived = None
         groups = {}
         for name, value in values.items():
             kind = self.variables[name].type if name in self.variables else None
@@ -295,7 +326,7 @@ class FmuInstance:
     def set_derivative(self, name: str, value: float):
         """First time derivative of the Real input ``name`` over the next doStep
         (fmi2SetRealInputDerivatives, order 1)."""
-        self._values = self._derived = None
+        self._values = self._partial = self._derived = None
         self._call(f"setRealInputDerivatives({name})",
                    lambda: self.fmu.setRealInputDerivatives([self.vr(name)], [1], [float(value)]))
 
@@ -330,7 +361,7 @@ class FmuInstance:
 
     def step(self, h: float):
         """doStep from the current time by h (s), allowing later rollback."""
-        self._values = self._derived = None
+        self._values = self._partial = self._derived = None
         start = len(self.messages)
         status = self._do_step(self._component, self.time, h, 0)
         if status > _WARNING:
@@ -346,7 +377,7 @@ class FmuInstance:
 
     def set_state(self, state):
         handle, self.time = state
-        self._values = self._derived = None
+        self._values = self._partial = self._derived = None
         start = len(self.messages)
         self._check("setFMUstate", self._set_state(self._component, handle), start)
 
@@ -359,7 +390,7 @@ class FmuInstance:
         return bytes(self._call("serializeFMUstate", lambda: self.fmu.serializeFMUstate(state[0])))
 
     def deserialize(self, data: bytes, time: float):
-        self._values = self._derived = None
+        self._values = self._partial = self._derived = None
         return self._call("deSerializeFMUstate", lambda: self.fmu.deSerializeFMUstate(data)), time
 
     def close(self):

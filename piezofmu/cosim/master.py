@@ -141,7 +141,8 @@ class Master(StickingSteps, prediction.PredictedSteps):
         self._held_force = 0.0      # f_contact currently set in the FMUs
         self._gap_per_force = {}    # step length -> dg/dF of a force held over it
         self._anchor = None         # (saved state, [(start time, h)] of the clear steps since)
-        self._tip_slots = lower.slots("z", "zdot") + upper.slots("z", "zdot")
+        self._tip_slots = lower.few("z", "zdot") + upper.few("z", "zdot")
+        self._searching = False     # the FMUs are at a point of an event search (``_go``)
         self._signed_memo = (None, None, None, None, None)
         self._order = prediction.order_of(lower, upper) if settings.output_derivatives else 0
         self.derivative_bound = 0.0     # largest |g^(N)| seen (N = self._order)
@@ -186,6 +187,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
         return h
 
     def _advance(self, h: float, force: float = 0.0):
+        self._searching = False
         self._pending_rate = self.pending_velocities = None
         if force != self._held_force:      # after a rollback the FMUs hold what was saved
             self._window = None
@@ -212,14 +214,24 @@ class Master(StickingSteps, prediction.PredictedSteps):
             instance.free_state(state)
 
     def _go(self, saved, t0: float, h: float, force: float = 0.0):
-        """Roll back to ``saved`` (taken at t0) and step by h."""
+        """Roll back to ``saved`` (taken at t0) and step by h: a point of an event search,
+        where the master reads the tips alone (``_reads``)."""
         self._restore(saved)
         if h > 0.0:
             self._advance(h, force)
+        self._searching = True
+
+    def _reads(self):
+        """The two FMUs' batched reads: at a communication point all outputs (the guards
+        and the rows read them after the step: one getReal per FMU), inside an event
+        search only the tips' z and zdot until a row needs more (``FmuInstance.read_few``)."""
+        if self._searching:
+            return self.lower.read_few(), self.upper.read_few()
+        return self.lower.read(), self.upper.read()
 
     def _tips(self):
         """(z_lower, zdot_lower, z_upper, zdot_upper), from one batched read per FMU."""
-        lower, upper = self.lower.read(), self.upper.read()
+        lower, upper = self._reads()
         lz, lv, uz, uv = self._tip_slots
         return lower[lz], lower[lv], upper[uz], upper[uv]
 
@@ -239,7 +251,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
         """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it;
         kept while the FMUs' batched reads (the same lists), the pending rate (the same
         object) and the stroke hold (the stroke changes in pluck mode alone)."""
-        lower, upper = self.lower.read(), self.upper.read()
+        lower, upper = self._reads()
         pending, memo = self._pending_rate, self._signed_memo
         if memo[0] is lower and memo[1] is upper and memo[2] is pending \
                 and memo[3] == self.stroke:
@@ -335,6 +347,7 @@ class Master(StickingSteps, prediction.PredictedSteps):
         t0, saved = self.time, self._save()
         g0, r0 = self._signed()
         self._advance(h)
+        self._searching = True      # a trial point: the tips alone are read
         g1, r1 = self._signed()
         self._go(saved, t0, 0.0)
         self._free(saved)
