@@ -13,32 +13,14 @@ Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 20 impacts):
   * a beam FMU steps the same bits whatever step lengths came before (a state restored in
     another instance continues identically).
 """
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from piezofmu.analysis.system import CoupledSystem
-from piezofmu.analysis.trajectory import EventSimulation
+from impact_rich import assert_exact_impact_times, run, short_config
 from piezofmu.cosim import master as master_module
 from piezofmu.cosim import prediction
 from piezofmu.cosim.master import Master
-from piezofmu.run.config import load_config
-from piezofmu.run.simulation import simulate
 from piezofmu.run.wiring import fmu_parameters
-
-IMPACT_RICH = Path(__file__).resolve().parent.parent / "benchmarks" / "impact_rich.toml"
-STOP = 0.4
-
-
-def short_config(**overrides):
-    return load_config(IMPACT_RICH, {"simulation.stop_time_s": STOP, **overrides})
-
-
-def run(fmu_dir, config):
-    result = simulate(config, fmu_dir=fmu_dir, progress=False)
-    assert result.error is None, result.error
-    return result
 
 
 def same_run(a, b):
@@ -91,17 +73,7 @@ def test_predicted_steps_re_run_where_their_bound_fails(fmu_dir, saved_every_ste
 
 
 def test_impact_times_match_the_exact_reference(saved_every_step):
-    config = short_config()
-    system = CoupledSystem(config)
-    exact = EventSimulation(system).run(system.from_tips(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-                                        0.0, STOP)
-    ours = saved_every_step.impacts["t"]
-    ref = np.array([i["t"] for i in exact.impacts])
-    assert len(ours) == len(ref) >= 10
-    # the issue's measure: the first 10 impacts (measured 2e-15 s); later ones drift by
-    # the motion's sensitivity to rounding (measured 1.0e-13 s by the 20th)
-    assert np.max(np.abs(ours[:10] - ref[:10])) < 1e-13
-    assert np.max(np.abs(ours - ref)) < 1e-12
+    assert_exact_impact_times(saved_every_step)
 
 
 def test_bounce_mode_has_no_controller(saved_every_step):

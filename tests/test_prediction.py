@@ -18,27 +18,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezofmu.analysis.system import CoupledSystem
-from piezofmu.analysis.trajectory import EventSimulation
+from impact_rich import assert_exact_impact_times, short_config
+from impact_rich import run as run_config
 from piezofmu.cosim.instance import FmuError
-from piezofmu.run.config import load_config
-from piezofmu.run.simulation import simulate
 from piezofmu.run.wiring import fmu_parameters
 
-IMPACT_RICH = Path(__file__).resolve().parent.parent / "benchmarks" / "impact_rich.toml"
-STOP = 0.4
 ORDER = 7
 
 
-def short_config(predict=True):
-    return load_config(IMPACT_RICH, {"simulation.stop_time_s": STOP,
-                                     "simulation.predict_events": predict})
-
-
-def run(fmu_dir, config=None):
-    result = simulate(config or short_config(), fmu_dir=fmu_dir, progress=False)
-    assert result.error is None, result.error
-    return result
+def run(fmu_dir, predict=True):
+    return run_config(fmu_dir, short_config(**{"simulation.predict_events": predict}))
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +38,7 @@ def predicted(fmu_dir):
 @pytest.fixture(scope="module")
 def searched(fmu_dir):
     """The same run with prediction switched off (the default): the search alone."""
-    return run(fmu_dir, short_config(predict=False))
+    return run(fmu_dir, predict=False)
 
 
 def test_beam_declares_its_derivative_order(instantiate):
@@ -134,15 +123,7 @@ def test_predicted_impacts_are_the_searched_ones(predicted, searched):
 
 
 def test_predicted_impacts_match_the_exact_reference(predicted):
-    config = short_config()
-    system = CoupledSystem(config)
-    exact = EventSimulation(system).run(system.from_tips(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-                                        0.0, STOP)
-    ref = np.array([i["t"] for i in exact.impacts])
-    ours = predicted.impacts["t"]
-    assert len(ours) == len(ref)
-    assert np.max(np.abs(ours[:10] - ref[:10])) < 1e-13
-    assert np.max(np.abs(ours - ref)) < 1e-12
+    assert_exact_impact_times(predicted)
 
 
 def _without_derivatives(source: Path, target: Path):

@@ -132,20 +132,14 @@ class GapSeries:
         return False, d
 
     def _root_zero(self, h: float, bound: float):
-        """First zero of L in (0, h] from the roots of the polynomial (the companion
-        matrix's eigenvalues); roots with a small imaginary part count as real (a near
-        touch is stopped at, not stepped over)."""
+        """First zero of L in (0, h] from the roots of the polynomial (``np.roots``: the
+        companion matrix's eigenvalues); roots with a small imaginary part count as real
+        (a near touch is stopped at, not stepped over)."""
         n = self.order
         # in u = s / h (coefficients of comparable size), highest power first
         scaled = [-bound * h ** n / self.factorial] + [self.c[k] * h ** k
                                                       for k in range(n - 1, -1, -1)]
-        while scaled and scaled[0] == 0.0:
-            scaled.pop(0)
-        if len(scaled) < 2:
-            return None
-        companion = np.diag(np.ones(len(scaled) - 2), -1)
-        companion[0, :] = [-x / scaled[0] for x in scaled[1:]]
-        roots = np.linalg.eigvals(companion)
+        roots = np.roots(scaled)
         candidates = [r.real for r in roots.tolist()
                       if 0.0 < r.real <= 1.0 and abs(r.imag) <= 1e-6 * abs(r)]
         if not candidates:
