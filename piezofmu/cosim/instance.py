@@ -166,6 +166,8 @@ class FmuInstance:
         self._get_state = functions["fmi2GetFMUstate"]
         self._set_state = functions["fmi2SetFMUstate"]
         self._free_state = functions["fmi2FreeFMUstate"]
+        self._set_real = functions["fmi2SetReal"]
+        self._real_inputs = {}    # value references -> (vr array, value array) of setReal
         self._get_derivatives = functions["fmi2GetRealOutputDerivatives"]
         self._values = None       # the batched outputs now (list in slot order), None: unknown
         self._partial = None      # the same list with only the few outputs (``few``) read
@@ -245,14 +247,21 @@ class FmuInstance:
         set or state restore. The list is the instance's: read it, do not change it."""
         values = self._values
         if values is None:
-            start = len(self.messages)
-            reals = self._arrays.get("Real")
+            arrays, start = self._arrays, len(self.messages)
+            if len(arrays) == 1 and "Real" in arrays:     # Reals alone: the common case
+                vrs, buffer = arrays["Real"]
+                status = self._get_real(self._component, vrs, len(vrs), buffer)
+                if status > _WARNING:
+                    self._check("get outputs", status, start)
+                self._values = values = buffer[:]
+                return values
+            reals = arrays.get("Real")
             if reals is not None:
                 vrs, buffer = reals
                 self._check("get outputs", self._get_real(self._component, vrs, len(vrs),
                                                           buffer), start)
                 values = buffer[:]
-            if "Boolean" in self._arrays:
+            if "Boolean" in arrays:
                 values = self._with_booleans(values, start)
             self._values = values = values if values is not None else []
         return values
@@ -286,7 +295,8 @@ class FmuInstance:
 
     def set(self, **values):
         """Set variables by name, one call per FMI type (the type follows the model
-        description; Real where it is another)."""
+        description; Real where it is another). Reals go straight to fmi2SetReal (an
+        impulse or a contact force is set during a run), the others through fmpy."""
         # outputs may depend on inputs (feedthrough)
         self._values = self._partial = self._derived = None
         groups = {}
@@ -296,8 +306,24 @@ class FmuInstance:
         for kind, names in groups.items():
             convert, setter = _SETTERS[kind]
             vrs, converted = [self.vr(n) for n in names], [convert(values[n]) for n in names]
+            if kind == "Real":
+                self._set_reals(names, vrs, converted)
+                continue
             self._call(f"set{kind}({', '.join(names)})",
                        lambda: getattr(self.fmu, setter)(vrs, converted))
+
+    def _set_reals(self, names, vrs, values):
+        key = tuple(vrs)
+        arrays = self._real_inputs.get(key)
+        if arrays is None:
+            arrays = self._real_inputs[key] = ((fmi2ValueReference * len(vrs))(*vrs),
+                                               (fmi2Real * len(vrs))())
+        vr_array, value_array = arrays
+        value_array[:] = values
+        start = len(self.messages)
+        status = self._set_real(self._component, vr_array, len(vrs), value_array)
+        if status > _WARNING:
+            self._check(f"setReal({', '.join(names)})", status, start)
 
     def get(self, *names):
         """Values by name (a single value for one name); outputs from ``read()``, the

@@ -251,7 +251,10 @@ class Master(StickingSteps, prediction.PredictedSteps):
         """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it;
         kept while the FMUs' batched reads (the same lists), the pending rate (the same
         object) and the stroke hold (the stroke changes in pluck mode alone)."""
-        lower, upper = self._reads()
+        if self._searching:         # ``_reads``, written out: this is called every step
+            lower, upper = self.lower.read_few(), self.upper.read_few()
+        else:
+            lower, upper = self.lower.read(), self.upper.read()
         pending, memo = self._pending_rate, self._signed_memo
         if memo[0] is lower and memo[1] is upper and memo[2] is pending \
                 and memo[3] == self.stroke:
