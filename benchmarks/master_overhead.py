@@ -18,13 +18,27 @@ Runs: model I (examples/model1_bounce.toml, 2 s, 17 impacts) at 10 ms and 0.5 ms
 and issue 13's impact-rich run (benchmarks/impact_rich.toml, 86 impacts) at 1 ms. Each
 figure is the best of ``--repeat`` runs in this one process (the machine is shared: the
 ratio of two figures measured side by side is what counts).
+
+Last line: the master's own Python per clear step, per output row and per on_step, with
+the FMUs replaced by ``FreeTips`` (two tips in free sinusoidal flight far apart, in plain
+Python, whose own step and read cost is measured alongside and subtracted): 2000 steps of
+1 ms, all clear, one row each; the row with the recorder, RunStore, phases and windows of
+``simulate``, on_step with its FiniteWatch and stop check (no progress bar).
 """
+import math
+import time
+from types import SimpleNamespace
 from pathlib import Path
 
 import timing
+from piezofmu.cosim.master import Master, Settings
+from piezofmu.cosim.record import Recorder
 from piezofmu.packaging.cache import ensure_fmus
+from piezofmu.run import guards, outputs
 from piezofmu.run.config import load_config
-from piezofmu.run.simulation import simulate
+from piezofmu.run.phases import PhaseTracker
+from piezofmu.run.simulation import WATCHED, _columns, after_each_step, simulate
+from piezofmu.run.store import RunStore, WindowStatistics
 from piezofmu.run.wiring import fmu_parameters
 
 HERE = Path(__file__).resolve().parent
@@ -52,6 +66,95 @@ def measured(fmu_dir, config, repeat: int):
     return master, every, sum(1 for name, _, _ in calls if name == "driving"), stats
 
 
+class FreeTips:
+    """Stands in for an FmuInstance: a tip in free flight z = a sin(w t), outputs in one
+    list (the batched read), stepped and restored at no FMU cost."""
+
+    NAMES = ("z", "zdot", "m_eff", "voltage", "power", "energy", "energy_stored")
+
+    def __init__(self, amplitude: float, frequency_hz: float):
+        self.a, self.w, self.time, self._values = amplitude, 2 * math.pi * frequency_hz, 0.0, None
+        self.variables = {n: SimpleNamespace(type="Real", unit=None) for n in self.NAMES}
+        self._slot = {n: i for i, n in enumerate(self.NAMES)}
+
+    def slots(self, *names):
+        return tuple(self._slot[n] for n in names)
+
+    few = slots
+
+    def read(self):
+        if self._values is None:
+            s, c = math.sin(self.w * self.time), math.cos(self.w * self.time)
+            self._values = [self.a * s, self.a * self.w * c, 1e-3, s, s * s, self.time, 1.0]
+        return self._values
+
+    read_few = read
+
+    def get(self, *names):
+        values = [self.read()[self._slot[n]] for n in names]
+        return values[0] if len(names) == 1 else values
+
+    def step(self, h):
+        self._values = None
+        self.time += h
+
+    def set(self, **values):
+        self._values = None
+
+    def get_state(self):
+        return None, self.time
+
+    def set_state(self, state):
+        self._values, self.time = None, state[1]
+
+    def free_state(self, state):
+        pass
+
+
+def own_python(repeat: int):
+    """(us per clear step, per output row, per on_step) of the master's own Python."""
+    steps, h = 2000, 1e-3
+
+    class NoRows:
+        def row(self, master, event):
+            pass
+
+    def wall(rows: bool, after_step: bool) -> float:
+        lower, upper = FreeTips(1e-3, 14.0), FreeTips(1e-4, 90.0)
+        tips = {"driving": lower, "piezo": upper}
+        probes = {f"{key}.{name}": (tips[key], name) for key, name in
+                  (("driving", "z"), ("driving", "zdot"), ("piezo", "z"), ("piezo", "zdot"),
+                   ("piezo", "voltage"), ("piezo", "power"), ("piezo", "energy"))}
+        recorder = NoRows() if not rows else Recorder(None, probes, sink=RunStore(
+            None, _columns(probes), True, [PhaseTracker(0.01), WindowStatistics(1.0 / 14)]))
+        master = Master(lower, upper, Settings(mode="bounce", restitution=0.8, rest_gap=0.01,
+                                               max_step=h, output_interval=h), recorder)
+        with outputs.stop_signals() as stop:
+            on_step = after_each_step(guards.FiniteWatch(
+                {key: (tips[key], WATCHED[key]) for key in WATCHED}), stop) \
+                if after_step else None
+            start = time.perf_counter()
+            master.run(steps * h, on_step=on_step)
+            wall = time.perf_counter() - start
+        assert master.stats.clear_steps == master.stats.communication_steps == steps
+        return wall
+
+    def tips_alone() -> float:
+        lower, upper = FreeTips(1e-3, 14.0), FreeTips(1e-4, 90.0)
+        start = time.perf_counter()
+        for _ in range(steps):
+            lower.step(h)
+            upper.step(h)
+            lower.read()
+            upper.read()
+        return time.perf_counter() - start
+
+    best = [min(fn() for _ in range(repeat)) for fn in (
+        tips_alone, lambda: wall(False, False), lambda: wall(True, False),
+        lambda: wall(True, True))]
+    return tuple(1e6 * (b - a) / steps for a, b in zip(best, best[1:]))
+
+
 def main(argv=None):
     args = timing.arguments(__doc__, argv, repeat=5)
     fmu_dir = ensure_fmus()
@@ -74,6 +177,10 @@ def main(argv=None):
               f"{every:.3f} s) (with simulation.predict_events: master {p_master:.3f} s, "
               f"ratios {p_master / bare:.2f} and {p_master / p_every:.2f}, {p_steps} doSteps "
               f"per FMU)")
+    clear, row, after = own_python(max(args.repeat, 5))
+    print(f"the master's own Python (free-flying tips in Python instead of FMUs, their cost "
+          f"subtracted): {clear:.2f} us per clear step, {row:.2f} us per output row, "
+          f"{after:.2f} us per on_step (FiniteWatch and stop check)")
     return ratios
 
 

@@ -101,7 +101,9 @@ class Recorder:
         return self._event_code[event] if self.sink is not None else event
 
     def row(self, master, event: str):
-        self._row(self.values(master, self._event(event)))
+        if self.sink is not None:       # ``_row``, written out: a row per output point
+            return self.sink.row(self.values(master, self._event_code[event]))
+        self._row(self.values(master, event))
 
     def _row(self, values: tuple):
         if self.sink is not None:

@@ -164,13 +164,7 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
                                             output["checkpoint_interval_s"],
                                             output["checkpoint_wall_s"])
         watch = guards.FiniteWatch({key: (instances[key], WATCHED[key]) for key in WATCHED})
-        # a bar that is not shown, or no checkpoints: nothing to call after each step
-        after_step = [call for call in (bar if bar.bar is not None else None, saver, watch,
-                                        stop) if call is not None]
-
-        def on_step(time):
-            for call in after_step:
-                call(time)
+        on_step = after_each_step(bar if bar.bar is not None else None, saver, watch, stop)
         error = interrupted = None
         try:
             stop(master.time)
@@ -202,6 +196,17 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
             store.remove_tables()
             return open_result(out_dir)
     return result
+
+
+def after_each_step(*calls):
+    """``Master.run``'s on_step: each of ``calls`` in order, those that are None (a bar
+    that is not shown, no checkpoints) left out, as they would be called for nothing."""
+    calls = [call for call in calls if call is not None]
+
+    def on_step(time: float):
+        for call in calls:
+            call(time)
+    return on_step
 
 
 def _base_period(config) -> float:
