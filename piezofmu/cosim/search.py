@@ -1,0 +1,168 @@
+"""The event search of the master: where the gap g of two FMUs' tips reaches zero inside a
+step (``EventSearch``, mixed into ``master.Master``; docs/design.md "Contact").
+
+The FMUs are at the end of a step whose start was saved; a sign change of g brackets a
+zero, a touch-and-return inside the step is excluded with the bound |g''| <= a (the
+master's ``_curvature``), else the interval is halved and searched again, each point
+reached by rolling back to the saved state and stepping there (``_go``). A bracketed
+zero is located by safeguarded Newton on g with the exact rate g', from the zero of the
+cubic Hermite interpolant, to far inside ``event_tolerance``; switches that decide what
+comes next (engagement, a stroke reversal) are bisected to ``switch_tolerance``.
+"""
+_MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
+
+
+def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
+    """Zero in (lo, hi) of the cubic Hermite interpolant of g, g' (g(lo) > 0 >= g(hi)),
+    by bisection-safeguarded Newton on the cubic; the midpoint if the data do not bracket."""
+    h = hi - lo
+    if not h > 0.0:
+        return lo
+
+    def cubic(s):      # value and slope at lo + s h (s in [0, 1]), slopes scaled by h
+        s2, s3 = s * s, s * s * s
+        value = ((2 * s3 - 3 * s2 + 1) * glo + (s3 - 2 * s2 + s) * h * rlo
+                 + (-2 * s3 + 3 * s2) * ghi + (s3 - s2) * h * rhi)
+        slope = ((6 * s2 - 6 * s) * glo + (3 * s2 - 4 * s + 1) * h * rlo
+                 + (-6 * s2 + 6 * s) * ghi + (3 * s2 - 2 * s) * h * rhi)
+        return value, slope
+    a, b = 0.0, 1.0
+    s = glo / (glo - ghi) if glo > ghi else 0.5
+    for _ in range(30):
+        value, slope = cubic(s)
+        if value > 0.0:
+            a = s
+        else:
+            b = s
+        nxt = s - value / slope if slope != 0.0 else 0.5 * (a + b)
+        if not a < nxt < b:
+            nxt = 0.5 * (a + b)
+        if abs(nxt - s) < 1e-15:
+            break
+        s = nxt
+    return lo + s * h
+
+
+class EventSearch:
+    """The master's search for contacts and switches inside a step. Uses the master's
+    ``_go``, ``_signed``, ``_curvature``, ``_engaged``, ``s`` (settings) and ``stats``."""
+
+    def _dip_possible(self, ga, ra, gb, rb, h) -> bool:
+        """Can g, known at both ends of an interval of length h, reach 0 inside it?
+
+        With |g''| <= a, g(tau) >= max(left, right): left = ga + ra tau - a tau^2 / 2 from
+        the start, right = gb - rb (h - tau) - a (h - tau)^2 / 2 from the end. Both are
+        concave, so the lowest point of their maximum lies at an end or where they cross;
+        left - right is affine in tau (the squares cancel): one crossing at most.
+        """
+        a = self._curvature()
+        tol = -self.s.gap_tolerance
+        # each bound alone is a concave parabola: positive at both ends means positive on all
+        if min(ga, ga + ra * h - 0.5 * a * h * h) > tol or \
+                min(gb, gb - rb * h - 0.5 * a * h * h) > tol:
+            return False
+        lowest = min(max(ga, gb - rb * h - 0.5 * a * h * h),
+                     max(ga + ra * h - 0.5 * a * h * h, gb))
+        slope = ra - rb - a * h
+        if slope != 0.0:
+            tau = -(ga - gb + rb * h + 0.5 * a * h * h) / slope
+            if 0.0 < tau < h:
+                lowest = min(lowest, ga + ra * tau - 0.5 * a * tau * tau)
+        return lowest < tol
+
+    def _search(self, saved, t0, ta, ga, ra, tb, gb, rb):
+        """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry.
+
+        Returns the event time with the FMUs there, or None with the FMUs at tb.
+        """
+        if ga <= 0.0 < ra:
+            return self._search_after_contact(saved, t0, ta, ga, ra, tb, gb, rb)
+        if gb < -self.s.gap_tolerance and ga > 0.0:
+            return self._locate(saved, t0, ta, ga, ra, tb, gb, rb)
+        if gb <= 0.0 or not self._dip_possible(ga, ra, gb, rb, tb - ta):
+            return None
+        if tb - ta < _MIN_SEARCH_INTERVAL:
+            return None
+        tm = 0.5 * (ta + tb)
+        self._go(saved, t0, tm - t0)
+        gm, rm = self._signed()
+        hit = self._search(saved, t0, ta, ga, ra, tm, gm, rm)
+        if hit is not None:
+            return hit
+        self._go(saved, t0, tb - t0)
+        return self._search(saved, t0, tm, gm, rm, tb, gb, rb)
+
+    def _search_after_contact(self, saved, t0, ta, ga, ra, tb, gb, rb):
+        """Search (ta, tb] when the tips separate at ta (g(ta) ~ 0, g' > 0).
+
+        The bound g >= g(ta) + g'(ta) t - a t^2 / 2 keeps the gap open up to the peak of
+        the bound, t = g'/a; the search restarts from there, where g > 0.
+        """
+        if gb > 0.0 and not self._dip_possible(ga, ra, gb, rb, tb - ta):
+            return None     # the bounds from both ends keep the gap open: no probe needed
+        a = self._curvature()
+        step = min(ra / a, 0.5 * (tb - ta))
+        while True:
+            tp = ta + step
+            self._go(saved, t0, tp - t0)
+            gp, rp = self._signed()
+            if gp > 0.0:
+                break
+            if step < _MIN_SEARCH_INTERVAL:
+                return tp       # closed again at once: contact at tp
+            step *= 0.25
+        self._go(saved, t0, tb - t0)
+        return self._search(saved, t0, tp, gp, rp, tb, gb, rb)
+
+    def _locate(self, saved, t0, lo, glo, rlo, hi, ghi, rhi):
+        """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi)).
+
+        The first guess is the zero of the cubic Hermite interpolant of g and g' at both
+        ends. Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
+        (with the acceleration bound): once that is below a thousandth of the tolerance,
+        the last step is taken without another evaluation, so impact times are far inside
+        the tolerance (a time error grows from impact to impact) at no extra iteration.
+        """
+        tol = self.s.event_tolerance
+        polish = 1e-3 * tol
+        curvature = self._curvature()
+        tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
+        while True:
+            if not lo < tau < hi:
+                tau = 0.5 * (lo + hi)
+            self._go(saved, t0, tau - t0)
+            g, r = self._signed()
+            self.stats.root_iterations += 1
+            if g > 0.0:
+                lo = tau
+            else:
+                hi = tau
+            if hi - lo <= tol or r == 0.0:
+                return tau
+            step = -g / r
+            if abs(step) <= polish:
+                return tau
+            if curvature * step * step <= 2.0 * abs(r) * polish and lo < tau + step < hi:
+                self._go(saved, t0, tau + step - t0)
+                return tau + step
+            tau += step
+
+    def _bisect(self, saved, t0, h, passed) -> float:
+        """Time in (t0, t0 + h] at which ``passed()`` turns true, bisected to the switch
+        tolerance (for switches that decide what comes next, not jumps of the state); FMUs
+        left just past it."""
+        lo, hi = t0, t0 + h
+        while hi - lo > self.s.switch_tolerance:
+            mid = 0.5 * (lo + hi)
+            self._go(saved, t0, mid - t0)
+            self.stats.root_iterations += 1
+            if passed():
+                hi = mid
+            else:
+                lo = mid
+        self._go(saved, t0, hi - t0)
+        return hi
+
+    def _locate_switch(self, saved, t0, h, before: bool) -> float:
+        """Time at which ``engaged`` leaves the value ``before``; FMUs left there."""
+        return self._bisect(saved, t0, h, lambda: self._engaged() != before)
