@@ -258,13 +258,23 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
             self._start_time, self._outputs = self.time, 1
             self.recorder.row(self, "output")
             self._probe_acceleration(min(self.s.max_step, self.s.output_interval) / 16)
-        # the loop's constants, looked up once (a clear step costs a few microseconds)
+        # the loop's constants, looked up once (a clear step costs a few microseconds); a
+        # grid step within 1e-9 (relative) of a nominal length is snapped to it, so that
+        # every regular step reuses one cached propagator and is exact for that length
         lower, stats, interval, max_step = self.lower, self.stats, self.s.output_interval, \
             self.s.max_step
+        snap_step, snap_interval = 1e-9 * max_step, 1e-9 * interval
+        target = None
         try:
             while lower.time < stop_time - 1e-13:
-                target = min(self._start_time + self._outputs * interval, stop_time)
-                h = self._regular(min(max_step, target - lower.time))
+                if target is None:      # the next output time; a step ending this near is on it
+                    target = min(self._start_time + self._outputs * interval, stop_time)
+                    on_target = 1e-12 * max(1.0, target)
+                h = min(max_step, target - lower.time)
+                if abs(h - max_step) <= snap_step:
+                    h = max_step
+                elif abs(h - interval) <= snap_interval:
+                    h = interval
                 if self.breakpoints is not None:
                     h = self._to_breakpoint(h)
                 t_end = lower.time + h
@@ -275,11 +285,12 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
                     self._drop_anchor()
                     self._free_step(h)
                 stats.communication_steps += 1
-                if lower.time == t_end and abs(t_end - target) <= 1e-12 * max(1.0, target):
+                if lower.time == t_end and abs(t_end - target) <= on_target:
                     for instance in self.instances:   # onto the output grid, not a sum of
                         instance.time = target        # steps (the FMUs take t from here)
                     self.recorder.row(self, "output")
                     self._outputs += 1
+                    target = None
                 if on_step is not None:
                     on_step(lower.time)
         except BaseException:
@@ -330,16 +341,6 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         show)."""
         _, r0, _, r1 = self._trial(h)
         self.accel_bound = max(self.accel_bound, abs(r1 - r0) / h)
-
-    def _regular(self, h: float) -> float:
-        """Snap a grid step to the nominal length it differs from only by rounding, so that
-        every regular step reuses one cached propagator and is exact for that length."""
-        s = self.s
-        if abs(h - s.max_step) <= 1e-9 * s.max_step:
-            return s.max_step
-        if abs(h - s.output_interval) <= 1e-9 * s.output_interval:
-            return s.output_interval
-        return h
 
     # --- free flight -----------------------------------------------------------------
     def _clear_step(self, h: float) -> bool:
