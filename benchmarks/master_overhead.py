@@ -21,8 +21,9 @@ ratio of two figures measured side by side is what counts).
 
 Last line: the master's own Python per clear step, per output row and per on_step, with
 the FMUs replaced by ``FreeTips`` (two tips in free sinusoidal flight far apart, in plain
-Python, whose own step and read cost is measured alongside and subtracted): 2000 steps of
-1 ms, all clear, one row each; the row with the recorder, RunStore, phases and windows of
+Python, whose own step and read cost is measured alongside and subtracted; best of 15 or
+3x ``--repeat`` rounds, the variants alternating): 2000 steps of 1 ms, all clear, one row
+each; the row with the recorder, RunStore, phases and windows of
 ``simulate``, on_step with its FiniteWatch and stop check (no progress bar).
 """
 import math
@@ -149,9 +150,11 @@ def own_python(repeat: int):
             upper.read()
         return time.perf_counter() - start
 
-    best = [min(fn() for _ in range(repeat)) for fn in (
-        tips_alone, lambda: wall(False, False), lambda: wall(True, False),
-        lambda: wall(True, True))]
+    fns = (tips_alone, lambda: wall(False, False), lambda: wall(True, False),
+           lambda: wall(True, True))
+    best = [float("inf")] * len(fns)
+    for _ in range(repeat):         # the four alternating: the load weighs on all alike
+        best = [min(b, fn()) for b, fn in zip(best, fns)]
     return tuple(1e6 * (b - a) / steps for a, b in zip(best, best[1:]))
 
 
@@ -177,7 +180,7 @@ def main(argv=None):
               f"{every:.3f} s) (with simulation.predict_events: master {p_master:.3f} s, "
               f"ratios {p_master / bare:.2f} and {p_master / p_every:.2f}, {p_steps} doSteps "
               f"per FMU)")
-    clear, row, after = own_python(max(args.repeat, 5))
+    clear, row, after = own_python(max(3 * args.repeat, 15))
     print(f"the master's own Python (free-flying tips in Python instead of FMUs, their cost "
           f"subtracted): {clear:.2f} us per clear step, {row:.2f} us per output row, "
           f"{after:.2f} us per on_step (FiniteWatch and stop check)")
