@@ -9,16 +9,20 @@ Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 20 impacts):
     coupled flow, ``analysis.trajectory.EventSimulation``) to 1e-13 s;
   * batched output reads (``FmuInstance.read``) return what single getReal calls return,
     an event search's (``read_few``) reads the tips alone, and an FMU the configuration does
-    not use (the controller in bounce mode) is absent;
+    not use (the controller in bounce mode) is absent; inputs are set in one fmi2SetReal
+    whose refusal is named; instances of one FMU share its library, not their state;
   * a beam FMU steps the same bits whatever step lengths came before (a state restored in
     another instance continues identically).
 """
+import math
+
 import numpy as np
 import pytest
 
 from impact_rich import assert_exact_impact_times, run, short_config
 from piezofmu.cosim import master as master_module
 from piezofmu.cosim import prediction
+from piezofmu.cosim.instance import FmuError
 from piezofmu.cosim.master import Master
 from piezofmu.run.wiring import fmu_parameters
 
@@ -115,6 +119,36 @@ def test_read_few_reads_the_tips_alone_until_a_row_needs_more(instantiate):
         assert calls[-1] == len(full) and piezo.read_few() is full
         assert [full[slot] for slot in tips] == [few[slot] for slot in tips]
     assert calls == [2, len(full)] * 2
+
+
+def test_set_reals_in_one_fmi2SetReal_and_its_refusal_named(instantiate):
+    """``FmuInstance.set`` sets its Reals in one fmi2SetReal straight through ctypes; a
+    refusal is an FmuError naming the call and carrying the FMU's message, and leaves the
+    inputs as they were (the FMU sets nothing of a refused call)."""
+    beam = instantiate("DrivingBeam", **fmu_parameters(short_config())["driving"])
+    beam.set(f_contact=0.25, impulse=1e-5)
+    inputs = [beam.vr("f_contact"), beam.vr("impulse")]
+    assert beam.fmu.getReal(inputs) == [0.25, 1e-5]
+    with pytest.raises(FmuError, match=r"^FMU '.*': setReal\(f_contact, impulse\) failed: "
+                                       r".*fmi2SetReal: impulse must be a finite Real, got "
+                                       r"inf; nothing was set$"):
+        beam.set(f_contact=1.0, impulse=math.inf)
+    assert beam.fmu.getReal(inputs) == [0.25, 1e-5]
+    with pytest.raises(KeyError, match="has no variable 'bogus'"):
+        beam.set(bogus=1.0)
+
+
+def test_instances_of_one_fmu_share_its_library_not_their_state(instantiate):
+    """One fmpy FMU2Slave per extracted FMU is copied per instance: the library and its
+    typed functions are shared, the component is each instance's own."""
+    params = fmu_parameters(short_config())["driving"]
+    a = instantiate("DrivingBeam", **params)
+    b = instantiate("DrivingBeam", **dict(params, z_start=1e-4))
+    assert a.fmu.dll is b.fmu.dll and a.fmu._functions is b.fmu._functions
+    assert a.fmu.component != b.fmu.component and a.fmu.instanceName != b.fmu.instanceName
+    assert (a.get("z"), b.get("z")) == (0.0, 1e-4)
+    a.step(1e-3)
+    assert b.get("z") == 1e-4 and a.get("z") != 0.0
 
 
 def test_step_bits_do_not_depend_on_earlier_step_lengths(instantiate):
