@@ -57,14 +57,19 @@ def beams(config) -> list:
     return [(name, key, params[key]) for key, name in BEAMS]
 
 
-def measured(fmu_dir, config, repeat: int):
-    """(master's wall time, every-doStep replay's wall time, doSteps per FMU, statistics)."""
+def measured(fmu_dir, config, repeat: int, h: float):
+    """Best wall times (s) of the master (its run alone), the communication steps' bare loop
+    and the every-doStep replay, the three alternating in each of ``repeat`` rounds (the
+    load of a shared machine weighs on all alike); doSteps per FMU; the run's statistics."""
     stats = simulate(config, progress=False).summary["statistics"]
     calls = timing.recorded_steps(lambda: simulate(config, progress=False))
-    master = min(simulate(config, progress=False).summary["statistics"]["wall_time_s"]
-                 for _ in range(repeat))
-    every = min(timing.replay(fmu_dir, beams(config), calls) for _ in range(repeat))
-    return master, every, sum(1 for name, _, _ in calls if name == "driving"), stats
+    fns = (lambda: simulate(config, progress=False).summary["statistics"]["wall_time_s"],
+           lambda: timing.bare_loop(fmu_dir, beams(config), stats["communication_steps"], h),
+           lambda: timing.replay(fmu_dir, beams(config), calls))
+    best = [float("inf")] * len(fns)
+    for _ in range(repeat):
+        best = [min(b, fn()) for b, fn in zip(best, fns)]
+    return (*best, sum(1 for name, _, _ in calls if name == "driving"), stats)
 
 
 class FreeTips:
@@ -166,11 +171,9 @@ def main(argv=None):
         config = load_config(path, {"simulation.stop_time_s": 2.0,
                                     "simulation.output_interval_s": h,
                                     "simulation.max_step_s": h})
-        master, every, steps, stats = measured(fmu_dir, config, args.repeat)
-        bare = min(timing.bare_loop(fmu_dir, beams(config), stats["communication_steps"], h)
-                   for _ in range(args.repeat))
+        master, bare, every, steps, stats = measured(fmu_dir, config, args.repeat, h)
         predicting = dict(config, simulation=dict(config["simulation"], predict_events=True))
-        p_master, p_every, p_steps, _ = measured(fmu_dir, predicting, args.repeat)
+        p_master, p_bare, p_every, p_steps, _ = measured(fmu_dir, predicting, args.repeat, h)
         ratios.append((master / bare, master / every))
         print(f"{label}, step {h * 1e3:g} ms: master {master:.3f} s "
               f"({stats['communication_steps']} steps, {sum(stats['events'].values())} events, "
@@ -178,7 +181,7 @@ def main(argv=None):
               f"ratio {master / bare:.2f} to the communication steps' bare loop "
               f"({bare:.3f} s), {master / every:.2f} to every doStep's ({steps} per FMU, "
               f"{every:.3f} s) (with simulation.predict_events: master {p_master:.3f} s, "
-              f"ratios {p_master / bare:.2f} and {p_master / p_every:.2f}, {p_steps} doSteps "
+              f"ratios {p_master / p_bare:.2f} and {p_master / p_every:.2f}, {p_steps} doSteps "
               f"per FMU)")
     clear, row, after = own_python(max(3 * args.repeat, 15))
     print(f"the master's own Python (free-flying tips in Python instead of FMUs, their cost "
