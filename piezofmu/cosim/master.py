@@ -264,13 +264,15 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         lower, stats, interval, max_step = self.lower, self.stats, self.s.output_interval, \
             self.s.max_step
         snap_step, snap_interval = 1e-9 * max_step, 1e-9 * interval
-        target = None
+        target, stop = None, stop_time - 1e-13
         try:
-            while lower.time < stop_time - 1e-13:
+            while lower.time < stop:
                 if target is None:      # the next output time; a step ending this near is on it
                     target = min(self._start_time + self._outputs * interval, stop_time)
                     on_target = 1e-12 * max(1.0, target)
-                h = min(max_step, target - lower.time)
+                h = target - lower.time
+                if not h < max_step:    # min(max_step, h)
+                    h = max_step
                 if abs(h - max_step) <= snap_step:
                     h = max_step
                 elif abs(h - interval) <= snap_interval:
