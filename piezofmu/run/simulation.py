@@ -202,6 +202,13 @@ def after_each_step(*calls):
     """``Master.run``'s on_step: each of ``calls`` in order, those that are None (a bar
     that is not shown, no checkpoints) left out, as they would be called for nothing."""
     calls = [call for call in calls if call is not None]
+    if len(calls) == 2:     # the usual pair (FiniteWatch, the stop check): no loop
+        first, second = calls
+
+        def on_pair(time: float):
+            first(time)
+            second(time)
+        return on_pair
 
     def on_step(time: float):
         for call in calls:
