@@ -12,7 +12,8 @@ exponentials of the coupled flow, the gap's zeros found on that analytic functio
 wall time is the best of ``--repeat`` rounds in this one process, the runs alternating; the
 ratio compares the two measured here. The co-simulation runs as configured (event search with
 rollbacks) and with ``simulation.predict_events`` (steps chosen from the beams' output
-derivatives near a contact).
+derivatives near a contact). "Setup and finish" is the best over the rounds of simulate()'s
+wall time beyond its master's run (FMU instantiation, models, the store, the summary).
 """
 import sys
 import time
@@ -58,8 +59,16 @@ def main(argv=None):
     simulate(config, progress=False)                        # warm: FMUs extracted, imported
     grid = np.arange(0.0, stop + 0.5 * args.interval, args.interval)
     params = lumped_parameters(config)
+    outside = []        # s: simulate()'s setup and finish, its wall time beyond master.run
+
+    def cosim():
+        start = time.perf_counter()
+        result = simulate(config, progress=False)
+        outside.append(time.perf_counter() - start
+                       - result.summary["statistics"]["wall_time_s"])
+        return result
     (cosim_wall, ivp_wall, predicted_wall), (result, ivp, predicted) = best_of_interleaved(
-        args.repeat, lambda: simulate(config, progress=False),
+        args.repeat, cosim,
         lambda: impact_times(params, stop, atol=1e-14, t_eval=grid),
         lambda: simulate(predicting, progress=False))
     system = CoupledSystem(config)
@@ -73,7 +82,8 @@ def main(argv=None):
     print(f"co-simulation, {args.interval * 1e3:g} ms output: {cosim_wall:.3f} s wall, "
           f"{len(result.time)} rows, {len(ours)} impacts, {stats['communication_steps']} "
           f"steps, "
-          f"{stats['rollbacks']} rollbacks, {stats['root_iterations']} root iterations")
+          f"{stats['rollbacks']} rollbacks, {stats['root_iterations']} root iterations; "
+          f"setup and finish (outside the master's run) {1e3 * min(outside):.1f} ms")
     print(f"solve_ivp DOP853 rtol 1e-12 atol 1e-14 (t_eval on the same grid): "
           f"{ivp_wall:.3f} s wall, {len(ivp_t)} impacts")
     print(f"speed ratio solve_ivp / co-simulation: {ivp_wall / cosim_wall:.1f}x")
