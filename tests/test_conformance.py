@@ -20,7 +20,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy import calloc, free
 
-from piezofmu.cosim.instance import _unzipped
+from piezofmu.cosim.library import _unzipped
 from piezofmu.fmi.variables import FMUS
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -62,7 +62,7 @@ def test_one_worker_gives_what_two_give_and_the_workers_clean_up(pool_sweep, fmu
     point once, as a worker process measured it; the workers end without the interpreter's
     teardown, but after their exit handlers: no FMU extraction folder of theirs is left."""
     import tempfile
-    from piezofmu.cosim.instance import _PREFIX
+    from piezofmu.cosim.library import _PREFIX
 
     rows, out = pool_sweep
     timings = []
@@ -95,7 +95,8 @@ def test_forked_workers_give_the_rows_of_spawned_ones(pool_sweep, fmu_dir, tmp_p
     A process that has loaded an FMU spawns them."""
     import tempfile
     import textwrap
-    from piezofmu.cosim.instance import _PREFIX, FmuInstance
+    from piezofmu.cosim.instance import FmuInstance
+    from piezofmu.cosim.library import _PREFIX
 
     script = textwrap.dedent(f"""
         import json
