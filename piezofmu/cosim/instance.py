@@ -129,6 +129,7 @@ class FmuInstance:
             raise KeyError(f"FMU {self.name!r}: read_few reads Real outputs, not {names}")
         self._few = ((fmi2ValueReference * len(names))(*(self.vr(n) for n in names)),
                      (fmi2Real * len(names))(), slots)
+        self._partial = None
         return slots
 
     def read_few(self) -> list:

@@ -370,7 +370,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         g1, r1 = self._signed()
         bound = self.accel_bound
         accel = abs(r1 - r0) / h
-        if accel > bound:           # max(bound, accel), a NaN left out as max() does
+        if accel > bound:           # max(bound, accel) without the call, NaNs alike
             self.accel_bound = accel
         # what the search of a saved step would look at: a crossing, or a possible dip
         if enabled and (g1 <= 0.0 or self._dip_possible(g0, r0, g1, r1, h)):
