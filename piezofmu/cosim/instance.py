@@ -218,6 +218,11 @@ class FmuInstance:
         impulse or a contact force is set during a run), the others through fmpy."""
         # outputs may depend on inputs (feedthrough)
         self._values = self._partial = self._derived = None
+        if len(values) == 1:        # the run's case (an impulse, a held force): one Real
+            (name, value), = values.items()
+            var = self.variables.get(name)
+            if var is not None and var.type == "Real":
+                return self._set_reals((name,), (var.valueReference,), (float(value),))
         groups = {}
         for name, value in values.items():
             kind = self.variables[name].type if name in self.variables else None
