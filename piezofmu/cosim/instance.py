@@ -86,6 +86,8 @@ class FmuInstance:
         self._free_state = functions["fmi2FreeFMUstate"]
         self._set_real = functions["fmi2SetReal"]
         self._real_inputs = {}    # value references -> (vr array, value array) of setReal
+        self._set_input_derivatives = functions["fmi2SetRealInputDerivatives"]
+        self._input_slopes = {}   # input name -> (vr, order, value arrays) of its slope
         self._get_derivatives = functions["fmi2GetRealOutputDerivatives"]
         self._values = None       # the batched outputs now (list in slot order), None: unknown
         self._partial = None      # the same list with only the few outputs (``few``) read
@@ -277,8 +279,17 @@ class FmuInstance:
         """First time derivative of the Real input ``name`` over the next doStep
         (fmi2SetRealInputDerivatives, order 1)."""
         self._values = self._partial = self._derived = None
-        self._call(f"setRealInputDerivatives({name})",
-                   lambda: self.fmu.setRealInputDerivatives([self.vr(name)], [1], [float(value)]))
+        arrays = self._input_slopes.get(name)
+        if arrays is None:      # straight through ctypes: a held slope is set every step
+            arrays = self._input_slopes[name] = ((fmi2ValueReference * 1)(self.vr(name)),
+                                                 (fmi2Integer * 1)(1), (fmi2Real * 1)())
+        vr_array, order_array, value_array = arrays
+        value_array[0] = float(value)
+        start = len(self.messages)
+        status = self._set_input_derivatives(self._component, vr_array, 1, order_array,
+                                             value_array)
+        if status > _WARNING:
+            self._check(f"setRealInputDerivatives({name})", status, start)
 
     def get_derivative(self, name: str) -> float:
         """First time derivative of the Real output ``name`` now (fmi2GetRealOutputDerivatives;
