@@ -36,19 +36,6 @@ from piezofmu.run.simulation import simulate  # noqa: E402
 CONFIG = HERE / "impact_rich.toml"
 
 
-def best_of_interleaved(runs, *fns):
-    """Best wall time of each function over ``runs`` rounds, the functions alternating
-    within each round (a shared machine's load then weighs on both alike); the values of
-    the last round."""
-    best, values = [float("inf")] * len(fns), [None] * len(fns)
-    for _ in range(runs):
-        for k, fn in enumerate(fns):
-            start = time.perf_counter()
-            values[k] = fn()
-            best[k] = min(best[k], time.perf_counter() - start)
-    return best, values
-
-
 def main(argv=None):
     args = timing.arguments(__doc__, argv, interval=1e-3, repeat=5)
     ensure_fmus()
@@ -67,10 +54,10 @@ def main(argv=None):
         outside.append(time.perf_counter() - start
                        - result.summary["statistics"]["wall_time_s"])
         return result
-    (cosim_wall, ivp_wall, predicted_wall), (result, ivp, predicted) = best_of_interleaved(
-        args.repeat, cosim,
-        lambda: impact_times(params, stop, atol=1e-14, t_eval=grid),
-        lambda: simulate(predicting, progress=False))
+    (cosim_wall, ivp_wall, predicted_wall), (result, ivp, predicted) = \
+        timing.best_of_interleaved(args.repeat, cosim,
+                                   lambda: impact_times(params, stop, atol=1e-14, t_eval=grid),
+                                   lambda: simulate(predicting, progress=False))
     system = CoupledSystem(config)
     exact = EventSimulation(system).run(system.from_tips(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
                                         0.0, stop)

@@ -6,16 +6,17 @@ The co-simulation locates impacts to 1e-12 s with exact steps; its communication
 (10 ms here, and 0.5 ms as in the example, for plots) does not change the impact times.
 solve_ivp (DOP853, rtol 1e-12, the tightest it takes) with a terminal event is the
 baseline; the largest difference of the two sets of impact times is printed. Each wall time
-is the best of three runs in this one process.
+is the best of three rounds in this one process, the three runs alternating in each.
 """
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from solve_ivp_reference import impact_times, lumped_parameters  # noqa: E402
+
+import timing  # noqa: E402
 
 from piezofmu.run.config import load_config  # noqa: E402
 from piezofmu.packaging.cache import ensure_fmus
@@ -24,26 +25,17 @@ from piezofmu.run.simulation import simulate  # noqa: E402
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
 
 
-def best_of(runs, fn):
-    best, value = float("inf"), None
-    for _ in range(runs):
-        start = time.perf_counter()
-        value = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, value
-
-
 def main():
     ensure_fmus()
     config = load_config(EXAMPLE, {"simulation.stop_time_s": 2.0,
                                    "simulation.output_interval_s": 0.01,
                                    "simulation.max_step_s": 0.01})
     fine = load_config(EXAMPLE, {"simulation.stop_time_s": 2.0})
-    cosim_wall, result = best_of(3, lambda: simulate(config))
-    fine_wall, fine_result = best_of(3, lambda: simulate(fine))
-
     params = lumped_parameters(config)
-    ivp_wall, reference = best_of(3, lambda: impact_times(params, 2.0))
+    simulate(config)                                       # warm: FMUs extracted, imported
+    (cosim_wall, fine_wall, ivp_wall), (result, fine_result, reference) = \
+        timing.best_of_interleaved(3, lambda: simulate(config), lambda: simulate(fine),
+                                   lambda: impact_times(params, 2.0))
 
     reference = [t for t, _, _ in reference]
     ours = [i["t"] for i in result.impacts]

@@ -5,6 +5,19 @@ import time
 from piezofmu.cosim.instance import FmuInstance
 
 
+def best_of_interleaved(runs, *fns):
+    """Best wall time (s) of each function over ``runs`` rounds, the functions alternating
+    within each round (a shared machine's load then weighs on all alike); the values of
+    the last round."""
+    best, values = [float("inf")] * len(fns), [None] * len(fns)
+    for _ in range(runs):
+        for k, fn in enumerate(fns):
+            start = time.perf_counter()
+            values[k] = fn()
+            best[k] = min(best[k], time.perf_counter() - start)
+    return best, values
+
+
 def best_batch_us(fn, batch: int, repeat: int) -> float:
     """The best mean time (us) of one call of ``fn`` over ``repeat`` batches of ``batch``
     calls (on a shared machine the best batch is the least disturbed)."""
