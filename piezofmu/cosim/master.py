@@ -379,7 +379,8 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
             return False
         steps.append((t0, h))
         self.stats.clear_steps += 1
-        self._after_free_step()
+        if self.grazed or self.wrong_side:      # else ``_after_free_step`` has nothing to do
+            self._after_free_step()
         return True
 
     def _anchored(self) -> list:
