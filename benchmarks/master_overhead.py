@@ -14,22 +14,24 @@ search, output reads or recording:
   untimed run): the issue's "bare loop of the same doStep calls", so its ratio is the
   master's own cost (state saving and restoring, reads, recording, decisions) alone.
 
-Runs: model I (examples/model1_bounce.toml, 2 s, 17 impacts) at 10 ms and 0.5 ms steps,
-and issue 13's impact-rich run (benchmarks/impact_rich.toml, 86 impacts) at 1 ms. Each
-figure is the best of ``--repeat`` runs in this one process (the machine is shared: the
-ratio of two figures measured side by side is what counts).
+Each line prints both ratios: first to the communication steps' loop, then to every
+doStep's. Runs: model I (examples/model1_bounce.toml, 2 s, 17 impacts) at 10 ms and 0.5 ms
+steps, and issue 13's impact-rich run (benchmarks/impact_rich.toml, 86 impacts) at 1 ms;
+each also with ``simulation.predict_events`` (against its own loops). Each figure is the
+best of ``--repeat`` rounds in this one process, the master and both loops alternating in
+each (the machine is shared: the ratio of two figures measured side by side is what counts).
 
 Last line: the master's own Python per clear step, per output row and per on_step, with
 the FMUs replaced by ``FreeTips`` (two tips in free sinusoidal flight far apart, in plain
 Python, whose own step and read cost is measured alongside and subtracted; best of 15 or
 3x ``--repeat`` rounds, the variants alternating): 2000 steps of 1 ms, all clear, one row
-each; the row with the recorder, RunStore, phases and windows of
-``simulate``, on_step with its FiniteWatch and stop check (no progress bar).
+each; the row with the recorder, RunStore, phases and windows of ``simulate``, on_step
+with its FiniteWatch and stop check (no progress bar).
 """
 import math
 import time
-from types import SimpleNamespace
 from pathlib import Path
+from types import SimpleNamespace
 
 import timing
 from piezofmu.cosim.master import Master, Settings
