@@ -11,10 +11,13 @@ Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 20 impacts):
     an event search's (``read_few``) reads the tips alone, and an FMU the configuration does
     not use (the controller in bounce mode) is absent; inputs are set in one fmi2SetReal
     whose refusal is named; instances of one FMU share its library, not their state;
+  * the inputs a search point's step passes on (an external base) wait until the FMUs go
+    on from there, with the run of passing them on every time;
   * a beam FMU steps the same bits whatever step lengths came before (a state restored in
     another instance continues identically).
 """
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +27,11 @@ from piezofmu.cosim import master as master_module
 from piezofmu.cosim import prediction
 from piezofmu.cosim.instance import FmuError
 from piezofmu.cosim.master import Master
+from piezofmu.run.config import load_config
 from piezofmu.run.wiring import fmu_parameters
+
+
+CHIRP = Path(__file__).resolve().parent.parent / "examples" / "model1_chirp.toml"
 
 
 def same_run(a, b):
@@ -74,6 +81,26 @@ def test_predicted_steps_re_run_where_their_bound_fails(fmu_dir, saved_every_ste
     assert stats["replays"] >= 5 and stats["predicted_steps"] > 0
     assert len(replayed.impacts) == len(saved_every_step.impacts)
     assert np.max(np.abs(replayed.impacts["t"] - saved_every_step.impacts["t"])) < 1e-12
+
+
+def test_inputs_of_search_points_passed_on_lazily_give_the_same_run(fmu_dir, monkeypatch):
+    """With an external base (BaseExcitation's a_base and its slope held on both beams),
+    a search point's step leaves its inputs waiting until the FMUs go on from there (the
+    beams' outputs depend on no input): fewer sets, the run of passing them on every time
+    bit for bit."""
+    config = load_config(CHIRP, {"simulation.stop_time_s": 0.3})
+    passed = []
+    propagate = Master._propagate
+    monkeypatch.setattr(Master, "_propagate", lambda self: passed.append(1) or propagate(self))
+    lazy = run(fmu_dir, config)
+    lazy_count = len(passed)
+    monkeypatch.setattr(master_module, "_independent", lambda links: False)
+    passed.clear()
+    eager = run(fmu_dir, config)
+    stats = eager.summary["statistics"]
+    assert stats["rollbacks"] > 100 and len(eager.impacts) > 5
+    assert lazy_count < len(passed) - 100
+    same_run(lazy, eager)
 
 
 def test_impact_times_match_the_exact_reference(saved_every_step):

@@ -82,6 +82,17 @@ class Stats:
     predicted_steps: int = 0    # steps chosen from the gap's Taylor series (``prediction``)
 
 
+def _independent(links) -> bool:
+    """Does no output of an FMU that ``links`` ((src, output, dst, input)) pass inputs to
+    depend on those inputs (the dependencies its model structure declares)?"""
+    for _, _, dst, inp in links:
+        for unknown in dst.description.outputs:
+            if unknown.dependencies is None or \
+                    any(variable.name == inp for variable in unknown.dependencies):
+                return False
+    return True
+
+
 class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
     """Couples ``lower`` and ``upper`` (FmuInstance) and records through ``recorder``."""
 
@@ -120,6 +131,11 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         self._window = None
         # without inputs passed between the FMUs, a series holds beyond the step it was read
         self._free_inputs = not (self.connections or self.held_slopes)
+        # the inputs a search point's step passes on wait until the FMUs go on from there (a
+        # rollback discards them), where no output read there depends on them
+        self._lazy_inputs = not self._free_inputs and \
+            _independent(self.connections + self.held_slopes)
+        self._unpropagated = False
         self._propagate()
         if self.s.mode == "pluck":
             self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
@@ -155,8 +171,17 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         self._segment_lengths = [h] + self._segment_lengths[:15]
         return h
 
-    def _advance(self, h: float, force: float = 0.0):
+    def _settle(self):
+        """Pass on the inputs a search point's step left waiting (``_lazy_inputs``)."""
+        if self._unpropagated:
+            self._unpropagated = False
+            self._propagate()
+
+    def _advance(self, h: float, force: float = 0.0, search: bool = False):
+        """Step every FMU by h with ``force`` held, then pass the inputs on (at a point of
+        an event ``search`` later, where allowed: ``_settle``)."""
         self._searching = False
+        self._settle()
         self._pending_rate = self.pending_velocities = None
         if force != self._held_force:      # after a rollback the FMUs hold what was saved
             self._window = None
@@ -165,15 +190,19 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
             self._held_force = force
         for instance in self.instances:
             instance.step(h)
-        if not self._free_inputs:
+        if search and self._lazy_inputs:
+            self._unpropagated = True
+        elif not self._free_inputs:
             self._propagate()
 
     def _save(self):
+        self._settle()          # a saved state holds its inputs
         return ([instance.get_state() for instance in self.instances], self._held_force,
                 self._pending_rate, self.pending_velocities)
 
     def _restore(self, saved):
         states, self._held_force, self._pending_rate, self.pending_velocities = saved
+        self._unpropagated = False      # the state restored holds its inputs
         for instance, state in zip(self.instances, states):
             instance.set_state(state)
         self.stats.rollbacks += 1
@@ -187,7 +216,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         where the master reads the tips alone (``_reads``)."""
         self._restore(saved)
         if h > 0.0:
-            self._advance(h, force)
+            self._advance(h, force, search=True)
         self._searching = True
 
     def _reads(self):
@@ -286,6 +315,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
                 elif not ((self._order and self._predicted_step(h)) or self._clear_step(h)):
                     self._drop_anchor()
                     self._free_step(h)
+                self._settle()          # a step may end at a search point: inputs on
                 stats.communication_steps += 1
                 if lower.time == t_end and abs(t_end - target) <= on_target:
                     for instance in self.instances:   # onto the output grid, not a sum of
