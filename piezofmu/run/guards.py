@@ -130,7 +130,7 @@ class FiniteWatch:
                         for label, (instance, names) in watched.items()]
         # (batched read, getter of the watched values): one C-level pick per FMU
         self._picks = [(instance.read, itemgetter(*slots, *slots[:1]))
-                       for _, instance, _, slots in self.watched]
+                       for _, instance, _, slots in self.watched if slots]
 
     def __call__(self, time: float):
         # one test for all: a sum is finite when every term is (an overflow of finite
