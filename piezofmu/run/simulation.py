@@ -45,9 +45,10 @@ class _Progress:
                             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} "
                                        "s [{elapsed}<{remaining}]{postfix}")
         self.start, self.done = start, 0.0
+        self._every = 1e-3 * (stop - start)     # s: an update's least advance (0.1 %)
 
     def __call__(self, time: float):
-        if self.bar is not None and time - self.start - self.done > 1e-3 * self.bar.total:
+        if self.bar is not None and time - self.start - self.done > self._every:
             if self.status is not None:
                 self.bar.set_postfix_str(self.status(), refresh=False)
             self.bar.update(time - self.start - self.done)
