@@ -17,10 +17,20 @@ of 1 ms): the batched read of every Real output in one fmi2GetReal (the master's
 (``FMU2Slave.setReal``), and the state calls of a rollback (``FmuInstance.get_state`` +
 ``free_state``, and ``set_state``).
 
+The beams publish their outputs when read and compute a step's energy integrals when
+the ledger is next needed (the next doStep, a read of a ledger output, getFMUstate), so
+a doStep alone does not show the whole cost of a step. Two patterns show it:
+  * a communication point of a repeated length: doStep (which settles the previous step's
+    integrals) + the batched fmi2GetReal of every Real output (which publishes them);
+  * an event-location trial: setFMUstate back to the saved state, doStep of a length not
+    used before, fmi2GetReal of z and zdot (not of the ledger: the integrals of a length
+    that is rolled back are never computed). Each part is timed alone, the whole too.
+
 Each figure is the best batch mean of ``--repeat`` batches of ``--batch`` calls (the
 machine is shared: the best batch is the least disturbed).
 """
 import itertools
+import time
 
 import timing
 from piezofmu.cosim.instance import FmuInstance
@@ -52,6 +62,49 @@ def step_paths(inst, sub):
         "physics alone": (lambda: sub.step(H),
                           lambda: sub.step(H * (1 + 1e-9 * next(fresh)))),
     }
+
+
+def best_part_us(parts, batch: int, repeat: int) -> list:
+    """The best batch mean (us) of each of the calls ``parts`` made in turn (one round:
+    all of them; each timed alone, and the round in the last item)."""
+    clock, best = time.perf_counter, [float("inf")] * (len(parts) + 1)
+    for _ in range(repeat):
+        totals = [0.0] * (len(parts) + 1)
+        for _ in range(batch):
+            start = clock()
+            for i, part in enumerate(parts):
+                before = clock()
+                part()
+                totals[i] += clock() - before
+            totals[-1] += clock() - start
+        best = [min(b, t / batch) for b, t in zip(best, totals)]
+    return [1e6 * b for b in best]
+
+
+def patterns(inst, batch: int, repeat: int) -> dict:
+    """{label: figure line} of the two patterns of the module doc."""
+    from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+    raw, component = inst.fmu._functions["fmi2GetReal"], inst.fmu.component
+
+    def reader(names):
+        vrs = (fmi2ValueReference * len(names))(*(inst.vr(n) for n in names))
+        values = (fmi2Real * len(names))()
+        return lambda: raw(component, vrs, len(names), values)
+    outputs = [v.name for v in inst.description.modelVariables
+               if v.causality == "output" and v.type == "Real"]
+    read_all, read_tips = reader(outputs), reader(["z", "zdot"])
+    step, read = best_part_us([lambda: inst.step(H), read_all], batch, repeat)[:2]
+    saved, fresh = inst.get_state(), itertools.count(1)
+    restore, trial_step, trial_read, whole = best_part_us(
+        [lambda: inst.set_state(saved), lambda: inst.step(H * (1 + 1e-9 * next(fresh))),
+         read_tips], batch, repeat)
+    inst.free_state(saved)
+    return {"point": f"communication point of a repeated length: doStep {step:.1f} us + "
+                     f"getReal of the {len(outputs)} Real outputs {read:.1f} us = "
+                     f"{step + read:.1f} us",
+            "trial": f"event-location trial: setFMUstate {restore:.1f} us, doStep of a new "
+                     f"length {trial_step:.1f} us, getReal of z and zdot {trial_read:.1f} us; "
+                     f"the trial {whole:.1f} us"}
 
 
 def call_paths(inst, an_input):
@@ -91,7 +144,7 @@ def main(argv=None):
     fmu_dir = ensure_fmus()
     config = load_config(CONFIG)
     params, models = fmu_parameters(config), build_models(config)
-    figures, calls = {}, {}
+    figures, calls, lines = {}, {}, {}
 
     def measure(fn):
         return timing.best_batch_us(fn, args.batch, args.repeat)
@@ -103,6 +156,8 @@ def main(argv=None):
             figures[(name, path)] = (measure(repeated), measure(new))
         for label, call in call_paths(inst, "f_contact").items():
             calls[(name, label)] = measure(call)
+        lines.update({(name, label): line for label, line in
+                      patterns(inst, args.batch, args.repeat).items()})
         inst.close()
     for name, start, an_input in OTHERS:
         inst = FmuInstance(fmu_dir / f"{name}.fmu", name, start(params))
@@ -113,9 +168,11 @@ def main(argv=None):
     for (name, path), (repeated, new) in figures.items():
         print(f"{name}, {path}: repeated step length {repeated:.1f} us, new step length "
               f"{new:.1f} us")
+    for (name, _), line in lines.items():
+        print(f"{name}, {line}")
     for (name, label), us in calls.items():
         print(f"{name}, {label}: {us:.1f} us")
-    return figures, calls
+    return figures, calls, lines
 
 
 if __name__ == "__main__":

@@ -59,12 +59,34 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
     return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
+_A_BASE_RATE = derivative_key("a_base")
+#: output -> its ledger entry (published from the ledger when read: ``get_real``)
+_LEDGER_OUTPUTS = {"energy_dissipated": "energy_dissipated", "work_base": "work_base",
+                   "work_contact": "work_contact", "energy": "energy_harvested"}
+
+
 class BeamFmu(InterpolatingSlave):
-    """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
+    """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``.
+
+    Outputs are published when read, not at each doStep: event location steps, reads
+    z and zdot and rolls back, many times per impact. After a step the kinematic outputs
+    are ``stale`` (published at the next fmi2GetReal) and so are the ledger outputs
+    (published only by a read that asks for one of them: the subsystem's lazy ledger then
+    computes the step's energy integrals). fmi2GetFMUstate publishes everything first, so
+    that a saved state's values are its outputs.
+    """
 
     VARIABLES = ()
     FACTORY = None
     INTERPOLATED = ("a_base",)
+    stale = False           # the kinematic outputs are not those of the state
+    ledger_stale = False    # the ledger outputs are not those of the state
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        names = self.core.names["Real"]
+        self._ledger_vrs = frozenset(vr for vr, name in names.items() if name in _LEDGER_OUTPUTS)
+        self._electric = "voltage" in self.core.values
 
     def make_model(self):
         v = self.core.values
@@ -78,28 +100,43 @@ class BeamFmu(InterpolatingSlave):
         impulse, v["impulse"] = v["impulse"], 0.0
         if sub.base.external:
             # the input polynomial of this step; its derivative applies to this step only
-            key = derivative_key("a_base")
-            slope, v[key] = float(v[key]), 0.0
+            slope, v[_A_BASE_RATE] = float(v[_A_BASE_RATE]), 0.0
             sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
         if impulse:
             sub.apply_impulse(float(impulse))
         sub.step(step_size, float(v["f_contact"]))
-        self.publish()
+        self.stale = self.ledger_stale = True
+
+    def get_real(self, vrs, *args):
+        if self.stale:
+            self._publish_kinematics()
+        if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):
+            self._publish_ledger()
+        return super().get_real(vrs, *args)
 
     def publish(self):
-        """Copy the subsystem's outputs into the output variables (one evaluation of the
-        base motion; called after every doStep)."""
+        """Copy all of the subsystem's outputs into the output variables."""
+        self.core.values["m_eff"] = self.core.model.model.effective_tip_mass
+        self._publish_kinematics()
+        self._publish_ledger()
+
+    def _publish_kinematics(self):
+        """z, zdot, the base motion, the stored energy (and voltage, power): one
+        evaluation of the base motion."""
         sub, v = self.core.model, self.core.values
-        ledger = sub.ledger
-        z, zdot, zb, zbd, e = sub.kinematics()
-        v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"] = z, zdot, zb, zbd, e
-        v["m_eff"] = sub.model.effective_tip_mass
+        v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"] = sub.kinematics()
+        if self._electric:
+            v["voltage"], v["power"] = sub.voltage, sub.power
+        self.stale = False
+
+    def _publish_ledger(self):
+        ledger, v = self.core.model.ledger, self.core.values
         v["energy_dissipated"] = ledger["energy_dissipated"]
         v["work_base"] = ledger["work_base"]
         v["work_contact"] = ledger["work_contact"]
-        if "voltage" in v:
-            v["voltage"], v["power"] = sub.voltage, sub.power
+        if self._electric:
             v["energy"] = ledger["energy_harvested"]
+        self.ledger_stale = False
 
     def output_derivatives(self, asked) -> list:
         """All derivatives of one fmi2GetRealOutputDerivatives call from one evaluation: the
@@ -118,17 +155,39 @@ class BeamFmu(InterpolatingSlave):
         x, base = sub.x, sub.base
         # the model is part of the key: fmi2SetFMUstate may rebuild it with other parameters
         key = (sub, sub.time, x[0], x[1], x[2], v["f_contact"], base.external and (
-            v["a_base"], v[derivative_key("a_base")], *base.motion(sub.time)))
+            v["a_base"], v[_A_BASE_RATE], *base.motion(sub.time)))
         memo = getattr(self, "_derivative_memo", None)
         if memo is None or memo[0] != key:
-            base_input = ((float(v["a_base"]), float(v[derivative_key("a_base")]))
+            base_input = ((float(v["a_base"]), float(v[_A_BASE_RATE]))
                           if base.external else None)
             memo = self._derivative_memo = (key, sub.tip_derivatives(
                 BEAM_DERIVATIVE_ORDER + 1, float(v["f_contact"]), base_input).tolist())
         return memo[1]
+
+    # --- FMU states (fmu_state.FmuStates) --------------------------------------------
+    def _get_fmu_state(self):
+        if self.stale or self.ledger_stale:
+            self.publish()
+        return super()._get_fmu_state()
+
+    def _restore_reference(self, state):
+        if self.stale or self.ledger_stale:
+            self.publish()        # the values it falls back to, if the state is refused
+        return super()._restore_reference(state)
 
     def slave_state(self) -> dict:
         return self.core.model.get_state()
 
     def restore_slave_state(self, state):
         self.core.model.set_state(state)
+        self.stale = self.ledger_stale = False    # the restored values are its outputs
+
+    def slave_snapshot(self):
+        return self.core.model.snapshot()
+
+    def restore_slave_snapshot(self, snapshot):
+        self.core.model.restore(snapshot)
+        self.stale = self.ledger_stale = False    # the restored values are its outputs
+
+    def slave_state_of(self, model, snapshot) -> dict:
+        return model.state_of(snapshot)

@@ -14,17 +14,18 @@ failure of the model itself (parameters rejected at fmi2ExitInitializationMode) 
 ``error``: the FMU keeps its values for inspection, refuses to step, and sets ``error_flag``
 until fmi2Reset or fmi2SetFMUstate with a state saved before the failure.
 """
-import json
 import math
 import operator
 
 from pythonfmu import Boolean, Fmi2Slave, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
+from .fmu_state import STEPPING, FmuStates
+
 _TYPES = {"Real": Real, "Boolean": Boolean, "String": String}
 _PYTHON = {"Real": (float, int), "Boolean": (bool, int), "String": (str,), "Integer": (int,)}
 
-INSTANTIATED, INITIALIZATION, STEPPING = "instantiated", "initializationMode", "stepComplete"
+INSTANTIATED, INITIALIZATION = "instantiated", "initializationMode"
 TERMINATED, ERROR = "terminated", "error"
 #: causalities a master may set in each state (FMI 2.0, fmi2SetXXX footnotes: parameters
 #: are fixed with initial = exact, inputs have a start value)
@@ -32,7 +33,6 @@ SETTABLE = {INSTANTIATED: ("parameter", "input"), INITIALIZATION: ("parameter", 
             STEPPING: ("input",), TERMINATED: (), ERROR: ()}
 #: states in which fmi2GetXXX may be called
 READABLE = (INITIALIZATION, STEPPING, TERMINATED, ERROR)
-STATE_FORMAT = 1
 _INF = math.inf
 
 
@@ -47,6 +47,7 @@ class SlaveCore:
         self.declared = {}         # value reference -> Var
         self.by_kind = {kind: {} for kind in _PYTHON}   # FMI type -> {value reference: Var}
         self.model = None          # the physics object, built at exit_initialization_mode
+        self.generation = 0        # changes with the physics (fmu_state's module doc)
         self.names = {kind: {} for kind in _PYTHON}     # FMI type -> {value reference: name}
         self.readers = {}          # (FMI type, *value references) -> reader (remember_reader)
         self._settable = {}        # (FMI type, state) -> settable(...)
@@ -123,11 +124,11 @@ class SlaveCore:
                       f"{type(error).__name__}: {error}")
 
 
-class FmiSlave(Fmi2Slave):
+class FmiSlave(FmuStates, Fmi2Slave):
     """Base of the piezofmu slaves. Subclasses set ``VARIABLES`` and implement the hooks
     ``make_model`` (the physics from ``self.core.values``; ValueError rejects the
     parameters), ``advance(current_time, step_size)``, and where needed ``publish``,
-    ``inputs_changed``, ``slave_state``/``restore_slave_state`` (JSON-safe)."""
+    ``inputs_changed`` and the state hooks of ``fmu_state.FmuStates``."""
 
     VARIABLES = ()
 
@@ -149,12 +150,6 @@ class FmiSlave(Fmi2Slave):
 
     def inputs_changed(self):
         """Called after a master set variables (direct feedthrough slaves publish here)."""
-
-    def slave_state(self) -> dict:
-        return {}
-
-    def restore_slave_state(self, state: dict):
-        pass
 
     # --- the calling sequence ---------------------------------------------------------
     def _allowed(self, call: str, *phases) -> bool:
@@ -181,6 +176,7 @@ class FmiSlave(Fmi2Slave):
     def exit_initialization_mode(self):
         if not self._allowed("fmi2ExitInitializationMode", INITIALIZATION):
             return
+        self.core.generation += 1
         self.core.build(self._initialized_model)
         if self.core.model is not None:
             self.phase = STEPPING
@@ -314,73 +310,6 @@ class FmiSlave(Fmi2Slave):
 
     def set_integer(self, vrs, values):
         self._set("Integer", vrs, values)
-
-    # --- FMU state --------------------------------------------------------------------
-    def state_owner(self) -> str:
-        """Which FMU (model and build) a state belongs to."""
-        return f"{type(self).__name__}/{__name__.split('.')[0]}"
-
-    def _get_fmu_state(self):
-        model = self.core.model
-        return {"format": STATE_FORMAT, "fmu": self.state_owner(), "phase": self.phase,
-                "start_time": self.start_time, "values": dict(self.core.values),
-                "slave": self.slave_state() if model is not None else None}
-
-    def _set_fmu_state(self, state):
-        problem = self._state_problem(state)
-        if problem:
-            return self.core.reject(f"fmi2SetFMUstate: {problem}; the FMU is unchanged")
-        before = (self.core.values, self.phase, self.start_time, self.core.model,
-                  self.slave_state() if self.core.model is not None else None)
-        try:
-            model, old = self.core.model, self.core.values
-            self.core.values = dict(state["values"])
-            self.phase, self.start_time = state["phase"], state["start_time"]
-            # The physics is rebuilt from the restored parameters where they differ from the
-            # instance's own (a fresh instance with defaults restoring a serialized state);
-            # with the same parameters the model is kept (a master's rollbacks: rebuilding
-            # costs about a millisecond, and the propagators cached per step length go too).
-            self.core.model = None
-            if state["slave"] is not None:
-                parameters = self.core.parameter_values
-                same = model is not None and parameters(self.core.values) == parameters(old)
-                self.core.model = model if same else self.make_model()
-                self.restore_slave_state(state["slave"])
-        except Exception as error:  # noqa: BLE001 - a damaged state; else fmi2Fatal
-            self.core.values, self.phase, self.start_time, self.core.model, slave = before
-            if slave is not None:
-                self.restore_slave_state(slave)
-            self.core.reject(f"fmi2SetFMUstate: the state cannot be restored "
-                             f"({type(error).__name__}: {error}); the FMU is unchanged")
-
-    def _state_problem(self, state) -> str:
-        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-            reason = state.get("invalid") if isinstance(state, dict) else None
-            return reason or "not an FMU state of piezofmu"
-        if state.get("fmu") != self.state_owner():
-            return f"the state belongs to {state.get('fmu')!r}, not to {self.state_owner()!r}"
-        saved = state.get("values")
-        if isinstance(saved, dict) and saved.keys() == self.core.values.keys():
-            return ""                    # the fast path: the names this instance has now
-        declared = {v.name for v in self.core.declared.values()}
-        if not isinstance(saved, dict) or not declared <= set(saved) or any(
-                name not in declared and not name.startswith("der(") for name in saved):
-            return "the state's variables are not this FMU's"     # der(x): input derivatives
-        return ""
-
-    @staticmethod
-    def _fmu_state_to_bytes(state) -> bytes:
-        return json.dumps(state).encode("utf-8")
-
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes):
-        """Parse serialized bytes; what is no state becomes a marker that fmi2SetFMUstate
-        rejects (a static method cannot log, and an exception would be fmi2Fatal)."""
-        try:
-            state = json.loads(bytes(data).decode("utf-8"))
-        except (UnicodeDecodeError, ValueError):
-            return {"invalid": "the serialized bytes are no FMU state of piezofmu"}
-        return state if isinstance(state, dict) else {"invalid": "not an FMU state"}
 
 
 def _not_settable(call: str, var, phase: str) -> str:

@@ -20,18 +20,20 @@ import math
 import numpy as np
 
 from . import checks
-from .exact import ExactLTI
 
 
 class SineBase:
-    """zb = Q sin(2 pi f t): amplitude Q (m), frequency f (Hz)."""
+    """zb = Q sin(2 pi f t): amplitude Q (m), frequency f (Hz); the one home of the sine
+    base motion (the BaseExcitation FMU's ``excitation.SineMotion`` is this class)."""
 
     size = 2
     external = False
+    _NAMES = ("base_amplitude", "base_frequency")     # the parameters, for messages
 
     def __init__(self, amplitude: float, frequency: float):
-        self.amplitude = checks.non_negative("base_amplitude", amplitude)
-        self.omega = 2.0 * math.pi * checks.non_negative("base_frequency", frequency)
+        self.amplitude = checks.non_negative(self._NAMES[0], amplitude)
+        self.omega = 2.0 * math.pi * checks.non_negative(self._NAMES[1], frequency)
+        self._sine = (None, 0.0, 1.0)      # (t, sin(Omega t), cos(Omega t)) last asked
 
     def block(self) -> np.ndarray:
         w = self.omega
@@ -42,26 +44,54 @@ class SineBase:
         w = self.omega
         return np.array([1.0, 0.0]), np.array([0.0, w]), np.array([-w * w, 0.0])
 
-    def generator(self, time: float) -> np.ndarray:
-        wt = self.omega * time
-        return np.array([self.amplitude * math.sin(wt), self.amplitude * math.cos(wt)])
+    def _at(self, time: float) -> tuple:
+        """(t, sin(Omega t), cos(Omega t)), kept for the last t: a step ends where the next
+        begins, so its outputs and the next step's generator share one evaluation."""
+        sine = self._sine
+        if sine[0] != time:
+            wt = self.omega * time
+            sine = self._sine = (time, math.sin(wt), math.cos(wt))
+        return sine
 
     def write_generator(self, y: np.ndarray, offset: int, time: float):
-        """Write ``generator(time)`` into y[offset:] (the beam's augmented state)."""
-        wt = self.omega * time
-        y[offset] = self.amplitude * math.sin(wt)
-        y[offset + 1] = self.amplitude * math.cos(wt)
+        """Write [s, c] at ``time`` into y[offset:] (the beam's augmented state)."""
+        _, s, c = self._at(time)
+        q = self.amplitude
+        y[offset] = q * s
+        y[offset + 1] = q * c
 
     def motion(self, time: float) -> tuple[float, float]:
         """(zb (m), zb' (m/s)) at ``time`` (s)."""
-        wt = self.omega * time
-        return self.amplitude * math.sin(wt), self.amplitude * self.omega * math.cos(wt)
+        _, s, c = self._at(time)
+        q = self.amplitude
+        return q * s, q * self.omega * c
+
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        """(z, zdot, a, a') at t (the interface of ``excitation``'s motions)."""
+        _, s, c = self._at(t)
+        q, w = self.amplitude, self.omega
+        return q * s, q * w * c, -q * w * w * s, -q * w**3 * c
+
+    def next_breakpoint(self, t: float) -> float:
+        return math.inf
+
+    def frequency(self, t: float) -> float:
+        return self.omega / (2.0 * math.pi)
 
     def start(self, time: float):
         """Nothing to set: the sine is a function of time."""
 
     def advance(self, y: np.ndarray, offset: int = 0):
         """Nothing to keep: the sine is a function of time."""
+
+    def snapshot(self):
+        return None
+
+    def restore(self, snapshot):
+        pass
+
+    def state_of(self, snapshot) -> dict:
+        return {}
 
     def get_state(self) -> dict:
         return {}
@@ -83,7 +113,6 @@ class ExternalBase:
         self.z, self.zdot = self.z_start, self.zdot_start
         self.acceleration = 0.0    # a0 (m/s^2) at the start of the next step
         self.slope = 0.0           # j (m/s^3) over the next step
-        self._alone = None         # the generator's own propagator (no beam attached)
 
     def block(self) -> np.ndarray:
         return self._BLOCK.copy()
@@ -97,9 +126,6 @@ class ExternalBase:
         """The input over the next step: a(t0 + tau) = acceleration + slope tau."""
         self.acceleration = checks.finite("a_base", acceleration)
         self.slope = checks.finite("derivative of a_base", slope)
-
-    def generator(self, time: float) -> np.ndarray:
-        return np.array([self.z, self.zdot, self.acceleration, self.slope])
 
     def write_generator(self, y: np.ndarray, offset: int, time: float):
         """Write ``generator(time)`` into y[offset:] (the beam's augmented state)."""
@@ -117,16 +143,28 @@ class ExternalBase:
         self.z, self.zdot = y[offset:offset + 2].tolist()
 
     def step(self, h: float):
-        """Advance the base alone by h (s), exactly, with the same block a beam embeds."""
-        if self._alone is None:
-            self._alone = ExactLTI(self.block(), {})
-        y, _ = self._alone.step(self.generator(0.0), h)
-        self.advance(y)
+        """Advance the base alone by h (s), exactly: zb and zb' of the cubic (``cubic``)."""
+        self.z, self.zdot = cubic(self.z, self.zdot, self.acceleration, self.slope, h)[:2]
+
+    def snapshot(self) -> tuple:
+        return self.z, self.zdot, self.acceleration, self.slope
+
+    def restore(self, snapshot: tuple):
+        self.z, self.zdot, self.acceleration, self.slope = snapshot
+
+    def state_of(self, snapshot: tuple) -> dict:
+        return dict(zip(("z", "zdot", "acceleration", "slope"), map(float, snapshot)))
 
     def get_state(self) -> dict:
-        return {"z": float(self.z), "zdot": float(self.zdot),
-                "acceleration": float(self.acceleration), "slope": float(self.slope)}
+        return self.state_of(self.snapshot())
 
     def set_state(self, state: dict):
         self.z, self.zdot = float(state["z"]), float(state["zdot"])
         self.acceleration, self.slope = float(state["acceleration"]), float(state["slope"])
+
+
+def cubic(z: float, zdot: float, a: float, j: float, tau: float) -> tuple:
+    """(z, zdot, a) at tau (s) of a motion with acceleration a + j tau from z (m), zdot
+    (m/s), a (m/s^2), j (m/s^3): the exact double integral of a linear acceleration."""
+    return (z + tau * (zdot + tau * (a / 2 + j * tau / 6)), zdot + tau * (a + j * tau / 2),
+            a + j * tau)

@@ -20,13 +20,15 @@ Two ways to evaluate Phi = expm(M h) and G, same results to rounding:
     (one stacked call for all forms) on a short step, then doubled,
     G(2h) = G(h) + Phi(h)^T G(h) Phi(h), which stays accurate where expm(-M^T h) overflows.
 
-Cost (an FMU steps thousands of times per simulated second): each step length has one real
-matrix in physical coordinates, P(h) = [Phi; G_1; ...; G_k] ((k + 1) N x N), kept in a
-small cache; a step is r = P y, then y(h) = r[:N] and the integrals y^T G_i y are
-(r reshaped to (k + 1, N)) y: two small matrix-vector products. P(h) is a function of
-(M, Q, h) alone, so a step's bits do not depend on which lengths came before (a state
-restored in another instance steps identically). The balancing scale is a power of two:
-leaving the balanced coordinates changes no bit.
+Cost (an FMU steps thousands of times per simulated second, and event location asks for a
+new length at nearly every trial step, then rolls it back): each step length has two real
+matrices in physical coordinates, Phi(h) (N x N) and the Gram stack [G_1; ...; G_k]
+(k N x N), kept in a small cache; the Gram stack is made only when an integral of that
+length is asked for. A step is y(h) = Phi y (one product; ``propagate``); its integrals
+are (G y reshaped to (k, N)) y (``integrals``), the same numbers whenever they are asked
+for. Both are functions of (M, Q, h) alone, so a step's bits do not depend on which
+lengths came before (a state restored in another instance steps identically). The
+balancing scale is a power of two: leaving the balanced coordinates changes no bit.
 """
 from collections import OrderedDict
 
@@ -66,18 +68,22 @@ class ExactLTI:
             self._forms[name] = (qs / factor, factor)
         self.form_names = tuple(self._forms)
         n = self._n = self._matrix.shape[0]
-        self._rows = (len(self._forms) + 1, n)
+        self._products = np.empty(len(self._forms) * n)     # G y of ``integrals``
+        self._product_rows = self._products.reshape(len(self._forms), n)
         # Phi and y^T G y in physical coordinates: Phi_ij s_i / s_j, G_ij / (s_i s_j)
         self._to_physical = np.concatenate(
             (scale[:, None] / scale[None, :],
              np.broadcast_to(1.0 / (scale[:, None] * scale[None, :]),
                              (len(self._forms), n, n)).reshape(-1, n)))
-        self._steps = OrderedDict()      # h -> P(h), the step matrix (module doc)
-        self._last = (None, None)        # (h, P(h)) of the last step: the common case
+        self._steps = OrderedDict()      # h -> [Phi(h), Gram stack or None] (module doc)
+        self._last = (None, None)        # (h, Phi(h)) of the last step: the common case
+        self._last_gram = (None, None)   # (h, Gram stack) of the last integrals
         self._spectral = None
         values, vectors = np.linalg.eig(self._matrix)
         if np.linalg.cond(vectors) < self._MAX_CONDITION:
             self._spectral = self._spectral_maps(values, vectors)
+            self._exponential_map = self._spectral[:2]
+        self._square = (n, n)
 
     @property
     def spectral(self) -> bool:
@@ -103,41 +109,68 @@ class ExactLTI:
         return (values, _real_part_map(phi_map), _real_part_map(gram_map), forms, sums,
                 np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, sums)), np.flatnonzero(zero))
 
-    def step_matrix(self, h: float) -> np.ndarray:
-        """P(h) = [Phi; G_1; ...; G_k] in physical coordinates ((k + 1) N x N, read-only),
-        cached by h (least recently used out)."""
-        if h == self._last[0]:
-            return self._last[1]
-        matrix = self._steps.get(h)
-        if matrix is None:
-            matrix = self._spectral_matrix(h) if self._spectral else self._block_matrix(h)
-            matrix.flags.writeable = False
-            self._steps[h] = matrix
+    def _entry(self, h: float) -> list:
+        """[Phi(h), Gram stack or None] of a step length, cached (least recently used out)."""
+        entry = self._steps.get(h)
+        if entry is None:
+            entry = self._steps[h] = ([self._spectral_transition(h), None] if self._spectral
+                                      else [*self._block_matrices(h)])
             if len(self._steps) > self._CACHE_SIZE:
                 self._steps.popitem(last=False)
         else:
             self._steps.move_to_end(h)
-        self._last = (h, matrix)
-        return matrix
+        return entry
 
-    def _spectral_matrix(self, h: float) -> np.ndarray:
-        """P(h) from the spectral maps: the real parts of two complex products, each one
-        real product on the complex vector's float view (a new length costs about ten
-        small numpy calls)."""
-        values, phi_map, gram_map, forms, sums, inverse_sums, zero = self._spectral
-        n2 = self._n * self._n
+    def _transition_matrix(self, h: float) -> np.ndarray:
+        """Phi(h) in physical coordinates (read-only, cached)."""
+        if h == self._last[0]:
+            return self._last[1]
+        phi = self._entry(h)[0]
+        self._last = (h, phi)
+        return phi
+
+    def _gram_stack(self, h: float) -> np.ndarray:
+        """[G_1; ...; G_k] (k N x N) in physical coordinates (read-only), made at the first
+        integral asked for of this length."""
+        if h == self._last_gram[0]:
+            return self._last_gram[1]
+        entry = self._entry(h)
+        if entry[1] is None:
+            entry[1] = _read_only(self._spectral_grams(h))
+        self._last_gram = (h, entry[1])
+        return entry[1]
+
+    def step_matrix(self, h: float) -> np.ndarray:
+        """P(h) = [Phi; G_1; ...; G_k] in physical coordinates ((k + 1) N x N, a new
+        read-only array)."""
+        return _read_only(np.concatenate((self._transition_matrix(h), self._gram_stack(h))))
+
+    def _spectral_transition(self, h: float) -> np.ndarray:
+        """Phi(h) from the spectral map: the real part of one complex product, as one real
+        product on the complex vector's float view (event location asks for many lengths:
+        a new one costs exp, one product and no more)."""
+        values, phi_map = self._exponential_map
+        phi = np.dot(np.exp(values * h).view(float), phi_map)
+        phi.shape = self._square
+        phi.flags.writeable = False
+        return phi
+
+    def _spectral_grams(self, h: float) -> np.ndarray:
+        """The Gram stack from the spectral map (the weights (exp(s h) - 1) / s)."""
+        _, _, gram_map, forms, sums, inverse_sums, zero = self._spectral
         weights = sums * h
         np.expm1(weights, out=weights)
         weights *= inverse_sums
         weights[zero] = h                        # the weight where l_i + l_j ~ 0
-        out = np.empty(n2 * self._rows[0])
-        np.dot(np.exp(values * h).view(float), phi_map, out=out[:n2])
-        np.dot((forms * weights).view(float), gram_map, out=out[n2:].reshape(-1, n2))
-        return out.reshape(-1, self._n)
+        return np.dot((forms * weights).view(float), gram_map).reshape(-1, self._n)
 
-    def _block_matrix(self, h: float) -> np.ndarray:
+    def _block_matrices(self, h: float):
+        """(Phi, Gram stack) in physical coordinates from the block exponential (both at
+        once: one computation gives them)."""
         phi, grams = self._block_propagator(h)
-        return np.concatenate((phi, grams.reshape(-1, self._n))) * self._to_physical
+        n, physical = self._n, self._to_physical
+        return (_read_only(phi * physical[:n]),
+                _read_only(grams.reshape(-1, n) * physical[n:]))
 
     def _block_propagator(self, h: float):
         """(Phi, (k, N, N) stack of G) of a step h in balanced coordinates: one (stacked)
@@ -164,29 +197,48 @@ class ExactLTI:
 
     def transition(self, h: float) -> np.ndarray:
         """State transition matrix expm(M h) in physical coordinates."""
-        return self.step_matrix(h)[:self._n].copy()
+        return self._transition_matrix(h).copy()
 
     def gram(self, h: float, name: str) -> np.ndarray:
         """G(h) of the quadratic form ``name`` in physical coordinates (int y^T Q y dt
         = y(0)^T G y(0))."""
-        i = self.form_names.index(name) + 1
-        return self.step_matrix(h)[i * self._n:(i + 1) * self._n].copy()
+        i = self.form_names.index(name)
+        return self._gram_stack(h)[i * self._n:(i + 1) * self._n].copy()
+
+    def propagate(self, y: np.ndarray, h: float) -> np.ndarray:
+        """y(t+h) of a float array y(t), h (s): one matrix-vector product (a new array)."""
+        if h == self._last[0]:
+            return self._last[1].dot(y)
+        if h == 0.0:
+            return np.array(y, dtype=float)
+        return self._transition_matrix(h).dot(y)
+
+    def integrals(self, y: np.ndarray, h: float) -> np.ndarray:
+        """int_t^{t+h} y^T Q y dt of each form (order of ``form_names``) along the step
+        from y(t) = y: (G y reshaped to (k, N)) y."""
+        last, grams = self._last_gram
+        if h != last:
+            if h == 0.0 or not self.form_names:
+                return np.zeros(len(self.form_names))
+            grams = self._gram_stack(h)
+        grams.dot(y, self._products)             # G y, into a buffer seen as (k, N) rows
+        return self._product_rows.dot(y)
 
     def advance(self, y: np.ndarray, h: float):
         """Advance y (a float array) by h (s): (y(t+h), array of int_t^{t+h} y^T Q y dt in
-        the order of ``form_names``), with two matrix-vector products."""
-        last, matrix = self._last
-        if h != last:
-            if h == 0.0:
-                return np.array(y, dtype=float), np.zeros(len(self.form_names))
-            matrix = self.step_matrix(h)
-        r = matrix.dot(y)
-        return r[:self._n], r.reshape(self._rows).dot(y)[1:]
+        the order of ``form_names``)."""
+        return self.propagate(y, h), self.integrals(y, h)
 
     def step(self, y: np.ndarray, h: float):
         """Advance y by h (s). Returns (y(t+h), {name: int_t^{t+h} y^T Q y dt})."""
-        y1, increments = self.advance(np.asarray(y, dtype=float), h)
+        y = np.asarray(y, dtype=float)
+        y1, increments = self.advance(y, h)
         return y1, dict(zip(self.form_names, increments.tolist()))
+
+
+def _read_only(matrix: np.ndarray) -> np.ndarray:
+    matrix.flags.writeable = False
+    return matrix
 
 
 def _real_part_map(complex_map: np.ndarray) -> np.ndarray:

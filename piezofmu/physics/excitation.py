@@ -40,30 +40,17 @@ from pathlib import Path
 import numpy as np
 
 from . import checks
+from .base_motion import SineBase, cubic
 
 KINDS = ("sine", "chirp", "record", "random")
 SWEEPS = ("linear", "log")
 RANDOM_SAMPLES_PER_HZ = 20.0    # sample rate of a random record, times its top frequency
 
 
-class SineMotion:
-    """z = Q sin(2 pi f t): amplitude Q (m), frequency f (Hz)."""
+class SineMotion(SineBase):
+    """z = Q sin(2 pi f t): amplitude Q (m), frequency f (Hz) (``base_motion.SineBase``)."""
 
-    def __init__(self, amplitude: float, frequency: float):
-        self.amplitude = checks.non_negative("amplitude", amplitude)
-        self.omega = 2.0 * math.pi * checks.non_negative("frequency", frequency)
-
-    def at(self, t: float) -> tuple[float, float, float, float]:
-        """(z, zdot, a, a') at t."""
-        q, w = self.amplitude, self.omega
-        s, c = math.sin(w * t), math.cos(w * t)
-        return q * s, q * w * c, -q * w * w * s, -q * w**3 * c
-
-    def next_breakpoint(self, t: float) -> float:
-        return math.inf
-
-    def frequency(self, t: float) -> float:
-        return self.omega / (2.0 * math.pi)
+    _NAMES = ("amplitude", "frequency")
 
 
 class ChirpMotion:
@@ -180,10 +167,9 @@ class RecordMotion:
             raise ValueError(f"{self.source} covers [{self.start!r}, {self.end!r}] s, "
                              f"asked for t = {t!r} s")
         i = self._segment(t)
-        tau, j = t - self.t[i], self.slopes[i]
-        a0 = self.a[i]
-        return (float(self.z[i] + tau * (self.v[i] + tau * (a0 / 2 + j * tau / 6))),
-                float(self.v[i] + tau * (a0 + j * tau / 2)), float(a0 + j * tau), float(j))
+        j = self.slopes[i]
+        z, zdot, a = cubic(self.z[i], self.v[i], self.a[i], j, t - self.t[i])
+        return float(z), float(zdot), float(a), float(j)
 
     def next_breakpoint(self, t: float) -> float:
         k = int(np.searchsorted(self.t, t + self.tolerance, side="right"))

@@ -7,6 +7,12 @@ State vector x = [q, q', v] (v = 0 and unused for a beam without electrics). The
 state used for stepping is y = [q, q', v, F, *generator] with the base generator of
 ``base_motion``: [s, c] = Q [sin, cos](Omega t) for the internal sine, or [zb, zb', a, j] for
 a base that follows an input acceleration (held or first-order hold over the step).
+
+The energy ledger is lazy: a step computes y(t + h) = Phi(h) y only and keeps (y, h) as its
+pending integrals; they are added to the ledger when it is read (``ledger``, an impulse,
+the next step, ``get_state``), always by the same products in the same order, so the
+ledger's bits do not depend on when it is read. A step rolled back unread (event location
+tries many lengths) never computes its energy integrals.
 """
 
 import numpy as np
@@ -36,16 +42,42 @@ class BeamSubsystem:
         self.base = base if base is not None else SineBase(base_amplitude, base_frequency)
         self.size = BASE + self.base.size
         self.lti = ExactLTI(self.state_matrix(), self.quadratic_forms())
+        m, el = model, model.electrical
+        # the coefficients of the hot paths (``kinematics``), in their formulas' order
+        self._tip = (m.tip_gain, float(m.base_excited))
+        self._energy = (0.5 * m.rigid_mass, m.base_inertia, 0.5 * m.mass_q,
+                        0.5 * m.stiffness_q, 0.5 * el.capacitance if el else None)
         self.time = 0.0
-        # y of the next step: x = y[:3] is the state; F and the generator are written at
-        # each step (no array is built per step)
+        # y at the end of the last step: x = y[:3] is the state. Never written in place
+        # (a snapshot may hold it): a step writes F and the generator into a copy.
         self._y = np.zeros(self.size)
-        self.ledger = dict.fromkeys(LEDGER, 0.0)
+        self._ledger = dict.fromkeys(LEDGER, 0.0)
+        self._pending = None       # (y, h) of the last step, its integrals not yet added
 
     @property
     def x(self) -> np.ndarray:
-        """The state [q, q', v] (a view: writing its items changes the state)."""
-        return self._y[:3]
+        """The state [q, q', v] (a read-only view)."""
+        x = self._y[:3]
+        x.flags.writeable = False
+        return x
+
+    @property
+    def ledger(self) -> dict:
+        """{name: J} since the start (LEDGER names), the last step's integrals included."""
+        if self._pending is not None:
+            self._settle()
+        return self._ledger
+
+    @ledger.setter
+    def ledger(self, value: dict):
+        self._ledger = {name: float(value[name]) for name in LEDGER}   # in LEDGER order
+        self._pending = None
+
+    def _settle(self):
+        """Add the pending step's integrals to the ledger."""
+        y, h = self._pending
+        self._pending = None
+        _add_integrals(self._ledger, self.lti, y, h)
 
     @x.setter
     def x(self, value):
@@ -188,13 +220,18 @@ class BeamSubsystem:
 
     def kinematics(self) -> tuple:
         """(z (m), zdot (m/s), zb (m), zb' (m/s), stored energy (J)) now, from one
-        evaluation of the base motion (what an FMU publishes after each step)."""
-        m = self.model
+        evaluation of the base motion (what an FMU publishes after each step). Stored
+        energy: kinetic (absolute frame) + strain + electric."""
         zb, zbd = self.base.motion(self.time)
         q, qd, v = self._y[:3].tolist()
-        t, be = m.tip_gain, float(m.base_excited)
-        return (t * q + be * zb, t * qd + be * zbd, zb, zbd,
-                self._stored(q, qd, v, be * zbd))
+        t, be = self._tip
+        half_rigid, inertia, half_mass, half_stiffness, half_capacitance = self._energy
+        clamp = be * zbd
+        # products, not **: a Python float's ** raises OverflowError where * gives inf
+        stored = (half_rigid * clamp * clamp + inertia * clamp * qd + half_mass * qd * qd
+                  + half_stiffness * q * q
+                  + (half_capacitance * v * v if half_capacitance is not None else 0.0))
+        return t * q + be * zb, t * qd + clamp, zb, zbd, stored
 
     @property
     def voltage(self) -> float:
@@ -212,57 +249,75 @@ class BeamSubsystem:
         """Kinetic + strain + electric energy (J), kinetic energy in the absolute frame."""
         return self.kinematics()[4]
 
-    def _stored(self, q: float, qd: float, v: float, zbd: float) -> float:
-        """Stored energy (J) of q (-), q' (1/s), v (V) with the clamp moving at zbd (m/s)."""
-        m, el = self.model, self.model.electrical
-        # products, not **: a Python float's ** raises OverflowError where * gives inf
-        return (0.5 * m.rigid_mass * zbd * zbd + m.base_inertia * zbd * qd
-                + 0.5 * m.mass_q * qd * qd + 0.5 * m.stiffness_q * q * q
-                + (0.5 * el.capacitance * v * v if el else 0.0))
-
     # --- dynamics --------------------------------------------------------------------
     def apply_impulse(self, impulse: float):
         """Change the tip velocity by impulse / m_eff (impulse in N s) at the current time."""
         if impulse == 0.0:
             return
-        m = self.model
+        m, ledger = self.model, self.ledger
         before = self.zdot
-        self._y[QD] += m.tip_gain * impulse / m.mass_q
-        self.ledger["work_contact"] += impulse * 0.5 * (before + self.zdot)
+        y = self._y = self._y.copy()                   # a snapshot may hold the old one
+        y[QD] += m.tip_gain * impulse / m.mass_q
+        ledger["work_contact"] += impulse * 0.5 * (before + self.zdot)
         # The root force zb'(M zb'' + I_q q'' - F) has an impulsive part too: q' jumps by
         # T J / m_q, so the clamp transmits (I_q T / m_q - 1) J while moving at zb'. Zero
         # for a point mass on a spring (I_q = m_q, T = 1: base_correction off), mu - 1 for
         # the corrected lumped model, I_1 Phi(L) - 1 ~ 0.57 for the modal one.
         if m.base_excited:
             _, zbd = self.base_motion()
-            self.ledger["work_base"] += zbd * impulse * (m.base_inertia * m.tip_gain / m.mass_q
+            ledger["work_base"] += zbd * impulse * (m.base_inertia * m.tip_gain / m.mass_q
                                                          - 1.0)
 
     def step(self, h: float, force: float = 0.0):
         """Advance exactly by h (s) with the tip force ``force`` (N) held over the step."""
-        y = self._y
+        if self._pending is not None:
+            self._settle()
+        y = self._y.copy()
         y[F] = force
         base = self.base
         base.write_generator(y, BASE, self.time)
-        y, increments = self.lti.advance(y, h)
-        self._y = y                   # a new array: earlier views of x keep their values
-        base.advance(y, BASE)
+        self._y = y1 = self.lti.propagate(y, h)
+        self._pending = (y, h)
+        base.advance(y1, BASE)
         self.time += h
-        ledger = self.ledger
-        for name, value in zip(self.lti.form_names, increments.tolist()):
-            ledger[name] += value
+
+    # --- saved states ------------------------------------------------------------------
+    def snapshot(self) -> tuple:
+        """Everything that evolves, as an immutable value (references to arrays that are
+        never written again): what ``restore`` takes back, in this process."""
+        return (self.time, self._y, tuple(self._ledger.values()), self._pending,
+                self.initial_stored, self.base.snapshot())
+
+    def restore(self, snapshot: tuple):
+        """Take back a ``snapshot`` of this subsystem (or of one with the same model)."""
+        self.time, self._y, ledger, self._pending, self.initial_stored, base = snapshot
+        self._ledger = dict(zip(LEDGER, ledger))
+        self.base.restore(base)
+
+    def state_of(self, snapshot: tuple) -> dict:
+        """The JSON form of a ``snapshot`` (Python floats, its pending integrals added):
+        ``get_state`` of the subsystem as it was."""
+        time, y, ledger, pending, initial_stored, base = snapshot
+        ledger = dict(zip(LEDGER, ledger))
+        if pending is not None:
+            _add_integrals(ledger, self.lti, *pending)
+        return {"time": float(time), "x": y[:3].tolist(), "ledger": ledger,
+                "initial_stored": float(initial_stored), "base": self.base.state_of(base)}
 
     def get_state(self) -> dict:
         """Everything that evolves, as JSON-safe Python floats (for FMU state handling)."""
-        return {"time": float(self.time), "x": self._y[:3].tolist(),
-                "ledger": dict(self.ledger),     # Python floats (step adds tolist() values)
-                "initial_stored": float(self.initial_stored),
-                "base": self.base.get_state()}
+        return self.state_of(self.snapshot())
 
     def set_state(self, state: dict):
         """Restore a state made by ``get_state`` (copies, never references)."""
         self.time = float(state["time"])
         self.x = np.array(state["x"], dtype=float)
-        self.ledger = {k: float(v) for k, v in state["ledger"].items()}
+        self.ledger = state["ledger"]
         self.initial_stored = float(state["initial_stored"])
         self.base.set_state(state.get("base", {}))
+
+
+def _add_integrals(ledger: dict, lti: ExactLTI, y: np.ndarray, h: float):
+    """ledger[name] += int y^T Q y dt over the step (y, h), in the order of lti.form_names."""
+    for name, value in zip(lti.form_names, lti.integrals(y, h).tolist()):
+        ledger[name] += value

@@ -1,0 +1,164 @@
+"""FMU states (FMI 2.0, section 2.1.8): fmi2GetFMUstate, fmi2SetFMUstate, serialization.
+
+Two forms of a state:
+  * the reference form, a JSON-safe dict {"format", "fmu", "phase", "start_time",
+    "values", "slave"}: what serialization writes, what deserialization gives, and what
+    fmi2GetFMUstate returns outside stepComplete. fmi2SetFMUstate checks everything in it
+    (format, owner, variable names), rebuilds the physics where the parameters differ from
+    the instance's, and leaves the FMU as it was if anything fails;
+  * a ``Snapshot``, what fmi2GetFMUstate returns in stepComplete: an immutable tuple of
+    references (no conversion, no copy of the physics) that remembers the instance that
+    made it and that instance's ``generation``. A master's rollback restores it on the
+    fast path; anywhere else (serialization, another instance, another generation) it is
+    first turned into its reference form, so that every check and message applies.
+
+``generation`` counts the instance's physics: it changes when the model is built
+(fmi2ExitInitializationMode) and at every restore of a reference form (which may rebuild
+it). Within one generation the model object and the parameters are those of every
+snapshot of that generation (parameters are fixed in stepComplete, and snapshots are made
+only there), which is what the fast path relies on.
+"""
+import json
+
+STATE_FORMAT = 1
+STEPPING = "stepComplete"
+
+
+class Snapshot(tuple):
+    """(owner, generation, phase, start_time, values, model, slave snapshot): a state
+    saved by ``owner`` in stepComplete (module doc). ``values`` is a copy of the values
+    dict, never written; ``slave`` is the slave's ``slave_snapshot()``."""
+
+    __slots__ = ()
+
+    def reference_form(self) -> dict:
+        """The state as the reference (JSON-safe) dict."""
+        owner, _, phase, start_time, values, model, slave = self
+        return {"format": STATE_FORMAT, "fmu": owner.state_owner(), "phase": phase,
+                "start_time": start_time, "values": dict(values),
+                "slave": owner.slave_state_of(model, slave)}
+
+
+class FmuStates:
+    """Mixin of ``slave_support.FmiSlave``: the FMU-state calls of pythonfmu's Fmi2Slave.
+
+    Hooks of the slaves: ``slave_state()`` / ``restore_slave_state(dict)`` (the JSON-safe
+    reference form), and, for the fast path, ``slave_snapshot()`` /
+    ``restore_slave_snapshot(snapshot)`` / ``slave_state_of(model, snapshot)`` (by default
+    the reference form itself: a slave whose ``slave_state()`` returns a new dict of
+    immutable values needs nothing else).
+    """
+
+    def slave_state(self) -> dict:
+        return {}
+
+    def restore_slave_state(self, state: dict):
+        pass
+
+    def slave_snapshot(self):
+        return self.slave_state()
+
+    def restore_slave_snapshot(self, snapshot):
+        self.restore_slave_state(snapshot)
+
+    def slave_state_of(self, model, snapshot) -> dict:
+        """The reference form of a ``slave_snapshot()`` taken with ``model``."""
+        return snapshot
+
+    def state_owner(self) -> str:
+        """Which FMU (model and build) a state belongs to."""
+        return f"{type(self).__name__}/{__name__.split('.')[0]}"
+
+    # --- fmi2GetFMUstate ----------------------------------------------------------------
+    def _get_fmu_state(self):
+        core = self.core
+        if self.phase != STEPPING or core.model is None:
+            return self._reference_state()
+        return Snapshot((self, core.generation, self.phase, self.start_time,
+                         dict(core.values), core.model, self.slave_snapshot()))
+
+    def _reference_state(self) -> dict:
+        model = self.core.model
+        return {"format": STATE_FORMAT, "fmu": self.state_owner(), "phase": self.phase,
+                "start_time": self.start_time, "values": dict(self.core.values),
+                "slave": self.slave_state() if model is not None else None}
+
+    # --- fmi2SetFMUstate ----------------------------------------------------------------
+    def _set_fmu_state(self, state):
+        if type(state) is Snapshot and state[0] is self and state[1] == self.core.generation:
+            return self._restore_snapshot(state)
+        if type(state) is Snapshot:             # another instance's, or an older physics
+            state = state.reference_form()
+        return self._restore_reference(state)
+
+    def _restore_snapshot(self, state: Snapshot):
+        """The fast path: a snapshot of this instance and generation. It skips the checks
+        of the reference form (the state is this instance's own, made by
+        ``_get_fmu_state``) and the comparison of the parameters (the generation is the
+        same: same model, same parameters); nothing in it can fail, so nothing needs to be
+        kept for a way back."""
+        _, _, self.phase, self.start_time, values, _, slave = state
+        self.core.values = dict(values)
+        self.restore_slave_snapshot(slave)
+
+    def _restore_reference(self, state):
+        """The reference path: every check, the physics rebuilt where the parameters
+        differ, and the FMU left unchanged if the state cannot be restored."""
+        problem = self._state_problem(state)
+        if problem:
+            return self.core.reject(f"fmi2SetFMUstate: {problem}; the FMU is unchanged")
+        self.core.generation += 1
+        before = (self.core.values, self.phase, self.start_time, self.core.model,
+                  self.slave_state() if self.core.model is not None else None)
+        try:
+            model, old = self.core.model, self.core.values
+            self.core.values = dict(state["values"])
+            self.phase, self.start_time = state["phase"], state["start_time"]
+            # The physics is rebuilt from the restored parameters where they differ from the
+            # instance's own (a fresh instance with defaults restoring a serialized state);
+            # with the same parameters the model is kept (rebuilding costs about a
+            # millisecond, and the propagators cached per step length go too).
+            self.core.model = None
+            if state["slave"] is not None:
+                parameters = self.core.parameter_values
+                same = model is not None and parameters(self.core.values) == parameters(old)
+                self.core.model = model if same else self.make_model()
+                self.restore_slave_state(state["slave"])
+        except Exception as error:  # noqa: BLE001 - a damaged state; else fmi2Fatal
+            self.core.values, self.phase, self.start_time, self.core.model, slave = before
+            if slave is not None:
+                self.restore_slave_state(slave)
+            self.core.reject(f"fmi2SetFMUstate: the state cannot be restored "
+                             f"({type(error).__name__}: {error}); the FMU is unchanged")
+
+    def _state_problem(self, state) -> str:
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            reason = state.get("invalid") if isinstance(state, dict) else None
+            return reason or "not an FMU state of piezofmu"
+        if state.get("fmu") != self.state_owner():
+            return f"the state belongs to {state.get('fmu')!r}, not to {self.state_owner()!r}"
+        saved = state.get("values")
+        if isinstance(saved, dict) and saved.keys() == self.core.values.keys():
+            return ""                    # the names this instance has now
+        declared = {v.name for v in self.core.declared.values()}
+        if not isinstance(saved, dict) or not declared <= set(saved) or any(
+                name not in declared and not name.startswith("der(") for name in saved):
+            return "the state's variables are not this FMU's"     # der(x): input derivatives
+        return ""
+
+    # --- serialization (pythonfmu calls these on the class) ---------------------------
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        if type(state) is Snapshot:
+            state = state.reference_form()
+        return json.dumps(state).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        """Parse serialized bytes; what is no state becomes a marker that fmi2SetFMUstate
+        rejects (a static method cannot log, and an exception would be fmi2Fatal)."""
+        try:
+            state = json.loads(bytes(data).decode("utf-8"))
+        except (UnicodeDecodeError, ValueError):
+            return {"invalid": "the serialized bytes are no FMU state of piezofmu"}
+        return state if isinstance(state, dict) else {"invalid": "not an FMU state"}
