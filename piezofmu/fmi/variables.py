@@ -288,11 +288,11 @@ FEEDTHROUGH = {
                      "penetration_rate": ("zdot_lower", "zdot_upper")},
 }
 
+#: z_base, zdot_base: the base motion itself (base_excited says whether the clamp follows it)
 _BEAM_START = {"z": ("z_start",), "zdot": ("zdot_start",),
-               "z_base": ("base_amplitude", "base_frequency", "base_excited", "external_base",
-                          "z_base_start"),
-               "zdot_base": ("base_amplitude", "base_frequency", "base_excited",
-                             "external_base", "zdot_base_start"),
+               "z_base": ("base_amplitude", "base_frequency", "external_base", "z_base_start"),
+               "zdot_base": ("base_amplitude", "base_frequency", "external_base",
+                             "zdot_base_start"),
                "energy_dissipated": (), "work_base": (), "work_contact": ()}
 
 #: InitialUnknowns: output -> the parameters and inputs it depends on at the end of
