@@ -2,7 +2,9 @@
 
     python benchmarks/fmu_step.py [--batch 200] [--repeat 30]
 
-DrivingBeam and PiezoBimorph of issue 13's impact-rich run (benchmarks/impact_rich.toml).
+DrivingBeam and PiezoBimorph of issue 13's impact-rich run (benchmarks/impact_rich.toml),
+and the same beams driven through their input a_base (external_base, as a BaseExcitation
+FMU drives them; their matrix is defective: no eigenvector basis).
 doStep: "repeated": every doStep 1 ms; "new": every doStep a length not used before (as
 event location asks), 1 ms (1 + k 1e-9). Paths compared in the same run: fmpy's
 ``FMU2Slave.doStep`` (its Python wrapper), the master's ``FmuInstance.step`` (fmpy's ctypes
@@ -40,6 +42,7 @@ from piezofmu.run.wiring import build_models, fmu_parameters
 
 CONFIG = __import__("pathlib").Path(__file__).resolve().parent / "impact_rich.toml"
 H = 1e-3
+EXTERNAL_BASE = {"external_base": True, "base_excited": True}
 #: the other FMUs of piezofmu.fmi: (name, start values from the run's, an input to set)
 OTHERS = (("ImpactController", lambda params: params["controller"], "z_base"),
           ("ContactForce", lambda params: {}, "z_lower"),
@@ -94,7 +97,7 @@ def patterns(inst, batch: int, repeat: int) -> dict:
                if v.causality == "output" and v.type == "Real"]
     read_all, read_tips = reader(outputs), reader(["z", "zdot"])
     step, read = best_part_us([lambda: inst.step(H), read_all], batch, repeat)[:2]
-    saved, fresh = inst.get_state(), itertools.count(1)
+    saved, fresh = inst.get_state(), itertools.count(10**6)
     restore, trial_step, trial_read, whole = best_part_us(
         [lambda: inst.set_state(saved), lambda: inst.step(H * (1 + 1e-9 * next(fresh))),
          read_tips], batch, repeat)
@@ -159,6 +162,17 @@ def main(argv=None):
         lines.update({(name, label): line for label, line in
                       patterns(inst, args.batch, args.repeat).items()})
         inst.close()
+        # the same beam driven through a_base (a BaseExcitation's output): a defective M
+        external = FmuInstance(fmu_dir / f"{name}.fmu", f"{key} (external base)",
+                               {**params[key], **EXTERNAL_BASE})
+        external.set(a_base=-3.0)
+        label = f"{name} (external base, a_base held)"
+        fresh = itertools.count(1)
+        figures[(label, "FmuInstance.step")] = (
+            measure(lambda: external.step(H)),
+            measure(lambda: external.step(H * (1 + 1e-9 * next(fresh)))))
+        lines[(label, "trial")] = patterns(external, args.batch, args.repeat)["trial"]
+        external.close()
     for name, start, an_input in OTHERS:
         inst = FmuInstance(fmu_dir / f"{name}.fmu", name, start(params))
         calls[(name, "FmuInstance.step (1 ms)")] = measure(lambda: inst.step(H))

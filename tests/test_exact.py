@@ -178,3 +178,23 @@ def test_a_vanishing_damping_steps_as_the_undamped_oscillator(damping_ratio):
     dissipated = beam.ledger["energy_dissipated"]
     assert 0.0 <= dissipated <= 4 * damping_ratio * 1e-6 * t + 1e-300
     assert beam.stored_energy() + dissipated == pytest.approx(beam.initial_stored, rel=1e-13)
+
+
+@pytest.mark.parametrize("make", [external_piezo, lambda: driving(external_base=True),
+                                  lambda: driving(external_base=True, damping_ratio=0.0)])
+def test_an_external_base_steps_by_its_polynomial_structure(make):
+    """M = [[A, B], [0, N]] with N nilpotent (the input's Jordan chain): Phi from the
+    exponential integrals phi_k (series below |l h| = 1, recurrence above), as expm; the
+    energy integrals still from the block exponential, made only when asked for."""
+    sub = make()
+    lti, matrix = sub.lti, sub.state_matrix()
+    assert not lti.spectral and lti._polynomial is not None
+    for h in (1e-9, 1e-6, 3.7e-4, 1e-3, 1e-2, 0.1, 1.0):
+        assert relative(lti.transition(h), expm(matrix * h)) < 2e-12, h
+        assert lti._steps[h][1] is None                    # no Gram stack yet
+    y = np.linspace(-1e-3, 2e-3, matrix.shape[0])
+    y1, increments = lti.advance(y, 1e-3)
+    assert np.array_equal(y1, lti.transition(1e-3) @ y)
+    assert relative(lti.gram(1e-3, "energy_dissipated"),
+                    quadrature_gram(matrix, sub.quadratic_forms()["energy_dissipated"],
+                                    1e-3)) < 5e-11

@@ -35,6 +35,8 @@ from collections import OrderedDict
 import numpy as np
 from scipy.linalg import expm, matrix_balance
 
+from .polynomial_input import PolynomialInputTransition, real_part_map
+
 
 _NEGLIGIBLE_RATE = 1e-100   # 1/s: |l_i + l_j| below this counts as 0 (error |s| h / 2)
 
@@ -78,11 +80,14 @@ class ExactLTI:
         self._steps = OrderedDict()      # h -> [Phi(h), Gram stack or None] (module doc)
         self._last = (None, None)        # (h, Phi(h)) of the last step: the common case
         self._last_gram = (None, None)   # (h, Gram stack) of the last integrals
-        self._spectral = None
+        self._spectral = self._polynomial = None
         values, vectors = np.linalg.eig(self._matrix)
         if np.linalg.cond(vectors) < self._MAX_CONDITION:
             self._spectral = self._spectral_maps(values, vectors)
             self._exponential_map = self._spectral[:2]
+        else:
+            self._polynomial = PolynomialInputTransition.from_matrix(
+                self._matrix, scale, self._MAX_CONDITION)
         self._square = (n, n)
 
     @property
@@ -106,15 +111,20 @@ class ExactLTI:
         # (exp(s h) - 1) / s = h (1 + s h / 2 + ...): h itself where |s| h is far below
         # rounding for any step (a damping of 1e-323 would overflow 1 / s)
         zero = np.abs(sums) < _NEGLIGIBLE_RATE
-        return (values, _real_part_map(phi_map), _real_part_map(gram_map), forms, sums,
+        return (values, real_part_map(phi_map), real_part_map(gram_map), forms, sums,
                 np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, sums)), np.flatnonzero(zero))
 
     def _entry(self, h: float) -> list:
         """[Phi(h), Gram stack or None] of a step length, cached (least recently used out)."""
         entry = self._steps.get(h)
         if entry is None:
-            entry = self._steps[h] = ([self._spectral_transition(h), None] if self._spectral
-                                      else [*self._block_matrices(h)])
+            if self._spectral:
+                entry = [self._spectral_transition(h), None]
+            elif self._polynomial:
+                entry = [self._polynomial(h), None]
+            else:
+                entry = [*self._block_matrices(h)]
+            self._steps[h] = entry
             if len(self._steps) > self._CACHE_SIZE:
                 self._steps.popitem(last=False)
         else:
@@ -136,7 +146,8 @@ class ExactLTI:
             return self._last_gram[1]
         entry = self._entry(h)
         if entry[1] is None:
-            entry[1] = _read_only(self._spectral_grams(h))
+            entry[1] = (_read_only(self._spectral_grams(h)) if self._spectral
+                        else self._block_matrices(h)[1])
         self._last_gram = (h, entry[1])
         return entry[1]
 
@@ -239,11 +250,3 @@ class ExactLTI:
 def _read_only(matrix: np.ndarray) -> np.ndarray:
     matrix.flags.writeable = False
     return matrix
-
-
-def _real_part_map(complex_map: np.ndarray) -> np.ndarray:
-    """The real matrix R with Re(z @ C) = z.view(float) @ R for complex z (C: inputs x
-    outputs): rows 2i = Re C_i, rows 2i + 1 = -Im C_i."""
-    real = np.empty((2 * complex_map.shape[0], complex_map.shape[1]))
-    real[0::2], real[1::2] = complex_map.real, -complex_map.imag
-    return real
