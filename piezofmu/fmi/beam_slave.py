@@ -112,7 +112,8 @@ class BeamFmu(InterpolatingSlave):
             self._publish_kinematics()
         if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):
             self._publish_ledger()
-        return super().get_real(vrs, *args)
+        found = self._read("Real", vrs)                   # the fast path, as in
+        return found if found is not None else super().get_real(vrs, *args)   # the base
 
     def publish(self):
         """Copy all of the subsystem's outputs into the output variables."""
@@ -123,10 +124,11 @@ class BeamFmu(InterpolatingSlave):
     def _publish_kinematics(self):
         """z, zdot, the base motion, the stored energy (and voltage, power): one
         evaluation of the base motion."""
-        sub, v = self.core.model, self.core.values
-        v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"] = sub.kinematics()
+        v = self.core.values
+        (v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"], voltage,
+         power) = self.core.model.outputs()
         if self._electric:
-            v["voltage"], v["power"] = sub.voltage, sub.power
+            v["voltage"], v["power"] = voltage, power
         self.stale = False
 
     def _publish_ledger(self):

@@ -224,6 +224,18 @@ class ExactLTI:
             return np.array(y, dtype=float)
         return self._transition_matrix(h).dot(y)
 
+    def advance_lazily(self, y: np.ndarray, h: float):
+        """(y(t+h), the integrals as Python floats, or None where the Gram stack of h is not
+        the last one made: ``integrals(y, h)`` gives them later, the same numbers). The
+        step of an FMU: a repeated length adds its integrals at once, a new one waits."""
+        last, phi = self._last
+        y1 = phi.dot(y) if h == last else self.propagate(y, h)
+        last, grams = self._last_gram
+        if h != last:
+            return y1, None
+        grams.dot(y, self._products)             # as ``integrals``
+        return y1, self._product_rows.dot(y).tolist()
+
     def integrals(self, y: np.ndarray, h: float) -> np.ndarray:
         """int_t^{t+h} y^T Q y dt of each form (order of ``form_names``) along the step
         from y(t) = y: (G y reshaped to (k, N)) y."""

@@ -8,11 +8,12 @@ state used for stepping is y = [q, q', v, F, *generator] with the base generator
 ``base_motion``: [s, c] = Q [sin, cos](Omega t) for the internal sine, or [zb, zb', a, j] for
 a base that follows an input acceleration (held or first-order hold over the step).
 
-The energy ledger is lazy: a step computes y(t + h) = Phi(h) y only and keeps (y, h) as its
-pending integrals; they are added to the ledger when it is read (``ledger``, an impulse,
-the next step, ``get_state``), always by the same products in the same order, so the
-ledger's bits do not depend on when it is read. A step rolled back unread (event location
-tries many lengths) never computes its energy integrals.
+The energy ledger is lazy: a step of a length whose energy integrals have not been made
+yet computes y(t + h) = Phi(h) y only and keeps (y, h) as its pending integrals; they are
+added to the ledger when it is read (``ledger``, an impulse, the next step,
+``get_state``), always by the same products in the same order, so the ledger's bits do not
+depend on when it is read. A step of a new length rolled back unread (event location tries
+many lengths) never makes its Gram matrices; a repeated length adds its integrals at once.
 """
 
 import numpy as np
@@ -47,6 +48,7 @@ class BeamSubsystem:
         self._tip = (m.tip_gain, float(m.base_excited))
         self._energy = (0.5 * m.rigid_mass, m.base_inertia, 0.5 * m.mass_q,
                         0.5 * m.stiffness_q, 0.5 * el.capacitance if el else None)
+        self._resistance = el.resistance if el else None
         self.time = 0.0
         # y at the end of the last step: x = y[:3] is the state. Never written in place
         # (a snapshot may hold it): a step writes F and the generator into a copy.
@@ -63,10 +65,11 @@ class BeamSubsystem:
 
     @property
     def ledger(self) -> dict:
-        """{name: J} since the start (LEDGER names), the last step's integrals included."""
+        """{name: J} since the start (LEDGER names), the last step's integrals included (a
+        new dict: later steps do not change it)."""
         if self._pending is not None:
             self._settle()
-        return self._ledger
+        return dict(self._ledger)
 
     @ledger.setter
     def ledger(self, value: dict):
@@ -220,8 +223,13 @@ class BeamSubsystem:
 
     def kinematics(self) -> tuple:
         """(z (m), zdot (m/s), zb (m), zb' (m/s), stored energy (J)) now, from one
-        evaluation of the base motion (what an FMU publishes after each step). Stored
-        energy: kinetic (absolute frame) + strain + electric."""
+        evaluation of the base motion. Stored energy: kinetic (absolute frame) + strain
+        + electric."""
+        return self.outputs()[:5]
+
+    def outputs(self) -> tuple:
+        """``kinematics`` and the voltage (V) and power (W): what an FMU publishes after a
+        step, from one evaluation of the base motion and one read of the state."""
         zb, zbd = self.base.motion(self.time)
         q, qd, v = self._y[:3].tolist()
         t, be = self._tip
@@ -231,19 +239,18 @@ class BeamSubsystem:
         stored = (half_rigid * clamp * clamp + inertia * clamp * qd + half_mass * qd * qd
                   + half_stiffness * q * q
                   + (half_capacitance * v * v if half_capacitance is not None else 0.0))
-        return t * q + be * zb, t * qd + clamp, zb, zbd, stored
+        return (t * q + be * zb, t * qd + clamp, zb, zbd, stored, v,
+                v * v / self._resistance if self._resistance else 0.0)
 
     @property
     def voltage(self) -> float:
         """Voltage across the load (V); 0 for a beam without electrics."""
-        return float(self._y[V])
+        return self.outputs()[5]
 
     @property
     def power(self) -> float:
         """Instantaneous harvested power v^2 / R (W)."""
-        el = self.model.electrical
-        v = float(self._y[V])
-        return v * v / el.resistance if el else 0.0
+        return self.outputs()[6]
 
     def stored_energy(self) -> float:
         """Kinetic + strain + electric energy (J), kinetic energy in the absolute frame."""
@@ -254,7 +261,9 @@ class BeamSubsystem:
         """Change the tip velocity by impulse / m_eff (impulse in N s) at the current time."""
         if impulse == 0.0:
             return
-        m, ledger = self.model, self.ledger
+        if self._pending is not None:
+            self._settle()                         # the impulse comes after the last step
+        m, ledger = self.model, self._ledger
         before = self.zdot
         y = self._y = self._y.copy()                   # a snapshot may hold the old one
         y[QD] += m.tip_gain * impulse / m.mass_q
@@ -274,10 +283,14 @@ class BeamSubsystem:
             self._settle()
         y = self._y.copy()
         y[F] = force
-        base = self.base
+        base, lti = self.base, self.lti
         base.write_generator(y, BASE, self.time)
-        self._y = y1 = self.lti.propagate(y, h)
-        self._pending = (y, h)
+        y1, increments = lti.advance_lazily(y, h)
+        self._y = y1
+        if increments is None:
+            self._pending = (y, h)
+        else:
+            _add(self._ledger, lti.form_names, increments)
         base.advance(y1, BASE)
         self.time += h
 
@@ -319,5 +332,9 @@ class BeamSubsystem:
 
 def _add_integrals(ledger: dict, lti: ExactLTI, y: np.ndarray, h: float):
     """ledger[name] += int y^T Q y dt over the step (y, h), in the order of lti.form_names."""
-    for name, value in zip(lti.form_names, lti.integrals(y, h).tolist()):
+    _add(ledger, lti.form_names, lti.integrals(y, h).tolist())
+
+
+def _add(ledger: dict, names, values):
+    for name, value in zip(names, values):
         ledger[name] += value
