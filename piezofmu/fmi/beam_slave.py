@@ -112,8 +112,7 @@ class BeamFmu(InterpolatingSlave):
             self._publish_kinematics()
         if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):
             self._publish_ledger()
-        found = self._read("Real", vrs)                   # the fast path, as in
-        return found if found is not None else super().get_real(vrs, *args)   # the base
+        return super().get_real(vrs, *args)
 
     def publish(self):
         """Copy all of the subsystem's outputs into the output variables."""

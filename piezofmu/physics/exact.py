@@ -172,7 +172,8 @@ class ExactLTI:
         weights = sums * h
         np.expm1(weights, out=weights)
         weights *= inverse_sums
-        weights[zero] = h                        # the weight where l_i + l_j ~ 0
+        if zero.size:
+            weights[zero] = h                    # the weight where l_i + l_j ~ 0
         return np.dot((forms * weights).view(float), gram_map).reshape(-1, self._n)
 
     def _block_matrices(self, h: float):
