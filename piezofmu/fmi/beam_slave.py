@@ -112,7 +112,8 @@ class BeamFmu(InterpolatingSlave):
             self._publish_kinematics()
         if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):
             self._publish_ledger()
-        return super().get_real(vrs, *args)
+        found = self._read("Real", vrs)       # the base's fast path, without its call
+        return found if found is not None else super().get_real(vrs, *args)
 
     def publish(self):
         """Copy all of the subsystem's outputs into the output variables."""
@@ -131,7 +132,7 @@ class BeamFmu(InterpolatingSlave):
         self.stale = False
 
     def _publish_ledger(self):
-        ledger, v = self.core.model.ledger, self.core.values
+        ledger, v = self.core.model.settled_ledger(), self.core.values
         v["energy_dissipated"] = ledger["energy_dissipated"]
         v["work_base"] = ledger["work_base"]
         v["work_contact"] = ledger["work_contact"]

@@ -67,14 +67,19 @@ class BeamSubsystem:
     def ledger(self) -> dict:
         """{name: J} since the start (LEDGER names), the last step's integrals included (a
         new dict: later steps do not change it)."""
-        if self._pending is not None:
-            self._settle()
-        return dict(self._ledger)
+        return dict(self.settled_ledger())
 
     @ledger.setter
     def ledger(self, value: dict):
         self._ledger = {name: float(value[name]) for name in LEDGER}   # in LEDGER order
         self._pending = None
+
+    def settled_ledger(self) -> dict:
+        """``ledger`` without the copy, for a caller that reads it at once (an FMU's
+        publish): the dict that later steps change."""
+        if self._pending is not None:
+            self._settle()
+        return self._ledger
 
     def _settle(self):
         """Add the pending step's integrals to the ledger."""
