@@ -112,8 +112,8 @@ class BeamFmu(InterpolatingSlave):
             self._publish_kinematics()
         if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):
             self._publish_ledger()
-        found = self._read("Real", vrs)       # the base's fast path, without its call
-        return found if found is not None else super().get_real(vrs, *args)
+        found = self._read("Real", vrs)       # the base's get_real, without its call
+        return found if found is not None else self._get_real_or_derivatives(vrs, *args)
 
     def publish(self):
         """Copy all of the subsystem's outputs into the output variables."""

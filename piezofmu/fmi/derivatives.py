@@ -92,8 +92,10 @@ class DerivativeChannel:
 
     def get_real(self, vrs, *args):
         found = self._read("Real", vrs)                    # the fast path: plain values
-        if found is not None:
-            return found
+        return found if found is not None else self._get_real_or_derivatives(vrs, *args)
+
+    def _get_real_or_derivatives(self, vrs, *args):
+        """fmi2GetReal past the fast path: output derivatives, or what is wrong."""
         plain, encoded = self._plan(vrs)
         if not encoded:
             return super().get_real(vrs, *args)            # logs what is wrong
