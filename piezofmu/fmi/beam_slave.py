@@ -72,8 +72,8 @@ class BeamFmu(InterpolatingSlave):
     z and zdot and rolls back, many times per impact. After a step the kinematic outputs
     are ``stale`` (published at the next fmi2GetReal) and so are the ledger outputs
     (published only by a read that asks for one of them: the subsystem's lazy ledger then
-    computes the step's energy integrals). fmi2GetFMUstate publishes everything first, so
-    that a saved state's values are its outputs.
+    computes the step's energy integrals). A saved state keeps the flags: a restore
+    publishes at the next read, as the saved instance would have.
     """
 
     VARIABLES = ()
@@ -122,22 +122,11 @@ class BeamFmu(InterpolatingSlave):
         self._publish_ledger()
 
     def _publish_kinematics(self):
-        """z, zdot, the base motion, the stored energy (and voltage, power): one
-        evaluation of the base motion."""
-        v = self.core.values
-        (v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"], voltage,
-         power) = self.core.model.outputs()
-        if self._electric:
-            v["voltage"], v["power"] = voltage, power
+        _kinematics_into(self.core.values, self.core.model, self._electric)
         self.stale = False
 
     def _publish_ledger(self):
-        ledger, v = self.core.model.settled_ledger(), self.core.values
-        v["energy_dissipated"] = ledger["energy_dissipated"]
-        v["work_base"] = ledger["work_base"]
-        v["work_contact"] = ledger["work_contact"]
-        if self._electric:
-            v["energy"] = ledger["energy_harvested"]
+        _ledger_into(self.core.values, self.core.model, self._electric)
         self.ledger_stale = False
 
     def output_derivatives(self, asked) -> list:
@@ -167,10 +156,10 @@ class BeamFmu(InterpolatingSlave):
         return memo[1]
 
     # --- FMU states (fmu_state.FmuStates) --------------------------------------------
-    def _get_fmu_state(self):
+    def _reference_state(self) -> dict:
         if self.stale or self.ledger_stale:
-            self.publish()
-        return super()._get_fmu_state()
+            self.publish()        # the reference form's values are the outputs
+        return super()._reference_state()
 
     def _restore_reference(self, state):
         if self.stale or self.ledger_stale:
@@ -185,11 +174,44 @@ class BeamFmu(InterpolatingSlave):
         self.stale = self.ledger_stale = False    # the restored values are its outputs
 
     def slave_snapshot(self):
-        return self.core.model.snapshot()
+        """The subsystem's snapshot and whether the values' outputs are stale (a snapshot
+        publishes nothing: the outputs are published at the next read, as before it)."""
+        return self.core.model.snapshot(), self.stale, self.ledger_stale
 
     def restore_slave_snapshot(self, snapshot):
-        self.core.model.restore(snapshot)
-        self.stale = self.ledger_stale = False    # the restored values are its outputs
+        state, self.stale, self.ledger_stale = snapshot
+        self.core.model.restore(state)
 
-    def slave_state_of(self, model, snapshot) -> dict:
-        return model.state_of(snapshot)
+    def reference_of(self, model, snapshot, values) -> dict:
+        """The reference form of a slave snapshot, its stale outputs written into
+        ``values``: from ``model`` put in the snapshot's state for the time it takes."""
+        state, stale, ledger_stale = snapshot
+        if stale or ledger_stale:
+            live = model.snapshot()
+            model.restore(state)
+            try:
+                _kinematics_into(values, model, self._electric)
+                _ledger_into(values, model, self._electric)
+            finally:
+                model.restore(live)
+        return model.state_of(state)
+
+
+def _kinematics_into(values: dict, sub, electric: bool):
+    """z, zdot, the base motion, the stored energy (and voltage, power) of ``sub`` into
+    ``values``: one evaluation of the base motion."""
+    v = values
+    (v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"], voltage,
+     power) = sub.outputs()
+    if electric:
+        v["voltage"], v["power"] = voltage, power
+
+
+def _ledger_into(values: dict, sub, electric: bool):
+    """The ledger outputs of ``sub`` (its pending integrals added) into ``values``."""
+    ledger, v = sub.settled_ledger(), values
+    v["energy_dissipated"] = ledger["energy_dissipated"]
+    v["work_base"] = ledger["work_base"]
+    v["work_contact"] = ledger["work_contact"]
+    if electric:
+        v["energy"] = ledger["energy_harvested"]

@@ -34,9 +34,10 @@ class Snapshot(tuple):
     def reference_form(self) -> dict:
         """The state as the reference (JSON-safe) dict."""
         owner, _, phase, start_time, values, model, slave = self
+        values = dict(values)
+        slave = owner.reference_of(model, slave, values)
         return {"format": STATE_FORMAT, "fmu": owner.state_owner(), "phase": phase,
-                "start_time": start_time, "values": dict(values),
-                "slave": owner.slave_state_of(model, slave)}
+                "start_time": start_time, "values": values, "slave": slave}
 
 
 class FmuStates:
@@ -44,7 +45,7 @@ class FmuStates:
 
     Hooks of the slaves: ``slave_state()`` / ``restore_slave_state(dict)`` (the JSON-safe
     reference form), and, for the fast path, ``slave_snapshot()`` /
-    ``restore_slave_snapshot(snapshot)`` / ``slave_state_of(model, snapshot)`` (by default
+    ``restore_slave_snapshot(snapshot)`` / ``reference_of(model, snapshot, values)`` (by default
     the reference form itself: a slave whose ``slave_state()`` returns a new dict of
     immutable values needs nothing else).
     """
@@ -61,8 +62,9 @@ class FmuStates:
     def restore_slave_snapshot(self, snapshot):
         self.restore_slave_state(snapshot)
 
-    def slave_state_of(self, model, snapshot) -> dict:
-        """The reference form of a ``slave_snapshot()`` taken with ``model``."""
+    def reference_of(self, model, snapshot, values: dict) -> dict:
+        """The reference form of a ``slave_snapshot()`` taken with ``model``; a slave
+        whose outputs in the saved ``values`` (a copy) may be stale writes them there."""
         return snapshot
 
     def state_owner(self) -> str:
