@@ -54,9 +54,9 @@ def test_two_builds_of_one_fmu_run_their_own_code(fmu_dir, tmp_path):
     shutil.copytree(ROOT / "fmu_sources", copy / "fmu_sources")
     slave = copy / "piezofmu" / "fmi" / "beam_slave.py"
     text = slave.read_text()
-    published = 'v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"] = z,'
-    assert published in text
-    slave.write_text(text.replace(published, published.replace("= z,", "= z + 1.0,")))
+    published = '    if electric:\n        v["voltage"], v["power"] = voltage, power\n'
+    assert text.count(published) == 1
+    slave.write_text(text.replace(published, '    v["z"] += 1.0\n' + published))
     done = run_python("from piezofmu.packaging.build import build_one; import sys, pathlib; "
                       "print(build_one('DrivingBeam', pathlib.Path(sys.argv[1])))",
                       tmp_path, env=dict(os.environ, PYTHONPATH=str(copy)), cwd=copy)
