@@ -19,6 +19,9 @@ Two ways to evaluate Phi = expm(M h) and G, same results to rounding:
     external base's polynomial generator: M is defective): Van Loan's block exponentials
     (one stacked call for all forms) on a short step, then doubled,
     G(2h) = G(h) + Phi(h)^T G(h) Phi(h), which stays accurate where expm(-M^T h) overflows.
+    Where M = [[A, B], [0, N]] with N nilpotent (the external base), Phi alone comes from
+    that structure (``polynomial_input``), ~50 times cheaper: a length event location
+    tries and rolls back never needs the block exponential.
 
 Cost (an FMU steps thousands of times per simulated second, and event location asks for a
 new length at nearly every trial step, then rolls it back): each step length has two real
@@ -92,7 +95,8 @@ class ExactLTI:
 
     @property
     def spectral(self) -> bool:
-        """True: P(h) from the eigendecomposition; False: from the block exponential."""
+        """True: P(h) from the eigendecomposition; False: the Gram stack from the block
+        exponential, Phi from it too or, for a polynomial input, from ``polynomial_input``."""
         return self._spectral is not None
 
     def _spectral_maps(self, values, vectors):

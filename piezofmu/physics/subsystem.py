@@ -63,6 +63,11 @@ class BeamSubsystem:
         x.flags.writeable = False
         return x
 
+    @x.setter
+    def x(self, value):
+        self._y = self._y.copy()      # earlier views of x keep their values
+        self._y[:3] = value
+
     @property
     def ledger(self) -> dict:
         """{name: J} since the start (LEDGER names), the last step's integrals included (a
@@ -86,11 +91,6 @@ class BeamSubsystem:
         y, h = self._pending
         self._pending = None
         _add_integrals(self._ledger, self.lti, y, h)
-
-    @x.setter
-    def x(self, value):
-        self._y = self._y.copy()      # earlier views of x keep their values
-        self._y[:3] = value
 
     # --- equations -------------------------------------------------------------------
     @property
