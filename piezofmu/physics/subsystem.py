@@ -50,9 +50,10 @@ class BeamSubsystem:
                         0.5 * m.stiffness_q, 0.5 * el.capacitance if el else None)
         self._resistance = el.resistance if el else None
         self.time = 0.0
-        # y at the end of the last step: x = y[:3] is the state. Never written in place
-        # (a snapshot may hold it): a step writes F and the generator into a copy.
+        # y at the end of the last step: x = y[:3] is the state. A step writes F and the
+        # generator into it, or into a copy where a snapshot holds it (``_shared``).
         self._y = np.zeros(self.size)
+        self._shared = False
         self._ledger = dict.fromkeys(LEDGER, 0.0)
         self._pending = None       # (y, h) of the last step, its integrals not yet added
 
@@ -67,6 +68,7 @@ class BeamSubsystem:
     def x(self, value):
         self._y = self._y.copy()      # earlier views of x keep their values
         self._y[:3] = value
+        self._shared = False
 
     @property
     def ledger(self) -> dict:
@@ -270,7 +272,8 @@ class BeamSubsystem:
             self._settle()                         # the impulse comes after the last step
         m, ledger = self.model, self._ledger
         before = self.zdot
-        y = self._y = self._y.copy()                   # a snapshot may hold the old one
+        y = self._y = self._y.copy()       # a snapshot or a view of x may hold the old one
+        self._shared = False
         y[QD] += m.tip_gain * impulse / m.mass_q
         ledger["work_contact"] += impulse * 0.5 * (before + self.zdot)
         # The root force zb'(M zb'' + I_q q'' - F) has an impulsive part too: q' jumps by
@@ -286,12 +289,12 @@ class BeamSubsystem:
         """Advance exactly by h (s) with the tip force ``force`` (N) held over the step."""
         if self._pending is not None:
             self._settle()
-        y = self._y.copy()
+        y = self._y.copy() if self._shared else self._y   # x = y[:3] is not written
         y[F] = force
         base, lti = self.base, self.lti
         base.write_generator(y, BASE, self.time)
         y1, increments = lti.advance_lazily(y, h)
-        self._y = y1
+        self._y, self._shared = y1, False
         if increments is None:
             self._pending = (y, h)
         else:
@@ -302,13 +305,16 @@ class BeamSubsystem:
     # --- saved states ------------------------------------------------------------------
     def snapshot(self) -> tuple:
         """Everything that evolves, as an immutable value (references to arrays that are
-        never written again): what ``restore`` takes back, in this process."""
+        not written again: the next step copies y): what ``restore`` takes back, in this
+        process."""
+        self._shared = True
         return (self.time, self._y, tuple(self._ledger.values()), self._pending,
                 self.initial_stored, self.base.snapshot())
 
     def restore(self, snapshot: tuple):
         """Take back a ``snapshot`` of this subsystem (or of one with the same model)."""
         self.time, self._y, ledger, self._pending, self.initial_stored, base = snapshot
+        self._shared = True
         self._ledger = dict(zip(LEDGER, ledger))
         self.base.restore(base)
 
