@@ -68,18 +68,17 @@ _LEDGER_OUTPUTS = {"energy_dissipated": "energy_dissipated", "work_base": "work_
 class BeamFmu(InterpolatingSlave):
     """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``.
 
-    Outputs are published when read, not at each doStep: event location steps, reads
-    z and zdot and rolls back, many times per impact. After a step the kinematic outputs
-    are ``stale`` (published at the next fmi2GetReal) and so are the ledger outputs
-    (published only by a read that asks for one of them: the subsystem's lazy ledger then
-    computes the step's energy integrals). A saved state keeps the flags: a restore
-    publishes at the next read, as the saved instance would have.
+    A doStep publishes the kinematic outputs (a master reads z and zdot after every
+    step). The ledger outputs of a step of a new length are ``ledger_stale``: published
+    by the first read that asks for one of them, when the subsystem's lazy ledger makes
+    that length's Gram matrices (event location tries many lengths, reads z and zdot and
+    rolls back). fmi2GetFMUstate publishes them first, so that a saved state's values are
+    its outputs.
     """
 
     VARIABLES = ()
     FACTORY = None
     INTERPOLATED = ("a_base",)
-    stale = False           # the kinematic outputs are not those of the state
     ledger_stale = False    # the ledger outputs are not those of the state
 
     def __init__(self, **kwargs):
@@ -105,11 +104,13 @@ class BeamFmu(InterpolatingSlave):
         if impulse:
             sub.apply_impulse(float(impulse))
         sub.step(step_size, float(v["f_contact"]))
-        self.stale = self.ledger_stale = True
+        _kinematics_into(v, sub, self._electric)
+        if sub.integrals_pending:
+            self.ledger_stale = True
+        else:
+            self._publish_ledger()
 
     def get_real(self, vrs, *args):
-        if self.stale:
-            self._publish_kinematics()
         if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):
             self._publish_ledger()
         found = self._read("Real", vrs)       # the base's get_real, without its call
@@ -118,12 +119,8 @@ class BeamFmu(InterpolatingSlave):
     def publish(self):
         """Copy all of the subsystem's outputs into the output variables."""
         self.core.values["m_eff"] = self.core.model.model.effective_tip_mass
-        self._publish_kinematics()
-        self._publish_ledger()
-
-    def _publish_kinematics(self):
         _kinematics_into(self.core.values, self.core.model, self._electric)
-        self.stale = False
+        self._publish_ledger()
 
     def _publish_ledger(self):
         _ledger_into(self.core.values, self.core.model, self._electric)
@@ -156,14 +153,14 @@ class BeamFmu(InterpolatingSlave):
         return memo[1]
 
     # --- FMU states (fmu_state.FmuStates) --------------------------------------------
-    def _reference_state(self) -> dict:
-        if self.stale or self.ledger_stale:
-            self.publish()        # the reference form's values are the outputs
-        return super()._reference_state()
+    def _get_fmu_state(self):
+        if self.ledger_stale:
+            self._publish_ledger()    # the last step is history now: settled once, not at
+        return super()._get_fmu_state()     # every restore of the state
 
     def _restore_reference(self, state):
-        if self.stale or self.ledger_stale:
-            self.publish()        # the values it falls back to, if the state is refused
+        if self.ledger_stale:
+            self._publish_ledger()    # the values it falls back to, if the state is refused
         return super()._restore_reference(state)
 
     def slave_state(self) -> dict:
@@ -171,30 +168,17 @@ class BeamFmu(InterpolatingSlave):
 
     def restore_slave_state(self, state):
         self.core.model.set_state(state)
-        self.stale = self.ledger_stale = False    # the restored values are its outputs
+        self.ledger_stale = False     # the restored values are its outputs
 
     def slave_snapshot(self):
-        """The subsystem's snapshot and whether the values' outputs are stale (a snapshot
-        publishes nothing: the outputs are published at the next read, as before it)."""
-        return self.core.model.snapshot(), self.stale, self.ledger_stale
+        return self.core.model.snapshot()
 
     def restore_slave_snapshot(self, snapshot):
-        state, self.stale, self.ledger_stale = snapshot
-        self.core.model.restore(state)
+        self.core.model.restore(snapshot)
+        self.ledger_stale = False     # the restored values are its outputs
 
     def reference_of(self, model, snapshot, values) -> dict:
-        """The reference form of a slave snapshot, its stale outputs written into
-        ``values``: from ``model`` put in the snapshot's state for the time it takes."""
-        state, stale, ledger_stale = snapshot
-        if stale or ledger_stale:
-            live = model.snapshot()
-            model.restore(state)
-            try:
-                _kinematics_into(values, model, self._electric)
-                _ledger_into(values, model, self._electric)
-            finally:
-                model.restore(live)
-        return model.state_of(state)
+        return model.state_of(snapshot)
 
 
 def _kinematics_into(values: dict, sub, electric: bool):

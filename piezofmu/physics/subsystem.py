@@ -88,6 +88,12 @@ class BeamSubsystem:
             self._settle()
         return self._ledger
 
+    @property
+    def integrals_pending(self) -> bool:
+        """True if the last step's energy integrals are not in the ledger yet (a length
+        whose Gram matrices have not been made: reading ``ledger`` makes them)."""
+        return self._pending is not None
+
     def _settle(self):
         """Add the pending step's integrals to the ledger."""
         y, h = self._pending
