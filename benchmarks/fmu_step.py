@@ -19,11 +19,11 @@ of 1 ms): the batched read of every Real output in one fmi2GetReal (the master's
 (``FMU2Slave.setReal``), and the state calls of a rollback (``FmuInstance.get_state`` +
 ``free_state``, and ``set_state``).
 
-The beams publish their outputs when read and compute a step's energy integrals when
-the ledger is next needed (the next doStep, a read of a ledger output, getFMUstate), so
-a doStep alone does not show the whole cost of a step. Two patterns show it:
-  * a communication point of a repeated length: doStep (which settles the previous step's
-    integrals) + the batched fmi2GetReal of every Real output (which publishes them);
+The beams compute the energy integrals of a step of a new length only when the ledger
+is next needed (the next doStep, a read of a ledger output, getFMUstate), so a doStep
+alone does not show the whole cost of a step. Two patterns show it:
+  * a communication point of a repeated length: doStep + the batched fmi2GetReal of every
+    Real output;
   * an event-location trial: setFMUstate back to the saved state, doStep of a length not
     used before, fmi2GetReal of z and zdot (not of the ledger: the integrals of a length
     that is rolled back are never computed). Each part is timed alone, the whole too.

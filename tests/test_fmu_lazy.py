@@ -1,7 +1,7 @@
 """The beams' lazy work and the fast FMU-state path give the numbers of the eager ones.
 
 A step computes Phi(h) y only; its energy integrals are added to the ledger when it is
-read, at the next step or at a saved state, and the outputs are published when read. A
+read, at the next step or at a saved state, and so are the ledger outputs of a new length. A
 state saved by an instance in stepComplete is a Snapshot that the same instance restores
 without checks; in any other instance, or after the instance restored a serialized state,
 it takes the reference path. Each test compares a run that reads, saves and rolls back
