@@ -140,9 +140,9 @@ class BeamFmu(InterpolatingSlave):
         """[z', z'', ...] up to zdot's highest order, computed once per state and inputs (a
         master asks for all orders of both outputs in one call)."""
         sub, v = self.core.model, self.core.values
-        x, base = sub.x, sub.base
+        base = sub.base
         # the model is part of the key: fmi2SetFMUstate may rebuild it with other parameters
-        key = (sub, sub.time, x[0], x[1], x[2], v["f_contact"], base.external and (
+        key = (sub, sub.time, *sub.state_values(), v["f_contact"], base.external and (
             v["a_base"], v[_A_BASE_RATE], *base.motion(sub.time)))
         memo = getattr(self, "_derivative_memo", None)
         if memo is None or memo[0] != key:

@@ -70,6 +70,10 @@ class BeamSubsystem:
         self._y[:3] = value
         self._shared = False
 
+    def state_values(self) -> list:
+        """[q, q', v] as Python floats (a key of the state, cheaper than ``x``)."""
+        return self._y[:3].tolist()
+
     @property
     def ledger(self) -> dict:
         """{name: J} since the start (LEDGER names), the last step's integrals included (a
