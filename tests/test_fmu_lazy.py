@@ -123,6 +123,20 @@ def test_rolled_back_lengths_compute_no_integrals():
     assert trials.ledger == quiet.ledger and trials.x.tobytes() == quiet.x.tobytes()
 
 
+def test_a_snapshot_keeps_its_pending_step_while_other_branches_step():
+    """Snapshots share arrays with the live state: a branch stepped from one snapshot must
+    not change the pending step another snapshot holds (its force, its generator)."""
+    sub, straight = piezo(), piezo()
+    first = sub.snapshot()
+    sub.step(1.1e-3, force=0.02)                 # a new length: its integrals pend
+    second = sub.snapshot()
+    sub.restore(first)
+    sub.step(1.2e-3, force=-0.05)                # another branch from the first snapshot
+    sub.restore(second)
+    straight.step(1.1e-3, force=0.02)
+    assert sub.ledger == straight.ledger and sub.x.tobytes() == straight.x.tobytes()
+
+
 def test_a_subsystem_state_includes_its_pending_integrals():
     sub = piezo()
     sub.step(H, force=0.02)
