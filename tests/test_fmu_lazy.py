@@ -180,7 +180,16 @@ def test_a_snapshot_of_an_older_generation_takes_the_reference_path(instantiate)
     inst.step(2 * H)
     inst.set_state(old)
     assert run(inst, eager=True) == expected
-    for state in (old, restored):
+    # ... and it was: a state of a stiffer beam rebuilds the model; the old snapshot then
+    # brings its own model's parameters back through the reference path
+    stiff = instantiate("DrivingBeam", **{**PARAMETERS["DrivingBeam"], "stiffness": 40.0})
+    stiff.step(H)
+    foreign = inst.deserialize(stiff.serialize(stiff.get_state()), H)
+    inst.set_state(foreign)
+    stiffer = run(inst, eager=True)
+    inst.set_state(old)
+    assert run(inst, eager=True) == expected != stiffer
+    for state in (old, restored, foreign):
         inst.free_state(state)
 
 
