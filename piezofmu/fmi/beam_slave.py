@@ -59,12 +59,33 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
     return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
 
 
+_A_BASE_RATE = derivative_key("a_base")
+#: output -> its ledger entry (published from the ledger when read: ``get_real``)
+_LEDGER_OUTPUTS = {"energy_dissipated": "energy_dissipated", "work_base": "work_base",
+                   "work_contact": "work_contact", "energy": "energy_harvested"}
+
+
 class BeamFmu(InterpolatingSlave):
-    """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``."""
+    """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``.
+
+    A doStep publishes the kinematic outputs (a master reads z and zdot after every
+    step). The ledger outputs of a step of a new length are ``ledger_stale``: published
+    by the first read that asks for one of them, when the subsystem's lazy ledger makes
+    that length's Gram matrices (event location tries many lengths, reads z and zdot and
+    rolls back). fmi2GetFMUstate publishes them first, so that a saved state's values are
+    its outputs.
+    """
 
     VARIABLES = ()
     FACTORY = None
     INTERPOLATED = ("a_base",)
+    ledger_stale = False    # the ledger outputs are not those of the state
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        names = self.core.names["Real"]
+        self._ledger_vrs = frozenset(vr for vr, name in names.items() if name in _LEDGER_OUTPUTS)
+        self._electric = "voltage" in self.core.values
 
     def make_model(self):
         v = self.core.values
@@ -78,28 +99,32 @@ class BeamFmu(InterpolatingSlave):
         impulse, v["impulse"] = v["impulse"], 0.0
         if sub.base.external:
             # the input polynomial of this step; its derivative applies to this step only
-            key = derivative_key("a_base")
-            slope, v[key] = float(v[key]), 0.0
+            slope, v[_A_BASE_RATE] = float(v[_A_BASE_RATE]), 0.0
             sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
         if impulse:
             sub.apply_impulse(float(impulse))
         sub.step(step_size, float(v["f_contact"]))
-        self.publish()
+        _kinematics_into(v, sub, self._electric)
+        if sub.integrals_pending:
+            self.ledger_stale = True
+        else:
+            self._publish_ledger()
+
+    def get_real(self, vrs, *args):
+        if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):
+            self._publish_ledger()
+        found = self._read("Real", vrs)       # the base's get_real, without its call
+        return found if found is not None else self._get_real_or_derivatives(vrs, *args)
 
     def publish(self):
-        """Copy the subsystem's outputs into the output variables (one evaluation of the
-        base motion; called after every doStep)."""
-        sub, v = self.core.model, self.core.values
-        ledger = sub.ledger
-        z, zdot, zb, zbd, e = sub.kinematics()
-        v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"] = z, zdot, zb, zbd, e
-        v["m_eff"] = sub.model.effective_tip_mass
-        v["energy_dissipated"] = ledger["energy_dissipated"]
-        v["work_base"] = ledger["work_base"]
-        v["work_contact"] = ledger["work_contact"]
-        if "voltage" in v:
-            v["voltage"], v["power"] = sub.voltage, sub.power
-            v["energy"] = ledger["energy_harvested"]
+        """Copy all of the subsystem's outputs into the output variables."""
+        self.core.values["m_eff"] = self.core.model.model.effective_tip_mass
+        _kinematics_into(self.core.values, self.core.model, self._electric)
+        self._publish_ledger()
+
+    def _publish_ledger(self):
+        _ledger_into(self.core.values, self.core.model, self._electric)
+        self.ledger_stale = False
 
     def output_derivatives(self, asked) -> list:
         """All derivatives of one fmi2GetRealOutputDerivatives call from one evaluation: the
@@ -115,20 +140,62 @@ class BeamFmu(InterpolatingSlave):
         """[z', z'', ...] up to zdot's highest order, computed once per state and inputs (a
         master asks for all orders of both outputs in one call)."""
         sub, v = self.core.model, self.core.values
-        x, base = sub.x, sub.base
+        base = sub.base
         # the model is part of the key: fmi2SetFMUstate may rebuild it with other parameters
-        key = (sub, sub.time, x[0], x[1], x[2], v["f_contact"], base.external and (
-            v["a_base"], v[derivative_key("a_base")], *base.motion(sub.time)))
+        key = (sub, sub.time, *sub.state_values(), v["f_contact"], base.external and (
+            v["a_base"], v[_A_BASE_RATE], *base.motion(sub.time)))
         memo = getattr(self, "_derivative_memo", None)
         if memo is None or memo[0] != key:
-            base_input = ((float(v["a_base"]), float(v[derivative_key("a_base")]))
+            base_input = ((float(v["a_base"]), float(v[_A_BASE_RATE]))
                           if base.external else None)
             memo = self._derivative_memo = (key, sub.tip_derivatives(
                 BEAM_DERIVATIVE_ORDER + 1, float(v["f_contact"]), base_input).tolist())
         return memo[1]
+
+    # --- FMU states (fmu_state.FmuStates) --------------------------------------------
+    def _get_fmu_state(self):
+        if self.ledger_stale:
+            self._publish_ledger()    # the last step is history now: settled once, not at
+        return super()._get_fmu_state()     # every restore of the state
+
+    def _restore_reference(self, state):
+        if self.ledger_stale:
+            self._publish_ledger()    # the values it falls back to, if the state is refused
+        return super()._restore_reference(state)
 
     def slave_state(self) -> dict:
         return self.core.model.get_state()
 
     def restore_slave_state(self, state):
         self.core.model.set_state(state)
+        self.ledger_stale = False     # the restored values are its outputs
+
+    def slave_snapshot(self):
+        return self.core.model.snapshot()
+
+    def restore_slave_snapshot(self, snapshot):
+        self.core.model.restore(snapshot)
+        self.ledger_stale = False     # the restored values are its outputs
+
+    def reference_of(self, model, snapshot, values) -> dict:
+        return model.state_of(snapshot)
+
+
+def _kinematics_into(values: dict, sub, electric: bool):
+    """z, zdot, the base motion, the stored energy (and voltage, power) of ``sub`` into
+    ``values``: one evaluation of the base motion."""
+    v = values
+    (v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"], voltage,
+     power) = sub.outputs()
+    if electric:
+        v["voltage"], v["power"] = voltage, power
+
+
+def _ledger_into(values: dict, sub, electric: bool):
+    """The ledger outputs of ``sub`` (its pending integrals added) into ``values``."""
+    ledger, v = sub.settled_ledger(), values
+    v["energy_dissipated"] = ledger["energy_dissipated"]
+    v["work_base"] = ledger["work_base"]
+    v["work_contact"] = ledger["work_contact"]
+    if electric:
+        v["energy"] = ledger["energy_harvested"]
