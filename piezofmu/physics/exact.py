@@ -80,8 +80,14 @@ class ExactLTI:
             (scale[:, None] / scale[None, :],
              np.broadcast_to(1.0 / (scale[:, None] * scale[None, :]),
                              (len(self._forms), n, n)).reshape(-1, n)))
+        # the Van Loan blocks [[-M^T, Q_i], [0, M]] of unit length (``_block_propagator``)
+        self._van_loan = np.zeros((len(self._forms), 2 * n, 2 * n))
+        self._van_loan[:, :n, :n] = -self._matrix.T
+        self._van_loan[:, n:, n:] = self._matrix
+        self._van_loan[:, :n, n:] = [q for q, _ in self._forms.values()]
+        self._factors = np.array([f for _, f in self._forms.values()]).reshape(-1, 1, 1)
         self._steps = OrderedDict()      # h -> [Phi(h), Gram stack or None] (module doc)
-        self._last = (None, None)        # (h, Phi(h)) of the last step: the common case
+        self._last = (None, None, None)  # (h, Phi(h), its cache entry) of the last step
         self._last_gram = (None, None)   # (h, Gram stack) of the last integrals
         self._spectral = self._polynomial = None
         values, vectors = np.linalg.eig(self._matrix)
@@ -91,7 +97,7 @@ class ExactLTI:
         else:
             self._polynomial = PolynomialInputTransition.from_matrix(
                 self._matrix, scale, self._MAX_CONDITION)
-        self._square = (n, n)
+        self._square, self._stack_shape = (n, n), (len(self._forms) * n, n)
 
     @property
     def spectral(self) -> bool:
@@ -139,21 +145,25 @@ class ExactLTI:
         """Phi(h) in physical coordinates (read-only, cached)."""
         if h == self._last[0]:
             return self._last[1]
-        phi = self._entry(h)[0]
-        self._last = (h, phi)
-        return phi
+        entry = self._entry(h)
+        self._last = (h, entry[0], entry)
+        return entry[0]
 
     def _gram_stack(self, h: float) -> np.ndarray:
         """[G_1; ...; G_k] (k N x N) in physical coordinates (read-only), made at the first
         integral asked for of this length."""
         if h == self._last_gram[0]:
             return self._last_gram[1]
-        entry = self._entry(h)
-        if entry[1] is None:
-            entry[1] = (_read_only(self._spectral_grams(h)) if self._spectral
-                        else self._block_matrices(h)[1])
-        self._last_gram = (h, entry[1])
-        return entry[1]
+        # the pending integrals of an FMU are of its last step: no second cache look-up
+        last, _, entry = self._last
+        if h != last:
+            entry = self._entry(h)
+        grams = entry[1]
+        if grams is None:
+            grams = entry[1] = (self._spectral_grams(h) if self._spectral
+                                else self._block_matrices(h)[1])
+        self._last_gram = (h, grams)
+        return grams
 
     def step_matrix(self, h: float) -> np.ndarray:
         """P(h) = [Phi; G_1; ...; G_k] in physical coordinates ((k + 1) N x N, a new
@@ -178,7 +188,10 @@ class ExactLTI:
         weights *= inverse_sums
         if zero.size:
             weights[zero] = h                    # the weight where l_i + l_j ~ 0
-        return np.dot((forms * weights).view(float), gram_map).reshape(-1, self._n)
+        grams = np.dot((forms * weights).view(float), gram_map)
+        grams.shape = self._stack_shape
+        grams.flags.writeable = False
+        return grams
 
     def _block_matrices(self, h: float):
         """(Phi, Gram stack) in physical coordinates from the block exponential (both at
@@ -192,20 +205,16 @@ class ExactLTI:
         """(Phi, (k, N, N) stack of G) of a step h in balanced coordinates: one (stacked)
         exponential of the k Van Loan blocks [[-M^T, Q_i], [0, M]] h0, whose lower right
         block is Phi(h0), then doubled."""
-        n, forms = self._n, list(self._forms.values())
+        n = self._n
         doublings = max(0, int(np.ceil(np.log2(max(self._norm * h, 1e-300)))))
         h0 = h / 2.0**doublings
-        if not forms:
+        if not self._forms:
             phi, grams = expm(self._matrix * h0), np.zeros((0, n, n))
         else:
-            blocks = np.zeros((len(forms), 2 * n, 2 * n))
-            blocks[:, :n, :n] = -self._matrix.T * h0
-            blocks[:, n:, n:] = self._matrix * h0
-            blocks[:, :n, n:] = np.array([q for q, _ in forms]) * h0
-            e = expm(blocks)
+            # each block times h0: the same bits as scaling M and Q_i apart (-M^T exact)
+            e = expm(self._van_loan * h0)
             phi = e[0, n:, n:]
-            factors = np.array([factor for _, factor in forms]).reshape(-1, 1, 1)
-            grams = factors * (e[:, n:, n:].transpose(0, 2, 1) @ e[:, :n, n:])
+            grams = self._factors * (e[:, n:, n:].transpose(0, 2, 1) @ e[:, :n, n:])
         for _ in range(doublings):
             grams = grams + phi.T @ grams @ phi
             phi = phi @ phi
@@ -233,8 +242,14 @@ class ExactLTI:
         """(y(t+h), the integrals as Python floats, or None where the Gram stack of h is not
         the last one made: ``integrals(y, h)`` gives them later, the same numbers). The
         step of an FMU: a repeated length adds its integrals at once, a new one waits."""
-        last, phi = self._last
-        y1 = phi.dot(y) if h == last else self.propagate(y, h)
+        last, phi, _ = self._last
+        if h != last:
+            if h == 0.0:
+                return np.array(y, dtype=float), None
+            entry = self._entry(h)              # ``_transition_matrix`` inlined: hot
+            phi = entry[0]
+            self._last = (h, phi, entry)
+        y1 = phi.dot(y)
         last, grams = self._last_gram
         if h != last:
             return y1, None
@@ -251,6 +266,18 @@ class ExactLTI:
             grams = self._gram_stack(h)
         grams.dot(y, self._products)             # G y, into a buffer seen as (k, N) rows
         return self._product_rows.dot(y)
+
+    def add_integrals(self, ledger: dict, y: np.ndarray, h: float):
+        """ledger[name] += ``integrals(y, h)`` (the same numbers, added in the order of
+        ``form_names``): the pending step of an FMU, settled in one call."""
+        last, grams = self._last_gram
+        if h != last:
+            if h == 0.0 or not self.form_names:
+                return
+            grams = self._gram_stack(h)
+        grams.dot(y, self._products)
+        for name, value in zip(self.form_names, self._product_rows.dot(y).tolist()):
+            ledger[name] += value
 
     def advance(self, y: np.ndarray, h: float):
         """Advance y (a float array) by h (s): (y(t+h), array of int_t^{t+h} y^T Q y dt in

@@ -102,7 +102,7 @@ class BeamSubsystem:
         """Add the pending step's integrals to the ledger."""
         y, h = self._pending
         self._pending = None
-        _add_integrals(self._ledger, self.lti, y, h)
+        self.lti.add_integrals(self._ledger, y, h)
 
     # --- equations -------------------------------------------------------------------
     @property
@@ -334,7 +334,7 @@ class BeamSubsystem:
         time, y, ledger, pending, initial_stored, base = snapshot
         ledger = dict(zip(LEDGER, ledger))
         if pending is not None:
-            _add_integrals(ledger, self.lti, *pending)
+            self.lti.add_integrals(ledger, *pending)
         return {"time": float(time), "x": y[:3].tolist(), "ledger": ledger,
                 "initial_stored": float(initial_stored), "base": self.base.state_of(base)}
 
@@ -349,11 +349,6 @@ class BeamSubsystem:
         self.ledger = state["ledger"]
         self.initial_stored = float(state["initial_stored"])
         self.base.set_state(state.get("base", {}))
-
-
-def _add_integrals(ledger: dict, lti: ExactLTI, y: np.ndarray, h: float):
-    """ledger[name] += int y^T Q y dt over the step (y, h), in the order of lti.form_names."""
-    _add(ledger, lti.form_names, lti.integrals(y, h).tolist())
 
 
 def _add(ledger: dict, names, values):
