@@ -103,12 +103,13 @@ class BeamFmu(InterpolatingSlave):
             sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
         if impulse:
             sub.apply_impulse(float(impulse))
-        sub.step(step_size, float(v["f_contact"]))
+        pending = sub.step(step_size, float(v["f_contact"]))
         _kinematics_into(v, sub, self._electric)
-        if sub.integrals_pending:
+        if pending:
             self.ledger_stale = True
         else:
-            self._publish_ledger()
+            _ledger_into(v, sub, self._electric)
+            self.ledger_stale = False
 
     def get_real(self, vrs, *args):
         if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):

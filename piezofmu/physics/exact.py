@@ -240,9 +240,9 @@ class ExactLTI:
 
     def advance_lazily(self, y: np.ndarray, h: float):
         """(y(t+h), the integrals as Python floats, or None where the Gram stack of h is not
-        the last one made: ``integrals(y, h)`` gives them later, the same numbers). The
-        step of an FMU: a repeated length adds its integrals at once, a new one waits."""
-        last, phi, _ = self._last
+        made yet: ``integrals(y, h)`` gives them later, the same numbers). The step of an
+        FMU: a length met before adds its integrals at once, a new one waits."""
+        last, phi, entry = self._last
         if h != last:
             if h == 0.0:
                 return np.array(y, dtype=float), None
@@ -252,7 +252,10 @@ class ExactLTI:
         y1 = phi.dot(y)
         last, grams = self._last_gram
         if h != last:
-            return y1, None
+            grams = entry[1]
+            if grams is None:                    # a length whose integrals are not made
+                return y1, None
+            self._last_gram = (h, grams)         # made before (lengths alternate): add now
         grams.dot(y, self._products)             # as ``integrals``
         return y1, self._product_rows.dot(y).tolist()
 

@@ -295,8 +295,9 @@ class BeamSubsystem:
             ledger["work_base"] += zbd * impulse * (m.base_inertia * m.tip_gain / m.mass_q
                                                          - 1.0)
 
-    def step(self, h: float, force: float = 0.0):
-        """Advance exactly by h (s) with the tip force ``force`` (N) held over the step."""
+    def step(self, h: float, force: float = 0.0) -> bool:
+        """Advance exactly by h (s) with the tip force ``force`` (N) held over the step.
+        Returns ``integrals_pending`` (True: a length whose integrals wait)."""
         if self._pending is not None:
             self._settle()
         y = self._y.copy() if self._shared else self._y   # x = y[:3] is not written
@@ -305,12 +306,15 @@ class BeamSubsystem:
         base.write_generator(y, BASE, self.time)
         y1, increments = lti.advance_lazily(y, h)
         self._y, self._shared = y1, False
-        if increments is None:
-            self._pending = (y, h)
-        else:
-            _add(self._ledger, lti.form_names, increments)
         base.advance(y1, BASE)
         self.time += h
+        if increments is None:
+            self._pending = (y, h)
+            return True
+        ledger = self._ledger
+        for name, value in zip(lti.form_names, increments):
+            ledger[name] += value
+        return False
 
     # --- saved states ------------------------------------------------------------------
     def snapshot(self) -> tuple:
@@ -349,8 +353,3 @@ class BeamSubsystem:
         self.ledger = state["ledger"]
         self.initial_stored = float(state["initial_stored"])
         self.base.set_state(state.get("base", {}))
-
-
-def _add(ledger: dict, names, values):
-    for name, value in zip(names, values):
-        ledger[name] += value
