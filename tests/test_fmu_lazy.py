@@ -123,6 +123,20 @@ def test_rolled_back_lengths_compute_no_integrals():
     assert trials.ledger == quiet.ledger and trials.x.tobytes() == quiet.x.tobytes()
 
 
+def test_alternating_lengths_add_their_integrals_at_the_step():
+    """A length whose Gram matrices were made before adds its integrals at once, even when
+    another length came between (predict_events alternates the grid step and an event's):
+    nothing pends, and the ledger has the bits of a beam read after every step."""
+    alternating, read = piezo(), piezo()
+    lengths = (H, 3.7e-4, H, 3.7e-4, 6.1e-4, H)
+    for i, h in enumerate(lengths):
+        pending = alternating.step(h, force=0.01)
+        read.step(h, force=0.01)
+        read.ledger                    # settled at once after every step
+        assert pending == alternating.integrals_pending == (h not in lengths[:i])
+    assert alternating.ledger == read.ledger and alternating.x.tobytes() == read.x.tobytes()
+
+
 def test_a_snapshot_keeps_its_pending_step_while_other_branches_step():
     """Snapshots share arrays with the live state: a branch stepped from one snapshot must
     not change the pending step another snapshot holds (its force, its generator)."""
