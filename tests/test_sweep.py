@@ -132,6 +132,26 @@ def test_a_bad_later_point_stops_the_workers_started_for_the_sweep(fmu_dir, tmp_
     assert not (tmp_path / "sweep.csv").exists()
 
 
+def test_a_worker_loads_the_fmus_of_the_first_point_before_it(fmu_dir, tmp_path):
+    """The workers' first task runs the first point's config for one output interval: the
+    FMUs it uses (model I: the driving beam and the bimorph) are loaded before any point,
+    off its clock. Where the FMUs are not built the worker neither builds nor loads any."""
+    from piezofmu.cosim import instance
+    config = load_config(CONFIG, SHORT)
+    pool = runners.start_local(1, 4, config, fmu_dir)
+    try:
+        assert pool.submit(instance.loaded_fmus).result(timeout=120) == 2
+    finally:
+        runners.close_local(pool, stop=False)
+    pool = runners.start_local(1, 4, config, tmp_path / "no-fmus")
+    try:
+        assert pool.submit(instance.loaded_fmus).result(timeout=120) == 0
+    finally:
+        runners.close_local(pool, stop=False)
+    assert not (tmp_path / "no-fmus").exists()
+    assert multiprocessing.active_children() == []
+
+
 def test_dask_cluster_equals_pool(pool_sweep, fmu_dir, tmp_path):
     distributed = pytest.importorskip("distributed")
     rows, _ = pool_sweep

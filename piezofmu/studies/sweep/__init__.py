@@ -10,9 +10,10 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
   one process share its interpreter; forked where this process has loaded no FMU and runs
   one thread, else spawned, ``runners.worker_start_method``), or on an existing Dask
   cluster (``scheduler='tcp://HOST:PORT'``).
-  Local workers start as soon as the first point's config is valid (their start overlaps
-  the other points' validation, the FMU check and the results file's set-up; a config
-  found bad then stops them before any point runs); a worker ends without the
+  Local workers start as soon as the first point's config is valid and run it for one
+  output interval (``runners._warm_up``: imports, the FMUs' extraction and loading), while
+  this process validates the other points, checks the FMUs and sets up the results file
+  (a config found bad then stops them before any point runs); a worker ends without the
   interpreter's teardown. The
   FMUs are built once (``ensure_fmus``) before dispatching. Dask workers use the FMU
   folder when they see it with the same bytes; otherwise the FMU files are broadcast to the
@@ -74,11 +75,13 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     ``results_path`` is locked for the sweep (``run.outputs.FolderLock``): a second sweep
     into it is refused (ConfigError) while the first runs.
     """
-    from ...packaging.cache import ensure_fmus
+    from ...packaging.cache import ensure_fmus, fmu_cache_dir
     config_path, results_path = Path(config_path), Path(results_path)
     overrides, axes, points, configs = _validated(config_path, axes, overrides, workers,
                                                   count=1)
-    pool = start_local(workers, len(points)) if scheduler is None else None
+    pool = None
+    if scheduler is None:      # they load the FMUs on the first point (runners._warm_up)
+        pool = start_local(workers, len(points), configs[0], fmu_dir or fmu_cache_dir())
     ran = False
     try:       # the other points are validated while the workers start
         configs += [load_config(config_path, {**overrides, **point}) for point in points[1:]]

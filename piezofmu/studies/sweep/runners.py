@@ -170,9 +170,24 @@ def _stop_workers(pool):
         process.terminate()
 
 
-def _warm_up():
-    """A worker's first task: import what a point needs while the master sets up."""
-    from ...run import simulation  # noqa: F401
+def _warm_up(config: dict | None = None, fmu_dir=None):
+    """A worker's first task, while the master sets up (validates the other points, checks
+    the FMUs, writes the results file): import what a point needs and, where the FMUs are
+    already built (never build them here), run ``config`` for one output interval, so that
+    the FMUs' extraction and loading (~0.1 s a process: unzip, model description, the
+    bundled modules compiled and imported) and the physics' first-use costs are off the
+    clock of the worker's first point. A failure here is ignored: the point reports it."""
+    from ...run import simulation
+    if config is None or fmu_dir is None or not all(
+            (Path(fmu_dir) / f"{name}.fmu").is_file() for name in _fmu_names()):
+        return
+    short = {section: dict(values) for section, values in config.items()}
+    short["simulation"]["stop_time_s"] = short["simulation"]["output_interval_s"]
+    try:
+        with _sim_lock:
+            simulation.simulate(short, fmu_dir=fmu_dir, progress=False)
+    except Exception:  # noqa: BLE001 - see above
+        pass
 
 
 def worker_start_method() -> str:
@@ -188,10 +203,11 @@ def worker_start_method() -> str:
     return "spawn"
 
 
-def start_local(workers, points: int):
+def start_local(workers, points: int, config: dict | None = None, fmu_dir=None):
     """Start the local worker processes (``worker_start_method``) of a sweep of ``points``
-    points, now: their start overlaps the master's own set-up (FMU check, results file).
-    Pass the pool to ``_run_local``, then to ``close_local``."""
+    points, now: their start, and their ``_warm_up`` on ``config`` with the FMUs of
+    ``fmu_dir``, overlap the master's own set-up (FMU check, results file). Pass the pool
+    to ``_run_local``, then to ``close_local``."""
     import concurrent.futures as cf
     import multiprocessing
     count = max(1, min(int(workers or os.cpu_count() or 1), points))
@@ -199,7 +215,7 @@ def start_local(workers, points: int):
     pool = cf.ProcessPoolExecutor(max_workers=count, initializer=_ignore_sigint,
                                   initargs=(os.getpid(),), mp_context=context)
     for _ in range(count):
-        pool.submit(_warm_up)           # a process each (spawned while none is idle)
+        pool.submit(_warm_up, config, fmu_dir)  # a process each (spawned while none is idle)
     return pool
 
 
