@@ -5,16 +5,17 @@ LocalCluster with 2 workers, and where the time goes.
 
 A 1-D sweep of model I (examples/model1_bounce.toml, ``--stop`` s per point) over the
 excitation frequency from 6 to 10 Hz, ``run_sweep`` as ``piezofmu sweep`` runs it. Local
-workers are fresh 'spawn' processes started by the sweep (their start-up is part of the
-figure, as for a user); the Dask cluster (2 worker processes, 1 thread each) is started
+workers are fresh processes started by the sweep (forked or spawned,
+``runners.worker_start_method``; their start-up is part of the figure, as for a user); the Dask cluster (2 worker processes, 1 thread each) is started
 before the timing, as a long-lived cluster would be. The machine has 2 cores, shared: the
 ratio 2 workers / 1 worker is measured in this one run, and bounded by what else runs. The
 three sweeps run ``--repeat`` times in turn; each line is the best (fastest) of its sweep.
 
 Per sweep, from the workers' own clocks (``run_sweep(timings=...)``): the start-up (from
-the call until the first point starts on a worker: the workers' start and imports), the
-mean wall time of a point (the first point of each worker, which loads the FMUs, apart),
-and the end (from the last point's end until run_sweep returns: the workers' exit and the
+the call until the first point starts on a worker: the workers' start, imports and, for
+local workers, the FMUs' loading by a run of one output interval, ``runners._warm_up``),
+the mean wall time of a point (the first point of each worker, which a Dask worker starts
+by loading the FMUs, apart), and the end (from the last point's end until run_sweep returns: the workers' exit and the
 results file written). The last line: what 2 workers could give at best with the 1-worker
 sweep's serial part (start-up, the first point's extra time, end) and point time.
 """
