@@ -286,3 +286,20 @@ def test_direct_bimorph_through_base_excitation_matches_the_internal_sine(fmu_di
         fmu_dir, {"kind": "sine", "amplitude": q, "frequency": f},
         {"parameters_from": "geometry", "resistance": r}, 40 / f, 1e-3, settle=30 / f)
     assert external["average_power_w"] == pytest.approx(internal["average_power_w"], rel=1e-2)
+
+
+def test_direct_bimorph_steps_end_at_every_sample_of_a_record(fmu_dir, tmp_path):
+    """studies.direct steps behind BaseExcitation by the master's rule
+    (cosim.master.to_breakpoint): with samples 0.7 ms apart and max_step 1 ms, every step
+    ends at the next sample (0.7 ms, never 1 ms) and the step ends are the sample times."""
+    from piezofmu.run.wiring import fmu_parameters
+    from piezofmu.studies import direct
+    dt, stop = 7e-4, 0.07
+    path = _record(tmp_path / "rec.csv", dt, 0.2)
+    config = load_config(BOUNCE, {"simulation.stop_time_s": stop,
+                                  **_kind("record", record_file=str(path))})
+    r = direct.run_with_excitation(fmu_dir, fmu_parameters(config)["excitation"],
+                                   {"parameters_from": "geometry"}, stop, 1e-3)
+    times = r["series"]["time"]
+    assert len(times) == round(stop / dt) + 1
+    assert np.max(np.abs(times - dt * np.arange(len(times)))) < 1e-12

@@ -113,6 +113,19 @@ class Stats:
     predicted_steps: int = 0    # steps chosen from the gap's Taylor series (``prediction``)
 
 
+
+def to_breakpoint(h: float, ahead: float, lengths: list) -> tuple[float, list]:
+    """(step length, lengths): h (s) shortened to ``ahead`` (s from now to the input's next
+    breakpoint) when that is closer, then snapped to a length of ``lengths`` (the last 16
+    taken, newest first) within 1e-9 (relative) of it, and the lengths with it. The one
+    rule of every loop stepping behind BaseExcitation (``Master``, ``studies.direct``)."""
+    if 0.0 < ahead < h:
+        h = ahead
+    for length in lengths:
+        if abs(h - length) <= 1e-9 * length:
+            return length, lengths
+    return h, [h] + lengths[:15]
+
 class Master(StickingSteps, prediction.PredictedSteps):
     """Couples ``lower`` and ``upper`` (FmuInstance) and records through ``recorder``."""
 
@@ -176,13 +189,8 @@ class Master(StickingSteps, prediction.PredictedSteps):
         """
         if self.breakpoints is None:
             return h
-        ahead = self.breakpoints.get("next_breakpoint") - self.time
-        if 0.0 < ahead < h:
-            h = ahead
-        for length in self._segment_lengths:
-            if abs(h - length) <= 1e-9 * length:
-                return length
-        self._segment_lengths = [h] + self._segment_lengths[:15]
+        h, self._segment_lengths = to_breakpoint(
+            h, self.breakpoints.get("next_breakpoint") - self.time, self._segment_lengths)
         return h
 
     def _advance(self, h: float, force: float = 0.0):

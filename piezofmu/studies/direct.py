@@ -10,6 +10,7 @@ import numpy as np
 from fmpy import simulate_fmu
 
 from ..cosim.instance import FmuInstance
+from ..cosim.master import to_breakpoint
 
 
 def run(fmu_path, frequency_hz: float, amplitude_m: float, resistance_ohm: float,
@@ -67,7 +68,8 @@ def run_with_excitation(fmu_dir, excitation: dict, piezo: dict, stop_time: float
                         max_step: float, settle: float = 0.0) -> dict:
     """The directly excited bimorph under a BaseExcitation motion (``excitation``: its FMU
     parameters), coupled as the orchestrator couples it: a first-order hold of a_base with
-    its output derivative, steps ending at the motion's breakpoints. ``piezo``: PiezoBimorph
+    its output derivative, steps ending at the motion's breakpoints (the master's rule,
+    ``cosim.master.to_breakpoint``). ``piezo``: PiezoBimorph
     parameters (base_excited and external_base are set here). Returns the average power
     (W) after ``settle`` (s), the peak voltage (V) over the whole run and the time series
     (time, voltage, energy, frequency_now)."""
@@ -81,12 +83,10 @@ def run_with_excitation(fmu_dir, excitation: dict, piezo: dict, stop_time: float
                             "z_base_start": zb, "zdot_base_start": zbd,
                             "z_start": zb, "zdot_start": zbd})
         rows = [(0.0, beam.get("voltage"), beam.get("energy"), source.get("frequency_now"))]
-        t = 0.0
+        t, lengths = 0.0, []
         while t < stop_time - 1e-12:
-            h = min(max_step, stop_time - t)
-            ahead = source.get("next_breakpoint") - t
-            if 1e-9 * h < ahead < h:
-                h = ahead
+            h, lengths = to_breakpoint(min(max_step, stop_time - t),
+                                       source.get("next_breakpoint") - t, lengths)
             beam.set(a_base=source.get("a_base"))
             beam.set_derivative("a_base", source.get_derivative("a_base"))
             beam.step(h)
