@@ -126,6 +126,24 @@ def test_an_older_runs_files_go_even_if_the_new_run_writes_fewer(tmp_path):
         assert _summary(tmp_path) == {"complete": False}
 
 
+def test_a_run_writes_only_files_the_next_run_removes(tmp_path):
+    """outputs.OUTPUT_FILES is every file a run exports (CSV and HDF5): a file added to the
+    export but not to the list would survive the next run; removing the older run's files
+    (even with a summary that lists none) leaves only the lock and the spool."""
+    from piezofmu.run import export
+    assert main(["simulate", str(BOUNCE), "--out", str(tmp_path), "-q", "--set",
+                 "simulation.stop_time_s=0.05", "--set", "output.format=\"both\""]) == 0
+    kept = {outputs.LOCK_NAME, "spool"}
+    written = {p.name for p in tmp_path.iterdir()} - kept
+    assert written == set(outputs.OUTPUT_FILES)
+    assert export.RESULTS_H5 in written and {f"{t}.csv" for t in export.TABLES} <= written
+    assert _summary(tmp_path)["files"] == list(outputs.OUTPUT_FILES)
+    (tmp_path / "summary.json").write_text(json.dumps({"complete": True}))
+    with outputs.RunFolder(tmp_path) as folder:
+        folder.remove_older_run()
+    assert {p.name for p in tmp_path.iterdir()} <= kept
+
+
 def test_a_folder_held_by_a_running_process_is_refused(tmp_path, capsys):
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time\nfrom piezofmu.run.outputs import RunFolder\n"

@@ -23,18 +23,9 @@ from .store import EVENTS, IMPACT_FIELDS, PHASE_FIELDS, WINDOW_FIELDS
 FORMAT = "piezofmu results 1"
 RESULTS_H5 = "results.h5"
 TABLES = ("timeseries", "impacts", "phases", "windows")
-#: the files a run exports into its folder (a new run removes an older run's)
-OUTPUT_FILES = ("timeseries.csv", "impacts.csv", "phases.csv", "windows.csv", "units.json",
-                RESULTS_H5, "summary.json")
 #: rows per HDF5 chunk, and per block read from the spool: each chunk is written once, whole
 CHUNK = 1 << 15
 _LABELS = {("timeseries", "event"): EVENTS, ("phases", "phase"): PHASES}
-
-
-def remove_outputs(out_dir):
-    """Remove what an older run exported into ``out_dir`` (a new run starts there)."""
-    for name in OUTPUT_FILES:
-        (Path(out_dir) / name).unlink(missing_ok=True)
 
 
 def units(store) -> dict:

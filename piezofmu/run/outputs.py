@@ -5,7 +5,7 @@
 * it takes an exclusive lock (``FolderLock``: ``.piezofmu.lock``, POSIX ``fcntl.flock``,
   released by the OS when the process dies) and refuses a folder held by a running process,
   naming its pid (sweeps lock their folder the same way);
-* it removes every file an older run wrote there (``RUN_FILES`` and the files that run's
+* it removes every file an older run wrote there (``OUTPUT_FILES`` and the files that run's
   summary lists), so no old file is left beside the new ones;
 * it writes ``summary.json`` with ``"complete": false`` when the run starts (``start``); the
   run rewrites it at its end (``write_json``: strict JSON, temporary file and rename). A
@@ -33,9 +33,10 @@ except ImportError:     # Windows: no lock (documented in the README as untested
     fcntl = None
 
 LOCK_NAME = ".piezofmu.lock"
-#: files a run writes into its folder (all replaced or removed by the next run); the
-#: exporter's list (run/export.py OUTPUT_FILES) is removed by the run itself
-RUN_FILES = ("timeseries.csv", "impacts.csv", "phases.csv", "summary.json")
+#: every file a run writes into its folder (run/export.py writes them; summary.json lists
+#: them): a new run removes them all (``RunFolder.remove_older_run``)
+OUTPUT_FILES = ("timeseries.csv", "impacts.csv", "phases.csv", "windows.csv", "units.json",
+                "results.h5", "summary.json")
 
 
 class Interrupted(KeyboardInterrupt):
@@ -150,10 +151,10 @@ class RunFolder(FolderLock):
             write_json(self.out / "summary.json", {"complete": False, **self.header})
 
     def remove_older_run(self):
-        """Remove the files of an older run: ``RUN_FILES`` and those its summary lists."""
+        """Remove the files of an older run: ``OUTPUT_FILES`` and those its summary lists."""
         if self.out is None:
             return
-        names = set(RUN_FILES)
+        names = set(OUTPUT_FILES)
         try:
             listed = json.loads((self.out / "summary.json").read_text()).get("files", [])
             names.update(n for n in listed if isinstance(n, str) and Path(n).name == n)

@@ -100,7 +100,6 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
     if out_dir is not None and not saved:      # a new run: nothing of an older one stays
         folder.remove_older_run()
         checkpoint.discard(out_dir)
-        export.remove_outputs(out_dir)
     if saved and saved["complete"]:
         return open_finished(out_dir, config)
     folder.start()
@@ -249,7 +248,7 @@ def _finish(config, master, store, tracker, ledger, error, out_dir, stamp, check
         "interrupted": checks["interrupted"],
         "warnings": (guards.config_warnings(config, checks["models"])
                      + guards.ledger_warnings(totals, config["piezo"]["backward_coupling"])),
-        "files": list(export.OUTPUT_FILES) if out_dir is not None else [],
+        "files": list(outputs.OUTPUT_FILES) if out_dir is not None else [],
     }
     if out_dir is not None:
         out = Path(out_dir)
