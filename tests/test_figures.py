@@ -124,3 +124,18 @@ def test_case_name_of_a_run_without_one_base_frequency():
     assert figures.case_name(Run()) == "bounce, chirp base motion"
     Run.config = {"contact": {"mode": "pluck"}, "excitation": {"kind": "sine", "frequency_hz": 7.0}}
     assert figures.case_name(Run()) == "pluck at 7 Hz"
+
+
+def test_one_base_frequency_rule_for_window_figures_and_plot():
+    """run.excitation.sine_frequency / sine_period decide "the sine frequency, or none" for
+    the statistics window (simulation), the figures and Result.plot: a value left in
+    frequency_hz under another kind is not a base frequency."""
+    from piezofmu.run.excitation import sine_frequency, sine_period
+    from piezofmu.run.simulation import _base_period
+    sine = {"excitation": {"kind": "sine", "frequency_hz": 8.0}}
+    chirp = {"excitation": {"kind": "chirp", "frequency_hz": 8.0}}
+    assert sine_frequency(sine) == 8.0 and sine_period(sine) == 0.125
+    assert sine_frequency({"excitation": {"frequency_hz": 8.0}}) == 8.0     # default kind
+    assert sine_frequency(chirp) is None and sine_period(chirp) is None
+    assert sine_frequency(None) is None and sine_frequency({}) is None
+    assert _base_period(sine) == 0.125 and _base_period(chirp) == 1.0

@@ -135,6 +135,20 @@ def is_external(config: dict) -> bool:
     return config["excitation"]["kind"] != "sine"
 
 
+def sine_frequency(config: dict | None) -> float | None:
+    """The base frequency (Hz) of a sine excitation; None for the other kinds (chirp,
+    record, random: no one base frequency) and for a result without a config."""
+    section = (config or {}).get("excitation") or {}
+    return section.get("frequency_hz") if section.get("kind", "sine") == "sine" else None
+
+
+def sine_period(config: dict | None) -> float | None:
+    """One period (s) of a sine base motion, 1 / frequency_hz; None where
+    ``sine_frequency`` is None."""
+    frequency = sine_frequency(config)
+    return 1.0 / frequency if frequency else None
+
+
 def require_sine(config: dict, what: str):
     """Raise ExcitationError unless the forcing is the periodic sine ``what`` needs."""
     kind = config["excitation"]["kind"]

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from .excitation import sine_frequency, sine_period
 from .wiring import build_models
 
 FINE_POINTS_PER_PERIOD = 64     # phase portrait: points per bimorph period, at least
@@ -28,19 +29,13 @@ def _columns(result, *names):
     return [result.timeseries[n] for n in names]
 
 
-def _sine_frequency(config) -> float | None:
-    """The base frequency (Hz) of a sine excitation, else None (chirp, record, random)."""
-    exc = config.get("excitation", {})
-    return exc.get("frequency_hz") if exc.get("kind", "sine") == "sine" else None
-
-
 def case_name(result) -> str:
     """'bounce at 7.96 Hz' (or 'bounce, chirp base motion'): a result's contact mode and
     excitation."""
     c = result.config or {}
     if not c:
         return "run"
-    f = _sine_frequency(c)
+    f = sine_frequency(c)
     if f is None:
         return f"{c['contact']['mode']}, {c['excitation']['kind']} base motion"
     return f"{c['contact']['mode']} at {f:g} Hz"
@@ -100,7 +95,7 @@ def fine_bimorph_track(result, t_from: float = 0.0,
     period = 2 * math.pi / piezo.model.natural_frequency
     t, z, zd, v, force = _columns(result, "time", "piezo.z", "piezo.zdot", "piezo.voltage",
                                   "contact.force")
-    if piezo.model.base_excited and _sine_frequency(result.config) is None:
+    if piezo.model.base_excited and sine_frequency(result.config) is None:
         keep = t >= t_from      # its base follows an input the record does not hold
         return t[keep], z[keep], zd[keep]
     out_t, out_z, out_zd = [], [], []
@@ -121,9 +116,9 @@ def phase_portrait_figure(result, label: str | None = None, cycles: int = 2) -> 
     """Bimorph tip velocity versus displacement over the last ``cycles`` base periods (the
     steady motion, not the transient; without one base frequency, the last fifth of the
     run), drawn from ``fine_bimorph_track``."""
-    f = _sine_frequency(result.config)
+    period = sine_period(result.config)
     t0, t_end = float(result.time[0]), float(result.time[-1])
-    t_from = max(t0, t_end - (cycles / f if f else 0.2 * (t_end - t0)))
+    t_from = max(t0, t_end - (cycles * period if period else 0.2 * (t_end - t0)))
     _, z, zd = fine_bimorph_track(result, t_from)
     fig = Figure(figsize=(5.5, 4.5), layout="constrained")
     ax = fig.subplots()

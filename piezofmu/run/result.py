@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .excitation import sine_frequency
 from .export import RESULTS_H5, units as store_units
 from .phases import PHASES
 from .store import EVENTS
@@ -175,7 +176,7 @@ class Result:
         out = Path(out_dir) if out_dir is not None else (
             self.out_dir / "figures" if self.out_dir is not None else Path("figures"))
         if frequency_hz is None:
-            frequency_hz = self.config.get("excitation", {}).get("frequency_hz")
+            frequency_hz = sine_frequency(self.config)
         label = {figures.case_name(self): self}
         paths = figures.tip_displacements(label, out) + figures.voltage_power(label, out)
         paths += figures.phase_portrait(self, out)

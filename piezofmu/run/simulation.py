@@ -8,6 +8,7 @@ from pathlib import Path
 from . import checkpoint, export, guards, outputs
 from ..packaging.cache import ensure_fmus
 from .config import load_config
+from .excitation import sine_period
 from ..cosim.instance import FmuError, FmuInstance
 from ..cosim.master import Master, Settings
 from ..cosim.record import Recorder
@@ -203,8 +204,7 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
 
 def _base_period(config) -> float:
     """One period of a sine base motion, else 1 s (the default statistics window)."""
-    excitation = config["excitation"]
-    return 1.0 / excitation["frequency_hz"] if excitation["kind"] == "sine" else 1.0
+    return sine_period(config) or 1.0
 
 
 def _columns(probes) -> list:
