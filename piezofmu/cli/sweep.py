@@ -42,6 +42,7 @@ def _axes_from_args(args) -> list:
     counts = [_count(args.points, "--points")]
     if args.param2 is not None and args.points2 is not None:
         counts.append(_count(args.points2, "--points2"))
+    # run_sweep refuses an oversized grid too; here before the axes' values are made
     check_sweep_size(math.prod(counts), args.max_output_gb)
     axes = [(args.param, axis_values(*_range(args), counts[0], args.log, args.param))]
     second = (args.start2, args.stop2, args.points2)
@@ -72,7 +73,8 @@ def cmd_sweep(args) -> int:
     try:
         rows = run_sweep(args.config, axes, results, overrides=overrides,
                          workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                         progress=not quiet, fmu_dir=args.fmu_dir)
+                         progress=not quiet, fmu_dir=args.fmu_dir,
+                         max_output_gb=args.max_output_gb)
     except KeyboardInterrupt:
         print(f"piezofmu: interrupted; the finished points are in {results} (go on with "
               f"--resume)", file=sys.stderr)

@@ -36,6 +36,7 @@ by "; ": an open energy ledger, ``backward_coupling = false``, a suspect step). 
 failed run are what was simulated until the failure (empty when nothing was).
 """
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -55,7 +56,7 @@ __all__ = ["run_sweep", "axis_values", "grid_points", "normalize_axes", "plot_sw
 
 def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
               scheduler=None, resume=False, progress=True, fmu_dir=None,
-              timings=None) -> list[dict]:
+              timings=None, max_output_gb=None) -> list[dict]:
     """Run the config at every point of the grid of ``axes``; rows sorted by index.
 
     ``axes``: ``[(dotted_key, values), ...]`` (any key of the config schema); ``overrides``:
@@ -66,6 +67,8 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     tqdm bar over the points when stderr is a terminal. ``timings``: a list to which
     ``{"index", "pid", "start", "end"}`` of every computed point is appended, as the worker
     process ``pid`` measured it (``time.time()``, s; not for a point whose worker died).
+    ``max_output_gb``: the limit on the results file (default 1 GB,
+    ``run.guards.check_sweep_size``): a grid of more points is refused before any work.
 
     Each row: ``index``, the axis keys with their values, ``average_power_w``, ``energy_j``,
     ``impacts``, ``peak_voltage_v``, ``error`` (None when the point ran to the end) and
@@ -78,7 +81,7 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     from ...packaging.cache import ensure_fmus, fmu_cache_dir
     config_path, results_path = Path(config_path), Path(results_path)
     overrides, axes, points, configs = _validated(config_path, axes, overrides, workers,
-                                                  count=1)
+                                                  count=1, max_output_gb=max_output_gb)
     pool = None
     if scheduler is None:      # they load the FMUs on the first point (runners._warm_up)
         pool = start_local(workers, len(points), configs[0], fmu_dir or fmu_cache_dir())
@@ -98,13 +101,16 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
             close_local(pool, stop=not ran)
 
 
-def _validated(config_path, axes, overrides, workers, count=None):
-    """(overrides, axes, points, configs): the options checked and the configs of the first
-    ``count`` points (default all) validated (ConfigError)."""
+def _validated(config_path, axes, overrides, workers, count=None, max_output_gb=None):
+    """(overrides, axes, points, configs): the options checked, the grid's size too (before
+    its points are made), and the configs of the first ``count`` points (default all)
+    validated (ConfigError)."""
+    from ...run.guards import check_sweep_size
     overrides = {key: _plain(value) for key, value in (overrides or {}).items()}
     for key in overrides:
         _check_key(key, "an override")
     axes = normalize_axes(axes)
+    check_sweep_size(math.prod(len(values) for _, values in axes), max_output_gb)
     swept = {key for key, _ in axes} & set(overrides)
     if swept:
         raise ConfigError(f"{sorted(swept)[0]} is both swept and overridden")
