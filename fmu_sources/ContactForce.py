@@ -37,6 +37,7 @@ from piezofmu.fmi.feedthrough import OutputsOnRead
 from piezofmu.fmi.slave_support import FmiSlave as Fmi2Slave, bool_param  # the loader
 from piezofmu.fmi.variables import CONTACT_FORCE        # looks for "class X(Fmi2Slave)"
 from piezofmu.physics import CompliantContact, ContactPoint
+from piezofmu.physics.checks import non_negative
 
 _PARAMETERS = ("stiffness", "exponent", "restitution", "rest_gap", "min_approach_speed")
 _EVOLVING = ("time", "input_time", "last_step", "latched")
@@ -57,10 +58,8 @@ class ContactForce(OutputsOnRead, Fmi2Slave):
     def make_model(self):
         v = self.core.values
         self.time = self.input_time = self.start_time
-        lead = float(v["output_lead"])
-        if not lead >= 0.0 or lead == float("inf"):
-            raise ValueError(f"output_lead must be >= 0 (allowed range [0, inf)), got {lead!r}")
-        self.extrapolate, self.lead = bool_param(v["extrapolate_inputs"]), lead
+        self.extrapolate = bool_param(v["extrapolate_inputs"])
+        self.lead = non_negative("output_lead", v["output_lead"])
         return CompliantContact(**{name: v[name] for name in _PARAMETERS})
 
     def advance(self, current_time, step_size):
