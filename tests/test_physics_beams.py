@@ -473,28 +473,30 @@ def run_consuming(inst, h, n, names):
 # --- Euler-Bernoulli constants -------------------------------------------------------
 
 def test_euler_bernoulli_constants(instantiate):
+    """The first mode without a tip mass (euler_bernoulli.FirstMode, r = 0: its eigenvalue,
+    shape constant and Gauss-Legendre normalisation) against the closed forms."""
     assert BETA1 == pytest.approx(1.8751040687, abs=1e-10)
     assert euler_bernoulli.BETA1 == pytest.approx(BETA1, rel=1e-14)
     assert LAMBDA1 == pytest.approx(0.7340955, abs=1e-7)
-    assert euler_bernoulli.LAMBDA1 == pytest.approx(LAMBDA1, rel=1e-13)
+    beam_mass, length = 3.7e-3, 0.061
+    mode = euler_bernoulli.FirstMode(beam_mass, length)
+    assert mode.beta == euler_bernoulli.BETA1
+    assert mode.sigma == pytest.approx(LAMBDA1, rel=1e-13)
     # shape: tip value 2, mass normalised with C = 1/sqrt(m L): int_0^1 shape^2 = 1
     assert eb_shape(1.0) == pytest.approx(2.0, rel=1e-12)
-    assert euler_bernoulli.shape(1.0) == pytest.approx(2.0, rel=1e-12)
+    assert mode.unnormalised(1.0) == pytest.approx(2.0, rel=1e-12)
     norm, _ = quad(lambda x: eb_shape(x)**2, 0.0, 1.0, epsabs=1e-13, epsrel=1e-13)
     assert norm == pytest.approx(1.0, rel=1e-10)
     integral, _ = quad(eb_shape, 0.0, 1.0, epsabs=1e-13, epsrel=1e-13)
     assert integral == pytest.approx(0.7829917, abs=1e-7)
-    beam_mass, length = 3.7e-3, 0.061
-    assert euler_bernoulli.tip_amplitude(beam_mass) == pytest.approx(
-        2.0 / math.sqrt(beam_mass), rel=1e-12)
-    assert euler_bernoulli.participation(beam_mass) == pytest.approx(
-        integral * math.sqrt(beam_mass), rel=1e-10)
-    assert euler_bernoulli.participation(beam_mass) == pytest.approx(
-        0.7829917 * math.sqrt(beam_mass), rel=1e-7)
+    assert integral == pytest.approx(2 * LAMBDA1 / BETA1, rel=1e-12)
+    assert mode.tip_amplitude == pytest.approx(2.0 / math.sqrt(beam_mass), rel=1e-12)
+    assert mode.participation == pytest.approx(integral * math.sqrt(beam_mass), rel=1e-10)
+    assert mode.participation == pytest.approx(0.7829917 * math.sqrt(beam_mass), rel=1e-7)
     # slope at the tip: numerical derivative of the shape, C/L
     slope = (eb_shape(1.0 + 1e-5) - eb_shape(1.0 - 1e-5)) / 2e-5
     assert eb_shape_slope(1.0) == pytest.approx(slope, rel=1e-8)
-    assert euler_bernoulli.tip_slope(beam_mass, length) == pytest.approx(
+    assert mode.tip_slope == pytest.approx(
         eb_shape_slope(1.0) / (math.sqrt(beam_mass) * length), rel=1e-12)
     # the shape solves the clamped-free problem: Phi(0) = Phi'(0) = Phi''(1) = Phi'''(1) = 0
     b, lam = BETA1, LAMBDA1
@@ -508,7 +510,8 @@ def test_euler_bernoulli_constants(instantiate):
     mass = rho * w * th * L
     omega1 = BETA1**2 * math.sqrt(yi / (mass / L * L**4))
     assert omega1 == pytest.approx(3.5160 * th / L**2 * math.sqrt(y / (12 * rho)), rel=1e-4)
-    assert euler_bernoulli.natural_frequency(yi, mass, L) == pytest.approx(omega1, rel=1e-13)
+    assert euler_bernoulli.FirstMode(mass, L).natural_frequency(yi) == pytest.approx(
+        omega1, rel=1e-13)
     geometry = dict(parameters_from="geometry", length=L, width=w, thickness=th, density=rho,
                     youngs_modulus=y, damping_ratio=0.0, base_amplitude=0.0, z_start=1e-3)
     inst = instantiate("DrivingBeam", model="euler_bernoulli", **geometry)

@@ -139,8 +139,8 @@ class Cantilever:
 
     @property
     def omega1(self) -> float:
-        """First natural frequency (rad/s): b^2 sqrt(YI / (m L^4)) = b^2 sqrt(k_eq / (3 m L))."""
-        return self.mode.beta**2 * (self.stiffness / (3 * self.beam_mass))**0.5
+        """First natural frequency (rad/s), of YI = k_eq L^3 / 3."""
+        return self.mode.natural_frequency(self.stiffness * self.length**3 / 3)
 
     def lumped(self, damping_ratio, base_excited, base_correction, electrical=None):
         """Lumped model: m_eq = (33/140) m L + M_t, k_eq, forcing corrected by mu if asked."""
