@@ -176,9 +176,9 @@ def claim1(out):
                         "-" if stable else "--", color="tab:blue")
     grid = np.linspace(1.0, 14.0, 200)
     for cfg, style, q in ((m1r, "-", "2"), (m1, ":", "20")):
-        ax.semilogy(grid, [power.direct_power(CoupledSystem(cfg, f)) for f in grid], style,
+        systems = [CoupledSystem(cfg, f) for f in grid]       # once: both curves use them
+        ax.semilogy(grid, [power.direct_power(s) for s in systems], style,
                     color="0.4", label=f"directly excited bimorph, Q = {q} mm, 33 kOhm")
-        systems = [CoupledSystem(cfg, f) for f in grid]
         ax.semilogy(grid, [power.direct_power(s, power.optimal_load(s)) for s in systems],
                     style, color="tab:red", label=f"the same on its optimal load, Q = {q} mm")
     ax.semilogy([1.6], [p_i1], "o", color="tab:orange", label="model I, 1.6 Hz, Q = 20 mm")
@@ -269,16 +269,16 @@ def orbit_near(system, near):
     return orbits.analyse(orbits.solve(system, orbits.guess_at(near, system.frequency)))
 
 
-def p2_against_p1(config, p1_points, p2_points, stable_only=False):
+def p2_against_p1(p1_points, p2_points, stable_only=False):
     """[(f, P-2 power, P-1 power)] for the P-2 branch points, the P-1 orbit at the same
-    frequency from the nearest of ``p1_points``."""
+    frequency from the nearest of ``p1_points`` (on the P-2 point's own system)."""
     rows = []
     for p in p2_points:
         if stable_only and p.orbit.stability != "stable":
             continue
         near = min(p1_points, key=lambda q: abs(q.frequency - p.frequency)).orbit
         try:
-            o1 = orbit_near(CoupledSystem(config, p.frequency), near)
+            o1 = orbit_near(p.orbit.system, near)
         except ValueError:
             continue
         rows.append((p.frequency, p.orbit.power, o1.power))
@@ -294,7 +294,7 @@ def claim3(out):
     p1 = branches[0]
     ratios, where = [], []
     for b in branches[1:]:
-        rows = p2_against_p1(config, p1.points, b.points[1:-1])
+        rows = p2_against_p1(p1.points, b.points[1:-1])
         if rows:
             f2, pw2, pw1 = map(np.array, zip(*rows))
             ax_a.plot(f2, pw2 * 1e6, "-", label=b.name)
@@ -321,13 +321,13 @@ def claim3(out):
     p1, p2 = branches[0], branches[1]
     fold = next(i for i, p in enumerate(p1.points) if p.label == "SN")
     parent = p1.points[:fold]                 # the part the P-2 branch is born from
-    rows = p2_against_p1(light, parent, p2.points[1:-1], stable_only=True)
+    rows = p2_against_p1(parent, p2.points[1:-1], stable_only=True)
     f2, pw2, pw1 = map(np.array, zip(*rows))
     ratio = pw1 / pw2
     # the stable P-1 motion with two impacts per period (where the motion from rest goes)
     double = diagram.bifurcation_diagram(light, 14.0, 14.35, n=1, m=2, switch=False,
                                          log=lambda *a: None)[0]
-    rows = p2_against_p1(light, double.points, p2.points[1:-1], stable_only=True)
+    rows = p2_against_p1(double.points, p2.points[1:-1], stable_only=True)
     ratio_double = np.array([r[2] / r[1] for r in rows])
     for stable, run in diagram.stability_runs(p1.points):
         ax_b.plot([p.frequency for p in run], [p.orbit.power * 1e6 for p in run],
