@@ -133,22 +133,27 @@ def test_a_bad_later_point_stops_the_workers_started_for_the_sweep(fmu_dir, tmp_
 
 
 def test_a_worker_loads_the_fmus_of_the_first_point_before_it(fmu_dir, tmp_path):
-    """The workers' first task runs the first point's config for one output interval: the
-    FMUs it uses (model I: the driving beam and the bimorph) are loaded before any point,
-    off its clock. Where the FMUs are not built the worker neither builds nor loads any."""
+    """The workers start before the points are validated; their first task waits for the
+    first point's config (runners.warm_up) and runs it for one output interval: the FMUs it
+    uses (model I: the driving beam and the bimorph) are loaded before any point, off its
+    clock. Where the FMUs are not built the worker neither builds nor loads any; a pool
+    closed without a warm-up does not wait for one."""
+    import threading
     from piezofmu.cosim import instance
     config = load_config(CONFIG, SHORT)
-    pool = runners.start_local(1, 4, config, fmu_dir)
-    try:
-        assert pool.submit(instance.loaded_fmus).result(timeout=120) == 2
-    finally:
-        runners.close_local(pool, stop=False)
-    pool = runners.start_local(1, 4, config, tmp_path / "no-fmus")
-    try:
-        assert pool.submit(instance.loaded_fmus).result(timeout=120) == 0
-    finally:
-        runners.close_local(pool, stop=False)
+    for folder, loaded in ((fmu_dir, 2), (tmp_path / "no-fmus", 0)):
+        pool = runners.start_local(1, 4)
+        try:
+            runners.warm_up(pool, config, folder)
+            assert pool.submit(instance.loaded_fmus).result(timeout=120) == loaded
+        finally:
+            runners.close_local(pool, stop=False)
     assert not (tmp_path / "no-fmus").exists()
+    pool = runners.start_local(2, 4)
+    closing = threading.Thread(target=runners.close_local, args=(pool, False))
+    closing.start()
+    closing.join(timeout=120)
+    assert not closing.is_alive()
     assert multiprocessing.active_children() == []
 
 

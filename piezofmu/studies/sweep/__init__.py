@@ -10,11 +10,11 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
   one process share its interpreter; forked where this process has loaded no FMU and runs
   one thread, else spawned, ``runners.worker_start_method``), or on an existing Dask
   cluster (``scheduler='tcp://HOST:PORT'``).
-  Local workers start as soon as the first point's config is valid and run it for one
-  output interval (``runners._warm_up``: imports, the FMUs' extraction and loading), while
-  this process validates the other points, checks the FMUs and sets up the results file
-  (a config found bad then stops them before any point runs); a worker ends without the
-  interpreter's teardown. The
+  Local workers start as soon as the options are checked, and run the first point's
+  config for one output interval once it is valid (``runners._warm_up``: imports, the
+  FMUs' extraction and loading), while this process validates the other points, checks
+  the FMUs and sets up the results file (a config found bad then stops them before any
+  point runs); a worker ends without the interpreter's teardown. The
   FMUs are built once (``ensure_fmus``) before dispatching. Dask workers use the FMU
   folder when they see it with the same bytes; otherwise the FMU files are broadcast to the
   workers, which write them into a local temporary folder. Dask workers must have piezofmu
@@ -46,7 +46,7 @@ from ...run.outputs import FolderLock
 from .grid import _check_key, _plain, axis_values, grid_points, normalize_axes
 from .plots import plot_sweep
 from .runners import (RESULT_COLUMNS, SweepError, _fmu_spec, _run_dask, _run_local,
-                      close_local, run_point, start_local)
+                      close_local, run_point, start_local, warm_up)
 from .store import (META_VERSION, SweepMismatch, _atomic_write, _header, _line, _meta_path,
                     _read_existing, _row_fields, _signature)
 
@@ -80,13 +80,14 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     """
     from ...packaging.cache import ensure_fmus, fmu_cache_dir
     config_path, results_path = Path(config_path), Path(results_path)
-    overrides, axes, points, configs = _validated(config_path, axes, overrides, workers,
-                                                  count=1, max_output_gb=max_output_gb)
-    pool = None
-    if scheduler is None:      # they load the FMUs on the first point (runners._warm_up)
-        pool = start_local(workers, len(points), configs[0], fmu_dir or fmu_cache_dir())
+    overrides, axes, points = _validated(axes, overrides, workers, max_output_gb)
+    # the workers start now: their imports overlap the validation of the points
+    pool = start_local(workers, len(points)) if scheduler is None else None
     ran = False
-    try:       # the other points are validated while the workers start
+    try:
+        configs = [load_config(config_path, {**overrides, **points[0]})]
+        if pool is not None:    # they load the FMUs on the first point (runners._warm_up)
+            warm_up(pool, configs[0], fmu_dir or fmu_cache_dir())
         configs += [load_config(config_path, {**overrides, **point}) for point in points[1:]]
         fmu_dir = ensure_fmus(fmu_dir)
         results_path.parent.mkdir(parents=True, exist_ok=True)
@@ -101,10 +102,9 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
             close_local(pool, stop=not ran)
 
 
-def _validated(config_path, axes, overrides, workers, count=None, max_output_gb=None):
-    """(overrides, axes, points, configs): the options checked, the grid's size too (before
-    its points are made), and the configs of the first ``count`` points (default all)
-    validated (ConfigError)."""
+def _validated(axes, overrides, workers, max_output_gb=None):
+    """(overrides, axes, points): the options checked, the grid's size too (before its
+    points are made) (ConfigError)."""
     from ...run.guards import check_sweep_size
     overrides = {key: _plain(value) for key, value in (overrides or {}).items()}
     for key in overrides:
@@ -117,9 +117,7 @@ def _validated(config_path, axes, overrides, workers, count=None, max_output_gb=
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
-    points = grid_points(axes)
-    return overrides, axes, points, [load_config(config_path, {**overrides, **point})
-                                     for point in points[:count]]
+    return overrides, axes, grid_points(axes)
 
 
 def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir, *, pool,

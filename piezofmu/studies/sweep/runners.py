@@ -22,6 +22,7 @@ class SweepError(RuntimeError):
 
 _local_fmus: dict = {}          # per process: spec digest -> usable folder
 _sim_lock = threading.Lock()    # one simulation at a time per process
+_warm_queue = None              # per local worker: where its warm-up comes from
 
 
 def _sha256(path: Path) -> str:
@@ -107,13 +108,16 @@ def timed_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None):
     return outcome, (os.getpid(), start, time.time())
 
 
-def _ignore_sigint(parent: int | None = None):
+def _ignore_sigint(parent: int | None = None, warm_queue=None):
     """Worker initializer: Ctrl-C is the master's to handle (it stops the workers); the
     worker dies with the master (pid ``parent``), however the master ends (SIGKILL too),
-    and it ends without the interpreter's teardown (``_exit_without_teardown``)."""
+    and it ends without the interpreter's teardown (``_exit_without_teardown``).
+    ``warm_queue``: the queue its ``_warm_up`` reads (``start_local``)."""
+    global _warm_queue
     import signal
     from multiprocessing import util
     from ...cosim import instance
+    _warm_queue = warm_queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(os.getppid() if parent is None else parent)
     atexit.register(_exit_without_teardown)
@@ -170,16 +174,21 @@ def _stop_workers(pool):
         process.terminate()
 
 
-def _warm_up(config: dict | None = None, fmu_dir=None):
-    """A worker's first task, while the master sets up (validates the other points, checks
-    the FMUs, writes the results file): import what a point needs and, where the FMUs are
-    already built (never build them here), run ``config`` for one output interval, so that
-    the FMUs' extraction and loading (~0.1 s a process: unzip, model description, the
-    bundled modules compiled and imported) and the physics' first-use costs are off the
-    clock of the worker's first point. A failure here is ignored: the point reports it."""
+def _warm_up():
+    """A local worker's first task, started with the sweep (``start_local``): import what a
+    point needs, wait for the first point's config and the FMU folder (``warm_up``; None:
+    nothing to warm) and, where the FMUs are built (never build them here), run that config
+    for one output interval. The FMUs' extraction and loading (~0.1 s a process: unzip,
+    model description, the bundled modules compiled and imported) and the physics'
+    first-use costs then overlap the master's set-up (validating the other points, the FMU
+    check, the results file) instead of the worker's first point. A failure here is
+    ignored: the point reports it."""
     from ...run import simulation
-    if config is None or fmu_dir is None or not all(
-            (Path(fmu_dir) / f"{name}.fmu").is_file() for name in _fmu_names()):
+    job = _warm_queue.get() if _warm_queue is not None else None
+    if job is None:
+        return
+    config, fmu_dir = job
+    if not all((Path(fmu_dir) / f"{name}.fmu").is_file() for name in _fmu_names()):
         return
     short = {section: dict(values) for section, values in config.items()}
     short["simulation"]["stop_time_s"] = short["simulation"]["output_interval_s"]
@@ -196,34 +205,46 @@ def worker_start_method() -> str:
     libraries hold objects of this interpreter), else 'spawn'. A forked worker starts in
     milliseconds with this process's imports; a spawned one imports numpy, scipy and fmpy
     again (0.3-0.5 s, most of a short sweep's serial part)."""
-    from ...cosim import instance
+    # not imported, none loaded (and this process need not import fmpy to know it)
+    instance = sys.modules.get(__name__.split(".")[0] + ".cosim.instance")
     if sys.platform.startswith("linux") and threading.active_count() == 1 \
-            and not instance.loaded_fmus():
+            and not (instance is not None and instance.loaded_fmus()):
         return "fork"
     return "spawn"
 
 
-def start_local(workers, points: int, config: dict | None = None, fmu_dir=None):
+def start_local(workers, points: int):
     """Start the local worker processes (``worker_start_method``) of a sweep of ``points``
-    points, now: their start, and their ``_warm_up`` on ``config`` with the FMUs of
-    ``fmu_dir``, overlap the master's own set-up (FMU check, results file). Pass the pool
-    to ``_run_local``, then to ``close_local``."""
+    points, now, before the points are validated: each starts its ``_warm_up``, which waits
+    for ``warm_up``. Pass the pool to ``warm_up``, ``_run_local``, then ``close_local``."""
     import concurrent.futures as cf
     import multiprocessing
     count = max(1, min(int(workers or os.cpu_count() or 1), points))
     context = multiprocessing.get_context(worker_start_method())
+    queue = context.SimpleQueue()       # passed at the workers' start (not picklable later)
     pool = cf.ProcessPoolExecutor(max_workers=count, initializer=_ignore_sigint,
-                                  initargs=(os.getpid(),), mp_context=context)
+                                  initargs=(os.getpid(), queue), mp_context=context)
+    pool.piezofmu_warm_up = [queue, count]
     for _ in range(count):
-        pool.submit(_warm_up, config, fmu_dir)  # a process each (spawned while none is idle)
+        pool.submit(_warm_up)           # a process each (spawned while none is idle)
     return pool
+
+
+def warm_up(pool, config: dict | None, fmu_dir=None):
+    """Release the workers' ``_warm_up``: with the first point's ``config`` and ``fmu_dir``
+    (or None: nothing to warm). Once per pool; later calls do nothing."""
+    queue, count = pool.piezofmu_warm_up
+    for _ in range(count):
+        queue.put(None if config is None else (config, str(fmu_dir)))
+    pool.piezofmu_warm_up[1] = 0
 
 
 def close_local(pool, stop: bool):
     """Shut the workers down (again: no harm); ``stop``: end them at once (a failure, an
-    interrupt, or no point to run)."""
+    interrupt, or no point to run). Workers still waiting for ``warm_up`` are released."""
     if stop:
         _stop_workers(pool)
+    warm_up(pool, None)
     pool.shutdown(wait=True, cancel_futures=True)
 
 
