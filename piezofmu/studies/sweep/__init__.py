@@ -82,7 +82,8 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     config_path, results_path = Path(config_path), Path(results_path)
     overrides, axes, points = _validated(axes, overrides, workers, max_output_gb)
     # the workers start now: their imports overlap the validation of the points
-    pool = start_local(workers, len(points)) if scheduler is None else None
+    pool = None if scheduler is not None else start_local(workers, len(points),
+                                                          fmu_dir or fmu_cache_dir())
     ran = False
     try:
         configs = [load_config(config_path, {**overrides, **points[0]})]

@@ -213,14 +213,22 @@ def worker_start_method() -> str:
     return "spawn"
 
 
-def start_local(workers, points: int):
+def start_local(workers, points: int, fmu_dir=None):
     """Start the local worker processes (``worker_start_method``) of a sweep of ``points``
     points, now, before the points are validated: each starts its ``_warm_up``, which waits
-    for ``warm_up``. Pass the pool to ``warm_up``, ``_run_local``, then ``close_local``."""
+    for ``warm_up``. Pass the pool to ``warm_up``, ``_run_local``, then ``close_local``.
+    Forked workers inherit what this process knows of ``fmu_dir``'s FMUs: they are checked
+    whole here first (``fmu_is_usable``, as ``ensure_fmus`` checks them; nothing is built
+    here), so that neither the workers nor the later ``ensure_fmus`` check them again."""
     import concurrent.futures as cf
     import multiprocessing
+    from ...packaging.cache import fmu_is_usable
     count = max(1, min(int(workers or os.cpu_count() or 1), points))
-    context = multiprocessing.get_context(worker_start_method())
+    method = worker_start_method()
+    if method == "fork" and fmu_dir is not None:
+        for name in _fmu_names():
+            fmu_is_usable(Path(fmu_dir) / f"{name}.fmu")
+    context = multiprocessing.get_context(method)
     queue = context.SimpleQueue()       # passed at the workers' start (not picklable later)
     pool = cf.ProcessPoolExecutor(max_workers=count, initializer=_ignore_sigint,
                                   initargs=(os.getpid(), queue), mp_context=context)
