@@ -113,19 +113,6 @@ class Stats:
     predicted_steps: int = 0    # steps chosen from the gap's Taylor series (``prediction``)
 
 
-
-def to_breakpoint(h: float, ahead: float, lengths: list) -> tuple[float, list]:
-    """(step length, lengths): h (s) shortened to ``ahead`` (s from now to the input's next
-    breakpoint) when that is closer, then snapped to a length of ``lengths`` (the last 16
-    taken, newest first) within 1e-9 (relative) of it, and the lengths with it. The one
-    rule of every loop stepping behind BaseExcitation (``Master``, ``studies.direct``)."""
-    if 0.0 < ahead < h:
-        h = ahead
-    for length in lengths:
-        if abs(h - length) <= 1e-9 * length:
-            return length, lengths
-    return h, [h] + lengths[:15]
-
 class Master(StickingSteps, prediction.PredictedSteps):
     """Couples ``lower`` and ``upper`` (FmuInstance) and records through ``recorder``."""
 
@@ -672,3 +659,16 @@ class Master(StickingSteps, prediction.PredictedSteps):
         self.recorder.row(self, "release")
         self.force = 0.0
         self._note(f"release: {why}")
+
+
+def to_breakpoint(h: float, ahead: float, lengths: list) -> tuple[float, list]:
+    """(step length, lengths): h (s) shortened to ``ahead`` (s from now to the input's next
+    breakpoint) when that is closer, then snapped to a length of ``lengths`` (the last 16
+    taken, newest first) within 1e-9 (relative) of it, and the lengths with it. The one
+    rule of every loop stepping behind BaseExcitation (``Master``, ``studies.direct``)."""
+    if 0.0 < ahead < h:
+        h = ahead
+    for length in lengths:
+        if abs(h - length) <= 1e-9 * length:
+            return length, lengths
+    return h, [h] + lengths[:15]
