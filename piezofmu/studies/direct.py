@@ -69,10 +69,10 @@ def run_with_excitation(fmu_dir, excitation: dict, piezo: dict, stop_time: float
     """The directly excited bimorph under a BaseExcitation motion (``excitation``: its FMU
     parameters), coupled as the orchestrator couples it: a first-order hold of a_base with
     its output derivative, steps ending at the motion's breakpoints (the master's rule,
-    ``cosim.master.to_breakpoint``). ``piezo``: PiezoBimorph
-    parameters (base_excited and external_base are set here). Returns the average power
-    (W) after ``settle`` (s), the peak voltage (V) over the whole run and the time series
-    (time, voltage, energy, frequency_now)."""
+    ``cosim.master.to_breakpoint``). ``piezo``: PiezoBimorph parameters (base_excited and
+    external_base are set here). Returns the average power (W) after ``settle`` (s), the
+    peak voltage (V) over the whole run and the time series (time, voltage, energy,
+    frequency_now)."""
     fmu_dir = Path(fmu_dir)
     source = FmuInstance(fmu_dir / "BaseExcitation.fmu", "excitation", excitation)
     beam = None
