@@ -288,12 +288,22 @@ def test_direct_bimorph_through_base_excitation_matches_the_internal_sine(fmu_di
     assert external["average_power_w"] == pytest.approx(internal["average_power_w"], rel=1e-2)
 
 
-def test_direct_bimorph_steps_end_at_every_sample_of_a_record(fmu_dir, tmp_path):
+def test_direct_bimorph_steps_end_at_every_sample_of_a_record(fmu_dir, tmp_path,
+                                                             monkeypatch):
     """studies.direct steps behind BaseExcitation by the master's rule
     (cosim.master.to_breakpoint): with samples 0.7 ms apart and max_step 1 ms, every step
-    ends at the next sample (0.7 ms, never 1 ms) and the step ends are the sample times."""
+    ends at the next sample (0.7 ms, never 1 ms), the step ends are the sample times, and
+    the lengths, which differ in their last bits (t accumulates), are snapped to one (the
+    FMUs keep one propagator per length)."""
+    from piezofmu.cosim.instance import FmuInstance
     from piezofmu.run.wiring import fmu_parameters
     from piezofmu.studies import direct
+    lengths, step = set(), FmuInstance.step
+
+    def recorded(self, h, *args, **kwargs):
+        lengths.add(h)
+        return step(self, h, *args, **kwargs)
+    monkeypatch.setattr(FmuInstance, "step", recorded)
     dt, stop = 7e-4, 0.07
     path = _record(tmp_path / "rec.csv", dt, 0.2)
     config = load_config(BOUNCE, {"simulation.stop_time_s": stop,
@@ -303,3 +313,4 @@ def test_direct_bimorph_steps_end_at_every_sample_of_a_record(fmu_dir, tmp_path)
     times = r["series"]["time"]
     assert len(times) == round(stop / dt) + 1
     assert np.max(np.abs(times - dt * np.arange(len(times)))) < 1e-12
+    assert len(lengths) == 1 and abs(lengths.pop() - dt) < 1e-15
