@@ -139,3 +139,23 @@ def test_one_base_frequency_rule_for_window_figures_and_plot():
     assert sine_frequency(chirp) is None and sine_period(chirp) is None
     assert sine_frequency(None) is None and sine_frequency({}) is None
     assert _base_period(sine) == 0.125 and _base_period(chirp) == 1.0
+
+
+def test_result_plot_draws_the_impact_map_of_a_sine_only(monkeypatch, tmp_path):
+    """Result.plot takes the base frequency from the one rule: a frequency_hz left under
+    another kind draws no impact map (it used to)."""
+    from piezofmu.run.result import Result
+    drawn = []
+    for name in ("tip_displacements", "voltage_power", "phase_portrait"):
+        monkeypatch.setattr(figures, name, lambda *args, **kwargs: [])
+    monkeypatch.setattr(figures, "impact_map",
+                        lambda result, frequency, out: drawn.append(frequency) or [])
+
+    class Run:
+        out_dir = None
+    for kind, expected in (("sine", [8.0]), ("chirp", [])):
+        drawn.clear()
+        Run.config = {"contact": {"mode": "bounce"},
+                      "excitation": {"kind": kind, "frequency_hz": 8.0}}
+        Result.plot(Run(), tmp_path)
+        assert drawn == expected
