@@ -22,7 +22,6 @@ class SweepError(RuntimeError):
 
 _local_fmus: dict = {}          # per process: spec digest -> usable folder
 _sim_lock = threading.Lock()    # one simulation at a time per process
-_warm_queue = None              # per local worker: where its warm-up comes from
 
 
 def _sha256(path: Path) -> str:
@@ -111,18 +110,19 @@ def timed_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None):
 def _ignore_sigint(parent: int | None = None, warm_queue=None):
     """Worker initializer: Ctrl-C is the master's to handle (it stops the workers); the
     worker dies with the master (pid ``parent``), however the master ends (SIGKILL too),
-    and it ends without the interpreter's teardown (``_exit_without_teardown``).
-    ``warm_queue``: the queue its ``_warm_up`` reads (``start_local``)."""
-    global _warm_queue
+    and it ends without the interpreter's teardown (``_exit_without_teardown``). Then,
+    with a ``warm_queue`` (``start_local``), its ``_warm_up``: once in each process,
+    before any task."""
     import signal
     from multiprocessing import util
     from ...cosim import instance
-    _warm_queue = warm_queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(os.getppid() if parent is None else parent)
     atexit.register(_exit_without_teardown)
     # a forked worker ends by os._exit, without atexit: its FMU extractions go here
     util.Finalize(None, instance.remove_extractions, exitpriority=10)
+    if warm_queue is not None:
+        _warm_up(warm_queue)
 
 
 def _exit_without_teardown():
@@ -174,25 +174,25 @@ def _stop_workers(pool):
         process.terminate()
 
 
-def _warm_up():
-    """A local worker's first task, started with the sweep (``start_local``): import what a
-    point needs, wait for the first point's config and the FMU folder (``warm_up``; None:
-    nothing to warm) and, where the FMUs are built (never build them here), run that config
-    for one output interval. The FMUs' extraction and loading (~0.1 s a process: unzip,
-    model description, the bundled modules compiled and imported) and the physics'
-    first-use costs then overlap the master's set-up (validating the other points, the FMU
-    check, the results file) instead of the worker's first point. A failure here is
-    ignored: the point reports it."""
-    from ...run import simulation
-    job = _warm_queue.get() if _warm_queue is not None else None
-    if job is None:
-        return
-    config, fmu_dir = job
-    if not all((Path(fmu_dir) / f"{name}.fmu").is_file() for name in _fmu_names()):
-        return
-    short = {section: dict(values) for section, values in config.items()}
-    short["simulation"]["stop_time_s"] = short["simulation"]["output_interval_s"]
+def _warm_up(queue):
+    """A local worker's start (``start_local``): import what a point needs, wait for the
+    first point's config and the FMU folder (``warm_up``; None: nothing to warm) and, where
+    the FMUs are built (never build them here), run that config for one output interval.
+    The FMUs' extraction and loading (~0.1 s a process: unzip, model description, the
+    bundled modules compiled and imported) and the physics' first-use costs then overlap
+    the master's set-up (validating the other points, the FMU check, the results file)
+    instead of the worker's first point. Never raises (an initializer that raises breaks
+    the pool): a failure here is the point's to report."""
     try:
+        from ...run import simulation
+        job = queue.get()
+        if job is None:
+            return
+        config, fmu_dir = job
+        if not all((Path(fmu_dir) / f"{name}.fmu").is_file() for name in _fmu_names()):
+            return
+        short = {section: dict(values) for section, values in config.items()}
+        short["simulation"]["stop_time_s"] = short["simulation"]["output_interval_s"]
         with _sim_lock:
             simulation.simulate(short, fmu_dir=fmu_dir, progress=False)
     except Exception:  # noqa: BLE001 - see above
@@ -215,8 +215,8 @@ def worker_start_method() -> str:
 
 def start_local(workers, points: int, fmu_dir=None):
     """Start the local worker processes (``worker_start_method``) of a sweep of ``points``
-    points, now, before the points are validated: each starts its ``_warm_up``, which waits
-    for ``warm_up``. Pass the pool to ``warm_up``, ``_run_local``, then ``close_local``.
+    points, now, before the points are validated: each starts with its ``_warm_up``, which
+    waits for ``warm_up``. Pass the pool to ``warm_up``, ``_run_local``, then ``close_local``.
     Forked workers inherit what this process knows of ``fmu_dir``'s FMUs: they are checked
     whole here first (``fmu_is_usable``, as ``ensure_fmus`` checks them; nothing is built
     here), so that neither the workers nor the later ``ensure_fmus`` check them again."""
@@ -234,7 +234,7 @@ def start_local(workers, points: int, fmu_dir=None):
                                   initargs=(os.getpid(), queue), mp_context=context)
     pool.piezofmu_warm_up = [queue, count]
     for _ in range(count):
-        pool.submit(_warm_up)           # a process each (spawned while none is idle)
+        pool.submit(os.getpid)          # a process each (spawned while none is idle)
     return pool
 
 
