@@ -132,6 +132,31 @@ def test_a_bad_later_point_stops_the_workers_started_for_the_sweep(fmu_dir, tmp_
     assert not (tmp_path / "sweep.csv").exists()
 
 
+def test_a_worker_loads_the_fmus_of_the_first_point_before_it(fmu_dir, tmp_path):
+    """The workers start before the points are validated; their first task waits for the
+    first point's config (runners.warm_up) and runs it for one output interval: the FMUs it
+    uses (model I: the driving beam and the bimorph) are loaded before any point, off its
+    clock. Where the FMUs are not built the worker neither builds nor loads any; a pool
+    closed without a warm-up does not wait for one."""
+    import threading
+    from piezofmu.cosim import instance
+    config = load_config(CONFIG, SHORT)
+    for folder, loaded in ((fmu_dir, 2), (tmp_path / "no-fmus", 0)):
+        pool = runners.start_local(1, 4)
+        try:
+            runners.warm_up(pool, config, folder)
+            assert pool.submit(instance.loaded_fmus).result(timeout=120) == loaded
+        finally:
+            runners.close_local(pool, stop=False)
+    assert not (tmp_path / "no-fmus").exists()
+    pool = runners.start_local(2, 4)
+    closing = threading.Thread(target=runners.close_local, args=(pool, False))
+    closing.start()
+    closing.join(timeout=120)
+    assert not closing.is_alive()
+    assert multiprocessing.active_children() == []
+
+
 def test_dask_cluster_equals_pool(pool_sweep, fmu_dir, tmp_path):
     distributed = pytest.importorskip("distributed")
     rows, _ = pool_sweep
@@ -272,6 +297,12 @@ def test_bad_key_or_range_fails_before_any_work(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"simulation\.stop_tim\b"):
         run_sweep(CONFIG, [("excitation.frequency_hz", [5.0])], results,
                   overrides={"simulation.stop_tim": 1.0}, progress=False)
+    # the results file's size guard is the API's, not only the CLI's: 2 x 3 points
+    with pytest.raises(ConfigError, match=r"^--points: 6 sweep points \(sweep\.csv about "
+                                          r"1\.44e-06 GB.* exceed the limit of 1e-06 GB"):
+        run_sweep(CONFIG, [("excitation.frequency_hz", [5.0, 6.0]),
+                           ("contact.gap_m", [0.001, 0.002, 0.003])], results,
+                  overrides=SHORT, progress=False, max_output_gb=1e-6)
     assert not results.exists()
 
     def cli(*extra):

@@ -10,10 +10,11 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
   one process share its interpreter; forked where this process has loaded no FMU and runs
   one thread, else spawned, ``runners.worker_start_method``), or on an existing Dask
   cluster (``scheduler='tcp://HOST:PORT'``).
-  Local workers start as soon as the first point's config is valid (their start overlaps
-  the other points' validation, the FMU check and the results file's set-up; a config
-  found bad then stops them before any point runs); a worker ends without the
-  interpreter's teardown. The
+  Local workers start as soon as the options are checked, and run the first point's
+  config for one output interval once it is valid (``runners._warm_up``: imports, the
+  FMUs' extraction and loading), while this process validates the other points, checks
+  the FMUs and sets up the results file (a config found bad then stops them before any
+  point runs); a worker ends without the interpreter's teardown. The
   FMUs are built once (``ensure_fmus``) before dispatching. Dask workers use the FMU
   folder when they see it with the same bytes; otherwise the FMU files are broadcast to the
   workers, which write them into a local temporary folder. Dask workers must have piezofmu
@@ -35,6 +36,7 @@ by "; ": an open energy ledger, ``backward_coupling = false``, a suspect step). 
 failed run are what was simulated until the failure (empty when nothing was).
 """
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -44,7 +46,7 @@ from ...run.outputs import FolderLock
 from .grid import _check_key, _plain, axis_values, grid_points, normalize_axes
 from .plots import plot_sweep
 from .runners import (RESULT_COLUMNS, SweepError, _fmu_spec, _run_dask, _run_local,
-                      close_local, run_point, start_local)
+                      close_local, run_point, start_local, warm_up)
 from .store import (META_VERSION, SweepMismatch, _atomic_write, _header, _line, _meta_path,
                     _read_existing, _row_fields, _signature)
 
@@ -54,7 +56,7 @@ __all__ = ["run_sweep", "axis_values", "grid_points", "normalize_axes", "plot_sw
 
 def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
               scheduler=None, resume=False, progress=True, fmu_dir=None,
-              timings=None) -> list[dict]:
+              timings=None, max_output_gb=None) -> list[dict]:
     """Run the config at every point of the grid of ``axes``; rows sorted by index.
 
     ``axes``: ``[(dotted_key, values), ...]`` (any key of the config schema); ``overrides``:
@@ -65,6 +67,8 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     tqdm bar over the points when stderr is a terminal. ``timings``: a list to which
     ``{"index", "pid", "start", "end"}`` of every computed point is appended, as the worker
     process ``pid`` measured it (``time.time()``, s; not for a point whose worker died).
+    ``max_output_gb``: the limit on the results file (default 1 GB,
+    ``run.guards.check_sweep_size``): a grid of more points is refused before any work.
 
     Each row: ``index``, the axis keys with their values, ``average_power_w``, ``energy_j``,
     ``impacts``, ``peak_voltage_v``, ``error`` (None when the point ran to the end) and
@@ -74,13 +78,17 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     ``results_path`` is locked for the sweep (``run.outputs.FolderLock``): a second sweep
     into it is refused (ConfigError) while the first runs.
     """
-    from ...packaging.cache import ensure_fmus
+    from ...packaging.cache import ensure_fmus, fmu_cache_dir
     config_path, results_path = Path(config_path), Path(results_path)
-    overrides, axes, points, configs = _validated(config_path, axes, overrides, workers,
-                                                  count=1)
-    pool = start_local(workers, len(points)) if scheduler is None else None
+    overrides, axes, points = _validated(axes, overrides, workers, max_output_gb)
+    # the workers start now: their imports overlap the validation of the points
+    pool = None if scheduler is not None else start_local(workers, len(points),
+                                                          fmu_dir or fmu_cache_dir())
     ran = False
-    try:       # the other points are validated while the workers start
+    try:
+        configs = [load_config(config_path, {**overrides, **points[0]})]
+        if pool is not None:    # they load the FMUs on the first point (runners._warm_up)
+            warm_up(pool, configs[0], fmu_dir or fmu_cache_dir())
         configs += [load_config(config_path, {**overrides, **point}) for point in points[1:]]
         fmu_dir = ensure_fmus(fmu_dir)
         results_path.parent.mkdir(parents=True, exist_ok=True)
@@ -95,22 +103,22 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
             close_local(pool, stop=not ran)
 
 
-def _validated(config_path, axes, overrides, workers, count=None):
-    """(overrides, axes, points, configs): the options checked and the configs of the first
-    ``count`` points (default all) validated (ConfigError)."""
+def _validated(axes, overrides, workers, max_output_gb=None):
+    """(overrides, axes, points): the options checked, the grid's size too (before its
+    points are made) (ConfigError)."""
+    from ...run.guards import check_sweep_size
     overrides = {key: _plain(value) for key, value in (overrides or {}).items()}
     for key in overrides:
         _check_key(key, "an override")
     axes = normalize_axes(axes)
+    check_sweep_size(math.prod(len(values) for _, values in axes), max_output_gb)
     swept = {key for key, _ in axes} & set(overrides)
     if swept:
         raise ConfigError(f"{sorted(swept)[0]} is both swept and overridden")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
-    points = grid_points(axes)
-    return overrides, axes, points, [load_config(config_path, {**overrides, **point})
-                                     for point in points[:count]]
+    return overrides, axes, grid_points(axes)
 
 
 def _sweep(config_path, axes, results_path, overrides, points, configs, fmu_dir, *, pool,
