@@ -151,9 +151,8 @@ class ExactLTI:
 
     def _gram_stack(self, h: float) -> np.ndarray:
         """[G_1; ...; G_k] (k N x N) in physical coordinates (read-only), made at the first
-        integral asked for of this length."""
-        if h == self._last_gram[0]:
-            return self._last_gram[1]
+        integral asked for of this length (the callers on the hot paths have looked at
+        ``_last_gram`` already)."""
         # the pending integrals of an FMU are of its last step: no second cache look-up
         last, _, entry = self._last
         if h != last:
