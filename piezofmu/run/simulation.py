@@ -8,6 +8,7 @@ from pathlib import Path
 from . import checkpoint, export, guards, outputs
 from ..packaging.cache import ensure_fmus
 from .config import load_config
+from .excitation import sine_period
 from ..cosim.instance import FmuError, FmuInstance
 from ..cosim.master import Master, Settings
 from ..cosim.record import Recorder
@@ -101,7 +102,6 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
     if out_dir is not None and not saved:      # a new run: nothing of an older one stays
         folder.remove_older_run()
         checkpoint.discard(out_dir)
-        export.remove_outputs(out_dir)
     if saved and saved["complete"]:
         return open_finished(out_dir, config)
     folder.start()
@@ -219,8 +219,7 @@ def after_each_step(*calls):
 
 def _base_period(config) -> float:
     """One period of a sine base motion, else 1 s (the default statistics window)."""
-    excitation = config["excitation"]
-    return 1.0 / excitation["frequency_hz"] if excitation["kind"] == "sine" else 1.0
+    return sine_period(config) or 1.0
 
 
 def _columns(probes) -> list:
@@ -264,7 +263,7 @@ def _finish(config, master, store, tracker, ledger, error, out_dir, stamp, check
         "interrupted": checks["interrupted"],
         "warnings": (guards.config_warnings(config, checks["models"])
                      + guards.ledger_warnings(totals, config["piezo"]["backward_coupling"])),
-        "files": list(export.OUTPUT_FILES) if out_dir is not None else [],
+        "files": list(outputs.OUTPUT_FILES) if out_dir is not None else [],
     }
     if out_dir is not None:
         out = Path(out_dir)
