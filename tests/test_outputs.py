@@ -21,7 +21,8 @@ import pytest
 
 from piezofmu.cli import main
 from piezofmu.packaging.build import FMUS
-from piezofmu.packaging.cache import ensure_fmus, fmu_is_usable
+from piezofmu.packaging.cache import (EXTRACTED, ensure_fmus, fmu_is_usable,
+                                      persistent_extraction)
 from piezofmu.run import guards, outputs
 from piezofmu.run.config import ConfigError, load_config
 
@@ -223,8 +224,11 @@ def test_concurrent_first_runs_on_an_empty_cache(tmp_path):
     [folder] = (tmp_path / "cache" / "piezofmu" / "fmus").iterdir()
     assert all(fmu_is_usable(folder / f"{name}.fmu") for name in FMUS)
     assert not list(folder.glob("*.part"))
-    # every run removed its extracted FMUs
+    # no temporary extraction: one persistent folder per FMU the runs used, none unfinished
     assert sorted(p.name for p in (tmp_path / "tmp").iterdir()) == []
+    assert sorted(p.name for p in (folder / EXTRACTED).iterdir()) == sorted(
+        persistent_extraction(folder / f"{name}.fmu").name
+        for name in ("DrivingBeam", "PiezoBimorph"))
 
 
 def test_a_broken_cached_fmu_is_rebuilt(tmp_path):

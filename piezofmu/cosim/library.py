@@ -3,9 +3,17 @@
 ``instance.FmuInstance`` of the file.
 
 pythonfmu's library must never be unloaded (it holds Python objects; reloading it after
-dlclose crashes), so instances share one extracted copy and its loaded library. The
-folders are removed when the process exits (normally or by an exception); those of a
-process that was killed are removed by the next one that extracts.
+dlclose crashes), so instances share one extracted copy and its loaded library.
+
+An FMU in a folder the cache manages (``packaging.cache.persistent_extraction``) is
+extracted once per file content, for every process: unzipped into a ``.part-<pid>-``
+folder beside the final one, its bundled Python sources compiled there (pythonfmu imports
+them from ``resources/``, so their ``__pycache__`` comes with it), then renamed into place;
+a process that loses the race uses the winner's folder, which nobody modifies after. This
+saves each process (a sweep worker, a CLI run) the unzip and the compilation. Any other
+FMU file (a user's own path) is extracted per process into a temporary folder, removed
+when the process exits (normally or by an exception); those of a process that was killed
+are removed by the next one that extracts.
 """
 import atexit
 import copy
@@ -17,7 +25,10 @@ from pathlib import Path
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-_extracted: dict = {}
+from ..packaging.cache import PART_PREFIX, persistent_extraction, remove_dead_process_folders
+
+_extracted: dict = {}         # (path, mtime) -> the folder of its extraction
+_temporary: list = []         # this process's own extraction folders (removed at exit)
 _descriptions: dict = {}      # (path, mtime, size) -> fmpy ModelDescription (read-only)
 _slaves: dict = {}            # (extraction, model identifier) -> fmpy FMU2Slave, never
                               # instantiated: the loaded library and its ctypes functions
@@ -28,16 +39,42 @@ def _unzipped(path: Path) -> str:
     """The folder of this process's one extraction of the FMU file (see the module doc)."""
     key = (str(path.resolve()), path.stat().st_mtime_ns)
     if key not in _extracted:
-        if not _extracted:
-            _remove_stale_extractions()
-            atexit.register(remove_extractions)
-        folder = tempfile.mkdtemp(prefix=f"{_PREFIX}{os.getpid()}-")
-        try:
-            _extracted[key] = extract(str(path), unzipdir=folder)
-        except BaseException:
-            shutil.rmtree(folder, ignore_errors=True)
-            raise
+        final = persistent_extraction(path)
+        _extracted[key] = _published(path, final) if final else _temporary_extraction(path)
     return _extracted[key]
+
+
+def _published(path: Path, final: Path) -> str:
+    """The FMU's persistent extraction ``final``, made atomically if it is not there."""
+    if final.is_dir():
+        return str(final)
+    import compileall      # here: only the first process of a build compiles
+    remove_dead_process_folders(final.parent, PART_PREFIX)
+    part = tempfile.mkdtemp(prefix=f"{PART_PREFIX}{os.getpid()}-", dir=final.parent)
+    try:
+        extract(str(path), unzipdir=part)
+        compileall.compile_dir(os.path.join(part, "resources"), quiet=2)
+        os.rename(part, final)
+    except OSError:
+        if not final.is_dir():      # else another process renamed its copy first: use it
+            raise
+    finally:
+        shutil.rmtree(part, ignore_errors=True)
+    return str(final)
+
+
+def _temporary_extraction(path: Path) -> str:
+    """A per-process extraction of an FMU outside the cache (see the module doc)."""
+    if not _temporary:
+        remove_dead_process_folders(Path(tempfile.gettempdir()), _PREFIX)
+        atexit.register(remove_extractions)
+    folder = tempfile.mkdtemp(prefix=f"{_PREFIX}{os.getpid()}-")
+    _temporary.append(folder)
+    try:
+        return extract(str(path), unzipdir=folder)
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
 
 
 def _description(path: Path):
@@ -70,21 +107,7 @@ def loaded_fmus() -> int:
 
 
 def remove_extractions():
-    """Remove this process's FMU extraction folders (at exit; a forked sweep worker calls
-    it itself)."""
-    for folder in _extracted.values():
+    """Remove this process's temporary FMU extraction folders (at exit; a forked sweep
+    worker calls it itself); the persistent ones stay for the next process."""
+    for folder in _temporary:
         shutil.rmtree(folder, ignore_errors=True)
-
-
-def _remove_stale_extractions():
-    """Remove the extraction folders of processes that no longer run."""
-    for folder in Path(tempfile.gettempdir()).glob(f"{_PREFIX}*-*"):
-        try:
-            pid = int(folder.name[len(_PREFIX):].split("-")[0])
-            os.kill(pid, 0)
-        except ValueError:
-            continue
-        except ProcessLookupError:
-            shutil.rmtree(folder, ignore_errors=True)
-        except PermissionError:
-            continue            # alive, another user's

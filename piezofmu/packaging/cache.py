@@ -4,8 +4,16 @@ Safe with concurrent first runs and killed builds: FMUs are written atomically (
 file and rename, ``build.write_deterministic_zip``) under an exclusive lock on the folder
 (``.build.lock``), and a cached FMU is verified (a complete zip whose every member passes
 its CRC, with a model description) before use; a broken one is rebuilt.
+
+A folder the cache manages (the default cache, or one ``ensure_fmus``/``build_fmus`` built
+into) holds ``.extracted/``: one persistent extraction per FMU file content, named
+``<Model>-<sha256[:16]>`` (``persistent_extraction``; ``cosim.library`` makes it), so that
+a process does not unzip and compile the bundled sources again. When a build is made, the
+extractions of FMU files no longer in the folder are removed (``_remove_old_extractions``).
 """
+import hashlib
 import os
+import shutil
 import time
 import zipfile
 import zlib
@@ -18,6 +26,10 @@ try:
     import fcntl
 except ImportError:     # Windows: builds are not locked (documented as untested)
     fcntl = None
+
+
+EXTRACTED = ".extracted"
+PART_PREFIX = ".part-"      # + pid: an extraction being made (renamed when whole)
 
 
 def fmu_cache_dir() -> Path:
@@ -52,6 +64,51 @@ def fmu_is_usable(path: Path) -> bool:
     return whole
 
 
+_digests: dict = {}     # (path, inode, size, mtime) -> the file's SHA-256, in this process
+
+
+def _extraction_name(fmu: Path) -> str:
+    """``<Model>-<sha256[:16]>``: one name per FMU file content (~1 ms once per version)."""
+    stat = os.stat(fmu)
+    key = (str(fmu), stat.st_ino, stat.st_size, stat.st_mtime_ns)
+    if key not in _digests:
+        _digests[key] = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()[:16]
+    return f"{Path(fmu).stem}-{_digests[key]}"
+
+
+def persistent_extraction(fmu: Path) -> Path | None:
+    """Where the FMU file's persistent extraction goes, if its folder is one the cache
+    manages (it has ``.extracted/``), else None (the caller extracts per process)."""
+    root = Path(fmu).parent / EXTRACTED
+    return root / _extraction_name(fmu) if root.is_dir() else None
+
+
+def remove_dead_process_folders(parent: Path, prefix: str):
+    """Remove the folders ``<prefix><pid>-*`` in ``parent`` of processes that no longer run."""
+    for folder in Path(parent).glob(f"{prefix}*-*"):
+        try:
+            os.kill(int(folder.name[len(prefix):].split("-")[0]), 0)
+        except ValueError:
+            continue
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except PermissionError:
+            continue            # alive, another user's
+
+
+def _remove_old_extractions(fmu_dir: Path):
+    """After a build: remove the extractions of FMU files no longer in ``fmu_dir`` (a
+    live process may still use those of the current files, which are kept) and the
+    unfinished ones of dead processes."""
+    root = fmu_dir / EXTRACTED
+    current = {_extraction_name(fmu_dir / f"{name}.fmu") for name in fmu_build.FMUS
+               if (fmu_dir / f"{name}.fmu").is_file()}
+    for folder in root.iterdir():
+        if not folder.name.startswith(PART_PREFIX) and folder.name not in current:
+            shutil.rmtree(folder, ignore_errors=True)
+    remove_dead_process_folders(root, PART_PREFIX)
+
+
 @contextmanager
 def _build_lock(fmu_dir: Path):
     """Exclusive lock on ``fmu_dir`` for the time of a build (blocks other builders)."""
@@ -72,19 +129,25 @@ def _missing(fmu_dir: Path) -> list[str]:
 
 def ensure_fmus(fmu_dir: Path | None = None) -> Path:
     """Build the FMUs into ``fmu_dir`` (default: the cache) unless they are there, whole."""
+    default = not fmu_dir
     fmu_dir = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
     if not _missing(fmu_dir):
+        if default:         # a cache made before the persistent extractions gets them
+            (fmu_dir / EXTRACTED).mkdir(exist_ok=True)
         return fmu_dir
-    fmu_dir.mkdir(parents=True, exist_ok=True)
+    (fmu_dir / EXTRACTED).mkdir(parents=True, exist_ok=True)
     with _build_lock(fmu_dir):
         for name in _missing(fmu_dir):      # again: another process may have built them
             fmu_build.build_one(name, fmu_dir)
+        _remove_old_extractions(fmu_dir)
     return fmu_dir
 
 
 def build_fmus(out_dir=None) -> list[Path]:
     """Build every FMU into ``out_dir`` (default: the cache the runs use); the paths."""
     out = Path(out_dir) if out_dir else fmu_cache_dir()
-    out.mkdir(parents=True, exist_ok=True)
+    (out / EXTRACTED).mkdir(parents=True, exist_ok=True)
     with _build_lock(out):
-        return fmu_build.build_all(out)
+        built = fmu_build.build_all(out)
+        _remove_old_extractions(out)
+        return built

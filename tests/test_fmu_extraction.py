@@ -1,0 +1,96 @@
+"""The persistent FMU extraction of a cache folder (cosim.library, packaging.cache): one
+folder per FMU file content, made atomically by whichever process comes first, reused by
+the others unmodified, and removed once its FMU file is no longer in the folder."""
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from piezofmu.packaging import cache
+from piezofmu.packaging.cache import EXTRACTED, ensure_fmus, persistent_extraction
+
+ROOT = Path(__file__).resolve().parents[1]
+_EXTRACT = ("import sys; from pathlib import Path\n"
+            "from piezofmu.cosim.library import _unzipped\n"
+            "print(_unzipped(Path(sys.argv[1])))\n")
+
+
+def _managed_copy(fmu_dir: Path, folder: Path, name: str = "PiezoBimorph") -> Path:
+    """A folder the cache manages (it has .extracted/) holding one built FMU."""
+    (folder / EXTRACTED).mkdir(parents=True)
+    shutil.copy2(fmu_dir / f"{name}.fmu", folder / f"{name}.fmu")
+    return folder / f"{name}.fmu"
+
+
+def _tree(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): (p.stat().st_mtime_ns, p.stat().st_size)
+            for p in sorted(folder.rglob("*"))}
+
+
+def test_concurrent_processes_extract_once_and_share_the_folder(tmp_path, fmu_dir):
+    fmu = _managed_copy(fmu_dir, tmp_path / "fmus")
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    runs = [subprocess.Popen([sys.executable, "-c", _EXTRACT, str(fmu)], cwd=ROOT, env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for _ in range(4)]
+    outcomes = [run.communicate(timeout=120) + (run.returncode,) for run in runs]
+    assert all(code == 0 for _, _, code in outcomes), outcomes
+    final = persistent_extraction(fmu)
+    assert {out.strip() for out, _, _ in outcomes} == {str(final)}
+    # the one folder of this content, whole, nothing unfinished left; no temporary copy
+    assert [p.name for p in (fmu.parent / EXTRACTED).iterdir()] == [final.name]
+    assert final.name.startswith("PiezoBimorph-") and len(final.name) == len("PiezoBimorph-") + 16
+    assert (final / "modelDescription.xml").is_file()
+    sources = list((final / "resources").rglob("*.py"))
+    assert sources and all(
+        (s.parent / "__pycache__" / f"{s.stem}.{sys.implementation.cache_tag}.pyc").is_file()
+        for s in sources)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fmus"]
+
+
+def test_a_run_reuses_the_extraction_without_modifying_it(tmp_path, fmu_dir):
+    fmu = _managed_copy(fmu_dir, tmp_path / "fmus")
+    first = subprocess.run([sys.executable, "-c", _EXTRACT, str(fmu)], cwd=ROOT,
+                           capture_output=True, text=True, timeout=120)
+    assert first.returncode == 0, first.stderr
+    final = Path(first.stdout.strip())
+    before = _tree(final)
+    simulate = ("from piezofmu.cosim.instance import FmuInstance\n"
+                f"FmuInstance({str(fmu)!r}, 'p', {{'resistance': 1.0e5}}).close()\n"
+                "from piezofmu.cosim.library import _unzipped\n"
+                f"print(_unzipped(__import__('pathlib').Path({str(fmu)!r})))\n")
+    again = subprocess.run([sys.executable, "-c", simulate], cwd=ROOT, capture_output=True,
+                           text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.strip() == str(final) and _tree(final) == before
+
+
+def test_a_new_build_removes_the_extractions_of_files_no_longer_there(tmp_path):
+    built = ensure_fmus(tmp_path)
+    root = built / EXTRACTED
+    assert root.is_dir()
+    current = persistent_extraction(built / "PiezoBimorph.fmu")
+    current.mkdir()
+    old = root / "PiezoBimorph-0123456789abcdef"          # an earlier build's content
+    dead = root / f"{cache.PART_PREFIX}999999999-x"       # a killed process's unfinished one
+    live = root / f"{cache.PART_PREFIX}{os.getpid()}-x"   # one being made right now
+    for folder in (old, dead, live):
+        folder.mkdir()
+    assert ensure_fmus(tmp_path) == built                  # nothing built: nothing removed
+    assert old.is_dir() and dead.is_dir()
+    path = built / "DrivingBeam.fmu"
+    path.write_bytes(path.read_bytes()[:1000])             # broken: the next call rebuilds
+    ensure_fmus(tmp_path)
+    assert sorted(p.name for p in root.iterdir()) == sorted([current.name, live.name])
+
+
+def test_an_fmu_outside_a_managed_folder_is_extracted_per_process(tmp_path, fmu_dir):
+    (tmp_path / "tmp").mkdir()
+    assert persistent_extraction(fmu_dir / "PiezoBimorph.fmu") is None
+    run = subprocess.run([sys.executable, "-c", _EXTRACT, str(fmu_dir / "PiezoBimorph.fmu")],
+                         cwd=ROOT, env=dict(os.environ, TMPDIR=str(tmp_path / "tmp")),
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert Path(run.stdout.strip()).parent == tmp_path / "tmp"
+    assert list((tmp_path / "tmp").iterdir()) == [] and not (fmu_dir / EXTRACTED).exists()
