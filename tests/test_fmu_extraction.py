@@ -94,3 +94,24 @@ def test_an_fmu_outside_a_managed_folder_is_extracted_per_process(tmp_path, fmu_
     assert run.returncode == 0, run.stderr
     assert Path(run.stdout.strip()).parent == tmp_path / "tmp"
     assert list((tmp_path / "tmp").iterdir()) == [] and not (fmu_dir / EXTRACTED).exists()
+
+
+def test_a_read_only_cache_falls_back_to_a_per_process_extraction(tmp_path, fmu_dir,
+                                                                  monkeypatch):
+    """Root ignores file modes, so the refused write is a PermissionError raised for it."""
+    from piezofmu.cosim import library
+    fmu = _managed_copy(fmu_dir, tmp_path / "fmus")
+    real = library.tempfile.mkdtemp
+
+    def refused_in_the_cache(prefix=None, dir=None):
+        if dir is not None:
+            raise PermissionError(13, "Permission denied", dir)
+        return real(prefix=prefix, dir=str(tmp_path / "tmp"))
+
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(library.tempfile, "mkdtemp", refused_in_the_cache)
+    folder = Path(library._unzipped(fmu))
+    assert folder.parent == tmp_path / "tmp" and (folder / "modelDescription.xml").is_file()
+    assert list((fmu.parent / EXTRACTED).iterdir()) == []
+    library.remove_extractions()
+    assert not folder.exists()

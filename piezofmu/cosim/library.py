@@ -11,9 +11,9 @@ folder beside the final one, its bundled Python sources compiled there (pythonfm
 them from ``resources/``, so their ``__pycache__`` comes with it), then renamed into place;
 a process that loses the race uses the winner's folder, which nobody modifies after. This
 saves each process (a sweep worker, a CLI run) the unzip and the compilation. Any other
-FMU file (a user's own path) is extracted per process into a temporary folder, removed
-when the process exits (normally or by an exception); those of a process that was killed
-are removed by the next one that extracts.
+FMU file (a user's own path, or a read-only cache) is extracted per process into a
+temporary folder, removed when the process exits (normally or by an exception); those of
+a process that was killed are removed by the next one that extracts.
 """
 import atexit
 import copy
@@ -50,7 +50,10 @@ def _published(path: Path, final: Path) -> str:
         return str(final)
     import compileall      # here: only the first process of a build compiles
     remove_dead_process_folders(final.parent, PART_PREFIX)
-    part = tempfile.mkdtemp(prefix=f"{PART_PREFIX}{os.getpid()}-", dir=final.parent)
+    try:
+        part = tempfile.mkdtemp(prefix=f"{PART_PREFIX}{os.getpid()}-", dir=final.parent)
+    except PermissionError:     # a read-only cache (shared install): extract per process
+        return _temporary_extraction(path)
     try:
         extract(str(path), unzipdir=part)
         compileall.compile_dir(os.path.join(part, "resources"), quiet=2)

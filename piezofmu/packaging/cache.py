@@ -133,7 +133,10 @@ def ensure_fmus(fmu_dir: Path | None = None) -> Path:
     fmu_dir = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
     if not _missing(fmu_dir):
         if default:         # a cache made before the persistent extractions gets them
-            (fmu_dir / EXTRACTED).mkdir(exist_ok=True)
+            try:
+                (fmu_dir / EXTRACTED).mkdir(exist_ok=True)
+            except PermissionError:
+                pass        # a read-only cache: its FMUs are extracted per process
         return fmu_dir
     (fmu_dir / EXTRACTED).mkdir(parents=True, exist_ok=True)
     with _build_lock(fmu_dir):
