@@ -85,15 +85,16 @@ def test_a_new_build_removes_the_extractions_of_files_no_longer_there(tmp_path):
     assert sorted(p.name for p in root.iterdir()) == sorted([current.name, live.name])
 
 
-def test_an_fmu_outside_a_managed_folder_is_extracted_per_process(tmp_path, fmu_dir):
+def test_an_fmu_outside_a_managed_folder_is_extracted_per_process(tmp_path, own_fmu_dir):
     (tmp_path / "tmp").mkdir()
-    assert persistent_extraction(fmu_dir / "PiezoBimorph.fmu") is None
-    run = subprocess.run([sys.executable, "-c", _EXTRACT, str(fmu_dir / "PiezoBimorph.fmu")],
+    own = own_fmu_dir / "PiezoBimorph.fmu"
+    assert persistent_extraction(own) is None
+    run = subprocess.run([sys.executable, "-c", _EXTRACT, str(own)],
                          cwd=ROOT, env=dict(os.environ, TMPDIR=str(tmp_path / "tmp")),
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert Path(run.stdout.strip()).parent == tmp_path / "tmp"
-    assert list((tmp_path / "tmp").iterdir()) == [] and not (fmu_dir / EXTRACTED).exists()
+    assert list((tmp_path / "tmp").iterdir()) == [] and not (own.parent / EXTRACTED).exists()
 
 
 def test_a_read_only_cache_falls_back_to_a_per_process_extraction(tmp_path, fmu_dir,
@@ -113,5 +114,5 @@ def test_a_read_only_cache_falls_back_to_a_per_process_extraction(tmp_path, fmu_
     folder = Path(library._unzipped(fmu))
     assert folder.parent == tmp_path / "tmp" and (folder / "modelDescription.xml").is_file()
     assert list((fmu.parent / EXTRACTED).iterdir()) == []
-    library.remove_extractions()
-    assert not folder.exists()
+    # removed at this process's exit (not now: the session's FMUs may be extracted here too)
+    assert str(folder) in library._temporary

@@ -251,12 +251,13 @@ def test_a_broken_cached_fmu_is_rebuilt(tmp_path):
     assert path.read_bytes() == whole
 
 
-def test_extracted_fmus_are_removed_on_errors_and_after_kills(tmp_path, fmu_dir):
+def test_extracted_fmus_are_removed_on_errors_and_after_kills(tmp_path, own_fmu_dir):
+    """An FMU of the user's own folder: extracted per process (see test_fmu_extraction)."""
     env = _fresh_env(tmp_path)
     stale = tmp_path / "tmp" / "piezofmu-fmu-999999999-abc"     # a killed process's (no pid)
     stale.mkdir()
     failing = ("from piezofmu.cosim.instance import FmuInstance\n"
-               f"FmuInstance({str(fmu_dir / 'PiezoBimorph.fmu')!r}, 'p', "
+               f"FmuInstance({str(own_fmu_dir / 'PiezoBimorph.fmu')!r}, 'p', "
                "{'resistance': -1.0})\n")
     run = subprocess.run([sys.executable, "-c", failing], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=120)

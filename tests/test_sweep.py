@@ -60,9 +60,16 @@ def test_one_worker_gives_what_two_give_and_the_workers_clean_up(pool_sweep, fmu
                                                                  tmp_path):
     """workers=1 and workers=2: the same rows and the same file. ``timings`` has every
     point once, as a worker process measured it; the workers end without the interpreter's
-    teardown, but after their exit handlers: no FMU extraction folder of theirs is left."""
+    teardown, but after their exit handlers: no temporary FMU extraction of theirs is left;
+    they used the cache folder's one persistent extraction per FMU (made by ``pool_sweep``)."""
     import tempfile
     from piezofmu.cosim.library import _PREFIX
+    from piezofmu.packaging.cache import EXTRACTED, persistent_extraction
+
+    extracted = fmu_dir / EXTRACTED
+    made = {p.name: p.stat().st_mtime_ns for p in extracted.iterdir()}
+    assert {persistent_extraction(fmu_dir / f"{n}.fmu").name
+            for n in ("DrivingBeam", "PiezoBimorph")} <= set(made)
 
     rows, out = pool_sweep
     timings = []
@@ -77,6 +84,7 @@ def test_one_worker_gives_what_two_give_and_the_workers_clean_up(pool_sweep, fmu
     assert pid != os.getpid()
     assert all(before < t["start"] < t["end"] < time.time() for t in timings)
     assert not list(Path(tempfile.gettempdir()).glob(f"{_PREFIX}{pid}-*"))
+    assert {p.name: p.stat().st_mtime_ns for p in extracted.iterdir()} == made   # reused
     assert multiprocessing.active_children() == []
 
     # a resume with every point done: the workers started at once are stopped, none runs
@@ -88,11 +96,13 @@ def test_one_worker_gives_what_two_give_and_the_workers_clean_up(pool_sweep, fmu
     assert multiprocessing.active_children() == []
 
 
-def test_forked_workers_give_the_rows_of_spawned_ones(pool_sweep, fmu_dir, tmp_path):
+def test_forked_workers_give_the_rows_of_spawned_ones(pool_sweep, own_fmu_dir, tmp_path):
     """A fresh process (one thread, no FMU loaded) forks its workers: they start without
     importing numpy, scipy and fmpy again, give the same rows as the workers of
-    ``pool_sweep``, and remove their FMU extractions though a forked process skips atexit.
-    A process that has loaded an FMU spawns them."""
+    ``pool_sweep``, and remove their FMU extractions (the user's own FMU folder: per
+    process) though a forked process skips atexit. A process that has loaded an FMU
+    spawns them."""
+    fmu_dir = own_fmu_dir
     import tempfile
     import textwrap
     from piezofmu.cosim.instance import FmuInstance
