@@ -190,3 +190,16 @@ def test_step_bits_do_not_depend_on_earlier_step_lengths(instantiate):
     names = ("z", "zdot", "energy_stored", "energy_dissipated", "work_base")
     assert seasoned.get(*names) == fresh.get(*names)
     seasoned.free_state(state)
+
+
+def test_a_recorder_refuses_a_sink_whose_columns_are_in_another_order():
+    """Rows reach the store as tuples: a store that orders its columns otherwise would get
+    every value shifted into another column, so the recorder refuses it."""
+    from types import SimpleNamespace
+
+    from piezofmu.cosim.record import Recorder
+    sink = SimpleNamespace(columns=["time", "contact.force", "event"], event_code={})
+    with pytest.raises(ValueError, match="differ from the sink"):
+        Recorder(None, {}, sink=sink)
+    Recorder(None, {}, sink=SimpleNamespace(columns=["time", "event", "contact.force"],
+                                            event_code={}))

@@ -122,7 +122,9 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         self._gap_per_force = {}    # step length -> dg/dF of a force held over it
         self._anchor = None         # (saved state, [(start time, h)] of the clear steps since)
         self._tip_slots = lower.few("z", "zdot") + upper.few("z", "zdot")
-        self._searching = False     # the FMUs are at a point of an event search (``_go``)
+        # the last move was a rollback or a search or trial point: ``_signed`` reads the tips
+        # alone (at a communication point the rows and guards read the full batch anyway)
+        self._searching = False
         self._signed_memo = (None, None, None, None, None)
         self._order = prediction.order_of(lower, upper) if settings.output_derivatives else 0
         self.derivative_bound = 0.0     # largest |g^(N)| seen (N = self._order)
@@ -132,7 +134,9 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         # without inputs passed between the FMUs, a series holds beyond the step it was read
         self._free_inputs = not (self.connections or self.held_slopes)
         # the inputs a search point's step passes on wait until the FMUs go on from there (a
-        # rollback discards them), where no output read there depends on them
+        # rollback discards them), where no output read there depends on them. Outputs only:
+        # output derivatives may depend on inputs, and are read (``prediction``) only at a
+        # step's start, after the inputs were passed on
         self._lazy_inputs = not self._free_inputs and \
             _independent(self.connections + self.held_slopes)
         self._unpropagated = False

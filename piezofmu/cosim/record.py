@@ -59,6 +59,10 @@ class Recorder:
         self._ts = self._imp = None
         self.sink = sink
         self._event_code = sink.event_code if sink is not None else None
+        if sink is not None and list(sink.columns) != self.columns:
+            # rows are tuples: a column order that differs would shift every value
+            raise ValueError(f"recorder columns {self.columns} differ from the sink's "
+                             f"{list(sink.columns)}")
         if out_dir is not None and sink is None:
             out = Path(out_dir)
             out.mkdir(parents=True, exist_ok=True)
@@ -101,22 +105,22 @@ class Recorder:
         return self._event_code[event] if self.sink is not None else event
 
     def row(self, master, event: str):
-        if self.sink is not None:       # ``_row``, written out: a row per output point
+        if self.sink is not None:
             return self.sink.row(self.values(master, self._event_code[event]))
         self._row(self.values(master, event))
 
     def _row(self, values: tuple):
-        if self.sink is not None:
-            return self.sink.row(values)
+        """A row into the CSV file and ``rows`` (no sink)."""
         self._write(self._ts, values, self.rows, self.columns)
 
     def impact(self, master, outcome):
         """Rows just before and after an impact, and its line in impacts.csv."""
         before = self._with_velocities(self.values(master, self._event("before_impact")),
                                        (outcome.vd_before, outcome.vp_before))
-        self._row(before)
-        self._row(self._with_velocities(before[:1] + (self._event("after_impact"),)
-                                        + before[2:], (outcome.vd_after, outcome.vp_after)))
+        after = self._with_velocities(before[:1] + (self._event("after_impact"),) + before[2:],
+                                      (outcome.vd_after, outcome.vp_after))
+        for row in (before, after):
+            self.sink.row(row) if self.sink is not None else self._row(row)
         impact = (master.time, master.upper.get("z"), outcome.vd_before, outcome.vp_before,
                   outcome.vd_after, outcome.vp_after, outcome.impulse)
         if self.sink is not None:

@@ -15,12 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cosim.record import IMPACT_COLUMNS
+
 BUFFER_ROWS = 4096
 #: row kinds of the timeseries ``event`` column, stored as their index (uint8): append only
 EVENTS = ("output", "before_impact", "after_impact", "stick", "release", "engage",
           "disengage", "interrupted")
-IMPACT_FIELDS = (("t", "s"), ("z", "m"), ("vd_before", "m/s"), ("vp_before", "m/s"),
-                 ("vd_after", "m/s"), ("vp_after", "m/s"), ("impulse", "N s"))
+#: the recorder's impact columns (its order: records are tuples) with their units
+IMPACT_FIELDS = tuple(zip(IMPACT_COLUMNS, ("s", "m", "m/s", "m/s", "m/s", "m/s", "N s")))
 WINDOW_FIELDS = (("start", "s"), ("end", "s"), ("energy_j", "J"), ("average_power_w", "W"),
                  ("peak_voltage_v", "V"), ("impacts", "1"))
 PHASE_FIELDS = (("phase", None), ("start", "s"), ("end", "s"))
@@ -100,7 +102,7 @@ class Table:
             self._file.close()
 
 
-_STRUCT_CODES = {"<f8": "d", "<u1": "B", "<i1": "b", "<i8": "q", "|u1": "B", "|i1": "b"}
+_STRUCT_CODES = {"<f8": "d", "<i8": "q", "|u1": "B", "|i1": "b"}  # numpy's dtype.str
 
 
 def _packer(dtype: np.dtype):

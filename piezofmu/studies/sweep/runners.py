@@ -192,7 +192,11 @@ def _warm_up(queue):
         if not all((Path(fmu_dir) / f"{name}.fmu").is_file() for name in _fmu_names()):
             return
         short = {section: dict(values) for section, values in config.items()}
-        short["simulation"]["stop_time_s"] = short["simulation"]["output_interval_s"]
+        # one step (not an output interval: that may be the whole run) loads the FMUs
+        # and pays the run's first-use costs
+        sim = short["simulation"]
+        step = min(sim["output_interval_s"], sim["max_step_s"])
+        sim.update(stop_time_s=step, output_interval_s=step)
         with _sim_lock:
             simulation.simulate(short, fmu_dir=fmu_dir, progress=False)
     except Exception:  # noqa: BLE001 - see above
