@@ -111,3 +111,32 @@ def test_serialize_deserialize(instantiate, case):
     assert record(fresh, name, names) == first
     fresh.free_state(restored)
     inst.free_state(state)
+
+
+def _live_snapshots() -> int:
+    import gc
+    gc.collect()
+    return sum(1 for o in gc.get_objects() if type(o).__name__ == "Snapshot")
+
+
+@pytest.mark.parametrize("case", ["DrivingBeam-lumped", "PiezoBimorph-lumped"])
+def test_get_state_into_an_earlier_state_updates_it_and_frees_the_old(instantiate, case):
+    """FMI 2.0: fmi2GetFMUstate with a non-NULL *FMUstate updates that earlier state. Hosts
+    that keep one state slot per FMU do so at every communication point: the state then
+    holds the latest state, and the earlier ones are freed (each holds its instance)."""
+    import ctypes
+
+    from fmpy.fmi2 import fmi2FMUstate
+    name, _, inst = prepared(instantiate, case)
+    names = output_names(inst)
+    before = _live_snapshots()
+    handle = fmi2FMUstate()
+    for _ in range(30):
+        inst.step(H)
+        assert inst._get_state(inst._component, ctypes.byref(handle)) == 0
+    assert _live_snapshots() == before + 1
+    first = record(inst, name, names)
+    inst.set_state((handle, first[0][0]))        # the last update, not the first get
+    assert record(inst, name, names) == first
+    inst.free_state((handle, None))
+    assert _live_snapshots() == before

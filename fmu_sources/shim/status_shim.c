@@ -526,7 +526,13 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     SHIM_OR_ERROR(c);
     if (!FMUstate)
         return shim_error(s, "fmi2GetFMUstate: NULL state pointer");
-    return finish(s, s->api.GetFMUstate(s->inner, FMUstate));
+    /* FMI 2.0: a non-NULL *FMUstate is an earlier state to update. pythonfmu writes a new
+       state over the pointer and drops nothing, so the earlier one is freed here. */
+    fmi2FMUstate previous = *FMUstate;
+    fmi2Status status = s->api.GetFMUstate(s->inner, FMUstate);
+    if (previous && *FMUstate != previous)
+        s->api.FreeFMUstate(s->inner, &previous);
+    return finish(s, status);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
