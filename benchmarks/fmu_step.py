@@ -84,18 +84,27 @@ def best_part_us(parts, batch: int, repeat: int) -> list:
     return [1e6 * b for b in best]
 
 
-def patterns(inst, batch: int, repeat: int) -> dict:
-    """{label: figure line} of the two patterns of the module doc."""
+def raw_reader(inst, names):
+    """One fmi2GetReal of ``names`` into preallocated ctypes arrays (status checked)."""
     from fmpy.fmi2 import fmi2Real, fmi2ValueReference
     raw, component = inst.fmu._functions["fmi2GetReal"], inst.fmu.component
+    vrs = (fmi2ValueReference * len(names))(*(inst.vr(n) for n in names))
+    values = (fmi2Real * len(names))()
 
-    def reader(names):
-        vrs = (fmi2ValueReference * len(names))(*(inst.vr(n) for n in names))
-        values = (fmi2Real * len(names))()
-        return lambda: raw(component, vrs, len(names), values)
-    outputs = [v.name for v in inst.description.modelVariables
-               if v.causality == "output" and v.type == "Real"]
-    read_all, read_tips = reader(outputs), reader(["z", "zdot"])
+    def read():
+        assert raw(component, vrs, len(names), values) == 0
+    return read
+
+
+def real_outputs(inst) -> list:
+    return [v.name for v in inst.description.modelVariables
+            if v.causality == "output" and v.type == "Real"]
+
+
+def patterns(inst, batch: int, repeat: int) -> dict:
+    """{label: figure line} of the two patterns of the module doc."""
+    outputs = real_outputs(inst)
+    read_all, read_tips = raw_reader(inst, outputs), raw_reader(inst, ["z", "zdot"])
     step, read = best_part_us([lambda: inst.step(H), read_all], batch, repeat)[:2]
     saved, fresh = inst.get_state(), itertools.count(10**6)
     restore, trial_step, trial_read, whole = best_part_us(
@@ -113,21 +122,13 @@ def patterns(inst, batch: int, repeat: int) -> dict:
 def call_paths(inst, an_input):
     """{label: call} of the reads, of a set of ``an_input`` (None: the FMU has no input)
     and of the state calls."""
-    from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-    outputs = [v for v in inst.description.modelVariables
-               if v.causality == "output" and v.type == "Real"]
-    vrs = [v.valueReference for v in outputs]
-    raw = inst.fmu._functions["fmi2GetReal"]
-    vr_array, values = (fmi2ValueReference * len(vrs))(*vrs), (fmi2Real * len(vrs))()
-    component = inst.fmu.component
-
-    def batched_read():
-        assert raw(component, vr_array, len(vrs), values) == 0
+    outputs = real_outputs(inst)
+    batched_read = raw_reader(inst, outputs)
     saved = inst.get_state()
 
     def save_and_free():
         inst.free_state(inst.get_state())
-    n = len(vrs)
+    n, vrs = len(outputs), [inst.vr(name) for name in outputs]
     paths = {
         f"getReal of the {n} Real outputs in one call (preallocated ctypes arrays)":
             batched_read,

@@ -198,3 +198,15 @@ def test_an_external_base_steps_by_its_polynomial_structure(make):
     assert relative(lti.gram(1e-3, "energy_dissipated"),
                     quadrature_gram(matrix, sub.quadratic_forms()["energy_dissipated"],
                                     1e-3)) < 5e-11
+
+
+@pytest.mark.parametrize("matrix", [np.array([[0.0, 1.0], [-400.0, -0.4]]),   # spectral
+                                    np.array([[0.0, 1.0], [0.0, 0.0]])])       # defective
+def test_a_system_without_quadratic_forms_steps_by_its_exponential(matrix):
+    """ExactLTI with no forms (no ledger) is a plain exact propagator: y(h) = expm(M h) y."""
+    lti = ExactLTI(matrix, {})
+    y0 = np.array([1e-3, -0.02])
+    for h in (1e-3, 3.7e-4, 1e-3):
+        y1, integrals = lti.advance(y0, h)
+        np.testing.assert_allclose(y1, expm(matrix * h) @ y0, rtol=1e-13, atol=1e-18)
+        assert len(integrals) == 0

@@ -140,3 +140,34 @@ def test_get_state_into_an_earlier_state_updates_it_and_frees_the_old(instantiat
     assert record(inst, name, names) == first
     inst.free_state((handle, None))
     assert _live_snapshots() == before
+
+
+def test_a_refused_state_falls_back_to_outputs_of_the_inputs_set_before_it(instantiate):
+    """ContactForce publishes its outputs when read (fmi/feedthrough.py). An input set, then
+    a damaged state refused by fmi2SetFMUstate: the FMU is unchanged, so its outputs are
+    those of the input set, not of the input before."""
+    import json
+
+    from piezofmu.cosim.instance import FmuError
+
+    def made():
+        inst = instantiate("ContactForce")
+        inst.set(z_lower=0.0, z_upper=1e-3)
+        inst.step(1e-3)
+        return inst
+    inst = made()
+    saved = inst.get_state()
+    raw = bytes(inst.serialize(saved))
+    *head, body = raw.split(b"\n", 2)
+    state = json.loads(body)
+    del state["slave"]["latched"]                  # its slave state cannot be restored
+    damaged = inst.deserialize(b"\n".join([*head, json.dumps(state).encode()]), saved[1])
+    names = ("f_upper", "penetration")
+    before = inst.get(*names)
+    inst.set(z_lower=2e-3)                         # the lower tip moves: the outputs change
+    with pytest.raises(FmuError, match="cannot be restored"):
+        inst.set_state(damaged)
+    reference = made()
+    reference.set(z_lower=2e-3)
+    assert reference.get(*names) != before
+    assert inst.get(*names) == reference.get(*names)

@@ -154,15 +154,9 @@ class BeamFmu(InterpolatingSlave):
         return memo[1]
 
     # --- FMU states (fmu_state.FmuStates) --------------------------------------------
-    def _get_fmu_state(self):
+    def settle_outputs(self):
         if self.ledger_stale:
-            self._publish_ledger()    # the last step is history now: settled once, not at
-        return super()._get_fmu_state()     # every restore of the state
-
-    def _restore_reference(self, state):
-        if self.ledger_stale:
-            self._publish_ledger()    # the values it falls back to, if the state is refused
-        return super()._restore_reference(state)
+            self._publish_ledger()    # a saved state's last step is history: settled once
 
     def slave_state(self) -> dict:
         return self.core.model.get_state()
@@ -178,7 +172,7 @@ class BeamFmu(InterpolatingSlave):
         self.core.model.restore(snapshot)
         self.ledger_stale = False     # the restored values are its outputs
 
-    def reference_of(self, model, snapshot, values) -> dict:
+    def reference_of(self, model, snapshot) -> dict:
         return model.state_of(snapshot)
 
 

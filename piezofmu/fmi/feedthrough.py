@@ -2,8 +2,9 @@
 
 A host sets a slave's inputs before every doStep (libcosim: every connected input, every
 step), and a direct-feedthrough slave's outputs must follow them. ``OutputsOnRead`` marks
-the outputs stale at a set and publishes them at the next fmi2GetReal/fmi2GetBoolean or
-fmi2GetFMUstate (the saved values are then those of the inputs), so a set-step-read round
+the outputs stale at a set and publishes them at the next fmi2GetReal/fmi2GetBoolean,
+fmi2GetFMUstate or fmi2SetFMUstate (``settle_outputs``: a saved state, and the values a
+refused state falls back to, then hold the outputs of the inputs), so a set-step-read round
 publishes once instead of twice. Mixed in before the slave base class; the slave calls
 ``mark_stale()`` where it would publish on a set and ``publish()`` sets ``stale = False``.
 """
@@ -28,7 +29,6 @@ class OutputsOnRead:
             self.publish()
         return super().get_boolean(vrs)
 
-    def _get_fmu_state(self):
+    def settle_outputs(self):
         if self.stale:
             self.publish()
-        return super()._get_fmu_state()

@@ -34,10 +34,9 @@ class Snapshot(tuple):
     def reference_form(self) -> dict:
         """The state as the reference (JSON-safe) dict."""
         owner, _, phase, start_time, values, model, slave = self
-        values = dict(values)
-        slave = owner.reference_of(model, slave, values)
         return {"format": STATE_FORMAT, "fmu": owner.state_owner(), "phase": phase,
-                "start_time": start_time, "values": values, "slave": slave}
+                "start_time": start_time, "values": dict(values),
+                "slave": owner.reference_of(model, slave)}
 
 
 class FmuStates:
@@ -45,10 +44,14 @@ class FmuStates:
 
     Hooks of the slaves: ``slave_state()`` / ``restore_slave_state(dict)`` (the JSON-safe
     reference form), and, for the fast path, ``slave_snapshot()`` /
-    ``restore_slave_snapshot(snapshot)`` / ``reference_of(model, snapshot, values)`` (by default
+    ``restore_slave_snapshot(snapshot)`` / ``reference_of(model, snapshot)`` (by default
     the reference form itself: a slave whose ``slave_state()`` returns a new dict of
     immutable values needs nothing else).
     """
+
+    def settle_outputs(self):
+        """Publish outputs that a slave computes lazily (read, saved or fallen back to
+        must be the values of the state now); nothing by default."""
 
     def slave_state(self) -> dict:
         return {}
@@ -62,9 +65,9 @@ class FmuStates:
     def restore_slave_snapshot(self, snapshot):
         self.restore_slave_state(snapshot)
 
-    def reference_of(self, model, snapshot, values: dict) -> dict:
-        """The reference form of a ``slave_snapshot()`` taken with ``model``; a slave
-        whose outputs in the saved ``values`` (a copy) may be stale writes them there."""
+    def reference_of(self, model, snapshot) -> dict:
+        """The reference form of a ``slave_snapshot()`` taken with ``model`` (a snapshot's
+        values are settled: ``settle_outputs`` runs before it is made)."""
         return snapshot
 
     def state_owner(self) -> str:
@@ -73,6 +76,7 @@ class FmuStates:
 
     # --- fmi2GetFMUstate ----------------------------------------------------------------
     def _get_fmu_state(self):
+        self.settle_outputs()
         core = self.core
         if self.phase != STEPPING or core.model is None:
             return self._reference_state()
@@ -109,6 +113,7 @@ class FmuStates:
         problem = self._state_problem(state)
         if problem:
             return self.core.reject(f"fmi2SetFMUstate: {problem}; the FMU is unchanged")
+        self.settle_outputs()     # the values it falls back to, if the state is refused
         self.core.generation += 1
         before = (self.core.values, self.phase, self.start_time, self.core.model,
                   self.slave_state() if self.core.model is not None else None)

@@ -128,7 +128,8 @@ class ExternalBase:
         self.slope = checks.finite("derivative of a_base", slope)
 
     def write_generator(self, y: np.ndarray, offset: int, time: float):
-        """Write ``generator(time)`` into y[offset:] (the beam's augmented state)."""
+        """Write [zb, zb', a, a'] of the current input into y[offset:] (the beam's
+        augmented state)."""
         y[offset:offset + 4] = self.z, self.zdot, self.acceleration, self.slope
 
     def motion(self, time: float) -> tuple[float, float]:

@@ -84,7 +84,7 @@ class ExactLTI:
         self._van_loan = np.zeros((len(self._forms), 2 * n, 2 * n))
         self._van_loan[:, :n, :n] = -self._matrix.T
         self._van_loan[:, n:, n:] = self._matrix
-        self._van_loan[:, :n, n:] = [q for q, _ in self._forms.values()]
+        self._van_loan[:, :n, n:] = np.array([q for q, _ in self._forms.values()]).reshape(-1, n, n)
         self._factors = np.array([f for _, f in self._forms.values()]).reshape(-1, 1, 1)
         self._steps = OrderedDict()      # h -> [Phi(h), Gram stack or None] (module doc)
         self._last = (None, None, None)  # (h, Phi(h), its cache entry) of the last step

@@ -10,8 +10,8 @@ a base that follows an input acceleration (held or first-order hold over the ste
 
 The energy ledger is lazy: a step of a length whose energy integrals have not been made
 yet computes y(t + h) = Phi(h) y only and keeps (y, h) as its pending integrals; they are
-added to the ledger when it is read (``ledger``, an impulse, the next step,
-``get_state``), always by the same products in the same order, so the ledger's bits do not
+added to the ledger when it is read (``ledger``), at an impulse or the next step, and to
+the copy ``get_state`` makes, always by the same products in the same order, so the ledger's bits do not
 depend on when it is read. A step of a new length rolled back unread (event location tries
 many lengths) never makes its Gram matrices; a repeated length adds its integrals at once.
 """
@@ -44,7 +44,7 @@ class BeamSubsystem:
         self.size = BASE + self.base.size
         self.lti = ExactLTI(self.state_matrix(), self.quadratic_forms())
         m, el = model, model.electrical
-        # the coefficients of the hot paths (``kinematics``), in their formulas' order
+        # the coefficients of the hot paths (``outputs``, ``kinematics``), in their formulas' order
         self._tip = (m.tip_gain, float(m.base_excited))
         self._energy = (0.5 * m.rigid_mass, m.base_inertia, 0.5 * m.mass_q,
                         0.5 * m.stiffness_q, 0.5 * el.capacitance if el else None)
