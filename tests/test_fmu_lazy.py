@@ -183,12 +183,12 @@ def test_a_snapshot_in_another_instance_takes_the_reference_path(instantiate):
     first.free_state(saved)
 
 
-def test_a_snapshot_of_an_older_generation_takes_the_reference_path(instantiate):
+def test_a_snapshot_of_an_older_model_takes_the_reference_path(instantiate):
     inst = instantiate("DrivingBeam", **PARAMETERS["DrivingBeam"])
     inst.step(H)
     old = inst.get_state()
     expected = run(inst, eager=True)
-    # a serialized state restored: the physics may have been rebuilt (a new generation)
+    # a serialized state restored: the physics may have been rebuilt (a new model)
     restored = inst.deserialize(inst.serialize(old), old[1])
     inst.set_state(restored)
     inst.step(2 * H)

@@ -8,15 +8,13 @@ Two forms of a state:
     the instance's, and leaves the FMU as it was if anything fails;
   * a ``Snapshot``, what fmi2GetFMUstate returns in stepComplete: an immutable tuple of
     references (no conversion, no copy of the physics) that remembers the instance that
-    made it and that instance's ``generation``. A master's rollback restores it on the
-    fast path; anywhere else (serialization, another instance, another generation) it is
+    made it and the model object it stepped. A master's rollback restores it on the fast
+    path; anywhere else (serialization, another instance, a model rebuilt since) it is
     first turned into its reference form, so that every check and message applies.
 
-``generation`` counts the instance's physics: it changes when the model is built
-(fmi2ExitInitializationMode) and at every restore of a reference form (which may rebuild
-it). Within one generation the model object and the parameters are those of every
-snapshot of that generation (parameters are fixed in stepComplete, and snapshots are made
-only there), which is what the fast path relies on.
+The fast path relies on the model object: it is built anew at fmi2ExitInitializationMode
+and by a restore of a reference form whose parameters differ, and parameters are fixed in
+stepComplete, where snapshots are made. The same model object means the same parameters.
 """
 import json
 
@@ -25,7 +23,7 @@ STEPPING = "stepComplete"
 
 
 class Snapshot(tuple):
-    """(owner, generation, phase, start_time, values, model, slave snapshot): a state
+    """(owner, phase, start_time, values, model, slave snapshot): a state
     saved by ``owner`` in stepComplete (module doc). ``values`` is a copy of the values
     dict, never written; ``slave`` is the slave's ``slave_snapshot()``."""
 
@@ -33,7 +31,7 @@ class Snapshot(tuple):
 
     def reference_form(self) -> dict:
         """The state as the reference (JSON-safe) dict."""
-        owner, _, phase, start_time, values, model, slave = self
+        owner, phase, start_time, values, model, slave = self
         return {"format": STATE_FORMAT, "fmu": owner.state_owner(), "phase": phase,
                 "start_time": start_time, "values": dict(values),
                 "slave": owner.reference_of(model, slave)}
@@ -80,8 +78,8 @@ class FmuStates:
         core = self.core
         if self.phase != STEPPING or core.model is None:
             return self._reference_state()
-        return Snapshot((self, core.generation, self.phase, self.start_time,
-                         dict(core.values), core.model, self.slave_snapshot()))
+        return Snapshot((self, self.phase, self.start_time, dict(core.values), core.model,
+                         self.slave_snapshot()))
 
     def _reference_state(self) -> dict:
         model = self.core.model
@@ -91,19 +89,19 @@ class FmuStates:
 
     # --- fmi2SetFMUstate ----------------------------------------------------------------
     def _set_fmu_state(self, state):
-        if type(state) is Snapshot and state[0] is self and state[1] == self.core.generation:
+        if type(state) is Snapshot and state[0] is self and state[4] is self.core.model:
             return self._restore_snapshot(state)
-        if type(state) is Snapshot:             # another instance's, or an older physics
+        if type(state) is Snapshot:             # another instance's, or an older model's
             state = state.reference_form()
         return self._restore_reference(state)
 
     def _restore_snapshot(self, state: Snapshot):
-        """The fast path: a snapshot of this instance and generation. It skips the checks
-        of the reference form (the state is this instance's own, made by
-        ``_get_fmu_state``) and the comparison of the parameters (the generation is the
-        same: same model, same parameters); nothing in it can fail, so nothing needs to be
+        """The fast path: a snapshot of this instance and its model now. It skips the
+        checks of the reference form (the state is this instance's own, made by
+        ``_get_fmu_state``) and the comparison of the parameters (same model object, same
+        parameters); nothing in it can fail, so nothing needs to be
         kept for a way back."""
-        _, _, self.phase, self.start_time, values, _, slave = state
+        _, self.phase, self.start_time, values, _, slave = state
         self.core.values = dict(values)
         self.restore_slave_snapshot(slave)
 
@@ -114,7 +112,6 @@ class FmuStates:
         if problem:
             return self.core.reject(f"fmi2SetFMUstate: {problem}; the FMU is unchanged")
         self.settle_outputs()     # the values it falls back to, if the state is refused
-        self.core.generation += 1
         before = (self.core.values, self.phase, self.start_time, self.core.model,
                   self.slave_state() if self.core.model is not None else None)
         try:

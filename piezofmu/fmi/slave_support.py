@@ -47,7 +47,6 @@ class SlaveCore:
         self.declared = {}         # value reference -> Var
         self.by_kind = {kind: {} for kind in _PYTHON}   # FMI type -> {value reference: Var}
         self.model = None          # the physics object, built at exit_initialization_mode
-        self.generation = 0        # changes with the physics (fmu_state's module doc)
         self.names = {kind: {} for kind in _PYTHON}     # FMI type -> {value reference: name}
         self.readers = {}          # (FMI type, *value references) -> reader (remember_reader)
         self._settable = {}        # (FMI type, state) -> settable(...)
@@ -176,7 +175,6 @@ class FmiSlave(FmuStates, Fmi2Slave):
     def exit_initialization_mode(self):
         if not self._allowed("fmi2ExitInitializationMode", INITIALIZATION):
             return
-        self.core.generation += 1
         self.core.build(self._initialized_model)
         if self.core.model is not None:
             self.phase = STEPPING
