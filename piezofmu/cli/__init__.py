@@ -202,21 +202,29 @@ def parser():
     return p
 
 
+def interrupted_line(command: str, stop: KeyboardInterrupt) -> str:
+    """The one line of a command stopped by SIGINT/SIGTERM: what was interrupted, where,
+    and where what was simulated is written (``run.outputs.Interrupted``)."""
+    message = str(stop) or f"{command} interrupted"
+    run, folder = getattr(stop, "run", None), getattr(stop, "folder", None)
+    if command != "simulate" and not message.startswith(f"{command} "):
+        message = f"{command}: " + (f"run '{run}' " if run else "") + message
+    return f"piezofmu: {message}" + (f"; what was simulated is in {folder}" if folder else "")
+
+
 def main(argv=None) -> int:
     from .checks import check_paths
+    from ..run.outputs import interrupt_on_signals
     args = parser().parse_args(argv)
     try:
-        check_paths(args)
-        return args.run(args)
+        with interrupt_on_signals(args.command):
+            check_paths(args)
+            return args.run(args)
     except ConfigError as error:
         print(f"piezofmu: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as stop:   # SIGINT, or SIGTERM during a run (run.outputs)
-        from ..run.outputs import Interrupted
-        where = getattr(args, "out", None)
-        written = f"; what was simulated is in {where}" \
-            if isinstance(stop, Interrupted) and where is not None else ""
-        print(f"piezofmu: {stop or 'interrupted'}{written}", file=sys.stderr)
+    except KeyboardInterrupt as stop:   # SIGINT or SIGTERM (run.outputs.interrupt_on_signals)
+        print(interrupted_line(args.command, stop), file=sys.stderr)
         return 130
     except OSError as error:            # a path the checks could not foresee
         print(f"piezofmu: error: {error.filename or ''}: {error.strerror or error}",

@@ -95,10 +95,15 @@ def cmd_sweep(args) -> int:
         print(f"piezofmu: warning: {len(warned)} of {len(rows)} points carry warnings (see the "
               f"warnings column of {results}); first: point {warned[0]['index']}: "
               f"{warned[0]['warnings']}", file=sys.stderr)
-    if failed:
-        print(f"piezofmu: warning: {len(failed)} of {len(rows)} points failed (see the error "
-              f"column of {results}); first: point {failed[0]['index']}: {failed[0]['error']}",
-              file=sys.stderr)
+    if failed:      # exit 1: the sweep asked for is not all there (README, exit codes)
+        first = f"first: point {failed[0]['index']}: {failed[0]['error']}"
+        if len(failed) == len(rows):
+            print(f"piezofmu: error: all {len(rows)} points failed; {first}", file=sys.stderr)
+        else:
+            print(f"piezofmu: error: {len(failed)} of {len(rows)} points failed (marked in the "
+                  f"error column of {results}; the others are valid); {first}",
+                  file=sys.stderr)
+        return 1
     return 0
 
 
@@ -156,14 +161,20 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m piezofmu.cli.sweep")
     add_sweep_command(p.add_subparsers(dest="command", required=True))
     args = p.parse_args(argv)
+    from ..run.outputs import interrupt_on_signals
     try:
-        return args.run(args)
+        with interrupt_on_signals("sweep"):
+            return args.run(args)
     except ConfigError as error:
         print(f"piezofmu: error: {error}", file=sys.stderr)
         return 2
     except SweepError as error:
         print(f"piezofmu: error: {error}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt as stop:       # outside run_sweep: plotting, say
+        from . import interrupted_line
+        print(interrupted_line("sweep", stop), file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

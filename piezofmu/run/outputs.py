@@ -12,9 +12,12 @@
   folder whose summary says ``complete: false`` holds a run that was killed, failed or is
   still running.
 
-``stop_signals()`` turns SIGINT and SIGTERM into a request that the run checks between
-communication steps (``check``), so a stop never lands inside an FMU's Python code (which
-would report "doStep failed") and what was simulated is written.
+``interrupt_on_signals(what)`` is the CLI's one mechanism for SIGINT and SIGTERM: for the
+whole command both raise ``Interrupted("<what> interrupted by SIGINT")`` where they land,
+except inside ``stop_signals()``, which every loop over FMU steps runs under: there they only
+set a flag that the loop checks between communication steps (``check``), so a stop never
+lands inside an FMU's Python code (which would report "doStep failed") and what was
+simulated is written.
 """
 import json
 import math
@@ -40,11 +43,12 @@ OUTPUT_FILES = ("timeseries.csv", "impacts.csv", "phases.csv", "windows.csv", "u
 
 
 class Interrupted(KeyboardInterrupt):
-    """A run stopped by SIGINT or SIGTERM; what was simulated is written (``result``)."""
+    """A run stopped by SIGINT or SIGTERM: ``message`` says what and where; ``result`` what
+    was simulated, written into ``folder`` (None: not written); ``run``: the run's label."""
 
-    def __init__(self, message: str, result=None):
+    def __init__(self, message: str, result=None, run: str | None = None, folder=None):
         super().__init__(message)
-        self.message, self.result = message, result
+        self.message, self.result, self.run, self.folder = message, result, run, folder
 
     def __str__(self):
         return self.message
@@ -166,6 +170,38 @@ class RunFolder(FolderLock):
                 path.unlink()
 
 
+def _installable() -> bool:
+    """Signal handlers only in the main thread of the main process (sweep workers keep the
+    default, so that they die with a SIGTERM)."""
+    return (threading.current_thread() is threading.main_thread()
+            and multiprocessing.parent_process() is None)
+
+
+@contextmanager
+def _handling(handler):
+    """``handler`` for SIGINT and SIGTERM in the block; the previous handlers after it."""
+    if not _installable():
+        yield
+        return
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+@contextmanager
+def interrupt_on_signals(what: str):
+    """SIGINT and SIGTERM raise ``Interrupted("<what> interrupted by SIG...")`` in the block
+    (SIGTERM too: by default it kills the process without a word), wherever they land but
+    inside ``stop_signals()``."""
+    def handler(signum, frame):
+        raise Interrupted(f"{what} interrupted by {signal.Signals(signum).name}")
+    with _handling(handler):
+        yield
+
+
 @contextmanager
 def stop_signals():
     """SIGINT/SIGTERM set a flag that ``check(time)`` turns into StopRequested.
@@ -178,18 +214,8 @@ def stop_signals():
         if state["signal"] is not None:
             raise StopRequested(f"interrupted at t = {time:.6g} s")
 
-    installable = (threading.current_thread() is threading.main_thread()
-                   and multiprocessing.parent_process() is None)
-    if not installable:
-        yield check
-        return
-
     def handler(signum, frame):
         state["signal"] = signum
 
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with _handling(handler):
         yield check
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)

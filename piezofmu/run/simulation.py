@@ -87,7 +87,7 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
         result = _run(config, out_dir, ensure_fmus(fmu_dir), progress, label, resume, folder,
                       stop)
     if result.summary.get("interrupted"):
-        raise outputs.Interrupted(result.error, result)
+        raise outputs.Interrupted(result.error, result, label, out_dir)
     return result
 
 

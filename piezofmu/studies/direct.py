@@ -11,20 +11,34 @@ from fmpy import simulate_fmu
 
 from ..cosim.instance import FmuInstance
 from ..cosim.master import to_breakpoint
+from ..run.outputs import Interrupted, StopRequested, stop_signals
 
 
 def run(fmu_path, frequency_hz: float, amplitude_m: float, resistance_ohm: float,
         periods: int = 40, samples_per_period: int = 200, parameters: dict | None = None):
     """Simulate ``periods`` excitation periods; returns a dict with the last ten periods'
     voltage amplitude (V), peak power (W) and average power (W), and their record
-    (``time`` in s, ``voltage`` in V: numpy arrays)."""
+    (``time`` in s, ``voltage`` in V: numpy arrays). SIGINT/SIGTERM stop it between
+    communication steps (``run.outputs.stop_signals``) and raise ``Interrupted``."""
     start = {"parameters_from": "geometry", "base_excited": True,
              "base_amplitude": amplitude_m, "base_frequency": frequency_hz,
              "resistance": resistance_ohm, **(parameters or {})}
     period = 1.0 / frequency_hz
-    result = simulate_fmu(str(fmu_path), start_time=0.0, stop_time=periods * period,
-                          output_interval=period / samples_per_period, start_values=start,
-                          output=["voltage", "power", "energy"])
+    stopped = []
+
+    def go_on(time, recorder):      # fmpy calls it after each step; False ends the run
+        try:
+            check(time)
+        except StopRequested as stop:
+            stopped.append(stop)
+        return not stopped
+
+    with stop_signals() as check:
+        result = simulate_fmu(str(fmu_path), start_time=0.0, stop_time=periods * period,
+                              output_interval=period / samples_per_period, start_values=start,
+                              output=["voltage", "power", "energy"], step_finished=go_on)
+    if stopped:
+        raise Interrupted(f"directly excited bimorph at {frequency_hz:g} Hz {stopped[0]}")
     last = result["time"] >= (periods - 10) * period - 1e-12
     t, v, e = result["time"][last], result["voltage"][last], result["energy"][last]
     return {"frequency_hz": frequency_hz, "amplitude_m": amplitude_m,
@@ -72,8 +86,16 @@ def run_with_excitation(fmu_dir, excitation: dict, piezo: dict, stop_time: float
     ``cosim.master.to_breakpoint``). ``piezo``: PiezoBimorph parameters (base_excited and
     external_base are set here). Returns the average power (W) after ``settle`` (s), the
     peak voltage (V) over the whole run and the time series (time, voltage, energy,
-    frequency_now)."""
-    fmu_dir = Path(fmu_dir)
+    frequency_now). SIGINT/SIGTERM stop it between steps and raise ``Interrupted``."""
+    try:
+        with stop_signals() as check:
+            return _run_with_excitation(Path(fmu_dir), excitation, piezo, stop_time,
+                                        max_step, settle, check)
+    except StopRequested as stop:
+        raise Interrupted(f"directly excited bimorph under the base motion {stop}") from None
+
+
+def _run_with_excitation(fmu_dir, excitation, piezo, stop_time, max_step, settle, check):
     source = FmuInstance(fmu_dir / "BaseExcitation.fmu", "excitation", excitation)
     beam = None
     try:
@@ -85,6 +107,7 @@ def run_with_excitation(fmu_dir, excitation: dict, piezo: dict, stop_time: float
         rows = [(0.0, beam.get("voltage"), beam.get("energy"), source.get("frequency_now"))]
         t, lengths = 0.0, []
         while t < stop_time - 1e-12:
+            check(t)
             h, lengths = to_breakpoint(min(max_step, stop_time - t),
                                        source.get("next_breakpoint") - t, lengths)
             beam.set(a_base=source.get("a_base"))

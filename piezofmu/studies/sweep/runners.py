@@ -108,7 +108,8 @@ def timed_point(config: dict, fmu_spec: dict, fmu_blobs: dict | None = None):
 
 
 def _ignore_sigint(parent: int | None = None, warm_queue=None):
-    """Worker initializer: Ctrl-C is the master's to handle (it stops the workers); the
+    """Worker initializer: Ctrl-C is the master's to handle (it stops the workers), SIGTERM
+    ends the worker (the default); the
     worker dies with the master (pid ``parent``), however the master ends (SIGKILL too),
     and it ends without the interpreter's teardown (``_exit_without_teardown``). Then,
     with a ``warm_queue`` (``start_local``), its ``_warm_up``: once in each process,
@@ -117,6 +118,9 @@ def _ignore_sigint(parent: int | None = None, warm_queue=None):
     from multiprocessing import util
     from ...cosim import instance
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker inherits the CLI's SIGTERM handler (run.outputs): the pool stops its
+    # workers with SIGTERM, which must end them, not raise inside an FMU
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent(os.getppid() if parent is None else parent)
     atexit.register(_exit_without_teardown)
     # a forked worker ends by os._exit, without atexit: its FMU extractions go here

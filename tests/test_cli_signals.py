@@ -1,0 +1,162 @@
+"""SIGINT/SIGTERM and the exit codes of direct, demo and sweep (README: every command exits
+130 with one line saying what was interrupted; a sweep whose points failed never exits 0).
+
+1. a stop during ``direct`` (or the direct part of ``demo``) lands between communication
+   steps, never inside the FMU's Python (which made it "fmi2DoStep failed", exit 1);
+2. a stop later in ``demo`` names the command, not an empty message;
+3. SIGTERM stops ``sweep`` like Ctrl-C: exit 130, the line, finished points kept, --resume;
+4. a sweep with failed points exits 1 with one line naming the first point's error.
+"""
+import csv
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from cli_output import error_line
+
+from piezofmu.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+BOUNCE = ROOT / "examples" / "model1_bounce.toml"
+
+pytestmark = pytest.mark.usefixtures("use_session_fmus")
+
+
+def _signal_after(delay_s: float, signum=signal.SIGINT) -> threading.Timer:
+    """``signum`` to this process after ``delay_s``; Python runs the handler in the main
+    thread, wherever it is then (inside an FMU's doStep, too)."""
+    timer = threading.Timer(delay_s, os.kill, (os.getpid(), signum))
+    timer.start()
+    return timer
+
+
+def test_direct_stopped_between_steps_exits_130_naming_the_run(capsys):
+    """Before: about 6 of 10 such stops gave exit 1 'fmi2DoStep failed with status 4'."""
+    line = re.compile(r"piezofmu: direct: directly excited bimorph at [0-9.]+ Hz interrupted "
+                      r"at t = ([0-9.e+-]+) s")
+    assert main(["direct", "-q"]) == 0     # imports done: the signals land in the runs
+    capsys.readouterr()
+    stopped = 0
+    for delay in (0.03, 0.06, 0.09, 0.12, 0.15, 0.18, 0.21, 0.24):
+        timer = _signal_after(delay)
+        try:
+            code = main(["direct"])
+        finally:
+            timer.join()
+        err = capsys.readouterr().err.strip().splitlines()
+        if code == 0:           # the four runs ended before the signal (a slow start)
+            assert err == []
+            continue
+        assert code == 130 and len(err) == 1, err
+        match = line.fullmatch(err[0])
+        assert match, err[0]
+        assert 0.0 <= float(match.group(1)) <= 40 / 1.6 + 1e-9     # within the 40 periods
+        stopped += 1
+    assert stopped >= 4         # the run lasts ~0.5 s: most delays land inside it
+
+
+def test_demo_stopped_after_its_runs_says_demo_was_interrupted(tmp_path, capsys, monkeypatch):
+    """The stop lands while the demo plots (no FMU running): the CLI-level handler."""
+    from piezofmu.run import figures
+
+    def plot_then_get_stopped(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(5.0)         # the handler raises here
+        raise AssertionError("the signal was not handled")
+    monkeypatch.setattr(figures, "tip_displacements", plot_then_get_stopped)
+    code = main(["demo", "-q", "--out", str(tmp_path), "--set",
+                 "simulation.stop_time_s=2"])
+    assert code == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["piezofmu: demo interrupted by "
+                                                            "SIGINT"]
+
+
+def test_demo_stopped_in_a_run_names_the_run_and_its_folder(tmp_path, capsys):
+    timer = _signal_after(0.5, signal.SIGTERM)
+    try:
+        code = main(["demo", "-q", "--out", str(tmp_path), "--set",
+                     "simulation.stop_time_s=60"])
+    finally:
+        timer.join()
+    assert code == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    match = re.fullmatch(r"piezofmu: demo: run 'controlled' interrupted at t = ([0-9.e+-]+) s; "
+                         r"what was simulated is in (.+)", err[0])
+    assert match and Path(match.group(2)) == tmp_path / "controlled", err[0]
+    assert 0.0 < float(match.group(1)) < 60.0
+
+
+def _sweep(out, *extra):
+    return [sys.executable, "-m", "piezofmu.cli", "sweep", str(BOUNCE), "--param",
+            "excitation.frequency_hz", "--from", "7", "--to", "9", "--points", "6",
+            "--workers", "2", "--set", "simulation.stop_time_s=12", "--out", str(out), "-q",
+            *extra]
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_sweep_sigterm_exits_130_keeps_points_and_resumes(tmp_path):
+    results = tmp_path / "sweep.csv"
+    process = subprocess.Popen(_sweep(tmp_path), cwd=ROOT, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (results.exists() and len(_rows(results)) >= 1):   # a point finished
+            assert process.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130
+    assert err.strip().splitlines() == [f"piezofmu: interrupted; the finished points are in "
+                                        f"{results} (go on with --resume)"]
+    kept = _rows(results)
+    assert 1 <= len(kept) < 6 and all(row["error"] == "" for row in kept)
+    resumed = subprocess.run(_sweep(tmp_path, "--resume"), cwd=ROOT, capture_output=True,
+                             text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    rows = _rows(results)
+    assert len(rows) == 6 and all(row["error"] == "" for row in rows)
+    by_index = {row["index"]: row for row in rows}
+    assert all(by_index[row["index"]] == row for row in kept)      # kept as they were
+
+
+def _failing_sweep(monkeypatch, errors):
+    """The CLI over a sweep whose points ended with ``errors`` (None: a good point)."""
+    from piezofmu.cli import sweep as cli_sweep
+    rows = [{"index": i, "excitation.frequency_hz": 7.0 + i, "average_power_w":
+             None if error else 1e-4, "error": error, "warnings": None}
+            for i, error in enumerate(errors)]
+    monkeypatch.setattr(cli_sweep, "run_sweep", lambda *args, **kwargs: rows)
+    monkeypatch.setattr(cli_sweep, "plot_sweep", lambda *args, **kwargs: [])
+
+
+def test_sweep_whose_every_point_failed_exits_1(tmp_path, capsys, monkeypatch):
+    _failing_sweep(monkeypatch, ["FmuError: PiezoBimorph: bad", "FmuError: other"])
+    code = main(["sweep", str(BOUNCE), "--param", "excitation.frequency_hz", "--from", "7",
+                 "--to", "8", "--points", "2", "--out", str(tmp_path), "-q"])
+    assert code == 1
+    assert error_line(capsys) == "all 2 points failed; first: point 0: FmuError: " \
+                                 "PiezoBimorph: bad"
+
+
+def test_sweep_with_some_failed_points_exits_1(tmp_path, capsys, monkeypatch):
+    _failing_sweep(monkeypatch, [None, "FmuError: bad", None])
+    code = main(["sweep", str(BOUNCE), "--param", "excitation.frequency_hz", "--from", "7",
+                 "--to", "9", "--points", "3", "--out", str(tmp_path), "-q"])
+    assert code == 1
+    assert error_line(capsys) == (f"1 of 3 points failed (marked in the error column of "
+                                  f"{tmp_path / 'sweep.csv'}; the others are valid); first: "
+                                  f"point 1: FmuError: bad")
