@@ -116,3 +116,20 @@ def test_a_read_only_cache_falls_back_to_a_per_process_extraction(tmp_path, fmu_
     assert list((fmu.parent / EXTRACTED).iterdir()) == []
     # removed at this process's exit (not now: the session's FMUs may be extracted here too)
     assert str(folder) in library._temporary
+
+
+def test_an_fmu_in_a_managed_folder_given_by_a_relative_path_instantiates(tmp_path, fmu_dir):
+    """``--fmu-dir relfmus`` (or a relative XDG_CACHE_HOME): the extraction fmpy loads from
+    is absolute (fmpy makes a file URI of it), and the FMU steps as from its absolute path."""
+    _managed_copy(fmu_dir, tmp_path / "fmus")
+    script = ("from piezofmu.cosim.instance import FmuInstance\n"
+              "values = []\n"
+              "for path in ('fmus/PiezoBimorph.fmu', %r):\n"
+              "    fmu = FmuInstance(path, 'p', {'resistance': 1.0e5, 'z_start': 1e-4})\n"
+              "    fmu.step(1e-3)\n"
+              "    values.append(fmu.get('z', 'voltage'))\n"
+              "    fmu.close()\n"
+              "assert values[0] == values[1], values\n" % str(tmp_path / "fmus" / "PiezoBimorph.fmu"))
+    run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr

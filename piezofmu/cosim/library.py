@@ -36,8 +36,10 @@ _PREFIX = "piezofmu-fmu-"       # + pid: the extraction folders of one process
 
 
 def _unzipped(path: Path) -> str:
-    """The folder of this process's one extraction of the FMU file (see the module doc)."""
-    key = (str(path.resolve()), path.stat().st_mtime_ns)
+    """The folder of this process's one extraction of the FMU file (see the module doc):
+    an absolute path (fmpy makes a file URI of it, and the working directory may change)."""
+    path = path.resolve()
+    key = (str(path), path.stat().st_mtime_ns)
     if key not in _extracted:
         final = persistent_extraction(path)
         _extracted[key] = _published(path, final) if final else _temporary_extraction(path)
