@@ -263,3 +263,19 @@ def test_extracted_fmus_are_removed_on_errors_and_after_kills(tmp_path, own_fmu_
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 1 and "FmuError" in run.stderr and "resistance" in run.stderr
     assert sorted(p.name for p in (tmp_path / "tmp").iterdir()) == []
+
+
+@pytest.mark.parametrize("record, kind", [("full", "csv"), ("statistics", "csv"),
+                                          ("statistics", "hdf5")])
+def test_the_summary_lists_the_files_the_run_wrote_and_no_other(tmp_path, record, kind):
+    """summary.json "files" and units.json name what is there: a CSV run has no results.h5,
+    a statistics-only run no timeseries.csv."""
+    assert main(["simulate", str(BOUNCE), "--out", str(tmp_path), "-q", "--set",
+                 "simulation.stop_time_s=0.05", "--set", f"output.record=\"{record}\"",
+                 "--set", f"output.format=\"{kind}\""]) == 0
+    written = {p.name for p in tmp_path.iterdir()} - {outputs.LOCK_NAME, "spool"}
+    assert set(_summary(tmp_path)["files"]) == written
+    assert ("timeseries.csv" in written) == (record == "full" and kind == "csv")
+    if kind == "csv":
+        listed = json.loads((tmp_path / "units.json").read_text())
+        assert set(listed) == {name for name in written if name.endswith(".csv")}

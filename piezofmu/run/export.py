@@ -90,7 +90,8 @@ def write_csv(out_dir, store) -> list[Path]:
                            for f in table.dtype.names]
                 writer.writerows(zip(*columns))
         written.append(path)
-    sidecar = out / "units.json"
+    sidecar = out / "units.json"       # the units of the files written, no other
     sidecar.write_text(json.dumps({f"{name}.csv": columns for name, columns
-                                   in units(store).items()}, indent=1))
+                                   in units(store).items()
+                                   if out / f"{name}.csv" in written}, indent=1))
     return written + [sidecar]

@@ -263,13 +263,15 @@ def _finish(config, master, store, tracker, ledger, error, out_dir, stamp, check
         "interrupted": checks["interrupted"],
         "warnings": (guards.config_warnings(config, checks["models"])
                      + guards.ledger_warnings(totals, config["piezo"]["backward_coupling"])),
-        "files": list(outputs.OUTPUT_FILES) if out_dir is not None else [],
+        "files": [],            # the files this run wrote (the next run removes them)
     }
     if out_dir is not None:
-        out = Path(out_dir)
-        if config["output"]["format"] in ("csv", "both"):
-            export.write_csv(out, store)
-        if config["output"]["format"] in ("hdf5", "both"):
+        out, kind = Path(out_dir), config["output"]["format"]
+        written = [p.name for p in export.write_csv(out, store)] if kind != "hdf5" else []
+        written += [export.RESULTS_H5] if kind != "csv" else []
+        summary["files"] = [name for name in outputs.OUTPUT_FILES
+                            if name in written or name == "summary.json"]
+        if kind != "csv":
             export.write_hdf5(out / export.RESULTS_H5, store, config, summary, stamp)
         outputs.write_json(out / "summary.json", summary)
     return from_store(store, summary, config, error, out_dir)
