@@ -11,12 +11,19 @@ libcosim has no master-level impact events, so both use the compliant ``ContactF
 power of both runs (the same system, so the same numbers) and of the event-exact
 orchestrator, which they approach as the contact stiffness grows.
 
+    pip install libcosimpy          # (or the project's [test] extra)
     python examples/libcosim_host.py [CONFIG] [--stop S] [--out DIR]
 """
 import argparse
 from pathlib import Path
 
 import piezofmu
+
+try:
+    import libcosimpy  # noqa: F401
+except ImportError:
+    raise SystemExit("examples/libcosim_host.py needs libcosimpy: pip install libcosimpy") \
+        from None
 from libcosimpy.CosimEnums import CosimVariableType as Type
 from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
