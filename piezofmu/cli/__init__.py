@@ -1,7 +1,8 @@
 """The piezofmu command line: simulate, demo, analyses, sweeps, FMU build and SSP export.
 
 Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 130 stopped
-by Ctrl-C or SIGTERM, 1 another failure."""
+by Ctrl-C or SIGTERM (one line naming what was interrupted), 1 a sweep with failed points or
+another failure."""
 import argparse
 import json
 import sys
