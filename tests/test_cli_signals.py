@@ -54,10 +54,12 @@ def test_direct_stopped_between_steps_exits_130_naming_the_run(capsys):
             assert err == []
             continue
         assert code == 130 and len(err) == 1, err
+        stopped += 1
+        if err[0] == "piezofmu: direct interrupted by SIGINT":   # between two runs
+            continue
         match = line.fullmatch(err[0])
         assert match, err[0]
         assert 0.0 <= float(match.group(1)) <= 40 / 1.6 + 1e-9     # within the 40 periods
-        stopped += 1
     assert stopped >= 4         # the run lasts ~0.5 s: most delays land inside it
 
 
