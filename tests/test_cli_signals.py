@@ -42,7 +42,7 @@ def test_direct_stopped_between_steps_exits_130_naming_the_run(capsys):
                       r"at t = ([0-9.e+-]+) s")
     assert main(["direct", "-q"]) == 0     # imports done: the signals land in the runs
     capsys.readouterr()
-    stopped = 0
+    stopped = in_a_run = 0
     for delay in (0.03, 0.06, 0.09, 0.12, 0.15, 0.18, 0.21, 0.24):
         timer = _signal_after(delay)
         try:
@@ -60,7 +60,8 @@ def test_direct_stopped_between_steps_exits_130_naming_the_run(capsys):
         match = line.fullmatch(err[0])
         assert match, err[0]
         assert 0.0 <= float(match.group(1)) <= 40 / 1.6 + 1e-9     # within the 40 periods
-    assert stopped >= 4         # the run lasts ~0.5 s: most delays land inside it
+        in_a_run += 1
+    assert stopped >= 4 and in_a_run >= 3   # the runs last ~0.5 s: most delays land inside
 
 
 def test_demo_stopped_after_its_runs_says_demo_was_interrupted(tmp_path, capsys, monkeypatch):
