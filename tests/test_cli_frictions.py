@@ -52,8 +52,9 @@ def test_export_ssp_requires_out(tmp_path, capsys, monkeypatch):
 def test_help_gives_the_readme_exit_codes():
     readme = (ROOT / "README.md").read_text()
     documented = re.search(r"Exit codes: (0 success, 2 bad input or an FMU error \(one line "
-                           r"naming the cause\), 130 stopped by Ctrl-C or SIGTERM, 1 another "
-                           r"failure)", readme.replace("\n", " "))
+                           r"naming the cause\), 130 stopped by Ctrl-C or SIGTERM \(one line "
+                           r"naming what was interrupted\), 1 a sweep with failed points or "
+                           r"another failure)", readme.replace("\n", " "))
     assert documented is not None
     assert documented.group(1) in " ".join(parser().format_help().split())
 
