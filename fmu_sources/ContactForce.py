@@ -53,7 +53,7 @@ class ContactForce(OutputsOnRead, Fmi2Slave):
         self.input_time = 0.0    # when the inputs were last set
         self.last_step = 0.0     # length of the last doStep (s)
         self.latched = None      # u0 (m/s) of the contact in progress, None when apart
-        self.extrapolate, self.lead = True, 0.5     # the parameters, from make_model
+        self.extrapolate = self.lead = None          # the parameters, set by make_model
 
     def make_model(self):
         v = self.core.values

@@ -79,7 +79,8 @@ class Stats:
     wall_time_s: float = 0.0
     clear_steps: int = 0        # steps taken without their own saved state (clear of contact)
     replays: int = 0            # of those, re-run from their anchor: the bound did not hold
-    predicted_steps: int = 0    # steps chosen from the gap's Taylor series (``prediction``)
+    predicted_steps: int = 0    # steps chosen by ``prediction``: from the gap's Taylor series,
+                                # and the separation steps after its impacts
 
 
 def _independent(links) -> bool:
@@ -236,13 +237,6 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         """g = z_upper - z_lower + rest_gap (m), ``contact.gap``."""
         zl, _, zu, _ = self._tips()
         return gap(zl, zu, self.s.rest_gap)
-
-    def gap_rate(self) -> float:
-        """g' (m/s), including impulses set but not yet applied by a doStep."""
-        if self._pending_rate is not None:
-            return self._pending_rate
-        _, vl, _, vu = self._tips()
-        return vu - vl
 
     def _signed(self):
         """(g, g') in the direction of approach: g > 0 before a contact, < 0 past it;

@@ -28,8 +28,6 @@ MAX_ORDER = 7       # what the beam FMUs give; more costs reads for little gain
 MARGIN = 2.0        # B = MARGIN * the largest |g^(N)| seen
 _WALK_ROUNDS = 4    # expansions of L on the way to its first zero before its roots decide
 _ROUNDING_GAP = 1e-15  # m: a predicted gap this close to the actual one is rounding
-_CREEP = 1.0        # predicted steps this much shorter than h, with no contact in
-                    # sight over h (g + g' h > 0), are left to the search
 _WINDOW_STEPS = 4   # a series read is looked ahead over this many steps
 _MIN_STEP = 1e-9    # s: separation steps shorter than this are left to the search
 
@@ -173,7 +171,8 @@ class PredictedSteps:
         (``_window``), later steps inside that time need no new read. A step ends where L
         keeps the gap open, else at L's first zero, short of the contact; at the contact
         (the Newton distance -g/g' within a thousandth of the event tolerance) the impact
-        is applied and the step after it left to the search. Like a clear step it shares
+        is applied and the short separation step after it taken (``_separation_step``; if
+        it cannot be, the search takes it). Like a clear step it shares
         the anchor's saved state: if its end shows the gap crossed or a larger |g^(N)| than
         the bound, it is re-run from the anchor and False lets the search take it.
         """
@@ -202,8 +201,8 @@ class PredictedSteps:
         start, until, series = window
         bound = MARGIN * self.derivative_bound
         length = min(h, until - t0)
-        if not t0 < t0 + length or (length < _CREEP * h and not (r0 < 0.0 and
-                                                                -g0 < h * -r0)):
+        # a step shorter than h with no contact in sight over h (g + g' h > 0): the search
+        if not t0 < t0 + length or (length < h and not (r0 < 0.0 and -g0 < h * -r0)):
             return False                 # a bound too loose to help: the search decides
         steps = self._anchored()
         self._advance(length)

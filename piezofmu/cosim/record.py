@@ -105,9 +105,10 @@ class Recorder:
         return self._event_code[event] if self.sink is not None else event
 
     def row(self, master, event: str):
+        values = self.values(master, self._event(event))
         if self.sink is not None:
-            return self.sink.row(self.values(master, self._event_code[event]))
-        self._row(self.values(master, event))
+            return self.sink.row(values)
+        self._row(values)
 
     def _row(self, values: tuple):
         """A row into the CSV file and ``rows`` (no sink)."""

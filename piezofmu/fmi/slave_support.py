@@ -148,7 +148,8 @@ class FmiSlave(FmuStates, Fmi2Slave):
         """Copy the model's outputs into the output variables."""
 
     def inputs_changed(self):
-        """Called after a master set variables (direct feedthrough slaves publish here)."""
+        """Called after a master set variables (direct-feedthrough slaves mark their
+        outputs stale here: ``feedthrough.OutputsOnRead``)."""
 
     # --- the calling sequence ---------------------------------------------------------
     def _allowed(self, call: str, *phases) -> bool:

@@ -272,13 +272,7 @@ class ExactLTI:
     def add_integrals(self, ledger: dict, y: np.ndarray, h: float):
         """ledger[name] += ``integrals(y, h)`` (the same numbers, added in the order of
         ``form_names``): the pending step of an FMU, settled in one call."""
-        last, grams = self._last_gram
-        if h != last:
-            if h == 0.0 or not self.form_names:
-                return
-            grams = self._gram_stack(h)
-        grams.dot(y, self._products)
-        for name, value in zip(self.form_names, self._product_rows.dot(y).tolist()):
+        for name, value in zip(self.form_names, self.integrals(y, h).tolist()):
             ledger[name] += value
 
     def advance(self, y: np.ndarray, h: float):

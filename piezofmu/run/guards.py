@@ -6,7 +6,6 @@ Errors before a run are ``ConfigError`` naming the keys; a non-finite state duri
 warning string (``summary.json`` ``warnings`` and stderr).
 """
 import math
-from math import isfinite
 from operator import itemgetter
 
 from ..cosim.contact import gap
@@ -138,7 +137,7 @@ class FiniteWatch:
         total = 0.0
         for read, pick in self._picks:
             total += sum(pick(read()))
-        if not isfinite(total):
+        if not math.isfinite(total):
             self._name(time)
 
     def _name(self, time: float):
