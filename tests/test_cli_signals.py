@@ -123,8 +123,8 @@ def test_sweep_sigterm_exits_130_keeps_points_and_resumes(tmp_path):
         if process.poll() is None:
             process.kill()
     assert process.returncode == 130
-    assert err.strip().splitlines() == [f"piezofmu: interrupted; the finished points are in "
-                                        f"{results} (go on with --resume)"]
+    assert err.strip().splitlines() == [f"piezofmu: sweep interrupted by SIGTERM; the finished "
+                                        f"points are in {results} (go on with --resume)"]
     kept = _rows(results)
     assert 1 <= len(kept) < 6 and all(row["error"] == "" for row in kept)
     resumed = subprocess.run(_sweep(tmp_path, "--resume"), cwd=ROOT, capture_output=True,

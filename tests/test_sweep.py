@@ -145,7 +145,7 @@ def test_a_bad_later_point_stops_the_workers_started_for_the_sweep(fmu_dir, tmp_
 
 def test_a_worker_loads_the_fmus_of_the_first_point_before_it(fmu_dir, tmp_path):
     """The workers start before the points are validated; their first task waits for the
-    first point's config (runners.warm_up) and runs it for one output interval: the FMUs it
+    first point's config (runners.warm_up) and runs it for one step: the FMUs it
     uses (model I: the driving beam and the bimorph) are loaded before any point, off its
     clock. Where the FMUs are not built the worker neither builds nor loads any; a pool
     closed without a warm-up does not wait for one."""

@@ -199,8 +199,16 @@ def brute_force(config, f_from: float, f_to: float, points: int, transient: int 
     if workers <= 1:
         results = [_sweep(*job) for job in jobs]
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        from ..run.outputs import stop_workers, worker_signals
+        # a stop (Ctrl-C, SIGTERM) is the parent's: it ends the workers, not waits for them
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_signals)
+        try:
             results = list(pool.map(_sweep, *zip(*jobs)))
+        except BaseException:
+            stop_workers(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
     return [p for part in results for p in part]
 
 

@@ -109,7 +109,7 @@ def cosimulate(orbit, periods: int = 20, fmu_dir=None, perturbation: float = 0.0
     """
     from ..run.simulation import simulate
     config = cosim_config(orbit, periods, perturbation)
-    result = simulate(config, fmu_dir=fmu_dir)
+    result = simulate(config, fmu_dir=fmu_dir, label="verify")
     report = compare(orbit, result.impacts)
     report["expected_impacts"] = orbit.m * periods // orbit.n
     if last_periods:

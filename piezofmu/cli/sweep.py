@@ -75,9 +75,11 @@ def cmd_sweep(args) -> int:
                          workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                          progress=not quiet, fmu_dir=args.fmu_dir,
                          max_output_gb=args.max_output_gb)
-    except KeyboardInterrupt:
-        print(f"piezofmu: interrupted; the finished points are in {results} (go on with "
-              f"--resume)", file=sys.stderr)
+    except KeyboardInterrupt as stop:
+        from . import interrupted_line
+        kept = (f"; the finished points are in {results} (go on with --resume)"
+                if results.exists() else "")
+        print(interrupted_line("sweep", stop) + kept, file=sys.stderr)
         return 130
     plots = plot_sweep(rows, axes, args.out)
     failed = [row for row in rows if row["error"]]

@@ -191,6 +191,24 @@ def _handling(handler):
             signal.signal(sig, old)
 
 
+def worker_signals():
+    """A worker process's signals (a pool initializer): Ctrl-C is the parent's to handle
+    (it stops the workers), and SIGTERM ends the worker, as by default (a forked worker
+    inherits the CLI's handler, and pools stop their workers with SIGTERM)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def stop_workers(pool):
+    """Terminate a ProcessPoolExecutor's workers now (running tasks are not waited for)."""
+    stop = getattr(pool, "terminate_workers", None)     # Python >= 3.14
+    if stop is not None:
+        stop()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.terminate()
+
+
 @contextmanager
 def interrupt_on_signals(what: str):
     """SIGINT and SIGTERM raise ``Interrupted("<what> interrupted by SIG...")`` in the block

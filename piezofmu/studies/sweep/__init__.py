@@ -11,7 +11,7 @@ first axis outermost, so point ``i`` of a 2-D grid is ``(a[i // n2], b[i % n2])`
   one thread, else spawned, ``runners.worker_start_method``), or on an existing Dask
   cluster (``scheduler='tcp://HOST:PORT'``).
   Local workers start as soon as the options are checked, and run the first point's
-  config for one output interval once it is valid (``runners._warm_up``: imports, the
+  config for one step once it is valid (``runners._warm_up``: imports, the
   FMUs' extraction and loading), while this process validates the other points, checks
   the FMUs and sets up the results file (a config found bad then stops them before any
   point runs); a worker ends without the interpreter's teardown. The

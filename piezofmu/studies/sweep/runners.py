@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from ...run.config import ConfigError
+from ...run.outputs import stop_workers
 
 RESULT_COLUMNS = ("average_power_w", "energy_j", "impacts", "peak_voltage_v", "error",
                   "warnings")
@@ -114,13 +115,10 @@ def _ignore_sigint(parent: int | None = None, warm_queue=None):
     and it ends without the interpreter's teardown (``_exit_without_teardown``). Then,
     with a ``warm_queue`` (``start_local``), its ``_warm_up``: once in each process,
     before any task."""
-    import signal
+    from ...run.outputs import worker_signals
+    worker_signals()        # first: the imports below take a while, and a stop may come
     from multiprocessing import util
     from ...cosim import instance
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # a forked worker inherits the CLI's SIGTERM handler (run.outputs): the pool stops its
-    # workers with SIGTERM, which must end them, not raise inside an FMU
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent(os.getppid() if parent is None else parent)
     atexit.register(_exit_without_teardown)
     # a forked worker ends by os._exit, without atexit: its FMU extractions go here
@@ -169,19 +167,10 @@ def _die_with_parent(parent: int, poll_s: float = 0.5):
     threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
-def _stop_workers(pool):
-    stop = getattr(pool, "terminate_workers", None)     # Python >= 3.14
-    if stop is not None:
-        stop()
-        return
-    for process in list((getattr(pool, "_processes", None) or {}).values()):
-        process.terminate()
-
-
 def _warm_up(queue):
     """A local worker's start (``start_local``): import what a point needs, wait for the
     first point's config and the FMU folder (``warm_up``; None: nothing to warm) and, where
-    the FMUs are built (never build them here), run that config for one output interval.
+    the FMUs are built (never build them here), run that config for one step.
     The FMUs' extraction and loading (~0.1 s a process: unzip, model description, the
     bundled modules compiled and imported) and the physics' first-use costs then overlap
     the master's set-up (validating the other points, the FMU check, the results file)
@@ -259,7 +248,7 @@ def close_local(pool, stop: bool):
     """Shut the workers down (again: no harm); ``stop``: end them at once (a failure, an
     interrupt, or no point to run). Workers still waiting for ``warm_up`` are released."""
     if stop:
-        _stop_workers(pool)
+        stop_workers(pool)
     warm_up(pool, None)
     pool.shutdown(wait=True, cancel_futures=True)
 
@@ -278,7 +267,7 @@ def _run_local(jobs, spec, pool, on_result):
                     from None
             on_result(futures[future], outcome, timing)
     except BaseException:        # Ctrl-C and the like: the running points are abandoned
-        _stop_workers(pool)
+        stop_workers(pool)
         raise
 
 
