@@ -163,3 +163,39 @@ def test_sweep_with_some_failed_points_exits_1(tmp_path, capsys, monkeypatch):
     assert error_line(capsys) == (f"1 of 3 points failed (marked in the error column of "
                                   f"{tmp_path / 'sweep.csv'}; the others are valid); first: "
                                   f"point 1: FmuError: bad")
+
+
+def _children(pid: int) -> list:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return path.read_text().split() if path.exists() else []
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
+def test_brute_force_sigterm_ends_its_workers_at_once(tmp_path):
+    """SIGTERM while bifurcation --brute-force's pool runs segments of minutes: exit 130 at
+    once (the workers are ended, not waited for), and no worker outlives it."""
+    cmd = [sys.executable, "-m", "piezofmu", "bifurcation", str(ROOT / "examples" /
+           "model3_pluck.toml"), "--from", "10.3", "--to", "10.45", "--brute-force",
+           "--points", "4", "--transient", "100000", "--record", "10", "--workers", "2",
+           "--out", str(tmp_path / "bf"), "-q"]
+    process = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(_children(process.pid)) < 2:        # the pool's workers are up
+            assert process.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        workers = _children(process.pid)
+        time.sleep(1.0)
+        sent = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=60)
+        took = time.monotonic() - sent
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "piezofmu: bifurcation interrupted by SIGTERM"
+    assert took < 10.0
+    time.sleep(0.5)
+    assert not any(Path(f"/proc/{pid}").exists() and "zombie" not in
+                   Path(f"/proc/{pid}/status").read_text().lower() for pid in workers)
