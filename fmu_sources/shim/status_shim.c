@@ -16,6 +16,11 @@
  *     fmi2Fatal itself and fmi2FreeInstance releases only the shim's part.
  *   - Serialized states carry a header with the FMU's GUID: bytes of another FMU, or bytes
  *     that are no state, give fmi2Error at fmi2DeSerializeFMUstate.
+ *   - fmi2GetReal without Python where it can: each instance has a table of published
+ *     Real outputs (PublishedReals) that the slave writes into and marks valid
+ *     (piezofmu/fmi/published.py); a read of valid entries alone, while the slave says
+ *     reads may be served, is answered here with the values and fmi2OK, exactly what the
+ *     slave would return (it logs nothing for such a read). Any other read goes to it.
  *   - Clean process exit: pythonfmu's library keeps its interpreter guard in a static
  *     std::shared_ptr that both its C++ static destructor and its ELF destructor release,
  *     which is a double free at exit (glibc "corrupted double-linked list", exit 134). The
@@ -38,9 +43,10 @@
  *   - Each FMU (each extracted copy) has its own shim file and thus its own inner library,
  *     and the function table lives in each instance, so several instances of the same or of
  *     different FMUs coexist in one process.
- *   - Everything except the exported fmi2* functions is static, and the shim locates itself
- *     with the address of a static object: if a host loads several of these FMUs with
- *     RTLD_GLOBAL, the shims' like-named exports cannot be mixed up.
+ *   - Everything except the exported fmi2* functions and piezofmu_published_reals is
+ *     static, and the shim locates itself with the address of a static object: if a host
+ *     loads several of these FMUs with RTLD_GLOBAL, the shims' like-named exports cannot be
+ *     mixed up (the slave looks its function up in its own shim's handle).
  *
  * The few FMI 2.0 types needed are declared below (same ABI as the standard's headers
  * fmi2TypesPlatform.h and fmi2FunctionTypes.h, which are not vendored here).
@@ -257,9 +263,21 @@ static const char *load_api(void *library, InnerApi *api)
 }
 
 
+/* The Real outputs a slave publishes for the shim to serve (piezofmu/fmi/published.py
+ * has the same layout): allocated by the shim, written by the slave through ctypes. */
+typedef struct {
+    int servable;            /* 0: every fmi2GetReal goes to the slave */
+    unsigned int references; /* value references 0..references-1 have an entry in slot */
+    unsigned int slots;
+    int *slot;               /* value reference -> its slot, -1 if it is not published */
+    fmi2Real *values;        /* by slot; `valid` follows it (the slave saves both at once) */
+    unsigned char *valid;    /* by slot: 1 while values[slot] is what the slave returns */
+} PublishedReals;
+
 /* What the host holds as fmi2Component. */
 typedef struct {
     fmi2Component inner;
+    PublishedReals *published;   /* NULL until the slave asks for it (piezofmu_published_reals) */
     InnerApi api;
     fmi2CallbackFunctions host;  /* the host's callbacks (the struct may not outlive us) */
     fmi2CallbackFunctions own;   /* what the inner library gets: our logger, env = this */
@@ -388,6 +406,62 @@ static void prepare_exit(void *library)
     on_exit(finalize_at_exit, NULL);
 }
 
+/* ---- Published Real outputs ------------------------------------------------------------ */
+
+/* The instance whose inner fmi2Instantiate or fmi2Reset runs on this thread: the slave's
+ * constructor runs inside it and asks for its table. */
+static __thread Shim *instantiating = NULL;
+
+/* The table of the instance being instantiated (or reset), for `references` value
+ * references and `slots` published outputs, all invalid and not servable, every slot -1;
+ * NULL outside fmi2Instantiate/fmi2Reset or out of memory (the slave then serves every
+ * read itself). Exported: the slave calls it through ctypes. */
+__attribute__((visibility("default"))) PublishedReals *
+piezofmu_published_reals(unsigned int references, unsigned int slots)
+{
+    Shim *s = instantiating;
+    if (!s)
+        return NULL;
+    PublishedReals *p = s->published;
+    if (!p || p->references != references || p->slots != slots) {
+        free(p);
+        /* the doubles first (aligned), the validity bytes, then the ints (aligned up) */
+        size_t ints = (slots * (sizeof(fmi2Real) + 1) + sizeof(int) - 1) / sizeof(int);
+        s->published = p = calloc(1, sizeof *p + (ints + references) * sizeof(int));
+        if (!p)
+            return NULL;
+        p->references = references;
+        p->slots = slots;
+        p->values = (fmi2Real *)(p + 1);
+        p->valid = (unsigned char *)(p->values + slots);
+        p->slot = (int *)(p->values) + ints;
+    }
+    p->servable = 0;
+    memset(p->valid, 0, slots);
+    for (unsigned int i = 0; i < references; ++i)
+        p->slot[i] = -1;
+    return p;
+}
+
+/* Answer fmi2GetReal from the published values if every one asked is valid: 1 if done. */
+static int serve_reals(const Shim *s, const fmi2ValueReference vr[], size_t nvr,
+                       fmi2Real value[])
+{
+    const PublishedReals *p = s->published;
+    if (!p || !p->servable)
+        return 0;
+    for (size_t i = 0; i < nvr; ++i) {
+        if (vr[i] >= p->references)
+            return 0;
+        int slot = p->slot[vr[i]];
+        if (slot < 0 || !p->valid[slot])
+            return 0;
+    }
+    for (size_t i = 0; i < nvr; ++i)
+        value[i] = p->values[p->slot[vr[i]]];
+    return 1;
+}
+
 /* A call on a component: the shim, or fmi2Error for NULL and fmi2Fatal after fmi2Fatal. */
 #define SHIM_OR_ERROR(c)            \
     Shim *s = (Shim *)(c);          \
@@ -441,9 +515,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     snprintf(s->name, sizeof s->name, "%s", instanceName);
     snprintf(s->guid, sizeof s->guid, "%s", fmuGUID);
     s->logging_on = loggingOn;
+    instantiating = s;
     s->inner = s->api.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
                                   &s->own, visible, fmi2True);
+    instantiating = NULL;
     if (!s->inner) { /* the inner library has logged why */
+        free(s->published);
         free(s);
         return NULL;
     }
@@ -457,6 +534,7 @@ void fmi2FreeInstance(fmi2Component c)
         return;
     if (!s->fatal) /* after fmi2Fatal pythonfmu has released the instance's objects */
         s->api.FreeInstance(s->inner);
+    free(s->published);
     free(s);
 }
 
@@ -494,17 +572,31 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
 FORWARD_COMPONENT_ONLY(EnterInitializationMode)
 FORWARD_COMPONENT_ONLY(ExitInitializationMode)
 FORWARD_COMPONENT_ONLY(Terminate)
-FORWARD_COMPONENT_ONLY(Reset)
 FORWARD_COMPONENT_ONLY(CancelStep)
 
-/* Get/Set of variable values, one definition per FMI type. */
-#define FORWARD_VALUES(Type)                                                              \
+/* pythonfmu's reset builds a new slave object, which asks for the table again. */
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    SHIM_OR_ERROR(c);
+    if (s->published)
+        s->published->servable = 0;
+    instantiating = s;
+    fmi2Status status = s->api.Reset(s->inner);
+    instantiating = NULL;
+    return finish(s, status);
+}
+
+/* Get/Set of variable values, one definition per FMI type; fmi2GetReal first tries the
+ * published values. */
+#define FORWARD_VALUES(Type, served)                                                      \
     fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
                              fmi2##Type value[])                                        \
     {                                                                                   \
         SHIM_OR_ERROR(c);                                                               \
         if (nvr && (!vr || !value))                                                     \
             return shim_error(s, "fmi2Get" #Type ": NULL array");                       \
+        if (served)                                                                     \
+            return fmi2OK;                                                              \
         return finish(s, s->api.Get##Type(s->inner, vr, nvr, value));                   \
     }                                                                                   \
     fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
@@ -516,10 +608,10 @@ FORWARD_COMPONENT_ONLY(CancelStep)
         return finish(s, s->api.Set##Type(s->inner, vr, nvr, value));                   \
     }
 
-FORWARD_VALUES(Real)
-FORWARD_VALUES(Integer)
-FORWARD_VALUES(Boolean)
-FORWARD_VALUES(String)
+FORWARD_VALUES(Real, serve_reals(s, vr, nvr, value))
+FORWARD_VALUES(Integer, 0)
+FORWARD_VALUES(Boolean, 0)
+FORWARD_VALUES(String, 0)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {

@@ -60,25 +60,30 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
 
 
 _A_BASE_RATE = derivative_key("a_base")
-#: output -> its ledger entry (published from the ledger when read: ``get_real``)
-_LEDGER_OUTPUTS = {"energy_dissipated": "energy_dissipated", "work_base": "work_base",
-                   "work_contact": "work_contact", "energy": "energy_harvested"}
+#: the outputs of ``BeamSubsystem.outputs()``, in its order (a driving beam: the first 5)
+_KINEMATICS = ("z", "zdot", "z_base", "zdot_base", "energy_stored", "voltage", "power")
+#: the ledger outputs (published from the ledger when read: ``get_real``), in the order
+#: ``_ledger_into`` gives them
+_LEDGER_OUTPUTS = ("energy_dissipated", "work_base", "work_contact", "energy")
 
 
 class BeamFmu(InterpolatingSlave):
     """pythonfmu slave of a beam; subclasses set ``VARIABLES`` and ``FACTORY``.
 
     A doStep publishes the kinematic outputs (a master reads z and zdot after every
-    step). The ledger outputs of a step of a new length are ``ledger_stale``: published
-    by the first read that asks for one of them, when the subsystem's lazy ledger makes
-    that length's Gram matrices (event location tries many lengths, reads z and zdot and
-    rolls back). fmi2GetFMUstate publishes them first, so that a saved state's values are
-    its outputs.
+    step), into the values and, packed as computed, into the shim's table
+    (``published.py``). The ledger outputs of a step of a new length are ``ledger_stale``
+    (invalid in the table): published by the first read that asks for one of them, when
+    the subsystem's lazy ledger makes that length's Gram matrices (event location tries
+    many lengths, reads z and zdot and rolls back). fmi2GetFMUstate publishes them first,
+    so that a saved state's values are its outputs.
     """
 
     VARIABLES = ()
     FACTORY = None
     INTERPOLATED = ("a_base",)
+    PUBLISHED_FIRST = _KINEMATICS + _LEDGER_OUTPUTS     # packed as computed
+    ADVANCE_PUBLISHES = True
     ledger_stale = False    # the ledger outputs are not those of the state
 
     def __init__(self, **kwargs):
@@ -86,6 +91,12 @@ class BeamFmu(InterpolatingSlave):
         names = self.core.names["Real"]
         self._ledger_vrs = frozenset(vr for vr, name in names.items() if name in _LEDGER_OUTPUTS)
         self._electric = "voltage" in self.core.values
+        self._ledger_names = tuple(n for n in _LEDGER_OUTPUTS if n in self.core.values)
+        kinematics = _KINEMATICS[:7 if self._electric else 5]
+        self._pack_kinematics = self.published.packer(kinematics)
+        self._pack_ledger = self.published.packer(self._ledger_names)
+        self._pack_step = self.published.packer(kinematics + self._ledger_names)
+        self._mark_ledger = self.published.marker(self._ledger_names)
 
     def make_model(self):
         v = self.core.values
@@ -103,13 +114,18 @@ class BeamFmu(InterpolatingSlave):
             sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
         if impulse:
             sub.apply_impulse(float(impulse))
-        pending = sub.step(step_size, float(v["f_contact"]))
-        _kinematics_into(v, sub, self._electric)
-        if pending:
-            self.ledger_stale = True
+        electric = self._electric
+        if sub.step(step_size, float(v["f_contact"])):
+            # a length whose integrals wait: the ledger outputs stay invalid in the table
+            self._pack_kinematics(*_kinematics_into(v, sub, electric))
+            if not self.ledger_stale:
+                self.ledger_stale = True
+                self._mark_ledger(False)
         else:
-            _ledger_into(v, sub, self._electric)
-            self.ledger_stale = False
+            self._pack_step(*_kinematics_into(v, sub, electric), *_ledger_into(v, sub, electric))
+            if self.ledger_stale:
+                self.ledger_stale = False
+                self._mark_ledger(True)
 
     def get_real(self, vrs, *args):
         if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):
@@ -120,12 +136,18 @@ class BeamFmu(InterpolatingSlave):
     def publish(self):
         """Copy all of the subsystem's outputs into the output variables."""
         self.core.values["m_eff"] = self.core.model.model.effective_tip_mass
-        _kinematics_into(self.core.values, self.core.model, self._electric)
+        self._pack_kinematics(*_kinematics_into(self.core.values, self.core.model,
+                                                self._electric))
         self._publish_ledger()
 
     def _publish_ledger(self):
-        _ledger_into(self.core.values, self.core.model, self._electric)
-        self.ledger_stale = False
+        self._pack_ledger(*_ledger_into(self.core.values, self.core.model, self._electric))
+        if self.ledger_stale:
+            self.ledger_stale = False
+            self._mark_ledger(True)
+
+    def lazy_outputs(self) -> tuple:
+        return _LEDGER_OUTPUTS if self.ledger_stale else ()
 
     def output_derivatives(self, asked) -> list:
         """All derivatives of one fmi2GetRealOutputDerivatives call from one evaluation: the
@@ -176,21 +198,22 @@ class BeamFmu(InterpolatingSlave):
         return model.state_of(snapshot)
 
 
-def _kinematics_into(values: dict, sub, electric: bool):
+def _kinematics_into(values: dict, sub, electric: bool) -> tuple:
     """z, zdot, the base motion, the stored energy (and voltage, power) of ``sub`` into
-    ``values``: one evaluation of the base motion."""
-    v = values
-    (v["z"], v["zdot"], v["z_base"], v["zdot_base"], v["energy_stored"], voltage,
-     power) = sub.outputs()
-    if electric:
-        v["voltage"], v["power"] = voltage, power
+    ``values`` (one evaluation of the base motion), and returned in ``_KINEMATICS`` order."""
+    out = sub.outputs()
+    if not electric:
+        out = out[:5]
+    values.update(zip(_KINEMATICS, out))
+    return out
 
 
-def _ledger_into(values: dict, sub, electric: bool):
-    """The ledger outputs of ``sub`` (its pending integrals added) into ``values``."""
-    ledger, v = sub.settled_ledger(), values
-    v["energy_dissipated"] = ledger["energy_dissipated"]
-    v["work_base"] = ledger["work_base"]
-    v["work_contact"] = ledger["work_contact"]
+def _ledger_into(values: dict, sub, electric: bool) -> tuple:
+    """The ledger outputs of ``sub`` (its pending integrals added) into ``values``, and
+    returned in ``_LEDGER_OUTPUTS`` order."""
+    ledger = sub.settled_ledger()
+    out = (ledger["energy_dissipated"], ledger["work_base"], ledger["work_contact"])
     if electric:
-        v["energy"] = ledger["energy_harvested"]
+        out += (ledger["energy_harvested"],)
+    values.update(zip(_LEDGER_OUTPUTS, out))
+    return out

@@ -16,19 +16,29 @@ class OutputsOnRead:
     stale = False
 
     def mark_stale(self):
-        """Inputs were set: publish before the next read (only once there is a model)."""
+        """Inputs were set: publish before the next read (only once there is a model); the
+        shim serves no read until then."""
         self.stale = self.core.model is not None
+        if self.stale:
+            self.published.withhold()
+
+    def lazy_outputs(self) -> tuple:
+        return self.published.names if self.stale else ()
+
+    def _settle(self):
+        self.publish()
+        self.share_outputs()      # the outputs of the inputs set, into the shim's table
 
     def get_real(self, vrs):
         if self.stale:
-            self.publish()
+            self._settle()
         return super().get_real(vrs)
 
     def get_boolean(self, vrs):
         if self.stale:
-            self.publish()
+            self._settle()
         return super().get_boolean(vrs)
 
     def settle_outputs(self):
         if self.stale:
-            self.publish()
+            self._settle()

@@ -23,18 +23,23 @@ STEPPING = "stepComplete"
 
 
 class Snapshot(tuple):
-    """(owner, phase, start_time, values, model, slave snapshot): a state
+    """(owner, phase, start_time, values, model, slave snapshot, published): a state
     saved by ``owner`` in stepComplete (module doc). ``values`` is a copy of the values
-    dict, never written; ``slave`` is the slave's ``slave_snapshot()``."""
+    dict, never written; ``slave`` is the slave's ``slave_snapshot()``; ``published`` the
+    shim's table then (``published.PublishedTable.saved``)."""
 
     __slots__ = ()
 
     def reference_form(self) -> dict:
         """The state as the reference (JSON-safe) dict."""
-        owner, phase, start_time, values, model, slave = self
-        return {"format": STATE_FORMAT, "fmu": owner.state_owner(), "phase": phase,
-                "start_time": start_time, "values": dict(values),
-                "slave": owner.reference_of(model, slave)}
+        owner, phase, start_time, values, model, slave, _ = self
+        return _reference(owner, phase, start_time, values, owner.reference_of(model, slave))
+
+
+def _reference(owner, phase, start_time, values, slave) -> dict:
+    """The reference form of a state of ``owner`` (``slave``: its slave state or None)."""
+    return {"format": STATE_FORMAT, "fmu": owner.state_owner(), "phase": phase,
+            "start_time": start_time, "values": dict(values), "slave": slave}
 
 
 class FmuStates:
@@ -79,13 +84,11 @@ class FmuStates:
         if self.phase != STEPPING or core.model is None:
             return self._reference_state()
         return Snapshot((self, self.phase, self.start_time, dict(core.values), core.model,
-                         self.slave_snapshot()))
+                         self.slave_snapshot(), self.published.saved()))
 
     def _reference_state(self) -> dict:
-        model = self.core.model
-        return {"format": STATE_FORMAT, "fmu": self.state_owner(), "phase": self.phase,
-                "start_time": self.start_time, "values": dict(self.core.values),
-                "slave": self.slave_state() if model is not None else None}
+        return _reference(self, self.phase, self.start_time, self.core.values,
+                          self.slave_state() if self.core.model is not None else None)
 
     # --- fmi2SetFMUstate ----------------------------------------------------------------
     def _set_fmu_state(self, state):
@@ -93,7 +96,8 @@ class FmuStates:
             return self._restore_snapshot(state)
         if type(state) is Snapshot:             # another instance's, or an older model's
             state = state.reference_form()
-        return self._restore_reference(state)
+        self._restore_reference(state)
+        self.share_outputs()                    # the values restored (or kept)
 
     def _restore_snapshot(self, state: Snapshot):
         """The fast path: a snapshot of this instance and its model now. It skips the
@@ -101,9 +105,10 @@ class FmuStates:
         ``_get_fmu_state``) and the comparison of the parameters (same model object, same
         parameters); nothing in it can fail, so nothing needs to be
         kept for a way back."""
-        _, self.phase, self.start_time, values, _, slave = state
+        _, self.phase, self.start_time, values, _, slave, published = state
         self.core.values = dict(values)
         self.restore_slave_snapshot(slave)
+        self.published.restore(published)       # the table as it was with these values
 
     def _restore_reference(self, state):
         """The reference path: every check, the physics rebuilt where the parameters

@@ -21,6 +21,7 @@ from pythonfmu import Boolean, Fmi2Slave, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
 from .fmu_state import STEPPING, FmuStates
+from .published import published_table
 
 _TYPES = {"Real": Real, "Boolean": Boolean, "String": String}
 _PYTHON = {"Real": (float, int), "Boolean": (bool, int), "String": (str,), "Integer": (int,)}
@@ -130,12 +131,19 @@ class FmiSlave(FmuStates, Fmi2Slave):
     ``inputs_changed`` and the state hooks of ``fmu_state.FmuStates``."""
 
     VARIABLES = ()
+    #: outputs given the first slots of the shim's table, in this order (``published.py``)
+    PUBLISHED_FIRST = ()
+    #: True: ``advance`` writes its outputs into the shim's table itself (else they are
+    #: copied there from the values after it: ``share_outputs``)
+    ADVANCE_PUBLISHES = False
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.core = SlaveCore(self, self.VARIABLES)
         self.phase = INSTANTIATED
         self.start_time = 0.0
+        #: the shim's table of published Real outputs (``published.py``)
+        self.published = published_table(self, self.core.declared, self.PUBLISHED_FIRST)
 
     # --- hooks ------------------------------------------------------------------------
     def make_model(self):
@@ -150,6 +158,21 @@ class FmiSlave(FmuStates, Fmi2Slave):
     def inputs_changed(self):
         """Called after a master set variables (direct-feedthrough slaves mark their
         outputs stale here: ``feedthrough.OutputsOnRead``)."""
+
+    def lazy_outputs(self) -> tuple:
+        """Names of the outputs whose values are not yet published for the state now (the
+        slave publishes them when they are read); none by default."""
+        return ()
+
+    def share_outputs(self):
+        """Publish the Real outputs into the shim's table (``published.py``) after they
+        changed: valid where this slave's fmi2GetReal returns them unchanged, so all but the
+        ``lazy_outputs``, and none outside the states that read or before there is a model
+        (their reads stay the slave's, messages included)."""
+        if self.core.model is None or self.phase not in READABLE:
+            self.published.withhold()
+        else:
+            self.published.publish(self.core.values, self.lazy_outputs())
 
     # --- the calling sequence ---------------------------------------------------------
     def _allowed(self, call: str, *phases) -> bool:
@@ -179,6 +202,7 @@ class FmiSlave(FmuStates, Fmi2Slave):
         self.core.build(self._initialized_model)
         if self.core.model is not None:
             self.phase = STEPPING
+        self.share_outputs()
 
     def _initialized_model(self):
         """The model, with the outputs published from it (which may fail too)."""
@@ -194,8 +218,11 @@ class FmiSlave(FmuStates, Fmi2Slave):
             return self._refuse_step(current_time, step_size)
         try:
             self.advance(float(current_time), float(step_size))
+            if not self.ADVANCE_PUBLISHES:
+                self.share_outputs()
         except Exception as error:  # noqa: BLE001 - the FMU boundary (else fmi2Fatal)
             self.core.fail(f"fmi2DoStep failed: {type(error).__name__}: {error}")
+            self.share_outputs()          # what the failed step left is what reads give
             return False
         return True
 
