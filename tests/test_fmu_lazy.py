@@ -244,3 +244,36 @@ def test_the_base_outputs_at_the_start_do_not_depend_on_base_excited(instantiate
     assert initial["z_base"] == {"base_amplitude", "base_frequency", "external_base",
                                  "z_base_start"}
     assert "base_excited" not in initial["zdot_base"]
+
+
+def _slave(inst):
+    """The Python slave object of an instance (pythonfmu runs it in this process)."""
+    import gc
+    return next(o for o in gc.get_objects() if type(o).__name__ == inst.description.modelName
+                and getattr(o, "instance_name", None) == inst.name)
+
+
+def test_a_state_saved_after_a_new_length_keeps_its_integrals_pending(instantiate):
+    """fmi2GetFMUstate does not make the Gram part of the last step's new length: the
+    snapshot carries the pending step; its ledger outputs, read after a restore or in its
+    serialized form, and the run from it have the bits of a run that never saved."""
+    params, ledger = PARAMETERS["PiezoBimorph"], ["energy", "work_base", "work_contact"]
+    quiet, saving = (instantiate("PiezoBimorph", **params) for _ in range(2))
+    new = 1.234e-3
+    for inst in (quiet, saving):
+        inst.step(H)
+        inst.get(*ledger)
+        inst.set(f_contact=0.02)
+        inst.step(new)
+    saved = saving.get_state()
+    sub = _slave(saving).core.model
+    assert sub.integrals_pending and sub.lti._steps[new][1] is None     # not made
+    body = json.loads(bytes(saving.serialize(saved)).split(b"\n", 2)[2])
+    expected = quiet.get(*ledger)
+    assert [body["values"][n] for n in ledger] == expected
+    saving.step(H)                          # makes the Gram part; then back
+    saving.set_state(saved)
+    assert saving.get(*ledger) == expected
+    saving.set_state(saved)
+    assert run(saving) == run(quiet)
+    saving.free_state(saved)

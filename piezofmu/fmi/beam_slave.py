@@ -75,8 +75,9 @@ class BeamFmu(InterpolatingSlave):
     (``published.py``). The ledger outputs of a step of a new length are ``ledger_stale``
     (invalid in the table): published by the first read that asks for one of them, when
     the subsystem's lazy ledger makes that length's Gram matrices (event location tries
-    many lengths, reads z and zdot and rolls back). fmi2GetFMUstate publishes them first,
-    so that a saved state's values are its outputs.
+    many lengths, reads z and zdot and rolls back). A state saved in stepComplete keeps them
+    pending (and invalid in its table); its reference form, and a saved state outside
+    stepComplete, has them published.
     """
 
     VARIABLES = ()
@@ -122,7 +123,8 @@ class BeamFmu(InterpolatingSlave):
                 self.ledger_stale = True
                 self._mark_ledger(False)
         else:
-            self._pack_step(*_kinematics_into(v, sub, electric), *_ledger_into(v, sub, electric))
+            self._pack_step(*_kinematics_into(v, sub, electric),
+                            *_ledger_into(v, sub.settled_ledger(), electric))
             if self.ledger_stale:
                 self.ledger_stale = False
                 self._mark_ledger(True)
@@ -141,7 +143,8 @@ class BeamFmu(InterpolatingSlave):
         self._publish_ledger()
 
     def _publish_ledger(self):
-        self._pack_ledger(*_ledger_into(self.core.values, self.core.model, self._electric))
+        self._pack_ledger(*_ledger_into(self.core.values, self.core.model.settled_ledger(),
+                                        self._electric))
         if self.ledger_stale:
             self.ledger_stale = False
             self._mark_ledger(True)
@@ -180,6 +183,11 @@ class BeamFmu(InterpolatingSlave):
         if self.ledger_stale:
             self._publish_ledger()    # a saved state's last step is history: settled once
 
+    def settle_before_snapshot(self):
+        """Nothing: a snapshot carries the pending step (the subsystem's snapshot holds it,
+        ``slave_snapshot`` says the ledger outputs wait), so its Gram part is made only
+        where the ledger is read, or stepped on, from it."""
+
     def slave_state(self) -> dict:
         return self.core.model.get_state()
 
@@ -188,14 +196,18 @@ class BeamFmu(InterpolatingSlave):
         self.ledger_stale = False     # the restored values are its outputs
 
     def slave_snapshot(self):
-        return self.core.model.snapshot()
+        return self.core.model.snapshot(), self.ledger_stale
 
     def restore_slave_snapshot(self, snapshot):
-        self.core.model.restore(snapshot)
-        self.ledger_stale = False     # the restored values are its outputs
+        state, self.ledger_stale = snapshot
+        self.core.model.restore(state)
 
-    def reference_of(self, model, snapshot) -> dict:
-        return model.state_of(snapshot)
+    def reference_of(self, model, snapshot, values) -> dict:
+        state, stale = snapshot
+        reference = model.state_of(state)         # its pending integrals added
+        if stale:
+            _ledger_into(values, reference["ledger"], self._electric)
+        return reference
 
 
 def _kinematics_into(values: dict, sub, electric: bool) -> tuple:
@@ -208,10 +220,9 @@ def _kinematics_into(values: dict, sub, electric: bool) -> tuple:
     return out
 
 
-def _ledger_into(values: dict, sub, electric: bool) -> tuple:
-    """The ledger outputs of ``sub`` (its pending integrals added) into ``values``, and
-    returned in ``_LEDGER_OUTPUTS`` order."""
-    ledger = sub.settled_ledger()
+def _ledger_into(values: dict, ledger: dict, electric: bool) -> tuple:
+    """The ledger outputs of a subsystem's settled ``ledger`` into ``values``, and returned
+    in ``_LEDGER_OUTPUTS`` order."""
     out = (ledger["energy_dissipated"], ledger["work_base"], ledger["work_contact"])
     if electric:
         out += (ledger["energy_harvested"],)

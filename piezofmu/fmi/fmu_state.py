@@ -33,7 +33,9 @@ class Snapshot(tuple):
     def reference_form(self) -> dict:
         """The state as the reference (JSON-safe) dict."""
         owner, phase, start_time, values, model, slave, _ = self
-        return _reference(owner, phase, start_time, values, owner.reference_of(model, slave))
+        values = dict(values)
+        return _reference(owner, phase, start_time, values,
+                          owner.reference_of(model, slave, values))
 
 
 def _reference(owner, phase, start_time, values, slave) -> dict:
@@ -47,14 +49,20 @@ class FmuStates:
 
     Hooks of the slaves: ``slave_state()`` / ``restore_slave_state(dict)`` (the JSON-safe
     reference form), and, for the fast path, ``slave_snapshot()`` /
-    ``restore_slave_snapshot(snapshot)`` / ``reference_of(model, snapshot)`` (by default
-    the reference form itself: a slave whose ``slave_state()`` returns a new dict of
-    immutable values needs nothing else).
+    ``restore_slave_snapshot(snapshot)`` / ``reference_of(model, snapshot, values)`` (by
+    default the reference form itself: a slave whose ``slave_state()`` returns a new dict
+    of immutable values needs nothing else), and ``settle_outputs`` /
+    ``settle_before_snapshot`` for outputs published lazily.
     """
 
     def settle_outputs(self):
         """Publish outputs that a slave computes lazily (read, saved or fallen back to
         must be the values of the state now); nothing by default."""
+
+    def settle_before_snapshot(self):
+        """Before a ``Snapshot`` is made: settle what it cannot carry (by default all that
+        is lazy: ``settle_outputs``)."""
+        self.settle_outputs()
 
     def slave_state(self) -> dict:
         return {}
@@ -68,9 +76,10 @@ class FmuStates:
     def restore_slave_snapshot(self, snapshot):
         self.restore_slave_state(snapshot)
 
-    def reference_of(self, model, snapshot) -> dict:
-        """The reference form of a ``slave_snapshot()`` taken with ``model`` (a snapshot's
-        values are settled: ``settle_outputs`` runs before it is made)."""
+    def reference_of(self, model, snapshot, values) -> dict:
+        """The reference form of a ``slave_snapshot()`` taken with ``model``; ``values``
+        (a copy of the snapshot's) gets the outputs the snapshot left pending (none by
+        default: ``settle_before_snapshot`` settles them all)."""
         return snapshot
 
     def state_owner(self) -> str:
@@ -79,10 +88,11 @@ class FmuStates:
 
     # --- fmi2GetFMUstate ----------------------------------------------------------------
     def _get_fmu_state(self):
-        self.settle_outputs()
         core = self.core
         if self.phase != STEPPING or core.model is None:
+            self.settle_outputs()
             return self._reference_state()
+        self.settle_before_snapshot()
         return Snapshot((self, self.phase, self.start_time, dict(core.values), core.model,
                          self.slave_snapshot(), self.published.saved()))
 
