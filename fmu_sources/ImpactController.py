@@ -67,3 +67,16 @@ class ImpactController(OutputsOnRead, Fmi2Slave):
         if self.base is not None:
             self.base.set_state(state)
         self.stale = False      # the restored outputs are those of the restored input
+
+    # the fast path of a rollback: the integrated base's immutable snapshot (no dict)
+    def slave_snapshot(self):
+        return self.base.snapshot() if self.base is not None else None
+
+    def restore_slave_snapshot(self, snapshot):
+        if snapshot is not None:
+            self.base.restore(snapshot)
+        self.stale = False
+
+    def reference_of(self, model, snapshot, values):
+        # the snapshot's own form (this instance's base may have been rebuilt since)
+        return ExternalBase().state_of(snapshot) if snapshot is not None else {}

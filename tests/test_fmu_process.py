@@ -54,9 +54,10 @@ def test_two_builds_of_one_fmu_run_their_own_code(fmu_dir, tmp_path):
     shutil.copytree(ROOT / "fmu_sources", copy / "fmu_sources")
     slave = copy / "piezofmu" / "fmi" / "beam_slave.py"
     text = slave.read_text()
-    published = '    values.update(zip(_KINEMATICS, out))\n'
+    published = '    if not electric:\n        return out[:5]\n'
     assert text.count(published) == 1
-    slave.write_text(text.replace(published, '    out = (out[0] + 1.0, *out[1:])\n' + published))
+    shifted = '    out = (out[0] + 1.0, *out[1:])\n    v["z"] = out[0]\n'
+    slave.write_text(text.replace(published, shifted + published))
     done = run_python("from piezofmu.packaging.build import build_one; import sys, pathlib; "
                       "print(build_one('DrivingBeam', pathlib.Path(sys.argv[1])))",
                       tmp_path, env=dict(os.environ, PYTHONPATH=str(copy)), cwd=copy)

@@ -16,6 +16,9 @@ CASES = {
     "PiezoBimorph-euler_bernoulli": ("PiezoBimorph", dict(BEAM, model="euler_bernoulli",
                                                           voltage_start=0.2)),
     "ImpactController": ("ImpactController", dict(crank_offset=1e-4, rod_length=1.5e-3)),
+    "ImpactController-external_base": ("ImpactController", dict(
+        crank_offset=1e-4, rod_length=1.5e-3, external_base=True, z_base_start=1e-3,
+        zdot_base_start=0.02)),
 }
 H, N_BEFORE, N_AFTER = 7.0e-4, 25, 40
 
@@ -28,14 +31,15 @@ def output_names(inst):
 def pending_inputs(name):
     """Inputs set just before the state is taken (not yet consumed by a doStep)."""
     if name == "ImpactController":
-        return {"z_base": 1.3e-3}
+        return {"z_base": 1.3e-3, "a_base": 0.4}      # each drives it in one of the modes
     return {"f_contact": 0.07, "impulse": 3.0e-5}
 
 
 def schedule(name, i):
     """Inputs set before step i of the recorded stretch (step 0 uses the saved inputs)."""
     if name == "ImpactController":
-        return {"z_base": 2.0e-3 * math.sin(0.37 * i)} if i % 3 == 1 else {}
+        return {"z_base": 2.0e-3 * math.sin(0.37 * i), "a_base": -3.0 * math.cos(0.37 * i)} \
+            if i % 3 == 1 else {}
     return {5: {"f_contact": -0.05}, 11: {"f_contact": 0.0}, 17: {"impulse": -2.0e-5},
             23: {"f_contact": 0.02, "impulse": 1.0e-5}}.get(i, {})
 
@@ -56,7 +60,7 @@ def prepared(instantiate, case):
     inst = instantiate(name, **params)
     for i in range(N_BEFORE):
         if name == "ImpactController":
-            inst.set(z_base=1.5e-3 * math.cos(0.5 * i))
+            inst.set(z_base=1.5e-3 * math.cos(0.5 * i), a_base=2.0 * math.sin(0.5 * i))
         elif i == 10:
             inst.set(f_contact=0.03, impulse=1e-5)
         inst.step(H)

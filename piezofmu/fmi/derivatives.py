@@ -48,7 +48,7 @@ class DerivativeChannel:
         """(indices of the plain references, [(index, reference, order, name or None)] of
         the encoded ones) of a batch, kept per batch (a master asks for the same
         derivatives at every communication point)."""
-        plans = self.__dict__.setdefault("_plans", {})
+        plans = self._plans
         key = tuple(vrs)
         plan = plans.get(key)
         if plan is None:
@@ -139,4 +139,5 @@ class InterpolatingSlave(DerivativeChannel, FmiSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self._plans = {}       # batch of value references -> its plan (``_plan``)
         self.declare_input_derivatives()
