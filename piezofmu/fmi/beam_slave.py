@@ -4,7 +4,7 @@ The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variabl
 physics factory.
 """
 from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase,
-                       driving_beam, piezo_bimorph)
+                       StructuralModel, driving_beam, piezo_bimorph)
 from .derivatives import InterpolatingSlave, derivative_key
 from .slave_support import bool_param
 from .variables import BEAM_DERIVATIVE_ORDER, BEAM_OUTPUT_DERIVATIVES
@@ -28,20 +28,35 @@ def external_base_from(values):
 
 def driving_beam_from(values) -> BeamSubsystem:
     """Build the driving beam subsystem from the FMU's parameter values."""
+    return _subsystem(driving_model_from(values), values)
+
+
+def piezo_bimorph_from(values) -> BeamSubsystem:
+    """Build the bimorph subsystem (with its RC load) from the FMU's parameter values."""
+    return _subsystem(piezo_model_from(values), values)
+
+
+def _subsystem(model: StructuralModel, values) -> BeamSubsystem:
+    return BeamSubsystem(model, values["base_amplitude"], values["base_frequency"],
+                         external_base_from(values))
+
+
+def driving_model_from(values) -> StructuralModel:
+    """The driving beam's structural model from the FMU's parameter values (no stepping
+    machinery: what a host needs for the natural frequency or the tip mass)."""
     v = values
     geometry = None
     if _source(v) == "geometry":
         geometry = BeamGeometry(v["length"], v["width"], v["thickness"], v["density"],
                                 v["youngs_modulus"])
-    model = driving_beam(v["model"], damping_ratio=v["damping_ratio"],
-                         base_excited=bool_param(v["base_excited"]), mass=v["mass"],
-                         stiffness=v["stiffness"], geometry=geometry, tip_mass=v["tip_mass"],
-                         base_correction=bool_param(v["base_correction"]))
-    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
+    return driving_beam(v["model"], damping_ratio=v["damping_ratio"],
+                        base_excited=bool_param(v["base_excited"]), mass=v["mass"],
+                        stiffness=v["stiffness"], geometry=geometry, tip_mass=v["tip_mass"],
+                        base_correction=bool_param(v["base_correction"]))
 
 
-def piezo_bimorph_from(values) -> BeamSubsystem:
-    """Build the bimorph subsystem (with its RC load) from the FMU's parameter values."""
+def piezo_model_from(values) -> StructuralModel:
+    """The bimorph's structural model (with its RC load) from the FMU's parameter values."""
     v = values
     geometry = None
     if _source(v) == "geometry":
@@ -49,14 +64,13 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
                                    v["substrate_thickness"], v["piezo_density"],
                                    v["substrate_density"], v["piezo_youngs_modulus"],
                                    v["substrate_youngs_modulus"], v["d31"], v["permittivity_t"])
-    model = piezo_bimorph(v["model"], damping_ratio=v["damping_ratio"],
-                          resistance=v["resistance"], base_excited=bool_param(v["base_excited"]),
-                          backward_coupling=bool_param(v["backward_coupling"]), mass=v["mass"],
-                          stiffness=v["stiffness"], coupling=v["coupling"],
-                          capacitance=v["capacitance"], geometry=geometry,
-                          tip_mass=v["tip_mass"],
-                          base_correction=bool_param(v["base_correction"]))
-    return BeamSubsystem(model, v["base_amplitude"], v["base_frequency"], external_base_from(v))
+    return piezo_bimorph(v["model"], damping_ratio=v["damping_ratio"],
+                         resistance=v["resistance"], base_excited=bool_param(v["base_excited"]),
+                         backward_coupling=bool_param(v["backward_coupling"]), mass=v["mass"],
+                         stiffness=v["stiffness"], coupling=v["coupling"],
+                         capacitance=v["capacitance"], geometry=geometry,
+                         tip_mass=v["tip_mass"],
+                         base_correction=bool_param(v["base_correction"]))
 
 
 _A_BASE_RATE = derivative_key("a_base")

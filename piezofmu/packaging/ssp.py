@@ -55,7 +55,7 @@ from ..run.config import load_config
 from ..fmi.variables import CONTACT_FORCE, FMUS, UNITS
 from .build import write_deterministic_zip
 from ..run import excitation
-from ..run.wiring import build_models, fmu_parameters
+from ..run.wiring import fmu_parameters, structural_models
 from ..physics import CompliantContact
 from .cache import ensure_fmus
 
@@ -108,9 +108,9 @@ def compliant_contact(config: dict, contact_stiffness: float = DEFAULT_CONTACT_S
 
 def reduced_mass(config: dict) -> float:
     """mu = M_d M_p / (M_d + M_p) of the effective tip masses (kg)."""
-    models = build_models(config)
-    m_d = models["driving"].model.effective_tip_mass
-    m_p = models["piezo"].model.effective_tip_mass
+    models = structural_models(config)
+    m_d = models["driving"].effective_tip_mass
+    m_p = models["piezo"].effective_tip_mass
     return m_d * m_p / (m_d + m_p)
 
 

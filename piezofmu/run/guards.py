@@ -97,14 +97,15 @@ def check_sweep_size(points: int, max_output_gb=None):
 
 
 def config_warnings(config: dict, models: dict) -> list[str]:
-    """What is allowed but may mislead: said in ``warnings`` rather than refused."""
+    """What is allowed but may mislead: said in ``warnings`` rather than refused.
+    ``models``: the config's ``wiring.structural_models``."""
     out = []
     if not config["piezo"]["backward_coupling"]:
         out.append(BACKWARD_COUPLING_WARNING)
     sim = config["simulation"]
     step = min(sim["max_step_s"], sim["output_interval_s"])
     if config["contact"]["mode"] == "pluck":
-        period = 2.0 * math.pi / models["driving"].model.natural_frequency
+        period = 2.0 * math.pi / models["driving"].natural_frequency
         if step > 0.5 * period:
             out.append(f"simulation.max_step_s = {step:g} s is longer than half the driving "
                        f"beam's period ({0.5 * period:.3g} s): two stroke reversals inside "

@@ -15,7 +15,7 @@ from ..cosim.record import Recorder
 from .phases import PhaseTracker
 from .result import Result, from_store, open_result
 from .store import RunStore, WindowStatistics, read_columns
-from .wiring import build_models, fmu_parameters
+from .wiring import fmu_parameters, structural_models
 
 FMUS = (("excitation", "BaseExcitation"), ("driving", "DrivingBeam"),
         ("piezo", "PiezoBimorph"), ("controller", "ImpactController"))
@@ -105,8 +105,7 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
     if saved and saved["complete"]:
         return open_finished(out_dir, config)
     folder.start()
-    models = build_models(config)
-    piezo = models["piezo"].model
+    models = structural_models(config)
     instances = {}
     # the controller only where it gates contact: an FMU nobody reads is not stepped
     used = ("driving", "piezo") + (("controller",) if c["mode"] == "controlled" else ())
@@ -127,7 +126,7 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
         probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()
                   if i in instances}
         window = output["window_s"] or _base_period(config)
-        tracker = PhaseTracker(2 * math.pi / piezo.natural_frequency)
+        tracker = PhaseTracker(2 * math.pi / models["piezo"].natural_frequency)
         try:
             store = RunStore(out_dir, _columns(probes), output["record"] == "full",
                              [tracker, WindowStatistics(window)],
@@ -177,8 +176,8 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
             recorder.row(master, "interrupted")     # the timeseries reaches the stop
         finally:
             bar.close()
-        ledger = {f"{k}.{name}": instances[k].get(name) for k in ("driving", "piezo")
-                  for name in LEDGER}
+        ledger = {f"{k}.{name}": value for k in ("driving", "piezo")      # one read each
+                  for name, value in zip(LEDGER, instances[k].get(*LEDGER))}
         store.finish(sim["stop_time_s"])
         if saver is not None and error is None:
             saver.save()        # at the end: a run killed while exporting resumes here

@@ -47,6 +47,16 @@ def fmu_parameters(config: dict) -> dict:
     return params
 
 
+def structural_models(config: dict) -> dict:
+    """{'driving', 'piezo'}: the beams' StructuralModels (natural frequency, tip mass) of a
+    config, without the subsystems' stepping machinery that ``build_models`` makes
+    (~2 ms each)."""
+    from ..fmi.beam_slave import driving_model_from, piezo_model_from
+    params = fmu_parameters(config)
+    return {"driving": driving_model_from(params["driving"]),
+            "piezo": piezo_model_from(params["piezo"])}
+
+
 def build_models(config: dict) -> dict:
     """The physics objects of a config (the same factories the FMUs use)."""
     from ..fmi.beam_slave import driving_beam_from, piezo_bimorph_from
