@@ -1,11 +1,16 @@
 """The persistent FMU extraction of a cache folder (cosim.library, packaging.cache): one
 folder per FMU file content, made atomically by whichever process comes first, reused by
 the others unmodified, and removed once its FMU file is no longer in the folder."""
+import io
 import os
 import shutil
 import subprocess
 import sys
+import time
+import zipfile
 from pathlib import Path
+
+import pytest
 
 from piezofmu.packaging import cache
 from piezofmu.packaging.cache import EXTRACTED, ensure_fmus, persistent_extraction
@@ -133,3 +138,61 @@ def test_an_fmu_in_a_managed_folder_given_by_a_relative_path_instantiates(tmp_pa
     run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True,
                          text=True, timeout=120)
     assert run.returncode == 0, run.stderr
+
+
+def _variant(source: Path, tag: str) -> bytes:
+    """The FMU's bytes with its model description tagged ``tag``: every tag gives the same
+    size (the description is stored uncompressed, the tag padded to the text it replaces)."""
+    text = b"Piezoelectric bimorph"
+    out = io.BytesIO()
+    with zipfile.ZipFile(source) as src, zipfile.ZipFile(out, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":
+                data = data.replace(text, f"variant {tag}".encode().ljust(len(text)))
+                info.compress_type = zipfile.ZIP_STORED
+            dst.writestr(info, data)
+    return out.getvalue()
+
+
+def _rewrite_in_place(path: Path, content: bytes, mtime_ns: int):
+    """New content into the same inode, its mtime set back (a copy keeping times does so)."""
+    with open(path, "r+b") as handle:
+        handle.write(content)
+        handle.truncate()
+    os.utime(path, ns=(mtime_ns, mtime_ns))
+
+
+@pytest.mark.parametrize("managed", [True, False], ids=["managed", "own folder"])
+def test_an_fmu_rewritten_in_place_with_its_times_kept_is_a_new_version(tmp_path, fmu_dir,
+                                                                        monkeypatch, managed):
+    """In one process, an FMU file rewritten in place with the same size and inode, its
+    mtime set back with os.utime: its check, its extraction and its model description are
+    those of the new content (the caches key a file version by ctime too). Every version
+    counts as settled at once, so the caches keep what they found."""
+    from piezofmu.cosim import library
+    monkeypatch.setattr("piezofmu.packaging.versions.SETTLED_S", -1.0)
+    folder = tmp_path / "fmus"
+    (folder / EXTRACTED).mkdir(parents=True) if managed else folder.mkdir()
+    fmu, old = folder / "PiezoBimorph.fmu", time.time_ns() - 3600 * 10**9
+    first, second = (_variant(fmu_dir / "PiezoBimorph.fmu", tag) for tag in "AB")
+    fmu.write_bytes(first)
+    os.utime(fmu, ns=(old, old))
+    before = os.stat(fmu)
+    assert cache.fmu_is_usable(fmu)
+    assert library._description(fmu).description.startswith("variant A")
+    extraction = Path(library._unzipped(fmu)) / "modelDescription.xml"
+    assert b"variant A" in extraction.read_bytes()
+
+    _rewrite_in_place(fmu, second, old)
+    after = os.stat(fmu)
+    assert (after.st_ino, after.st_size, after.st_mtime_ns) == \
+        (before.st_ino, before.st_size, before.st_mtime_ns)
+    assert library._description(fmu).description.startswith("variant B")
+    extraction = Path(library._unzipped(fmu)) / "modelDescription.xml"
+    assert b"variant B" in extraction.read_bytes()
+
+    broken = bytearray(second)      # a byte of the bundled library: its CRC fails
+    broken[len(second) // 3] ^= 0xFF
+    _rewrite_in_place(fmu, bytes(broken), old)
+    assert not cache.fmu_is_usable(fmu)

@@ -26,10 +26,11 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 from ..packaging.cache import PART_PREFIX, persistent_extraction, remove_dead_process_folders
+from ..packaging.versions import file_digest
 
-_extracted: dict = {}         # (path, mtime) -> the folder of its extraction
+_extracted: dict = {}         # (absolute path, content digest) -> its extraction's folder
 _temporary: list = []         # this process's own extraction folders (removed at exit)
-_descriptions: dict = {}      # (path, mtime, size) -> fmpy ModelDescription (read-only)
+_descriptions: dict = {}      # content digest -> fmpy ModelDescription (read-only)
 _slaves: dict = {}            # (extraction, model identifier) -> fmpy FMU2Slave, never
                               # instantiated: the loaded library and its ctypes functions
 _PREFIX = "piezofmu-fmu-"       # + pid: the extraction folders of one process
@@ -37,9 +38,10 @@ _PREFIX = "piezofmu-fmu-"       # + pid: the extraction folders of one process
 
 def _unzipped(path: Path) -> str:
     """The folder of this process's one extraction of the FMU file (see the module doc):
-    an absolute path (fmpy makes a file URI of it, and the working directory may change)."""
-    path = path.resolve()
-    key = (str(path), path.stat().st_mtime_ns)
+    an absolute path (fmpy makes a file URI of it, and the working directory may change).
+    A new content of the file (``packaging.versions``) gets its own extraction."""
+    path = Path(os.path.abspath(path))
+    key = (str(path), file_digest(path))
     if key not in _extracted:
         final = persistent_extraction(path)
         _extracted[key] = _published(path, final) if final else _temporary_extraction(path)
@@ -83,9 +85,8 @@ def _temporary_extraction(path: Path) -> str:
 
 
 def _description(path: Path):
-    """The FMU's model description, parsed once per file version and process."""
-    stat = path.stat()
-    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    """The FMU's model description, parsed once per file content and process."""
+    key = file_digest(path)
     if key not in _descriptions:
         _descriptions[key] = read_model_description(str(path))
     return _descriptions[key]

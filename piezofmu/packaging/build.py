@@ -31,6 +31,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from .versions import file_version, settled
 from ..fmi.variables import (FEEDTHROUGH, FMUS, INITIAL_DEPENDENCIES, INTERPOLATED_INPUTS,
                               OUTPUT_DERIVATIVE_ORDER, UNITS)
 
@@ -52,22 +53,24 @@ def source_files() -> list[Path]:
     return files
 
 
-_hashes: dict = {}     # the sources' (path, mtime, size) -> their hash, in this process
+_hashes: dict = {}     # the sources' (path, version) -> their hash, in this process
 
 
 def source_hash() -> str:
     """Short SHA-256 over the bundled sources (names and contents); computed once per
-    version of the files (an edit changes a file's mtime or size), as every run asks."""
+    settled version of the files (``versions``), as every run asks."""
     files = source_files()
-    signature = tuple((str(path), stat.st_mtime_ns, stat.st_size)
-                      for path in files for stat in (path.stat(),))
-    if signature not in _hashes:
+    signature = tuple((str(path), file_version(path)) for path in files)
+    short = _hashes.get(signature)
+    if short is None:
         digest = hashlib.sha256()
         for path in files:
             digest.update(path.relative_to(ROOT).as_posix().encode())
             digest.update(path.read_bytes())
-        _hashes[signature] = digest.hexdigest()[:12]
-    return _hashes[signature]
+        short = digest.hexdigest()[:12]
+        if all(settled(version) for _, version in signature):
+            _hashes[signature] = short
+    return short
 
 
 def bundled_package_name() -> str:

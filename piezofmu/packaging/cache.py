@@ -11,16 +11,15 @@ into) holds ``.extracted/``: one persistent extraction per FMU file content, nam
 a process does not unzip and compile the bundled sources again. When a build is made, the
 extractions of FMU files no longer in the folder are removed (``_remove_old_extractions``).
 """
-import hashlib
 import os
 import shutil
-import time
 import zipfile
 import zlib
 from contextlib import contextmanager
 from pathlib import Path
 
 from . import build as fmu_build
+from .versions import file_digest
 
 try:
     import fcntl
@@ -40,40 +39,29 @@ def fmu_cache_dir() -> Path:
     return base / "piezofmu" / "fmus" / fmu_build.source_hash()
 
 
-#: FMU files found whole in this process, by (path, inode, size, mtime): a build replaces
-#: a file by a rename, so one check per version suffices (it costs ~5 ms per FMU). Files
-#: changed in the last seconds are checked every time (timestamps may be coarse).
-_verified: set = set()
-_SETTLED_S = 2.0
+_verified: set = set()      # digests of the FMU files found whole in this process (a
+                            # check costs ~5 ms per FMU; a digest is kept per file version)
 
 
 def fmu_is_usable(path: Path) -> bool:
     """Is ``path`` a whole FMU archive (every member's CRC right, a model description)?"""
     try:
-        stat = os.stat(path)
-        key = (str(path), stat.st_ino, stat.st_size, stat.st_mtime_ns)
-        if key in _verified:
+        digest = file_digest(path)
+        if digest in _verified:
             return True
         with zipfile.ZipFile(path) as archive:
             whole = ("modelDescription.xml" in archive.namelist()
                      and archive.testzip() is None)
+        if whole and file_digest(path) == digest:     # the checked bytes were the hashed
+            _verified.add(digest)
     except (OSError, zipfile.BadZipFile, EOFError, ValueError, zlib.error):
         return False
-    if whole and time.time() - stat.st_mtime > _SETTLED_S:
-        _verified.add(key)
     return whole
 
 
-_digests: dict = {}     # (path, inode, size, mtime) -> the file's SHA-256, in this process
-
-
 def _extraction_name(fmu: Path) -> str:
-    """``<Model>-<sha256[:16]>``: one name per FMU file content (~1 ms once per version)."""
-    stat = os.stat(fmu)
-    key = (str(fmu), stat.st_ino, stat.st_size, stat.st_mtime_ns)
-    if key not in _digests:
-        _digests[key] = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()[:16]
-    return f"{Path(fmu).stem}-{_digests[key]}"
+    """``<Model>-<sha256[:16]>``: one name per FMU file content."""
+    return f"{Path(fmu).stem}-{file_digest(fmu)[:16]}"
 
 
 def persistent_extraction(fmu: Path) -> Path | None:

@@ -16,6 +16,7 @@ import os
 import time as wallclock
 from pathlib import Path
 
+from ..packaging.versions import file_digest
 from .config import ConfigError
 from .store import SPOOL
 
@@ -40,12 +41,10 @@ def fingerprint(config: dict, fmu_paths: dict) -> dict:
                       if not (section == "output" and k in FREE_KEYS)}
             for section, keys in config.items()}
     stamp = {"config": _sha256(json.dumps(kept, sort_keys=True).encode()),
-             "fmus": {Path(path).name: _sha256(Path(path).read_bytes())
-                      for path in sorted(fmu_paths.values())}}
+             "fmus": {Path(path).name: file_digest(path) for path in sorted(fmu_paths.values())}}
     record = config.get("excitation", {}).get("record_file")
     if record:          # a measured base motion: its samples, not only its file name
-        stamp["config"] = _sha256((stamp["config"] + _sha256(Path(record).read_bytes()))
-                                  .encode())
+        stamp["config"] = _sha256((stamp["config"] + file_digest(record)).encode())
     return stamp
 
 

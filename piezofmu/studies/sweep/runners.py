@@ -10,6 +10,7 @@ import threading
 import time
 from pathlib import Path
 
+from ...packaging.versions import file_digest
 from ...run.config import ConfigError
 from ...run.outputs import stop_workers
 
@@ -25,10 +26,6 @@ _local_fmus: dict = {}          # per process: spec digest -> usable folder
 _sim_lock = threading.Lock()    # one simulation at a time per process
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def _fmu_names() -> list[str]:
     from ...fmi.variables import FMUS
     return list(FMUS)
@@ -37,7 +34,7 @@ def _fmu_names() -> list[str]:
 def _fmu_spec(fmu_dir: Path) -> dict:
     """The FMU folder and the hashes of its FMUs (what a worker checks it sees)."""
     fmu_dir = Path(fmu_dir)
-    hashes = {name: _sha256(fmu_dir / f"{name}.fmu") for name in _fmu_names()}
+    hashes = {name: file_digest(fmu_dir / f"{name}.fmu") for name in _fmu_names()}
     digest = hashlib.sha256(json.dumps(hashes, sort_keys=True).encode()).hexdigest()
     return {"dir": str(fmu_dir), "hashes": hashes, "digest": digest}
 
@@ -54,7 +51,7 @@ def _worker_fmu_dir(spec: dict, blobs: dict | None) -> str:
         return _local_fmus[digest]
     folder = Path(spec["dir"])
     try:
-        visible = all(_sha256(folder / f"{name}.fmu") == sha
+        visible = all(file_digest(folder / f"{name}.fmu") == sha
                       for name, sha in spec["hashes"].items())
     except OSError:
         visible = False
@@ -62,7 +59,7 @@ def _worker_fmu_dir(spec: dict, blobs: dict | None) -> str:
         if not blobs:
             raise RuntimeError(f"the FMU folder {folder} is not visible on this worker")
         folder = Path(tempfile.gettempdir()) / f"piezofmu-fmus-{digest[:16]}"
-        if not all((folder / f"{n}.fmu").is_file() and _sha256(folder / f"{n}.fmu") == sha
+        if not all((folder / f"{n}.fmu").is_file() and file_digest(folder / f"{n}.fmu") == sha
                    for n, sha in spec["hashes"].items()):
             folder.mkdir(parents=True, exist_ok=True)
             for name, data in blobs.items():

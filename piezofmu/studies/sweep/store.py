@@ -7,7 +7,8 @@ from pathlib import Path
 
 from ...run.config import ConfigError
 from .grid import _fmt
-from .runners import RESULT_COLUMNS, _sha256
+from ...packaging.versions import file_digest
+from .runners import RESULT_COLUMNS
 
 META_VERSION = 2    # 2: the warnings column
 
@@ -44,7 +45,7 @@ def _meta_path(results_path: Path) -> Path:
 
 
 def _signature(config_path: Path, axes, overrides: dict, fmu_spec: dict) -> dict:
-    return {"config_sha256": _sha256(config_path),
+    return {"config_sha256": file_digest(config_path),
             "overrides": {k: _fmt(v) for k, v in sorted(overrides.items())},
             "axes": [[key, [_fmt(v) for v in values]] for key, values in axes],
             "fmu_sha256": fmu_spec["digest"],
