@@ -37,7 +37,7 @@ import timing
 from piezofmu.cosim.master import Master, Settings
 from piezofmu.cosim.record import Recorder
 from piezofmu.packaging.cache import ensure_fmus
-from piezofmu.run import guards, outputs
+from piezofmu.run import guards, signals
 from piezofmu.run.config import load_config
 from piezofmu.run.phases import PhaseTracker
 from piezofmu.run.simulation import WATCHED, _columns, after_each_step, simulate
@@ -137,7 +137,7 @@ def own_python(repeat: int):
             None, _columns(probes), True, [PhaseTracker(0.01), WindowStatistics(1.0 / 14)]))
         master = Master(lower, upper, Settings(mode="bounce", restitution=0.8, rest_gap=0.01,
                                                max_step=h, output_interval=h), recorder)
-        with outputs.stop_signals() as stop:
+        with signals.stop_signals() as stop:
             on_step = after_each_step(guards.FiniteWatch(
                 {key: (tips[key], WATCHED[key]) for key in WATCHED}), stop) \
                 if after_step else None

@@ -165,3 +165,20 @@ def test_a_sweep_folder_held_by_a_running_process_is_refused(tmp_path, capsys):
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_the_sweep_module_is_the_cli_sweep(tmp_path, capsys):
+    """``python -m piezofmu.cli.sweep`` runs ``piezofmu sweep`` (one error handling): the
+    same checks and lines. Before, it skipped the path checks, and a --fmu-dir that is a
+    file ended in a traceback."""
+    from piezofmu.cli import sweep as cli_sweep
+    not_a_folder = tmp_path / "fmus"
+    not_a_folder.write_text("")
+    argv = [str(BOUNCE), "--param", "excitation.frequency_hz", "--from", "7", "--to", "8",
+            "--points", "2", "--fmu-dir", str(not_a_folder), "--out", str(tmp_path / "out")]
+    assert main(["sweep", *argv]) == 2
+    line = error_line(capsys)
+    assert line == f"--fmu-dir {not_a_folder} is a file, not a folder"
+    assert cli_sweep.main(argv) == 2
+    assert error_line(capsys) == line
+    assert not (tmp_path / "out").exists()

@@ -199,3 +199,34 @@ def test_brute_force_sigterm_ends_its_workers_at_once(tmp_path):
     time.sleep(0.5)
     assert not any(Path(f"/proc/{pid}").exists() and "zombie" not in
                    Path(f"/proc/{pid}/status").read_text().lower() for pid in workers)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("entry", ["script", "module"])
+def test_a_stop_while_the_command_imports_exits_130_with_its_line(tmp_path, signum, entry):
+    """Stopped while Python imports numpy, before the command line is parsed (the first
+    ~0.3 s): exit 130 and the one line, not a traceback (SIGINT) or a silent end (SIGTERM).
+    ``-X importtime`` tells when numpy is being imported."""
+    start = ([str(Path(sys.executable).with_name("piezofmu"))] if entry == "script"
+             else ["-m", "piezofmu"])
+    process = subprocess.Popen([sys.executable, "-X", "importtime", *start, "simulate",
+                                str(BOUNCE), "--out", str(tmp_path / "out"), "-q"],
+                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               text=True)
+    try:
+        lines = []
+        for line in process.stderr:
+            lines.append(line)
+            if line.rsplit("|", 1)[-1].strip().startswith("numpy"):
+                process.send_signal(signum)
+                break
+        _, rest = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    said = [line for line in lines + rest.splitlines(keepends=True)
+            if not line.startswith("import time:")]
+    name = signal.Signals(signum).name
+    assert process.returncode == 130, "".join(said)
+    assert said == [f"piezofmu: simulate interrupted by {name}\n"]
+    assert not (tmp_path / "out").exists()

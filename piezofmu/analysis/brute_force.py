@@ -199,7 +199,7 @@ def brute_force(config, f_from: float, f_to: float, points: int, transient: int 
     if workers <= 1:
         results = [_sweep(*job) for job in jobs]
     else:
-        from ..run.outputs import stop_workers, worker_signals
+        from ..run.signals import stop_workers, worker_signals
         # a stop (Ctrl-C, SIGTERM) is the parent's: it ends the workers, not waits for them
         pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_signals)
         try:

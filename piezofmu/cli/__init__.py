@@ -2,19 +2,22 @@
 
 Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 130 stopped
 by Ctrl-C or SIGTERM (one line naming what was interrupted), 1 a sweep with failed points or
-another failure."""
+another failure.
+
+``main`` installs the signal handler first and imports the commands' modules under it
+(numpy, scipy and fmpy take ~0.3 s): this module imports nothing heavy, so a stop at any
+time after Python has started is a stop with its one line.
+"""
 import argparse
 import json
 import sys
 from pathlib import Path
 
-from ..run.config import ConfigError, load_config
-
 
 def _overrides(pairs):
     """--set section.key=value (value parsed as TOML: numbers, true/false, "strings");
     an empty value removes the key (to switch excitation.kind, say)."""
-    from ..run.config import tomllib
+    from ..run.config import ConfigError, tomllib
     out = {}
     for pair in pairs or []:
         key, sep, value = pair.partition("=")
@@ -39,6 +42,7 @@ def cmd_build(args):
 
 
 def cmd_simulate(args):
+    from ..run.config import load_config
     from ..run.simulation import simulate
     config = load_config(args.config, _overrides(args.set))
     result = simulate(config, out_dir=args.out, fmu_dir=args.fmu_dir,
@@ -103,6 +107,7 @@ def cmd_demo(args):
 
 def cmd_export_ssp(args):
     from ..packaging import ssp
+    from ..run.config import ConfigError, load_config
     config = load_config(args.config, _overrides(args.set))
     try:
         path = ssp.export_ssp(config, args.out, fmu_dir=args.fmu_dir,
@@ -205,7 +210,7 @@ def parser():
 
 def interrupted_line(command: str, stop: KeyboardInterrupt) -> str:
     """The one line of a command stopped by SIGINT/SIGTERM: what was interrupted, where,
-    and where what was simulated is written (``run.outputs.Interrupted``)."""
+    and where what was simulated is written (``run.signals.Interrupted``)."""
     message = str(stop) or f"{command} interrupted"
     run, folder = getattr(stop, "run", None), getattr(stop, "folder", None)
     if command != "simulate" and not message.startswith(f"{command} "):
@@ -213,10 +218,29 @@ def interrupted_line(command: str, stop: KeyboardInterrupt) -> str:
     return f"piezofmu: {message}" + (f"; what was simulated is in {folder}" if folder else "")
 
 
+def _named_command(argv) -> str:
+    """The command a command line names, before it is parsed: its first word."""
+    return next((word for word in argv if not word.startswith("-")), "piezofmu")
+
+
 def main(argv=None) -> int:
+    """The ``piezofmu`` command; its exit code (the module doc)."""
+    from ..run.signals import interrupt_on_signals
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        with interrupt_on_signals(_named_command(argv)):    # before the slow imports
+            return run_command(parser().parse_args(argv))
+    except KeyboardInterrupt as stop:   # while importing (run_command handles the rest)
+        print(interrupted_line(_named_command(argv), stop), file=sys.stderr)
+        return 130
+
+
+def run_command(args) -> int:
+    """Run a parsed command under the CLI's signal handler: its exit code, with one line on
+    stderr for bad input, an FMU error, a stop or another failure (the module doc)."""
+    from ..run.config import ConfigError
+    from ..run.signals import interrupt_on_signals
     from .checks import check_paths
-    from ..run.outputs import interrupt_on_signals
-    args = parser().parse_args(argv)
     try:
         with interrupt_on_signals(args.command):
             check_paths(args)
@@ -224,7 +248,7 @@ def main(argv=None) -> int:
     except ConfigError as error:
         print(f"piezofmu: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as stop:   # SIGINT or SIGTERM (run.outputs.interrupt_on_signals)
+    except KeyboardInterrupt as stop:   # SIGINT or SIGTERM (run.signals.interrupt_on_signals)
         print(interrupted_line(args.command, stop), file=sys.stderr)
         return 130
     except OSError as error:            # a path the checks could not foresee

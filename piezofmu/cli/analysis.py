@@ -4,7 +4,6 @@
 runs them on their own (``python -m piezofmu.cli.analysis periodic ...``). Exit codes:
 0 success, 2 bad input or no orbit found (one line on stderr), 1 a failed run.
 """
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -225,19 +224,10 @@ cmd_periodic = _guarded(cmd_periodic)
 cmd_bifurcation = _guarded(cmd_bifurcation)
 
 
-def parser():
-    p = argparse.ArgumentParser(prog="piezofmu", description=__doc__)
-    add_commands(p.add_subparsers(dest="command", required=True))
-    return p
-
-
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
-    try:
-        return args.run(args)
-    except Exception as error:      # pragma: no cover - an unexpected failure
-        print(f"piezofmu: run failed: {type(error).__name__}: {error}", file=sys.stderr)
-        return 1
+    """``python -m piezofmu.cli.analysis periodic|bifurcation ...``: ``piezofmu ...``."""
+    from . import main as cli_main
+    return cli_main(argv)
 
 
 if __name__ == "__main__":

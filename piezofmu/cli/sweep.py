@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 from ..run.config import ConfigError
-from ..studies.sweep import SweepError, plot_sweep, run_sweep
+from ..studies.sweep import plot_sweep, run_sweep
 from ..studies.sweep.grid import _check_key, axis_values
 
 
@@ -156,27 +156,10 @@ def add_sweep_command(subparsers, parents=None):
 
 
 def main(argv=None) -> int:
-    """``python -m piezofmu.cli.sweep CONFIG --param KEY ...`` (the ``sweep`` command alone)."""
+    """``python -m piezofmu.cli.sweep CONFIG --param KEY ...``: ``piezofmu sweep ...``."""
+    from . import main as cli_main
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] != ["sweep"]:
-        argv = ["sweep", *argv]
-    p = argparse.ArgumentParser(prog="python -m piezofmu.cli.sweep")
-    add_sweep_command(p.add_subparsers(dest="command", required=True))
-    args = p.parse_args(argv)
-    from ..run.outputs import interrupt_on_signals
-    try:
-        with interrupt_on_signals("sweep"):
-            return args.run(args)
-    except ConfigError as error:
-        print(f"piezofmu: error: {error}", file=sys.stderr)
-        return 2
-    except SweepError as error:
-        print(f"piezofmu: error: {error}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt as stop:       # outside run_sweep: plotting, say
-        from . import interrupted_line
-        print(interrupted_line("sweep", stop), file=sys.stderr)
-        return 130
+    return cli_main(argv if argv[:1] == ["sweep"] else ["sweep", *argv])
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from . import checkpoint, export, guards, outputs
+from . import checkpoint, export, guards, outputs, signals
 from ..packaging.cache import ensure_fmus
 from .config import load_config
 from .excitation import sine_period
@@ -73,7 +73,7 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     non-finite state ends the run; what was simulated until then is kept and written, and
     ``Result.error`` says why. ``run.outputs``: the folder is locked, and summary.json says
     ``"complete": false`` until the run has ended; SIGINT/SIGTERM end the run the same way,
-    then raise ``outputs.Interrupted`` (a KeyboardInterrupt carrying the Result). A run
+    then raise ``signals.Interrupted`` (a KeyboardInterrupt carrying the Result). A run
     whose timeseries would exceed ``max_output_gb`` (default 1) is refused (ConfigError).
     """
     if not isinstance(config, dict):
@@ -83,11 +83,11 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     if config["output"]["record"] == "full":
         guards.check_output_size(config, max_output_gb)
     with outputs.RunFolder(out_dir, {"label": label}) as folder, \
-            outputs.stop_signals() as stop:
+            signals.stop_signals() as stop:
         result = _run(config, out_dir, ensure_fmus(fmu_dir), progress, label, resume, folder,
                       stop)
     if result.summary.get("interrupted"):
-        raise outputs.Interrupted(result.error, result, label, out_dir)
+        raise signals.Interrupted(result.error, result, label, out_dir)
     return result
 
 
@@ -171,7 +171,7 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
             master.run(sim["stop_time_s"], on_step=on_step, resume=bool(saved))
         except (FmuError, guards.NonFiniteState) as failure:
             error = str(failure)
-        except outputs.StopRequested as request:
+        except signals.StopRequested as request:
             error = interrupted = str(request)
             recorder.row(master, "interrupted")     # the timeseries reaches the stop
         finally:

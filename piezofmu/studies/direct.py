@@ -11,7 +11,7 @@ from fmpy import simulate_fmu
 
 from ..cosim.instance import FmuInstance
 from ..cosim.master import to_breakpoint
-from ..run.outputs import Interrupted, StopRequested, stop_signals
+from ..run.signals import Interrupted, StopRequested, stop_signals
 
 
 def run(fmu_path, frequency_hz: float, amplitude_m: float, resistance_ohm: float,
@@ -19,7 +19,7 @@ def run(fmu_path, frequency_hz: float, amplitude_m: float, resistance_ohm: float
     """Simulate ``periods`` excitation periods; returns a dict with the last ten periods'
     voltage amplitude (V), peak power (W) and average power (W), and their record
     (``time`` in s, ``voltage`` in V: numpy arrays). SIGINT/SIGTERM stop it between
-    communication steps (``run.outputs.stop_signals``) and raise ``Interrupted``."""
+    communication steps (``run.signals.stop_signals``) and raise ``Interrupted``."""
     start = {"parameters_from": "geometry", "base_excited": True,
              "base_amplitude": amplitude_m, "base_frequency": frequency_hz,
              "resistance": resistance_ohm, **(parameters or {})}

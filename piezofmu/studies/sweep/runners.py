@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ...packaging.versions import file_digest
 from ...run.config import ConfigError
-from ...run.outputs import stop_workers
+from ...run.signals import stop_workers
 
 RESULT_COLUMNS = ("average_power_w", "energy_j", "impacts", "peak_voltage_v", "error",
                   "warnings")
@@ -112,7 +112,7 @@ def _ignore_sigint(parent: int | None = None, warm_queue=None):
     and it ends without the interpreter's teardown (``_exit_without_teardown``). Then,
     with a ``warm_queue`` (``start_local``), its ``_warm_up``: once in each process,
     before any task."""
-    from ...run.outputs import worker_signals
+    from ...run.signals import worker_signals
     worker_signals()        # first: the imports below take a while, and a stop may come
     from multiprocessing import util
     from ...cosim import instance
