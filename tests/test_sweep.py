@@ -308,9 +308,11 @@ def test_bad_key_or_range_fails_before_any_work(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"simulation\.stop_tim\b"):
         run_sweep(CONFIG, [("excitation.frequency_hz", [5.0])], results,
                   overrides={"simulation.stop_tim": 1.0}, progress=False)
-    # the results file's size guard is the API's, not only the CLI's: 2 x 3 points
-    with pytest.raises(ConfigError, match=r"^--points: 6 sweep points \(sweep\.csv about "
-                                          r"1\.44e-06 GB.* exceed the limit of 1e-06 GB"):
+    # the results file's size guard is the API's, not only the CLI's: 2 x 3 points; its
+    # message names run_sweep's parameters (the CLI's name its options: test_outputs.py)
+    with pytest.raises(ConfigError, match=r"^axes: 6 sweep points \(sweep\.csv about "
+                                          r"1\.44e-06 GB.* exceed the limit of 1e-06 GB: "
+                                          r"fewer points, or raise max_output_gb$"):
         run_sweep(CONFIG, [("excitation.frequency_hz", [5.0, 6.0]),
                            ("contact.gap_m", [0.001, 0.002, 0.003])], results,
                   overrides=SHORT, progress=False, max_output_gb=1e-6)

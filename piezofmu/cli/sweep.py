@@ -43,7 +43,7 @@ def _axes_from_args(args) -> list:
     if args.param2 is not None and args.points2 is not None:
         counts.append(_count(args.points2, "--points2"))
     # run_sweep refuses an oversized grid too; here before the axes' values are made
-    check_sweep_size(math.prod(counts), args.max_output_gb)
+    check_sweep_size(math.prod(counts), args.max_output_gb, cli=True)
     axes = [(args.param, axis_values(*_range(args), counts[0], args.log, args.param))]
     second = (args.start2, args.stop2, args.points2)
     if args.param2 is None:

@@ -67,10 +67,10 @@ def output_estimate(config: dict) -> tuple[int, int]:
     return rows, rows * _TIMESERIES_COLUMNS * _BYTES_PER_VALUE
 
 
-def _limit(max_output_gb) -> float:
+def _limit(max_output_gb, name: str = "--max-output-gb") -> float:
     gb = DEFAULT_MAX_OUTPUT_GB if max_output_gb is None else float(max_output_gb)
     if not (math.isfinite(gb) and gb > 0.0):
-        raise ConfigError(f"--max-output-gb must be a number > 0, got {max_output_gb!r}")
+        raise ConfigError(f"{name} must be a number > 0, got {max_output_gb!r}")
     return gb
 
 
@@ -85,15 +85,19 @@ def check_output_size(config: dict, max_output_gb=None):
             f"raise simulation.output_interval_s, shorten the run, or raise --max-output-gb")
 
 
-def check_sweep_size(points: int, max_output_gb=None):
-    """Refuse a sweep of more points than a results file of ``max_output_gb`` holds."""
-    gb = _limit(max_output_gb)
+def check_sweep_size(points: int, max_output_gb=None, cli: bool = False):
+    """Refuse a sweep of more points than a results file of ``max_output_gb`` holds. The
+    message names what the caller gave: ``run_sweep``'s parameters, or with ``cli`` the
+    command's options (``piezofmu sweep`` checks before it calls run_sweep)."""
+    points_name, limit_name = ("--points", "--max-output-gb") if cli else \
+        ("axes", "max_output_gb")
+    gb = _limit(max_output_gb, limit_name)
     size = points * _BYTES_PER_SWEEP_ROW
     if size > gb * 1e9:
         raise ConfigError(
-            f"--points: {points:.4g} sweep points (sweep.csv about {size / 1e9:.3g} GB, one "
-            f"simulation each) exceed the limit of {gb:g} GB: fewer points, or raise "
-            f"--max-output-gb")
+            f"{points_name}: {points:.4g} sweep points (sweep.csv about {size / 1e9:.3g} GB, "
+            f"one simulation each) exceed the limit of {gb:g} GB: fewer points, or raise "
+            f"{limit_name}")
 
 
 def config_warnings(config: dict, models: dict) -> list[str]:
