@@ -219,9 +219,10 @@ class CoupledSystem:
 
     # --- helpers -----------------------------------------------------------------------
     def generator(self, t: float) -> np.ndarray:
-        """(s, c) at time t."""
-        wt = self.omega * t
-        return self.amplitude * np.array([math.sin(wt), math.cos(wt)])
+        """(s, c) at time t: the beams' own sine base (``physics.base_motion.SineBase``)."""
+        y = np.empty(2)
+        self.driving.base.write_generator(y, 0, t)
+        return y
 
     def augment(self, x, t: float) -> np.ndarray:
         return np.concatenate([np.asarray(x, dtype=float)[:NX], self.generator(t)])
@@ -260,7 +261,7 @@ class CoupledSystem:
         """Controlled mode: do the tips overlap at time t (always True otherwise)?"""
         if self.mode != "controlled":
             return True
-        return self.controller.engaged(self.amplitude * math.sin(self.omega * t))
+        return self.controller.engaged(self.driving.base.motion(t)[0])
 
     def engagement_phases(self):
         """Controlled mode: engaged intervals of one excitation period as a list of
