@@ -32,7 +32,6 @@ Each figure is the best batch mean of ``--repeat`` batches of ``--batch`` calls 
 machine is shared: the best batch is the least disturbed).
 """
 import itertools
-import time
 
 import timing
 from piezofmu.cosim.instance import FmuInstance
@@ -67,23 +66,6 @@ def step_paths(inst, sub):
     }
 
 
-def best_part_us(parts, batch: int, repeat: int) -> list:
-    """The best batch mean (us) of each of the calls ``parts`` made in turn (one round:
-    all of them; each timed alone, and the round in the last item)."""
-    clock, best = time.perf_counter, [float("inf")] * (len(parts) + 1)
-    for _ in range(repeat):
-        totals = [0.0] * (len(parts) + 1)
-        for _ in range(batch):
-            start = clock()
-            for i, part in enumerate(parts):
-                before = clock()
-                part()
-                totals[i] += clock() - before
-            totals[-1] += clock() - start
-        best = [min(b, t / batch) for b, t in zip(best, totals)]
-    return [1e6 * b for b in best]
-
-
 def raw_reader(inst, names):
     """One fmi2GetReal of ``names`` into preallocated ctypes arrays (status checked)."""
     from fmpy.fmi2 import fmi2Real, fmi2ValueReference
@@ -105,9 +87,9 @@ def patterns(inst, batch: int, repeat: int) -> dict:
     """{label: figure line} of the two patterns of the module doc."""
     outputs = real_outputs(inst)
     read_all, read_tips = raw_reader(inst, outputs), raw_reader(inst, ["z", "zdot"])
-    step, read = best_part_us([lambda: inst.step(H), read_all], batch, repeat)[:2]
+    step, read = timing.best_batch_us([lambda: inst.step(H), read_all], batch, repeat)[:2]
     saved, fresh = inst.get_state(), itertools.count(10**6)
-    restore, trial_step, trial_read, whole = best_part_us(
+    restore, trial_step, trial_read, whole = timing.best_batch_us(
         [lambda: inst.set_state(saved), lambda: inst.step(H * (1 + 1e-9 * next(fresh))),
          read_tips], batch, repeat)
     inst.free_state(saved)
@@ -151,7 +133,7 @@ def main(argv=None):
     figures, calls, lines = {}, {}, {}
 
     def measure(fn):
-        return timing.best_batch_us(fn, args.batch, args.repeat)
+        return timing.best_batch_us([fn], args.batch, args.repeat)[0]
     for key, name in (("driving", "DrivingBeam"), ("piezo", "PiezoBimorph")):
         inst = FmuInstance(fmu_dir / f"{name}.fmu", key, params[key])
         sub = models[key]

@@ -18,16 +18,29 @@ def best_of_interleaved(runs, *fns):
     return best, values
 
 
-def best_batch_us(fn, batch: int, repeat: int) -> float:
-    """The best mean time (us) of one call of ``fn`` over ``repeat`` batches of ``batch``
-    calls (on a shared machine the best batch is the least disturbed)."""
-    best = float("inf")
+def best_batch_us(parts, batch: int, repeat: int) -> list:
+    """The best mean time (us) over ``repeat`` batches of ``batch`` rounds (on a shared
+    machine the best batch is the least disturbed) of a round, one call of each of
+    ``parts`` in turn: [each call timed alone, ..., the whole round]. With one part there is
+    no clock inside the round, and both figures are the call's."""
+    clock, alone = time.perf_counter, len(parts) == 1
+    best = [float("inf")] * (len(parts) + 1)
     for _ in range(repeat):
-        start = time.perf_counter()
+        totals = [0.0] * (len(parts) + 1)
+        start = clock()
         for _ in range(batch):
-            fn()
-        best = min(best, (time.perf_counter() - start) / batch)
-    return 1e6 * best
+            if alone:
+                parts[0]()
+                continue
+            for i, part in enumerate(parts):
+                before = clock()
+                part()
+                totals[i] += clock() - before
+        totals[-1] = clock() - start
+        if alone:
+            totals[0] = totals[-1]
+        best = [min(b, t / batch) for b, t in zip(best, totals)]
+    return [1e6 * b for b in best]
 
 
 def bare_loop(fmu_dir, fmus, steps: int, h: float) -> float:
