@@ -196,3 +196,48 @@ def test_an_fmu_rewritten_in_place_with_its_times_kept_is_a_new_version(tmp_path
     broken[len(second) // 3] ^= 0xFF
     _rewrite_in_place(fmu, bytes(broken), old)
     assert not cache.fmu_is_usable(fmu)
+
+
+_HOLD = ("import sys, time\nfrom pathlib import Path\nfrom piezofmu.packaging import cache\n"
+         "cache._hold(Path(sys.argv[1]))\nprint('held', flush=True)\ntime.sleep(300)\n")
+
+
+def test_a_build_removes_the_superseded_cache_folders_that_nobody_uses(tmp_path, fmu_dir,
+                                                                         monkeypatch):
+    """A build into the cache (sources of a new hash) removes the folders of older builds
+    and what a killed removal left, but not a folder that a running process holds (it uses
+    those FMUs), nor the folder this process holds (ensure_fmus took it)."""
+    monkeypatch.delenv("PIEZOFMU_FMU_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(cache.fmu_build, "build_one",       # a build in a blink: a copy
+                        lambda name, out: shutil.copy2(fmu_dir / f"{name}.fmu",
+                                                       Path(out) / f"{name}.fmu"))
+    root = tmp_path / "piezofmu" / "fmus"
+    unused, used = root / "0123456789ab", root / "ba9876543210"
+    leftover, other = root / ".removing-1-abcdefabcdef", root / "not-a-build"
+    for folder in (unused, used, leftover, other):
+        _managed_copy(fmu_dir, folder)
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(used)], cwd=ROOT,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        current = ensure_fmus()
+        assert current == root / cache.fmu_build.source_hash()
+        assert sorted(p.name for p in root.iterdir()) == sorted([current.name, used.name,
+                                                                 other.name])
+        assert (used / "PiezoBimorph.fmu").is_file()
+        remover = subprocess.run([sys.executable, "-c", "import sys\nfrom pathlib import Path"
+                                  "\nfrom piezofmu.packaging import cache\n"
+                                  "cache._remove_unused(Path(sys.argv[1]))", str(current)],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert remover.returncode == 0, remover.stderr
+        assert not _missing_any(current)        # held here: not removed
+    finally:
+        holder.kill()
+        holder.wait()
+    cache._remove_superseded(current)           # its holder has ended: removed now
+    assert sorted(p.name for p in root.iterdir()) == sorted([current.name, other.name])
+
+
+def _missing_any(folder: Path) -> bool:
+    return not all((folder / f"{name}.fmu").is_file() for name in cache.fmu_build.FMUS)

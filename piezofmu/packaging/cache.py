@@ -10,8 +10,14 @@ into) holds ``.extracted/``: one persistent extraction per FMU file content, nam
 ``<Model>-<sha256[:16]>`` (``persistent_extraction``; ``cosim.library`` makes it), so that
 a process does not unzip and compile the bundled sources again. When a build is made, the
 extractions of FMU files no longer in the folder are removed (``_remove_old_extractions``).
+
+Every process that uses the default cache holds a shared lock on its folder's
+``.in-use.lock`` for its life (``_hold``, in ``ensure_fmus``). A build into the cache removes
+the folders of other source hashes (older builds, ~7 MB each) whose in-use and build locks
+it can take exclusively, that is, that no running process uses (``_remove_superseded``).
 """
 import os
+import re
 import shutil
 import zipfile
 import zlib
@@ -29,6 +35,11 @@ except ImportError:     # Windows: builds are not locked (documented as untested
 
 EXTRACTED = ".extracted"
 PART_PREFIX = ".part-"      # + pid: an extraction being made (renamed when whole)
+BUILD_LOCK = ".build.lock"  # exclusive while a process builds into the folder
+IN_USE = ".in-use.lock"     # shared by every process that uses the cache folder (_hold)
+_REMOVING = ".removing-"    # + pid + hash: a superseded cache folder being deleted
+_SOURCE_HASH = re.compile(r"[0-9a-f]{12}")      # a cache folder's name (build.source_hash)
+_held: dict = {}            # cache folder -> its open in-use lock file, for this process
 
 
 def fmu_cache_dir() -> Path:
@@ -103,7 +114,7 @@ def _build_lock(fmu_dir: Path):
     if fcntl is None:
         yield
         return
-    with open(fmu_dir / ".build.lock", "a") as handle:
+    with open(fmu_dir / BUILD_LOCK, "a") as handle:
         fcntl.flock(handle, fcntl.LOCK_EX)
         try:
             yield
@@ -115,30 +126,88 @@ def _missing(fmu_dir: Path) -> list[str]:
     return [name for name in fmu_build.FMUS if not fmu_is_usable(fmu_dir / f"{name}.fmu")]
 
 
+def _hold(folder: Path):
+    """Take the shared in-use lock of the cache folder ``folder`` (made if missing, with
+    ``.extracted/``) for the rest of this process (its forked children share it): a build
+    of other sources removes only folders that nobody holds (``_remove_superseded``)."""
+    while True:
+        try:
+            (folder / EXTRACTED).mkdir(parents=True, exist_ok=True)
+            handle = open(folder / IN_USE, "a")
+        except FileNotFoundError:      # removed between the two: make it again
+            continue
+        except PermissionError:        # a read-only cache: its FMUs are extracted per
+            _held[folder] = None       # process, and this process cannot remove it
+            return
+        if fcntl is not None:
+            fcntl.flock(handle, fcntl.LOCK_SH)     # waits while a remover holds it
+            try:
+                held = os.fstat(handle.fileno()).st_ino == os.stat(folder / IN_USE).st_ino
+            except FileNotFoundError:
+                held = False
+            if not held:                # removed while this process waited: make it again
+                handle.close()
+                continue
+        _held[folder] = handle
+        return
+
+
+def _remove_superseded(current: Path):
+    """After a build into the per-source-hash cache: remove the folders of other sources'
+    builds (~7 MB each) that no process holds (``_hold``; a builder holds it too), and what
+    a killed remover left."""
+    if fcntl is None or os.environ.get("PIEZOFMU_FMU_DIR"):
+        return
+    for folder in current.parent.iterdir():
+        if folder.name.startswith(_REMOVING):
+            shutil.rmtree(folder, ignore_errors=True)
+        elif folder != current and _SOURCE_HASH.fullmatch(folder.name) and folder.is_dir():
+            _remove_unused(folder)
+
+
+def _remove_unused(folder: Path):
+    """Remove ``folder`` unless a process holds its in-use or build lock: renamed away
+    while both are held exclusively (a process that waits to hold it sees it gone and
+    makes a new one), then deleted."""
+    try:
+        with open(folder / IN_USE, "a") as in_use, open(folder / BUILD_LOCK, "a") as build:
+            for handle in (in_use, build):
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            doomed = folder.with_name(f"{_REMOVING}{os.getpid()}-{folder.name}")
+            os.rename(folder, doomed)
+    except OSError:         # held (BlockingIOError), or removed by another process
+        return
+    shutil.rmtree(doomed, ignore_errors=True)
+
+
 def ensure_fmus(fmu_dir: Path | None = None) -> Path:
-    """Build the FMUs into ``fmu_dir`` (default: the cache) unless they are there, whole."""
+    """Build the FMUs into ``fmu_dir`` (default: the cache, held in use by this process)
+    unless they are there, whole."""
     default = not fmu_dir
     fmu_dir = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
+    if default and fmu_dir not in _held:
+        _hold(fmu_dir)      # a cache made before the persistent extractions gets them too
     if not _missing(fmu_dir):
-        if default:         # a cache made before the persistent extractions gets them
-            try:
-                (fmu_dir / EXTRACTED).mkdir(exist_ok=True)
-            except PermissionError:
-                pass        # a read-only cache: its FMUs are extracted per process
         return fmu_dir
     (fmu_dir / EXTRACTED).mkdir(parents=True, exist_ok=True)
     with _build_lock(fmu_dir):
         for name in _missing(fmu_dir):      # again: another process may have built them
             fmu_build.build_one(name, fmu_dir)
         _remove_old_extractions(fmu_dir)
+        if default:
+            _remove_superseded(fmu_dir)
     return fmu_dir
 
 
 def build_fmus(out_dir=None) -> list[Path]:
     """Build every FMU into ``out_dir`` (default: the cache the runs use); the paths."""
     out = Path(out_dir) if out_dir else fmu_cache_dir()
+    if not out_dir:
+        _hold(out)
     (out / EXTRACTED).mkdir(parents=True, exist_ok=True)
     with _build_lock(out):
         built = fmu_build.build_all(out)
         _remove_old_extractions(out)
+        if not out_dir:
+            _remove_superseded(out)
         return built
