@@ -48,9 +48,20 @@ _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 def source_files() -> list[Path]:
     """Every file that goes into an FMU, in a fixed order."""
-    files = [p for sub in _BUNDLED for p in sorted((PACKAGE / sub).glob("*.py"))]
-    files += sorted(SOURCES.glob("*.py")) + sorted((SOURCES / "shim").glob("*.c"))
-    return files
+    return [Path(path) for path in _source_paths()]
+
+
+#: (folder, suffix) of the files that go into an FMU, in their order
+_SOURCE_FOLDERS = tuple((str(PACKAGE / sub), ".py") for sub in _BUNDLED) + \
+    ((str(SOURCES), ".py"), (str(SOURCES / "shim"), ".c"))
+
+
+def _source_paths() -> list[str]:
+    """``source_files`` as strings (every run asks, through ``source_hash``: os.scandir and
+    no Path objects, a fifth of the cost of pathlib's glob)."""
+    return [path for folder, suffix in _SOURCE_FOLDERS
+            for path in sorted(entry.path for entry in os.scandir(folder)
+                               if entry.name.endswith(suffix))]
 
 
 _hashes: dict = {}     # the sources' (path, version) -> their hash, in this process
@@ -59,12 +70,11 @@ _hashes: dict = {}     # the sources' (path, version) -> their hash, in this pro
 def source_hash() -> str:
     """Short SHA-256 over the bundled sources (names and contents); computed once per
     settled version of the files (``versions``), as every run asks."""
-    files = source_files()
-    signature = tuple((str(path), file_version(path)) for path in files)
+    signature = tuple((path, file_version(path)) for path in _source_paths())
     short = _hashes.get(signature)
     if short is None:
         digest = hashlib.sha256()
-        for path in files:
+        for path in map(Path, (path for path, _ in signature)):
             digest.update(path.relative_to(ROOT).as_posix().encode())
             digest.update(path.read_bytes())
         short = digest.hexdigest()[:12]

@@ -46,7 +46,8 @@ def fmu_cache_dir() -> Path:
     """Where built FMUs are kept: $PIEZOFMU_FMU_DIR, else a per-source-hash user cache."""
     if os.environ.get("PIEZOFMU_FMU_DIR"):
         return Path(os.environ["PIEZOFMU_FMU_DIR"])
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    base = os.environ.get("XDG_CACHE_HOME")        # (the home folder only if unset)
+    base = Path(base) if base is not None else Path.home() / ".cache"
     return base / "piezofmu" / "fmus" / fmu_build.source_hash()
 
 
