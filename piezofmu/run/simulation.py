@@ -73,7 +73,7 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     non-finite state ends the run; what was simulated until then is kept and written, and
     ``Result.error`` says why. ``run.outputs``: the folder is locked, and summary.json says
     ``"complete": false`` until the run has ended; SIGINT/SIGTERM end the run the same way,
-    then raise ``signals.Interrupted`` (a KeyboardInterrupt carrying the Result). A run
+    then raise ``run.signals.Interrupted`` (a KeyboardInterrupt carrying the Result). A run
     whose timeseries would exceed ``max_output_gb`` (default 1) is refused (ConfigError).
     """
     if not isinstance(config, dict):
