@@ -1,11 +1,16 @@
 """The persistent FMU extraction of a cache folder (cosim.library, packaging.cache): one
 folder per FMU file content, made atomically by whichever process comes first, reused by
 the others unmodified, and removed once its FMU file is no longer in the folder."""
+import io
 import os
 import shutil
 import subprocess
 import sys
+import time
+import zipfile
 from pathlib import Path
+
+import pytest
 
 from piezofmu.packaging import cache
 from piezofmu.packaging.cache import EXTRACTED, ensure_fmus, persistent_extraction
@@ -133,3 +138,106 @@ def test_an_fmu_in_a_managed_folder_given_by_a_relative_path_instantiates(tmp_pa
     run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True,
                          text=True, timeout=120)
     assert run.returncode == 0, run.stderr
+
+
+def _variant(source: Path, tag: str) -> bytes:
+    """The FMU's bytes with its model description tagged ``tag``: every tag gives the same
+    size (the description is stored uncompressed, the tag padded to the text it replaces)."""
+    text = b"Piezoelectric bimorph"
+    out = io.BytesIO()
+    with zipfile.ZipFile(source) as src, zipfile.ZipFile(out, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":
+                data = data.replace(text, f"variant {tag}".encode().ljust(len(text)))
+                info.compress_type = zipfile.ZIP_STORED
+            dst.writestr(info, data)
+    return out.getvalue()
+
+
+def _rewrite_in_place(path: Path, content: bytes, mtime_ns: int):
+    """New content into the same inode, its mtime set back (a copy keeping times does so)."""
+    with open(path, "r+b") as handle:
+        handle.write(content)
+        handle.truncate()
+    os.utime(path, ns=(mtime_ns, mtime_ns))
+
+
+@pytest.mark.parametrize("managed", [True, False], ids=["managed", "own folder"])
+def test_an_fmu_rewritten_in_place_with_its_times_kept_is_a_new_version(tmp_path, fmu_dir,
+                                                                        monkeypatch, managed):
+    """In one process, an FMU file rewritten in place with the same size and inode, its
+    mtime set back with os.utime: its check, its extraction and its model description are
+    those of the new content (the caches key a file version by ctime too). Every version
+    counts as settled at once, so the caches keep what they found."""
+    from piezofmu.cosim import library
+    monkeypatch.setattr("piezofmu.packaging.versions.SETTLED_S", -1.0)
+    folder = tmp_path / "fmus"
+    (folder / EXTRACTED).mkdir(parents=True) if managed else folder.mkdir()
+    fmu, old = folder / "PiezoBimorph.fmu", time.time_ns() - 3600 * 10**9
+    first, second = (_variant(fmu_dir / "PiezoBimorph.fmu", tag) for tag in "AB")
+    fmu.write_bytes(first)
+    os.utime(fmu, ns=(old, old))
+    before = os.stat(fmu)
+    assert cache.fmu_is_usable(fmu)
+    assert library._description(fmu).description.startswith("variant A")
+    extraction = Path(library._unzipped(fmu)) / "modelDescription.xml"
+    assert b"variant A" in extraction.read_bytes()
+
+    _rewrite_in_place(fmu, second, old)
+    after = os.stat(fmu)
+    assert (after.st_ino, after.st_size, after.st_mtime_ns) == \
+        (before.st_ino, before.st_size, before.st_mtime_ns)
+    assert library._description(fmu).description.startswith("variant B")
+    extraction = Path(library._unzipped(fmu)) / "modelDescription.xml"
+    assert b"variant B" in extraction.read_bytes()
+
+    broken = bytearray(second)      # a byte of the bundled library: its CRC fails
+    broken[len(second) // 3] ^= 0xFF
+    _rewrite_in_place(fmu, bytes(broken), old)
+    assert not cache.fmu_is_usable(fmu)
+
+
+_HOLD = ("import sys, time\nfrom pathlib import Path\nfrom piezofmu.packaging import cache\n"
+         "cache._hold(Path(sys.argv[1]))\nprint('held', flush=True)\ntime.sleep(300)\n")
+
+
+def test_a_build_removes_the_superseded_cache_folders_that_nobody_uses(tmp_path, fmu_dir,
+                                                                         monkeypatch):
+    """A build into the cache (sources of a new hash) removes the folders of older builds
+    and what a killed removal left, but not a folder that a running process holds (it uses
+    those FMUs), nor the folder this process holds (ensure_fmus took it)."""
+    monkeypatch.delenv("PIEZOFMU_FMU_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(cache.fmu_build, "build_one",       # a build in a blink: a copy
+                        lambda name, out: shutil.copy2(fmu_dir / f"{name}.fmu",
+                                                       Path(out) / f"{name}.fmu"))
+    root = tmp_path / "piezofmu" / "fmus"
+    unused, used = root / "0123456789ab", root / "ba9876543210"
+    leftover, other = root / ".removing-1-abcdefabcdef", root / "not-a-build"
+    for folder in (unused, used, leftover, other):
+        _managed_copy(fmu_dir, folder)
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(used)], cwd=ROOT,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        current = ensure_fmus()
+        assert current == root / cache.fmu_build.source_hash()
+        assert sorted(p.name for p in root.iterdir()) == sorted([current.name, used.name,
+                                                                 other.name])
+        assert (used / "PiezoBimorph.fmu").is_file()
+        remover = subprocess.run([sys.executable, "-c", "import sys\nfrom pathlib import Path"
+                                  "\nfrom piezofmu.packaging import cache\n"
+                                  "cache._remove_unused(Path(sys.argv[1]))", str(current)],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert remover.returncode == 0, remover.stderr
+        assert not _missing_any(current)        # held here: not removed
+    finally:
+        holder.kill()
+        holder.wait()
+    cache._remove_superseded(current)           # its holder has ended: removed now
+    assert sorted(p.name for p in root.iterdir()) == sorted([current.name, other.name])
+
+
+def _missing_any(folder: Path) -> bool:
+    return not all((folder / f"{name}.fmu").is_file() for name in cache.fmu_build.FMUS)

@@ -5,7 +5,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from . import checkpoint, export, guards, outputs
+from . import checkpoint, export, guards, outputs, signals
 from ..packaging.cache import ensure_fmus
 from .config import load_config
 from .excitation import sine_period
@@ -15,7 +15,7 @@ from ..cosim.record import Recorder
 from .phases import PhaseTracker
 from .result import Result, from_store, open_result
 from .store import RunStore, WindowStatistics, read_columns
-from .wiring import build_models, fmu_parameters
+from .wiring import fmu_parameters, structural_models
 
 FMUS = (("excitation", "BaseExcitation"), ("driving", "DrivingBeam"),
         ("piezo", "PiezoBimorph"), ("controller", "ImpactController"))
@@ -73,7 +73,7 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     non-finite state ends the run; what was simulated until then is kept and written, and
     ``Result.error`` says why. ``run.outputs``: the folder is locked, and summary.json says
     ``"complete": false`` until the run has ended; SIGINT/SIGTERM end the run the same way,
-    then raise ``outputs.Interrupted`` (a KeyboardInterrupt carrying the Result). A run
+    then raise ``run.signals.Interrupted`` (a KeyboardInterrupt carrying the Result). A run
     whose timeseries would exceed ``max_output_gb`` (default 1) is refused (ConfigError).
     """
     if not isinstance(config, dict):
@@ -83,11 +83,11 @@ def simulate(config, out_dir=None, fmu_dir=None, progress=None, label="simulate"
     if config["output"]["record"] == "full":
         guards.check_output_size(config, max_output_gb)
     with outputs.RunFolder(out_dir, {"label": label}) as folder, \
-            outputs.stop_signals() as stop:
+            signals.stop_signals() as stop:
         result = _run(config, out_dir, ensure_fmus(fmu_dir), progress, label, resume, folder,
                       stop)
     if result.summary.get("interrupted"):
-        raise outputs.Interrupted(result.error, result, label, out_dir)
+        raise signals.Interrupted(result.error, result, label, out_dir)
     return result
 
 
@@ -105,8 +105,7 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
     if saved and saved["complete"]:
         return open_finished(out_dir, config)
     folder.start()
-    models = build_models(config)
-    piezo = models["piezo"].model
+    models = structural_models(config)
     instances = {}
     # the controller only where it gates contact: an FMU nobody reads is not stepped
     used = ("driving", "piezo") + (("controller",) if c["mode"] == "controlled" else ())
@@ -127,7 +126,7 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
         probes = {col: (instances[i], var) for col, (i, var) in PROBES.items()
                   if i in instances}
         window = output["window_s"] or _base_period(config)
-        tracker = PhaseTracker(2 * math.pi / piezo.natural_frequency)
+        tracker = PhaseTracker(2 * math.pi / models["piezo"].natural_frequency)
         try:
             store = RunStore(out_dir, _columns(probes), output["record"] == "full",
                              [tracker, WindowStatistics(window)],
@@ -172,13 +171,13 @@ def _run(config, out_dir, fmu_dir, progress, label, resume, folder, stop) -> Res
             master.run(sim["stop_time_s"], on_step=on_step, resume=bool(saved))
         except (FmuError, guards.NonFiniteState) as failure:
             error = str(failure)
-        except outputs.StopRequested as request:
+        except signals.StopRequested as request:
             error = interrupted = str(request)
             recorder.row(master, "interrupted")     # the timeseries reaches the stop
         finally:
             bar.close()
-        ledger = {f"{k}.{name}": instances[k].get(name) for k in ("driving", "piezo")
-                  for name in LEDGER}
+        ledger = {f"{k}.{name}": value for k in ("driving", "piezo")      # one read each
+                  for name, value in zip(LEDGER, instances[k].get(*LEDGER))}
         store.finish(sim["stop_time_s"])
         if saver is not None and error is None:
             saver.save()        # at the end: a run killed while exporting resumes here
