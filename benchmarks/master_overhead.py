@@ -63,8 +63,8 @@ def measured(fmu_dir, config, repeat: int, h: float):
     """Best wall times (s) of the master (its run alone), the communication steps' bare loop
     and the every-doStep replay, the three alternating in each of ``repeat`` rounds (the
     load of a shared machine weighs on all alike); doSteps per FMU; the run's statistics."""
-    stats = simulate(config, progress=False).summary["statistics"]
-    calls = timing.recorded_steps(lambda: simulate(config, progress=False))
+    calls, result = timing.recorded_steps(lambda: simulate(config, progress=False))
+    stats = result.summary["statistics"]
     fns = (lambda: simulate(config, progress=False).summary["statistics"]["wall_time_s"],
            lambda: timing.bare_loop(fmu_dir, beams(config), stats["communication_steps"], h),
            lambda: timing.replay(fmu_dir, beams(config), calls))

@@ -46,9 +46,10 @@ def bare_loop(fmu_dir, fmus, steps: int, h: float) -> float:
     return wall
 
 
-def recorded_steps(run) -> list:
-    """Every doStep that ``run()`` makes, in order, as (instance name, time, h): the calls
-    of a master, rollbacks and event location included (this run is not timed)."""
+def recorded_steps(run) -> tuple:
+    """(calls, what ``run()`` returned): every doStep that it makes, in order, as (instance
+    name, time, h), the calls of a master, rollbacks and event location included (this run
+    is not timed)."""
     calls, step = [], FmuInstance.step
 
     def recording(instance, h):
@@ -56,10 +57,10 @@ def recorded_steps(run) -> list:
         step(instance, h)
     FmuInstance.step = recording
     try:
-        run()
+        value = run()
     finally:
         FmuInstance.step = step
-    return calls
+    return calls, value
 
 
 def replay(fmu_dir, fmus, calls) -> float:
