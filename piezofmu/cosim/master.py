@@ -250,12 +250,17 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         if memo[0] is lower and memo[1] is upper and memo[2] is pending \
                 and memo[3] == self.stroke:
             return memo[4]
-        sign = self.stroke if self.s.mode == "pluck" else 1.0
+        sign = self._direction()
         lz, lv, uz, uv = self._tip_slots
         rate = pending if pending is not None else upper[uv] - lower[lv]
         signed = sign * gap(lower[lz], upper[uz], self.s.rest_gap), sign * rate
         self._signed_memo = (lower, upper, pending, self.stroke, signed)
         return signed
+
+    def _direction(self) -> float:
+        """The direction of approach: +1 (the lower tip strikes upward), or in pluck mode
+        the lower tip's stroke (the sign of the signed gap and of the impact's speed)."""
+        return self.stroke if self.s.mode == "pluck" else 1.0
 
     def _engaged(self) -> bool:
         return bool(self.gate.get("engaged")) if self.gate is not None else True
@@ -514,7 +519,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
 
     # --- impacts ---------------------------------------------------------------------
     def _impact(self):
-        direction = self.stroke if self.s.mode == "pluck" else 1.0
+        direction = self._direction()
         vd, vp = self.lower.get("zdot"), self.upper.get("zdot")
         md, mp = self.lower.get("m_eff"), self.upper.get("m_eff")
         u = direction * (vd - vp)

@@ -184,7 +184,7 @@ class PredictedSteps:
         g0, r0 = self._signed()
         if self._clear_by_bound(g0, r0, h):
             return False                 # far from contact: a clear step, no derivatives
-        polish = 1e-3 * self.s.event_tolerance
+        polish = self._polish()
         if r0 < 0.0 and g0 <= -polish * r0:
             self._impact()               # at the contact (to rounding), closing
             if self.stuck or self._pending_rate is None:
@@ -250,10 +250,9 @@ class PredictedSteps:
         """(start, end, series): the gap's series now and the time up to which its lower
         bound keeps the gap open (looked for over ``_WINDOW_STEPS`` steps of length h);
         None if a derivative is not finite."""
-        sign = self.stroke if self.s.mode == "pluck" else 1.0
         series = GapSeries.of_tips(
             g0, r0, self.lower.output_derivatives("z", self._order),
-            self.upper.output_derivatives("z", self._order), sign)
+            self.upper.output_derivatives("z", self._order), self._direction())
         if not math.isfinite(sum(series.c)):
             return None
         self.derivative_bound = max(self.derivative_bound, series.top)

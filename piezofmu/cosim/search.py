@@ -10,6 +10,7 @@ cubic Hermite interpolant, to far inside ``event_tolerance``; switches that deci
 comes next (engagement, a stroke reversal) are bisected to ``switch_tolerance``.
 """
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
+_POLISH = 1e-3                # of the event tolerance: a zero is placed this far inside it
 
 
 def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
@@ -46,6 +47,11 @@ def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
 class EventSearch:
     """The master's search for contacts and switches inside a step. Uses the master's
     ``_go``, ``_signed``, ``_curvature``, ``_engaged``, ``s`` (settings) and ``stats``."""
+
+    def _polish(self) -> float:
+        """s: a Newton step this short ends a zero's location (a time error grows from
+        impact to impact, so impacts are placed far inside the event tolerance)."""
+        return _POLISH * self.s.event_tolerance
 
     def _dip_possible(self, ga, ra, gb, rb, h) -> bool:
         """Can g, known at both ends of an interval of length h, reach 0 inside it?
@@ -124,7 +130,7 @@ class EventSearch:
         the tolerance (a time error grows from impact to impact) at no extra iteration.
         """
         tol = self.s.event_tolerance
-        polish = 1e-3 * tol
+        polish = self._polish()
         curvature = self._curvature()
         tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
         while True:
