@@ -11,6 +11,7 @@ Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 20 impacts):
     an event search's (``read_few``) reads the tips alone, and an FMU the configuration does
     not use (the controller in bounce mode) is absent; inputs are set in one fmi2SetReal
     whose refusal is named; instances of one FMU share its library, not their state;
+  * an event search reads every point it steps to (no re-step that a rollback follows);
   * the inputs a search point's step passes on (an external base) wait until the FMUs go
     on from there, with the run of passing them on every time;
   * a beam FMU steps the same bits whatever step lengths came before (a state restored in
@@ -101,6 +102,37 @@ def test_inputs_of_search_points_passed_on_lazily_give_the_same_run(fmu_dir, mon
     assert stats["rollbacks"] > 100 and len(eager.impacts) > 5
     assert lazy_count < len(passed) - 100
     same_run(lazy, eager)
+
+
+def test_an_event_search_reads_every_point_it_steps_to(fmu_dir, monkeypatch):
+    """Inside an event search every point the FMUs are rolled back and stepped to is read
+    before the next rollback, but the last, where the search leaves them: a re-step to an
+    interval's end that another rollback follows (a part ruled out by the bound needs
+    the FMUs nowhere) would be a wasted doStep."""
+    calls = []
+    for name in ("_go", "_signed"):
+        original = getattr(Master, name)
+        monkeypatch.setattr(Master, name, lambda self, *args, _call=original, _name=name:
+                            calls.append(_name) or _call(self, *args))
+    search, depth = Master._search, []
+
+    def searching(self, *args):      # one search from its start to its end (not recursions)
+        calls.append("search") if not depth else None
+        depth.append(1)
+        try:
+            return search(self, *args)
+        finally:
+            depth.pop()
+            calls.append("end") if not depth else None
+    monkeypatch.setattr(Master, "_search", searching)
+    config = load_config(CHIRP, {"simulation.stop_time_s": 0.3})
+    run(fmu_dir, config)
+    searches = " ".join(calls).split("search")[1:]
+    assert len(searches) > 50
+    assert sum(1 for s in searches if s.split("end")[0].count("_go") > 2) > 20   # that probe
+    for search in searches:
+        inside = search.split("end")[0].split()
+        assert ("_go", "_go") not in set(zip(inside, inside[1:]))
 
 
 def test_impact_times_match_the_exact_reference(saved_every_step):

@@ -471,7 +471,6 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
                 if hit is not None:
                     self._free(saved)
                     return self._impact()
-                self._go(saved, t0, switch - t0)
             self._free(saved)
             return self._on_switch(not engaged0)
         if enabled0:

@@ -79,33 +79,43 @@ class EventSearch:
     def _search(self, saved, t0, ta, ga, ra, tb, gb, rb):
         """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry.
 
-        Returns the event time with the FMUs there, or None with the FMUs at tb.
+        Returns the event time with the FMUs there, or None with the FMUs at tb: taken back
+        there once, at the end (``_seek`` leaves them where its last point was).
         """
+        hit, at = self._seek(saved, t0, ta, ga, ra, tb, gb, rb, tb)
+        if hit is None and at != tb:
+            self._go(saved, t0, tb - t0)
+        return hit
+
+    def _seek(self, saved, t0, ta, ga, ra, tb, gb, rb, at):
+        """(zero or None, where the FMUs are): ``_search`` of (ta, tb] with the FMUs at time
+        ``at``. Points are reached from the saved state, so a part of the interval ruled
+        out needs the FMUs nowhere: a re-step to its end that another rollback followed
+        would be wasted."""
         if ga <= 0.0 < ra:
-            return self._search_after_contact(saved, t0, ta, ga, ra, tb, gb, rb)
+            return self._seek_after_contact(saved, t0, ta, ga, ra, tb, gb, rb, at)
         if gb < -self.s.gap_tolerance and ga > 0.0:
-            return self._locate(saved, t0, ta, ga, ra, tb, gb, rb)
-        if gb <= 0.0 or not self._dip_possible(ga, ra, gb, rb, tb - ta):
-            return None
-        if tb - ta < _MIN_SEARCH_INTERVAL:
-            return None
+            hit = self._locate(saved, t0, ta, ga, ra, tb, gb, rb)
+            return hit, hit
+        if gb <= 0.0 or not self._dip_possible(ga, ra, gb, rb, tb - ta) \
+                or tb - ta < _MIN_SEARCH_INTERVAL:
+            return None, at
         tm = 0.5 * (ta + tb)
         self._go(saved, t0, tm - t0)
         gm, rm = self._signed()
-        hit = self._search(saved, t0, ta, ga, ra, tm, gm, rm)
+        hit, at = self._seek(saved, t0, ta, ga, ra, tm, gm, rm, tm)
         if hit is not None:
-            return hit
-        self._go(saved, t0, tb - t0)
-        return self._search(saved, t0, tm, gm, rm, tb, gb, rb)
+            return hit, at
+        return self._seek(saved, t0, tm, gm, rm, tb, gb, rb, at)
 
-    def _search_after_contact(self, saved, t0, ta, ga, ra, tb, gb, rb):
-        """Search (ta, tb] when the tips separate at ta (g(ta) ~ 0, g' > 0).
+    def _seek_after_contact(self, saved, t0, ta, ga, ra, tb, gb, rb, at):
+        """``_seek`` of (ta, tb] when the tips separate at ta (g(ta) ~ 0, g' > 0).
 
         The bound g >= g(ta) + g'(ta) t - a t^2 / 2 keeps the gap open up to the peak of
         the bound, t = g'/a; the search restarts from there, where g > 0.
         """
         if gb > 0.0 and not self._dip_possible(ga, ra, gb, rb, tb - ta):
-            return None     # the bounds from both ends keep the gap open: no probe needed
+            return None, at  # the bounds from both ends keep the gap open: no probe needed
         a = self._curvature()
         step = min(ra / a, 0.5 * (tb - ta))
         while True:
@@ -115,10 +125,9 @@ class EventSearch:
             if gp > 0.0:
                 break
             if step < _MIN_SEARCH_INTERVAL:
-                return tp       # closed again at once: contact at tp
+                return tp, tp   # closed again at once: contact at tp
             step *= 0.25
-        self._go(saved, t0, tb - t0)
-        return self._search(saved, t0, tp, gp, rp, tb, gb, rb)
+        return self._seek(saved, t0, tp, gp, rp, tb, gb, rb, tp)
 
     def _locate(self, saved, t0, lo, glo, rlo, hi, ghi, rhi):
         """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi)).
