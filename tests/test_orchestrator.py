@@ -283,6 +283,29 @@ def test_impact_times_independent_of_output_interval(values_runs):
         assert diff <= 1e-11, (dt, diff)   # measured: about 5e-13 s
 
 
+@pytest.mark.parametrize("overrides, count", [
+    ({"simulation.stop_time_s": 2.0}, 17),
+    # the driving tip's second free peak (t = 0.1875 s) is 8.5974 mm above its rest: a
+    # touch about 1 um deep inside the step [0.18, 0.19] s, whose ends have g > 0
+    ({"simulation.stop_time_s": 0.2, "contact.gap_m": 8.5964e-3}, 1)])
+def test_long_steps_find_the_impacts_of_the_exact_reference(fmu_dir, overrides, count):
+    """Model I at 10 ms steps (clear steps under the bound on |g''|, and steps where it
+    cannot rule a contact out, searched) has the impacts of the exact event-driven
+    reference (``EventSimulation``: matrix exponentials of the coupled flow), a grazing
+    touch inside one step included: none missed, each within 1e-12 s (measured 5e-16 s
+    and 3e-14 s)."""
+    config = load_config(BOUNCE, {"simulation.output_interval_s": 0.01,
+                                  "simulation.max_step_s": 0.01, **overrides})
+    result = simulate(config, fmu_dir=fmu_dir, progress=False)
+    system = CoupledSystem(config)
+    exact = EventSimulation(system).run(system.from_tips(0, 0, 0, 0, 0, 0), 0.0,
+                                        config["simulation"]["stop_time_s"])
+    assert len(result.impacts) == len(exact.impacts) == count
+    times = np.array([imp["t"] for imp in result.impacts])
+    assert np.max(np.abs(times - [imp["t"] for imp in exact.impacts])) < 1e-12
+    assert result.summary["statistics"]["clear_steps"] > 0
+
+
 # --- 5. chatter ends in sticking; release at zero contact force ------------------------------
 
 def sticking_force(config, row, models=None):

@@ -25,7 +25,7 @@ import pytest
 
 from impact_rich import assert_exact_impact_times, run, short_config
 from piezofmu.cosim import master as master_module
-from piezofmu.cosim import prediction
+from piezofmu.cosim import prediction, search
 from piezofmu.cosim.instance import FmuError
 from piezofmu.cosim.master import Master
 from piezofmu.run.config import load_config
@@ -63,9 +63,11 @@ def test_clear_steps_give_the_run_of_saved_steps(fmu_dir, saved_every_step):
 
 def test_re_runs_from_the_anchor_give_the_same_run(fmu_dir, saved_every_step,
                                                    monkeypatch):
-    """With no margin on the bound many clear steps find a possible contact at their end
-    and are re-run from their anchor: still the same numbers."""
-    monkeypatch.setattr(master_module, "_CLEAR_MARGIN", 0.0)
+    """With no bound on |g''| for taking a clear step (g > 0 and g + g' h > 0 alone) many
+    clear steps find a possible contact at their end and are re-run from their anchor:
+    still the same numbers."""
+    monkeypatch.setattr(Master, "_clear_by_bound",
+                        lambda self, g0, r0, h: search.stays_open(g0, r0, h, 0.0, 0.0))
     replayed = run(fmu_dir, short_config())
     assert replayed.summary["statistics"]["replays"] >= 5
     same_run(replayed, saved_every_step)
@@ -128,7 +130,7 @@ def test_an_event_search_reads_every_point_it_steps_to(fmu_dir, monkeypatch):
     config = load_config(CHIRP, {"simulation.stop_time_s": 0.3})
     run(fmu_dir, config)
     searches = " ".join(calls).split("search")[1:]
-    assert len(searches) > 50
+    assert len(searches) > 30
     assert sum(1 for s in searches if s.split("end")[0].count("_go") > 2) > 20   # that probe
     for search in searches:
         inside = search.split("end")[0].split()

@@ -39,13 +39,12 @@ from dataclasses import asdict, dataclass, field
 
 from . import prediction
 from .contact import accumulation_time, gap, restitution_impulse
-from .search import EventSearch
+from .search import EventSearch, stays_open
 from .sticking import StickingSteps
 
 _ACCEL_PROBE = 1e-4           # s: trial step that measures the free relative acceleration
 _GRAZE_CLEARANCE = 1e-10      # m: after a grazing touch, contact returns beyond this gap
 _ANCHOR_STEPS = 32            # steps taken from one saved state at most (the anchor)
-_CLEAR_MARGIN = 2.0           # a clear step's bound on |g''|: this times the search's
 
 
 @dataclass
@@ -376,15 +375,18 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
     def _clear_step(self, h: float) -> bool:
         """A free step that needs no state of its own to come back to: True when taken.
 
-        Saving the FMUs' state before every step costs as much as the step. When the bound
-        on |g''| (here twice the one the search uses) keeps g > 0 over the whole step from
-        its start, g(t0) + g'(t0) t - A t^2 / 2 > 0 on [0, h], the step is unlikely to
-        need a rollback, so up to ``_ANCHOR_STEPS`` such steps share the state saved before
-        the first (the anchor). The step's end is then judged exactly as ``_free_step``
-        judges it (a crossing, or a dip the updated bound allows); if it would search, the
-        FMUs are re-run from the anchor to the step's start, the same steps bit for bit
-        (each FMU is deterministic), and False lets the caller take the step with its own
-        saved state. A run gives the same numbers either way.
+        Saving the FMUs' state before every step costs as much as the step. When the
+        search's bound on |g''| keeps g > 0 over the whole step from its start,
+        g(t0) + g'(t0) t - a t^2 / 2 > 0 on [0, h], the step needs no rollback unless it
+        shows a larger |g''| (the search would then rule out a dip from the start alone),
+        so up to ``_ANCHOR_STEPS`` such steps share the state saved before the first (the
+        anchor; or a free step's, where it needed no event). The step's end is then judged
+        exactly as ``_free_step`` judges it (a crossing, or a dip the updated bound
+        allows); if it would search, the FMUs are re-run from the anchor to the step's
+        start, the same steps bit for bit (each FMU is deterministic), and False lets the
+        caller take the step with its own saved state. A run gives the same numbers either
+        way. (A wider bound here would refuse steps that the search then takes without a
+        probe, each with a saved state of its own.)
         """
         if self.gate is not None or self._pending_rate is not None \
                 or (self.s.mode == "pluck" and not self.armed):
@@ -425,10 +427,9 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         return 2.0 * self.accel_bound + 1e-9
 
     def _clear_by_bound(self, g0: float, r0: float, h: float) -> bool:
-        """Does ``_CLEAR_MARGIN`` times the search's bound on |g''| keep g > 0 over a step h
-        (a clear step)?"""
-        wide = _CLEAR_MARGIN * self._curvature()
-        return g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0
+        """Does the search's bound on |g''| keep g > 0 over a step h from its start (a clear
+        step)?"""
+        return stays_open(g0, r0, h, self._curvature(), 0.0)
 
     def _replay(self, t0: float):
         """Back to t0 through the anchor: restore it and re-run the clear steps since."""
@@ -474,11 +475,13 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
             self._free(saved)
             return self._on_switch(not engaged0)
         if enabled0:
-            hit = self._search(saved, t0, t0, g0, r0, t0 + h, g1, r1)
+            hit = self._search(saved, t0, t0, g0, r0, t0 + h, g1, r1, h)
             if hit is not None:
                 self._free(saved)
                 return self._impact()
-        self._free(saved)
+        # the FMUs are where the step took them, bit for bit: its saved state anchors the
+        # clear steps that follow (a replay re-runs it)
+        self._anchor = (saved, [(t0, h)])
         self._after_free_step()
 
     def _after_free_step(self):

@@ -13,6 +13,12 @@ _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resol
 _POLISH = 1e-3                # of the event tolerance: a zero is placed this far inside it
 
 
+def stays_open(g: float, rate: float, h: float, a: float, floor: float) -> bool:
+    """Does the bound g + rate t - a t^2 / 2 on a gap (|g''| <= a) stay above ``floor`` on
+    [0, h]? A concave parabola: it is enough that it does at both ends."""
+    return g > floor and g + rate * h - 0.5 * a * h * h > floor
+
+
 def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
     """Zero in (lo, hi) of the cubic Hermite interpolant of g, g' (g(lo) > 0 >= g(hi)),
     by bisection-safeguarded Newton on the cubic; the midpoint if the data do not bracket."""
@@ -63,9 +69,7 @@ class EventSearch:
         """
         a = self._curvature()
         tol = -self.s.gap_tolerance
-        # each bound alone is a concave parabola: positive at both ends means positive on all
-        if min(ga, ga + ra * h - 0.5 * a * h * h) > tol or \
-                min(gb, gb - rb * h - 0.5 * a * h * h) > tol:
+        if stays_open(ga, ra, h, a, tol) or stays_open(gb, -rb, h, a, tol):
             return False
         lowest = min(max(ga, gb - rb * h - 0.5 * a * h * h),
                      max(ga + ra * h - 0.5 * a * h * h, gb))
@@ -76,15 +80,17 @@ class EventSearch:
                 lowest = min(lowest, ga + ra * tau - 0.5 * a * tau * tau)
         return lowest < tol
 
-    def _search(self, saved, t0, ta, ga, ra, tb, gb, rb):
-        """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry.
+    def _search(self, saved, t0, ta, ga, ra, tb, gb, rb, h=None):
+        """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry, a step of
+        h (default tb - t0) from the saved state at t0.
 
         Returns the event time with the FMUs there, or None with the FMUs at tb: taken back
-        there once, at the end (``_seek`` leaves them where its last point was).
+        there once, at the end (``_seek`` leaves them where its last point was), by that
+        same step (the same bits, and the FMUs' propagator for h).
         """
         hit, at = self._seek(saved, t0, ta, ga, ra, tb, gb, rb, tb)
         if hit is None and at != tb:
-            self._go(saved, t0, tb - t0)
+            self._go(saved, t0, tb - t0 if h is None else h)
         return hit
 
     def _seek(self, saved, t0, ta, ga, ra, tb, gb, rb, at):
