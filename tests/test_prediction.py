@@ -7,6 +7,8 @@
 * the master's predicted steps give the impact times of today's search (no derivatives) to
   1e-12 s on issue 13's impact-rich run, and of the exact event-driven reference, without
   the search's rollbacks;
+* at steps too long for the series (model I at 10 ms) it is read only where it can
+  take the step, with the exact reference's impacts;
 * an FMU whose model description declares no output derivatives makes the master fall
   back to the search, with the same impacts.
 """
@@ -20,10 +22,15 @@ import pytest
 
 from impact_rich import assert_exact_impact_times, short_config
 from impact_rich import run as run_config
+from piezofmu.analysis.system import CoupledSystem
+from piezofmu.analysis.trajectory import EventSimulation
+from piezofmu.cosim import prediction
 from piezofmu.cosim.instance import FmuError
+from piezofmu.run.config import load_config
 from piezofmu.run.wiring import fmu_parameters
 
 ORDER = 7
+MODEL1 = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
 
 
 def run(fmu_dir, predict=True):
@@ -124,6 +131,40 @@ def test_predicted_impacts_are_the_searched_ones(predicted, searched):
 
 def test_predicted_impacts_match_the_exact_reference(predicted):
     assert_exact_impact_times(predicted)
+
+
+def test_long_steps_read_the_series_only_where_it_can_take_the_step(fmu_dir, monkeypatch):
+    """Model I at 10 ms: the bimorph turns about 7 radians a step, so the series cannot
+    keep a step open; the master does not read it where it would only end the step short
+    of h far from a contact (the search takes those steps): almost every read makes a
+    predicted step (measured 129 of 134; 129 of 249 before), and the impacts are the exact
+    reference's."""
+    reads = []
+    read_window = prediction.PredictedSteps._read_window
+    predicted_step = prediction.PredictedSteps._predicted_step
+
+    def reading(self, *args):
+        reads.append(None)
+        return read_window(self, *args)
+
+    def step(self, h):
+        count = len(reads)
+        taken = predicted_step(self, h)
+        if len(reads) > count:
+            reads[-1] = taken
+        return taken
+    monkeypatch.setattr(prediction.PredictedSteps, "_read_window", reading)
+    monkeypatch.setattr(prediction.PredictedSteps, "_predicted_step", step)
+    config = load_config(MODEL1, {"simulation.predict_events": True,
+                                  "simulation.stop_time_s": 2.0,
+                                  "simulation.output_interval_s": 0.01,
+                                  "simulation.max_step_s": 0.01})
+    result = run_config(fmu_dir, config)
+    assert len(reads) > 100 and reads.count(False) < 0.1 * len(reads)
+    system = CoupledSystem(config)
+    exact = EventSimulation(system).run(system.from_tips(0, 0, 0, 0, 0, 0), 0.0, 2.0)
+    assert len(result.impacts) == len(exact.impacts) == 17
+    assert np.max(np.abs(result.impacts["t"] - [i["t"] for i in exact.impacts])) < 1e-12
 
 
 def _without_derivatives(source: Path, target: Path):

@@ -194,15 +194,19 @@ class PredictedSteps:
             return False
         t0 = self.time
         window = self._window
+        # a contact in sight over h (g + g' h < 0): else only a series keeping the whole
+        # step open helps, and the search takes a step shorter than h
+        approach = r0 < 0.0 and -g0 < h * -r0
         if window is None or not window[0] <= t0 or t0 + h > window[1]:
+            if not approach and self._series_falls_short(g0, r0, h):
+                return False             # a read would not help: the search decides
             window = self._read_window(g0, r0, h)
             if window is None:
                 return False             # not finite: the search, then the guards, say so
         start, until, series = window
         bound = MARGIN * self.derivative_bound
         length = min(h, until - t0)
-        # a step shorter than h with no contact in sight over h (g + g' h > 0): the search
-        if not t0 < t0 + length or (length < h and not (r0 < 0.0 and -g0 < h * -r0)):
+        if not t0 < t0 + length or (length < h and not approach):
             return False                 # a bound too loose to help: the search decides
         steps = self._anchored()
         self._advance(length)
@@ -215,6 +219,18 @@ class PredictedSteps:
         self._window = window if length < until - t0 and self._free_inputs else None
         self.accel_bound = max(self.accel_bound, abs(r1 - r0) / length)
         return self._keep(steps, t0, length)
+
+    def _series_falls_short(self, g0: float, r0: float, h: float) -> bool:
+        """Would a series read at a step's start surely not keep the gap open over h?
+        L(h) = g(h) - (its remainder) - B h^N / N!, the remainder at most B h^N / N! / MARGIN:
+        L(h) < 0 where the rest of the bound outgrows the largest g(h) the search's bound
+        on |g''| allows (step lengths over which the tips' fastest motion turns more than
+        about a radian, like model I's bimorph at 10 ms). Saves the derivative reads and
+        L's roots of steps the search takes anyway; an estimate, like both bounds: it only
+        decides which of two exact ways takes the step."""
+        n = self._order
+        rest = (MARGIN - 1.0) * self.derivative_bound * h ** n / math.factorial(n)
+        return rest > g0 + abs(r0) * h + 0.5 * self._curvature() * h * h
 
     def _separation_step(self, h: float) -> bool:
         """The step after an impact, while its impulses wait for the next doStep (the
