@@ -11,6 +11,7 @@ Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 20 impacts):
     an event search's (``read_few``) reads the tips alone, and an FMU the configuration does
     not use (the controller in bounce mode) is absent; inputs are set in one fmi2SetReal
     whose refusal is named; instances of one FMU share its library, not their state;
+  * an event search reads every point it steps to (no re-step that a rollback follows);
   * the inputs a search point's step passes on (an external base) wait until the FMUs go
     on from there, with the run of passing them on every time;
   * a beam FMU steps the same bits whatever step lengths came before (a state restored in
@@ -24,7 +25,7 @@ import pytest
 
 from impact_rich import assert_exact_impact_times, run, short_config
 from piezofmu.cosim import master as master_module
-from piezofmu.cosim import prediction
+from piezofmu.cosim import prediction, search
 from piezofmu.cosim.instance import FmuError
 from piezofmu.cosim.master import Master
 from piezofmu.run.config import load_config
@@ -62,9 +63,11 @@ def test_clear_steps_give_the_run_of_saved_steps(fmu_dir, saved_every_step):
 
 def test_re_runs_from_the_anchor_give_the_same_run(fmu_dir, saved_every_step,
                                                    monkeypatch):
-    """With no margin on the bound many clear steps find a possible contact at their end
-    and are re-run from their anchor: still the same numbers."""
-    monkeypatch.setattr(master_module, "_CLEAR_MARGIN", 0.0)
+    """With no bound on |g''| for taking a clear step (g > 0 and g + g' h > 0 alone) many
+    clear steps find a possible contact at their end and are re-run from their anchor:
+    still the same numbers."""
+    monkeypatch.setattr(Master, "_clear_by_bound",
+                        lambda self, g0, r0, h: search.stays_open(g0, r0, h, 0.0, 0.0))
     replayed = run(fmu_dir, short_config())
     assert replayed.summary["statistics"]["replays"] >= 5
     same_run(replayed, saved_every_step)
@@ -101,6 +104,77 @@ def test_inputs_of_search_points_passed_on_lazily_give_the_same_run(fmu_dir, mon
     assert stats["rollbacks"] > 100 and len(eager.impacts) > 5
     assert lazy_count < len(passed) - 100
     same_run(lazy, eager)
+
+
+def test_an_event_search_reads_every_point_it_steps_to(fmu_dir, monkeypatch):
+    """Inside an event search every point the FMUs are rolled back and stepped to is read
+    before the next rollback, but the last, where the search leaves them: a re-step to an
+    interval's end that another rollback follows (a part ruled out by the bound needs
+    the FMUs nowhere) would be a wasted doStep."""
+    calls = []
+    for name in ("_go", "_signed"):
+        original = getattr(Master, name)
+        monkeypatch.setattr(Master, name, lambda self, *args, _call=original, _name=name:
+                            calls.append(_name) or _call(self, *args))
+    search, depth = Master._search, []
+
+    def searching(self, *args):      # one search from its start to its end (not recursions)
+        calls.append("search") if not depth else None
+        depth.append(1)
+        try:
+            return search(self, *args)
+        finally:
+            depth.pop()
+            calls.append("end") if not depth else None
+    monkeypatch.setattr(Master, "_search", searching)
+    config = load_config(CHIRP, {"simulation.stop_time_s": 0.3})
+    run(fmu_dir, config)
+    searches = " ".join(calls).split("search")[1:]
+    assert len(searches) > 30
+    assert sum(1 for s in searches if s.split("end")[0].count("_go") > 2) > 10   # that probe
+    for search in searches:
+        inside = search.split("end")[0].split()
+        assert ("_go", "_go") not in set(zip(inside, inside[1:]))
+
+
+def test_the_second_guess_is_the_quintic_through_the_first_and_both_ends():
+    """The Hermite interpolant of g, g' at three points is the quintic through them (a
+    quintic is reproduced), and its zero in the bracket is found by Newton from a start."""
+    p = np.polynomial.Polynomial([-2e-4, 0.3, -40.0, 3e3, 5e4, -2e6])
+    points = [(t, p(t), p.deriv()(t)) for t in (0.0, 4.0e-4, 1.0e-3)]
+    at = search._hermite(points)
+    for t in np.linspace(0.0, 1.0e-3, 11):
+        value, slope = at(t)
+        assert value == pytest.approx(p(t), rel=1e-9, abs=1e-18)
+        assert slope == pytest.approx(p.deriv()(t), rel=1e-9, abs=1e-15)
+    root = min(r.real for r in p.roots() if abs(r.imag) < 1e-12 and 0.0 < r.real < 1e-3)
+    assert search._interpolated_zero(points, 4.0e-4, 0.0, 1.0e-3) == \
+        pytest.approx(root, abs=1e-16)
+    assert search._interpolated_zero(points, 4.0e-4, 0.0, 0.5 * root) is None
+
+
+def test_an_impact_is_located_in_about_two_steps(fmu_dir, monkeypatch):
+    """On the impact-rich run at 1 ms, the first guess (the cubic Hermite zero, about
+    5e-7 s off) and the quintic through it and both ends (about 1e-15 s off) place most
+    impacts without a third step (measured 2.2 per impact over the 2 s run; 2.9 with
+    Newton's step from the first guess), the impacts still the exact reference's."""
+    points = []
+    go, locate = Master._go, Master._locate
+
+    def counting(self, *args):
+        points.append(1)
+        return go(self, *args)
+
+    def locating(self, *args):
+        monkeypatch.setattr(Master, "_go", counting)
+        try:
+            return locate(self, *args)
+        finally:
+            monkeypatch.setattr(Master, "_go", go)
+    monkeypatch.setattr(Master, "_locate", locating)
+    result = run(fmu_dir, short_config())
+    assert len(points) <= 2.4 * len(result.impacts)
+    assert_exact_impact_times(result)
 
 
 def test_impact_times_match_the_exact_reference(saved_every_step):

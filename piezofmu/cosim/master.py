@@ -15,8 +15,8 @@ a touch-and-return inside a step is excluded with a bound on |g''|, else the ste
 and searched again. The bound is the largest relative acceleration seen so far (a probe
 step at the start, then every step), doubled: an estimate, as the master knows nothing of
 the FMUs' equations. A zero is located by rollback (get/set FMU state) and safeguarded
-Newton on g with the exact rate g', from the zero of the cubic Hermite interpolant, to far
-inside ``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
+Newton on g with the exact rate g', from the zeros of Hermite interpolants (``search``), to
+far inside ``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
 saved state (``_clear_step``): saving the FMUs' state costs about as much as a step. With
 ``Settings.output_derivatives`` (``simulation.predict_events``; off by default, slower with
 cheap rollbacks), FMUs that give output derivatives (maxOutputDerivativeOrder >= 3) let the
@@ -39,13 +39,12 @@ from dataclasses import asdict, dataclass, field
 
 from . import prediction
 from .contact import accumulation_time, gap, restitution_impulse
-from .search import EventSearch
+from .search import EventSearch, stays_open
 from .sticking import StickingSteps
 
 _ACCEL_PROBE = 1e-4           # s: trial step that measures the free relative acceleration
 _GRAZE_CLEARANCE = 1e-10      # m: after a grazing touch, contact returns beyond this gap
 _ANCHOR_STEPS = 32            # steps taken from one saved state at most (the anchor)
-_CLEAR_MARGIN = 2.0           # a clear step's bound on |g''|: this times the search's
 
 
 @dataclass
@@ -250,12 +249,17 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         if memo[0] is lower and memo[1] is upper and memo[2] is pending \
                 and memo[3] == self.stroke:
             return memo[4]
-        sign = self.stroke if self.s.mode == "pluck" else 1.0
+        sign = self._direction()
         lz, lv, uz, uv = self._tip_slots
         rate = pending if pending is not None else upper[uv] - lower[lv]
         signed = sign * gap(lower[lz], upper[uz], self.s.rest_gap), sign * rate
         self._signed_memo = (lower, upper, pending, self.stroke, signed)
         return signed
+
+    def _direction(self) -> float:
+        """The direction of approach: +1 (the lower tip strikes upward), or in pluck mode
+        the lower tip's stroke (the sign of the signed gap and of the impact's speed)."""
+        return self.stroke if self.s.mode == "pluck" else 1.0
 
     def _engaged(self) -> bool:
         return bool(self.gate.get("engaged")) if self.gate is not None else True
@@ -371,15 +375,18 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
     def _clear_step(self, h: float) -> bool:
         """A free step that needs no state of its own to come back to: True when taken.
 
-        Saving the FMUs' state before every step costs as much as the step. When the bound
-        on |g''| (here twice the one the search uses) keeps g > 0 over the whole step from
-        its start, g(t0) + g'(t0) t - A t^2 / 2 > 0 on [0, h], the step is unlikely to
-        need a rollback, so up to ``_ANCHOR_STEPS`` such steps share the state saved before
-        the first (the anchor). The step's end is then judged exactly as ``_free_step``
-        judges it (a crossing, or a dip the updated bound allows); if it would search, the
-        FMUs are re-run from the anchor to the step's start, the same steps bit for bit
-        (each FMU is deterministic), and False lets the caller take the step with its own
-        saved state. A run gives the same numbers either way.
+        Saving the FMUs' state before every step costs as much as the step. When the
+        search's bound on |g''| keeps g > 0 over the whole step from its start,
+        g(t0) + g'(t0) t - a t^2 / 2 > 0 on [0, h], the step needs no rollback unless it
+        shows a larger |g''| (the search would then rule out a dip from the start alone),
+        so up to ``_ANCHOR_STEPS`` such steps share the state saved before the first (the
+        anchor; or a free step's, where it needed no event). The step's end is then judged
+        exactly as ``_free_step`` judges it (a crossing, or a dip the updated bound
+        allows); if it would search, the FMUs are re-run from the anchor to the step's
+        start, the same steps bit for bit (each FMU is deterministic), and False lets the
+        caller take the step with its own saved state. A run gives the same numbers either
+        way. (A wider bound here would refuse steps that the search then takes without a
+        probe, each with a saved state of its own.)
         """
         if self.gate is not None or self._pending_rate is not None \
                 or (self.s.mode == "pluck" and not self.armed):
@@ -420,10 +427,9 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         return 2.0 * self.accel_bound + 1e-9
 
     def _clear_by_bound(self, g0: float, r0: float, h: float) -> bool:
-        """Does ``_CLEAR_MARGIN`` times the search's bound on |g''| keep g > 0 over a step h
-        (a clear step)?"""
-        wide = _CLEAR_MARGIN * self._curvature()
-        return g0 > 0.0 and g0 + r0 * h - 0.5 * wide * h * h > 0.0
+        """Does the search's bound on |g''| keep g > 0 over a step h from its start (a clear
+        step)?"""
+        return stays_open(g0, r0, h, self._curvature(), 0.0)
 
     def _replay(self, t0: float):
         """Back to t0 through the anchor: restore it and re-run the clear steps since."""
@@ -466,15 +472,16 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
                 if hit is not None:
                     self._free(saved)
                     return self._impact()
-                self._go(saved, t0, switch - t0)
             self._free(saved)
             return self._on_switch(not engaged0)
         if enabled0:
-            hit = self._search(saved, t0, t0, g0, r0, t0 + h, g1, r1)
+            hit = self._search(saved, t0, t0, g0, r0, t0 + h, g1, r1, h)
             if hit is not None:
                 self._free(saved)
                 return self._impact()
-        self._free(saved)
+        # the FMUs are where the step took them, bit for bit: its saved state anchors the
+        # clear steps that follow (a replay re-runs it)
+        self._anchor = (saved, [(t0, h)])
         self._after_free_step()
 
     def _after_free_step(self):
@@ -514,7 +521,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
 
     # --- impacts ---------------------------------------------------------------------
     def _impact(self):
-        direction = self.stroke if self.s.mode == "pluck" else 1.0
+        direction = self._direction()
         vd, vp = self.lower.get("zdot"), self.upper.get("zdot")
         md, mp = self.lower.get("m_eff"), self.upper.get("m_eff")
         u = direction * (vd - vp)

@@ -5,11 +5,19 @@ The FMUs are at the end of a step whose start was saved; a sign change of g brac
 zero, a touch-and-return inside the step is excluded with the bound |g''| <= a (the
 master's ``_curvature``), else the interval is halved and searched again, each point
 reached by rolling back to the saved state and stepping there (``_go``). A bracketed
-zero is located by safeguarded Newton on g with the exact rate g', from the zero of the
-cubic Hermite interpolant, to far inside ``event_tolerance``; switches that decide what
+zero is located by safeguarded Newton on g with the exact rate g', from the zeros of
+Hermite interpolants of g and g' (the cubic at both ends, then the quintic through the first
+guess too), to far inside ``event_tolerance``; switches that decide what
 comes next (engagement, a stroke reversal) are bisected to ``switch_tolerance``.
 """
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
+_POLISH = 1e-3                # of the event tolerance: a zero is placed this far inside it
+
+
+def stays_open(g: float, rate: float, h: float, a: float, floor: float) -> bool:
+    """Does the bound g + rate t - a t^2 / 2 on a gap (|g''| <= a) stay above ``floor`` on
+    [0, h]? A concave parabola: it is enough that it does at both ends."""
+    return g > floor and g + rate * h - 0.5 * a * h * h > floor
 
 
 def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
@@ -43,9 +51,52 @@ def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
     return lo + s * h
 
 
+def _hermite(points):
+    """p(t) and p'(t) of the Hermite interpolant of g and g' at ``points`` ((t, g, g'),
+    distinct times): Newton's form on the doubled nodes (confluent divided differences)."""
+    nodes = [t for t, _, _ in points for _ in (0, 1)]
+    table = [g for _, g, _ in points for _ in (0, 1)]
+    coefficients = [table[0]]
+    for j in range(1, len(nodes)):
+        table = [points[i // 2][2] if j == 1 and i % 2 == 0 else
+                 (table[i + 1] - table[i]) / (nodes[i + j] - nodes[i])
+                 for i in range(len(table) - 1)]
+        coefficients.append(table[0])
+
+    def at(t):
+        value, slope = coefficients[-1], 0.0
+        for node, c in zip(reversed(nodes[:-1]), reversed(coefficients[:-1])):
+            slope = slope * (t - node) + value
+            value = value * (t - node) + c
+        return value, slope
+    return at
+
+
+def _interpolated_zero(points, start, lo, hi):
+    """A zero in (lo, hi) of the Hermite interpolant of ``points``, by Newton from
+    ``start`` to rounding; None where Newton leaves (lo, hi) or does not settle."""
+    at, t = _hermite(points), start
+    for _ in range(12):
+        value, slope = at(t)
+        if slope == 0.0:
+            return None
+        nxt = t - value / slope
+        if not lo < nxt < hi:
+            return None
+        if abs(nxt - t) <= 1e-16 * abs(nxt):
+            return nxt
+        t = nxt
+    return None
+
+
 class EventSearch:
     """The master's search for contacts and switches inside a step. Uses the master's
     ``_go``, ``_signed``, ``_curvature``, ``_engaged``, ``s`` (settings) and ``stats``."""
+
+    def _polish(self) -> float:
+        """s: a Newton step this short ends a zero's location (a time error grows from
+        impact to impact, so impacts are placed far inside the event tolerance)."""
+        return _POLISH * self.s.event_tolerance
 
     def _dip_possible(self, ga, ra, gb, rb, h) -> bool:
         """Can g, known at both ends of an interval of length h, reach 0 inside it?
@@ -57,9 +108,7 @@ class EventSearch:
         """
         a = self._curvature()
         tol = -self.s.gap_tolerance
-        # each bound alone is a concave parabola: positive at both ends means positive on all
-        if min(ga, ga + ra * h - 0.5 * a * h * h) > tol or \
-                min(gb, gb - rb * h - 0.5 * a * h * h) > tol:
+        if stays_open(ga, ra, h, a, tol) or stays_open(gb, -rb, h, a, tol):
             return False
         lowest = min(max(ga, gb - rb * h - 0.5 * a * h * h),
                      max(ga + ra * h - 0.5 * a * h * h, gb))
@@ -70,36 +119,48 @@ class EventSearch:
                 lowest = min(lowest, ga + ra * tau - 0.5 * a * tau * tau)
         return lowest < tol
 
-    def _search(self, saved, t0, ta, ga, ra, tb, gb, rb):
-        """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry.
+    def _search(self, saved, t0, ta, ga, ra, tb, gb, rb, h=None):
+        """First zero of the signed gap in (ta, tb]; the FMUs are at tb on entry, a step of
+        h (default tb - t0) from the saved state at t0.
 
-        Returns the event time with the FMUs there, or None with the FMUs at tb.
+        Returns the event time with the FMUs there, or None with the FMUs at tb: taken back
+        there once, at the end (``_seek`` leaves them where its last point was), by that
+        same step (the same bits, and the FMUs' propagator for h).
         """
+        hit, at = self._seek(saved, t0, ta, ga, ra, tb, gb, rb, tb)
+        if hit is None and at != tb:
+            self._go(saved, t0, tb - t0 if h is None else h)
+        return hit
+
+    def _seek(self, saved, t0, ta, ga, ra, tb, gb, rb, at):
+        """(zero or None, where the FMUs are): ``_search`` of (ta, tb] with the FMUs at time
+        ``at``. Points are reached from the saved state, so a part of the interval ruled
+        out needs the FMUs nowhere: a re-step to its end that another rollback followed
+        would be wasted."""
         if ga <= 0.0 < ra:
-            return self._search_after_contact(saved, t0, ta, ga, ra, tb, gb, rb)
+            return self._seek_after_contact(saved, t0, ta, ga, ra, tb, gb, rb, at)
         if gb < -self.s.gap_tolerance and ga > 0.0:
-            return self._locate(saved, t0, ta, ga, ra, tb, gb, rb)
-        if gb <= 0.0 or not self._dip_possible(ga, ra, gb, rb, tb - ta):
-            return None
-        if tb - ta < _MIN_SEARCH_INTERVAL:
-            return None
+            hit = self._locate(saved, t0, ta, ga, ra, tb, gb, rb)
+            return hit, hit
+        if gb <= 0.0 or not self._dip_possible(ga, ra, gb, rb, tb - ta) \
+                or tb - ta < _MIN_SEARCH_INTERVAL:
+            return None, at
         tm = 0.5 * (ta + tb)
         self._go(saved, t0, tm - t0)
         gm, rm = self._signed()
-        hit = self._search(saved, t0, ta, ga, ra, tm, gm, rm)
+        hit, at = self._seek(saved, t0, ta, ga, ra, tm, gm, rm, tm)
         if hit is not None:
-            return hit
-        self._go(saved, t0, tb - t0)
-        return self._search(saved, t0, tm, gm, rm, tb, gb, rb)
+            return hit, at
+        return self._seek(saved, t0, tm, gm, rm, tb, gb, rb, at)
 
-    def _search_after_contact(self, saved, t0, ta, ga, ra, tb, gb, rb):
-        """Search (ta, tb] when the tips separate at ta (g(ta) ~ 0, g' > 0).
+    def _seek_after_contact(self, saved, t0, ta, ga, ra, tb, gb, rb, at):
+        """``_seek`` of (ta, tb] when the tips separate at ta (g(ta) ~ 0, g' > 0).
 
         The bound g >= g(ta) + g'(ta) t - a t^2 / 2 keeps the gap open up to the peak of
         the bound, t = g'/a; the search restarts from there, where g > 0.
         """
         if gb > 0.0 and not self._dip_possible(ga, ra, gb, rb, tb - ta):
-            return None     # the bounds from both ends keep the gap open: no probe needed
+            return None, at  # the bounds from both ends keep the gap open: no probe needed
         a = self._curvature()
         step = min(ra / a, 0.5 * (tb - ta))
         while True:
@@ -109,24 +170,28 @@ class EventSearch:
             if gp > 0.0:
                 break
             if step < _MIN_SEARCH_INTERVAL:
-                return tp       # closed again at once: contact at tp
+                return tp, tp   # closed again at once: contact at tp
             step *= 0.25
-        self._go(saved, t0, tb - t0)
-        return self._search(saved, t0, tp, gp, rp, tb, gb, rb)
+        return self._seek(saved, t0, tp, gp, rp, tb, gb, rb, tp)
 
     def _locate(self, saved, t0, lo, glo, rlo, hi, ghi, rhi):
         """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi)).
 
         The first guess is the zero of the cubic Hermite interpolant of g and g' at both
-        ends. Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
+        ends; the second that of the quintic through g and g' at it and both ends (its
+        error about (h/2)^4 d^2 |g^(6)| / (720 |g'|), d the first guess's: at 1 ms steps
+        of the impact-rich run about 1e-15 s, against Newton's C d^2, about 3e-11 s), then
+        Newton. Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
         (with the acceleration bound): once that is below a thousandth of the tolerance,
         the last step is taken without another evaluation, so impact times are far inside
-        the tolerance (a time error grows from impact to impact) at no extra iteration.
+        the tolerance (a time error grows from impact to impact) at no extra iteration. A
+        guess only says where to evaluate next: what ends the location is the same.
         """
         tol = self.s.event_tolerance
-        polish = 1e-3 * tol
+        polish = self._polish()
         curvature = self._curvature()
         tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
+        ends = [(lo, glo, rlo), (hi, ghi, rhi)]
         while True:
             if not lo < tau < hi:
                 tau = 0.5 * (lo + hi)
@@ -145,6 +210,13 @@ class EventSearch:
             if curvature * step * step <= 2.0 * abs(r) * polish and lo < tau + step < hi:
                 self._go(saved, t0, tau + step - t0)
                 return tau + step
+            if ends:    # the first guess evaluated: the quintic through it and both ends
+                better = _interpolated_zero([ends[0], (tau, g, r), ends[1]], tau + step,
+                                            lo, hi)
+                ends = None
+                if better is not None:
+                    tau = better
+                    continue
             tau += step
 
     def _bisect(self, saved, t0, h, passed) -> float:
