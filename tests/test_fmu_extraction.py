@@ -1,6 +1,7 @@
 """The persistent FMU extraction of a cache folder (cosim.library, packaging.cache): one
 folder per FMU file content, made atomically by whichever process comes first, reused by
 the others unmodified, and removed once its FMU file is no longer in the folder."""
+import errno
 import io
 import os
 import shutil
@@ -23,9 +24,14 @@ _EXTRACT = ("import sys; from pathlib import Path\n"
 
 def _managed_copy(fmu_dir: Path, folder: Path, name: str = "PiezoBimorph") -> Path:
     """A folder the cache manages (it has .extracted/) holding one built FMU."""
-    (folder / EXTRACTED).mkdir(parents=True)
-    shutil.copy2(fmu_dir / f"{name}.fmu", folder / f"{name}.fmu")
+    _copy_fmu(fmu_dir, folder, name)
     return folder / f"{name}.fmu"
+
+
+def _copy_fmu(fmu_dir: Path, folder: Path, name: str):
+    """One built FMU into a folder the cache manages (made with .extracted/ if new)."""
+    (folder / EXTRACTED).mkdir(parents=True, exist_ok=True)
+    shutil.copy2(fmu_dir / f"{name}.fmu", folder / f"{name}.fmu")
 
 
 def _tree(folder: Path) -> dict:
@@ -215,8 +221,11 @@ def test_a_build_removes_the_superseded_cache_folders_that_nobody_uses(tmp_path,
     root = tmp_path / "piezofmu" / "fmus"
     unused, used = root / "0123456789ab", root / "ba9876543210"
     leftover, other = root / ".removing-1-abcdefabcdef", root / "not-a-build"
-    for folder in (unused, used, leftover, other):
+    never_held = root / "aaaabbbbcccc"      # used only by versions before the locks: kept
+    for folder in (unused, used, leftover, other, never_held):
         _managed_copy(fmu_dir, folder)
+    for folder in (unused, used):
+        (folder / cache.IN_USE).touch()     # held once, by a process that has ended
     holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(used)], cwd=ROOT,
                               stdout=subprocess.PIPE, text=True)
     try:
@@ -224,7 +233,7 @@ def test_a_build_removes_the_superseded_cache_folders_that_nobody_uses(tmp_path,
         current = ensure_fmus()
         assert current == root / cache.fmu_build.source_hash()
         assert sorted(p.name for p in root.iterdir()) == sorted([current.name, used.name,
-                                                                 other.name])
+                                                                 other.name, never_held.name])
         assert (used / "PiezoBimorph.fmu").is_file()
         remover = subprocess.run([sys.executable, "-c", "import sys\nfrom pathlib import Path"
                                   "\nfrom piezofmu.packaging import cache\n"
@@ -236,7 +245,55 @@ def test_a_build_removes_the_superseded_cache_folders_that_nobody_uses(tmp_path,
         holder.kill()
         holder.wait()
     cache._remove_superseded(current)           # its holder has ended: removed now
-    assert sorted(p.name for p in root.iterdir()) == sorted([current.name, other.name])
+    assert sorted(p.name for p in root.iterdir()) == sorted([current.name, other.name,
+                                                             never_held.name])
+
+
+_USE_BY_PATH = ("import sys, time\nfrom piezofmu.packaging.cache import ensure_fmus\n"
+                "ensure_fmus(sys.argv[1])\nprint('using', flush=True)\ntime.sleep(300)\n")
+
+
+def test_a_cache_folder_used_by_its_path_is_held(tmp_path, fmu_dir, monkeypatch):
+    """A process that uses a folder of the cache by its path (a sweep's worker, a Dask
+    worker on the same host: ``ensure_fmus(<the cache folder>)``) holds it, so that a build
+    of other sources does not remove the FMUs under it."""
+    monkeypatch.delenv("PIEZOFMU_FMU_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    root = tmp_path / "piezofmu" / "fmus"
+    used = root / "0123456789ab"
+    for name in cache.fmu_build.FMUS:
+        _copy_fmu(fmu_dir, used, name)
+    (used / cache.IN_USE).touch()
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
+    worker = subprocess.Popen([sys.executable, "-c", _USE_BY_PATH, str(used)], cwd=ROOT,
+                              env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        assert worker.stdout.readline() == "using\n"
+        current = root / "fedcba987654"
+        current.mkdir()
+        cache._remove_superseded(current)
+        assert not _missing_any(used)
+    finally:
+        worker.kill()
+        worker.wait()
+    cache._remove_superseded(current)
+    assert not used.exists()
+
+
+def test_a_read_only_cache_is_used_as_it_is(tmp_path, fmu_dir, monkeypatch):
+    """A cache on a read-only mount (its lock files cannot be opened: EROFS, not a
+    permission error) is used, not refused: ``ensure_fmus`` returns it, whole."""
+    monkeypatch.delenv("PIEZOFMU_FMU_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    folder = cache.fmu_cache_dir()
+    for name in cache.fmu_build.FMUS:
+        _copy_fmu(fmu_dir, folder, name)
+
+    def read_only(path, *args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system", str(path))
+    monkeypatch.setattr(cache, "open", read_only, raising=False)
+    monkeypatch.setattr(cache, "_held", {})
+    assert cache.ensure_fmus() == folder
 
 
 def _missing_any(folder: Path) -> bool:

@@ -11,10 +11,14 @@ into) holds ``.extracted/``: one persistent extraction per FMU file content, nam
 a process does not unzip and compile the bundled sources again. When a build is made, the
 extractions of FMU files no longer in the folder are removed (``_remove_old_extractions``).
 
-Every process that uses the default cache holds a shared lock on its folder's
-``.in-use.lock`` for its life (``_hold``, in ``ensure_fmus``). A build into the cache removes
+Every process that uses a folder of the default cache (by default, or by its path, as
+sweep workers and Dask workers on the same host do) holds a shared lock on its
+``.in-use.lock`` for its life (``_hold``, in ``ensure_fmus``; forked workers share their
+parent's). A build into the cache removes
 the folders of other source hashes (older builds, ~7 MB each) whose in-use and build locks
 it can take exclusively, that is, that no running process uses (``_remove_superseded``).
+A folder with no ``.in-use.lock`` was only used by versions before these locks and is
+kept: such a process may still run from it.
 """
 import os
 import re
@@ -137,9 +141,9 @@ def _hold(folder: Path):
             handle = open(folder / IN_USE, "a")
         except FileNotFoundError:      # removed between the two: make it again
             continue
-        except PermissionError:        # a read-only cache: its FMUs are extracted per
-            _held[folder] = None       # process, and this process cannot remove it
-            return
+        except OSError:                # a read-only cache (no permission, a read-only
+            _held[folder] = None       # mount): its FMUs are extracted per process, and
+            return                     # this process cannot remove it
         if fcntl is not None:
             fcntl.flock(handle, fcntl.LOCK_SH)     # waits while a remover holds it
             try:
@@ -151,6 +155,17 @@ def _hold(folder: Path):
                 continue
         _held[folder] = handle
         return
+
+
+def _in_cache(folder: Path) -> bool:
+    """Is ``folder`` one of the per-source-hash cache's folders (which a build of other
+    sources removes unless a process holds it)?"""
+    if os.environ.get("PIEZOFMU_FMU_DIR"):
+        return False
+    try:
+        return folder.resolve().parent == fmu_cache_dir().parent.resolve()
+    except OSError:
+        return False
 
 
 def _remove_superseded(current: Path):
@@ -170,8 +185,9 @@ def _remove_unused(folder: Path):
     """Remove ``folder`` unless a process holds its in-use or build lock: renamed away
     while both are held exclusively (a process that waits to hold it sees it gone and
     makes a new one), then deleted."""
-    try:
-        with open(folder / IN_USE, "a") as in_use, open(folder / BUILD_LOCK, "a") as build:
+    try:    # a folder without an in-use lock file was never held: it may be used by a
+            # process of a version before the locks, so it is kept
+        with open(folder / IN_USE, "r+") as in_use, open(folder / BUILD_LOCK, "a") as build:
             for handle in (in_use, build):
                 fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
             doomed = folder.with_name(f"{_REMOVING}{os.getpid()}-{folder.name}")
@@ -181,13 +197,25 @@ def _remove_unused(folder: Path):
     shutil.rmtree(doomed, ignore_errors=True)
 
 
+def use_folder(fmu_dir: Path | None = None) -> Path:
+    """The FMU folder ``fmu_dir`` (default: the cache's), held in use by this process for
+    its life where it is the cache's (``_hold``), so that no build of other sources removes
+    it; nothing is built."""
+    default = not fmu_dir
+    fmu_dir = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
+    if fmu_dir not in _held:
+        if default or _in_cache(fmu_dir):   # by its path: a sweep's or Dask's workers
+            _hold(fmu_dir)  # a cache made before the persistent extractions gets them too
+        else:
+            _held[fmu_dir] = None           # a folder of the user's: never removed
+    return fmu_dir
+
+
 def ensure_fmus(fmu_dir: Path | None = None) -> Path:
     """Build the FMUs into ``fmu_dir`` (default: the cache, held in use by this process)
     unless they are there, whole."""
     default = not fmu_dir
-    fmu_dir = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
-    if default and fmu_dir not in _held:
-        _hold(fmu_dir)      # a cache made before the persistent extractions gets them too
+    fmu_dir = use_folder(fmu_dir)
     if not _missing(fmu_dir):
         return fmu_dir
     (fmu_dir / EXTRACTED).mkdir(parents=True, exist_ok=True)

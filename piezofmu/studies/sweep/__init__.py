@@ -78,17 +78,17 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     ``results_path`` is locked for the sweep (``run.outputs.FolderLock``): a second sweep
     into it is refused (ConfigError) while the first runs.
     """
-    from ...packaging.cache import ensure_fmus, fmu_cache_dir
+    from ...packaging.cache import ensure_fmus, use_folder
     config_path, results_path = Path(config_path), Path(results_path)
     overrides, axes, points = _validated(axes, overrides, workers, max_output_gb)
+    folder = use_folder(fmu_dir)    # held before the workers start: they use it too
     # the workers start now: their imports overlap the validation of the points
-    pool = None if scheduler is not None else start_local(workers, len(points),
-                                                          fmu_dir or fmu_cache_dir())
+    pool = None if scheduler is not None else start_local(workers, len(points), folder)
     ran = False
     try:
         configs = [load_config(config_path, {**overrides, **points[0]})]
         if pool is not None:    # they load the FMUs on the first point (runners._warm_up)
-            warm_up(pool, configs[0], fmu_dir or fmu_cache_dir())
+            warm_up(pool, configs[0], folder)
         configs += [load_config(config_path, {**overrides, **point}) for point in points[1:]]
         fmu_dir = ensure_fmus(fmu_dir)
         results_path.parent.mkdir(parents=True, exist_ok=True)
