@@ -340,6 +340,24 @@ def stick_intervals(result):
     return out
 
 
+def test_sticks_and_releases_are_those_of_the_exact_reference(fmu_dir):
+    """Model II's beams in bounce mode, 1.5 s: five chatter sequences end in sticking and
+    each is released (contact force zero) with no touch right after, as in the exact
+    event-driven reference (``EventSimulation``): 45 impacts, 5 sticks, 5 releases, no
+    grazing contact. A release is located to about a microsecond, and whether the tips
+    touch again right after it is that sensitive: a second guess of the event search that
+    moved the impact times by 1e-15 s added a stick here."""
+    config = load_config(ROOT / "examples" / "model2_low_frequency.toml",
+                         {"simulation.stop_time_s": 1.5, "contact.mode": "bounce"})
+    result = simulate(config, fmu_dir=fmu_dir, progress=False)
+    system = CoupledSystem(config)
+    exact = EventSimulation(system).run(system.from_tips(0, 0, 0, 0, 0, 0), 0.0, 1.5)
+    events = result.summary["statistics"]["events"]
+    assert {k: events[k] for k in ("impact", "stick", "release", "grazing")} == \
+        {k: exact.events[k] for k in ("impact", "stick", "release", "grazing")} == \
+        {"impact": 45, "stick": 5, "release": 5, "grazing": 0}
+
+
 def test_chatter_ends_in_sticking_in_bounded_time(chatter_run):
     config, result = chatter_run
     stats = result.summary["statistics"]

@@ -131,50 +131,10 @@ def test_an_event_search_reads_every_point_it_steps_to(fmu_dir, monkeypatch):
     run(fmu_dir, config)
     searches = " ".join(calls).split("search")[1:]
     assert len(searches) > 30
-    assert sum(1 for s in searches if s.split("end")[0].count("_go") > 2) > 10   # that probe
+    assert sum(1 for s in searches if s.split("end")[0].count("_go") > 2) > 20   # that probe
     for search in searches:
         inside = search.split("end")[0].split()
         assert ("_go", "_go") not in set(zip(inside, inside[1:]))
-
-
-def test_the_second_guess_is_the_quintic_through_the_first_and_both_ends():
-    """The Hermite interpolant of g, g' at three points is the quintic through them (a
-    quintic is reproduced), and its zero in the bracket is found by Newton from a start."""
-    p = np.polynomial.Polynomial([-2e-4, 0.3, -40.0, 3e3, 5e4, -2e6])
-    points = [(t, p(t), p.deriv()(t)) for t in (0.0, 4.0e-4, 1.0e-3)]
-    at = search._hermite(points)
-    for t in np.linspace(0.0, 1.0e-3, 11):
-        value, slope = at(t)
-        assert value == pytest.approx(p(t), rel=1e-9, abs=1e-18)
-        assert slope == pytest.approx(p.deriv()(t), rel=1e-9, abs=1e-15)
-    root = min(r.real for r in p.roots() if abs(r.imag) < 1e-12 and 0.0 < r.real < 1e-3)
-    assert search._interpolated_zero(points, 4.0e-4, 0.0, 1.0e-3) == \
-        pytest.approx(root, abs=1e-16)
-    assert search._interpolated_zero(points, 4.0e-4, 0.0, 0.5 * root) is None
-
-
-def test_an_impact_is_located_in_about_two_steps(fmu_dir, monkeypatch):
-    """On the impact-rich run at 1 ms, the first guess (the cubic Hermite zero, about
-    5e-7 s off) and the quintic through it and both ends (about 1e-15 s off) place most
-    impacts without a third step (measured 2.2 per impact over the 2 s run; 2.9 with
-    Newton's step from the first guess), the impacts still the exact reference's."""
-    points = []
-    go, locate = Master._go, Master._locate
-
-    def counting(self, *args):
-        points.append(1)
-        return go(self, *args)
-
-    def locating(self, *args):
-        monkeypatch.setattr(Master, "_go", counting)
-        try:
-            return locate(self, *args)
-        finally:
-            monkeypatch.setattr(Master, "_go", go)
-    monkeypatch.setattr(Master, "_locate", locating)
-    result = run(fmu_dir, short_config())
-    assert len(points) <= 2.4 * len(result.impacts)
-    assert_exact_impact_times(result)
 
 
 def test_impact_times_match_the_exact_reference(saved_every_step):

@@ -5,9 +5,8 @@ The FMUs are at the end of a step whose start was saved; a sign change of g brac
 zero, a touch-and-return inside the step is excluded with the bound |g''| <= a (the
 master's ``_curvature``), else the interval is halved and searched again, each point
 reached by rolling back to the saved state and stepping there (``_go``). A bracketed
-zero is located by safeguarded Newton on g with the exact rate g', from the zeros of
-Hermite interpolants of g and g' (the cubic at both ends, then the quintic through the first
-guess too), to far inside ``event_tolerance``; switches that decide what
+zero is located by safeguarded Newton on g with the exact rate g', from the zero of the
+cubic Hermite interpolant, to far inside ``event_tolerance``; switches that decide what
 comes next (engagement, a stroke reversal) are bisected to ``switch_tolerance``.
 """
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
@@ -49,44 +48,6 @@ def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
             break
         s = nxt
     return lo + s * h
-
-
-def _hermite(points):
-    """p(t) and p'(t) of the Hermite interpolant of g and g' at ``points`` ((t, g, g'),
-    distinct times): Newton's form on the doubled nodes (confluent divided differences)."""
-    nodes = [t for t, _, _ in points for _ in (0, 1)]
-    table = [g for _, g, _ in points for _ in (0, 1)]
-    coefficients = [table[0]]
-    for j in range(1, len(nodes)):
-        table = [points[i // 2][2] if j == 1 and i % 2 == 0 else
-                 (table[i + 1] - table[i]) / (nodes[i + j] - nodes[i])
-                 for i in range(len(table) - 1)]
-        coefficients.append(table[0])
-
-    def at(t):
-        value, slope = coefficients[-1], 0.0
-        for node, c in zip(reversed(nodes[:-1]), reversed(coefficients[:-1])):
-            slope = slope * (t - node) + value
-            value = value * (t - node) + c
-        return value, slope
-    return at
-
-
-def _interpolated_zero(points, start, lo, hi):
-    """A zero in (lo, hi) of the Hermite interpolant of ``points``, by Newton from
-    ``start`` to rounding; None where Newton leaves (lo, hi) or does not settle."""
-    at, t = _hermite(points), start
-    for _ in range(12):
-        value, slope = at(t)
-        if slope == 0.0:
-            return None
-        nxt = t - value / slope
-        if not lo < nxt < hi:
-            return None
-        if abs(nxt - t) <= 1e-16 * abs(nxt):
-            return nxt
-        t = nxt
-    return None
 
 
 class EventSearch:
@@ -178,20 +139,15 @@ class EventSearch:
         """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi)).
 
         The first guess is the zero of the cubic Hermite interpolant of g and g' at both
-        ends; the second that of the quintic through g and g' at it and both ends (its
-        error about (h/2)^4 d^2 |g^(6)| / (720 |g'|), d the first guess's: at 1 ms steps
-        of the impact-rich run about 1e-15 s, against Newton's C d^2, about 3e-11 s), then
-        Newton. Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
+        ends. Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
         (with the acceleration bound): once that is below a thousandth of the tolerance,
         the last step is taken without another evaluation, so impact times are far inside
-        the tolerance (a time error grows from impact to impact) at no extra iteration. A
-        guess only says where to evaluate next: what ends the location is the same.
+        the tolerance (a time error grows from impact to impact) at no extra iteration.
         """
         tol = self.s.event_tolerance
         polish = self._polish()
         curvature = self._curvature()
         tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
-        ends = [(lo, glo, rlo), (hi, ghi, rhi)]
         while True:
             if not lo < tau < hi:
                 tau = 0.5 * (lo + hi)
@@ -210,13 +166,6 @@ class EventSearch:
             if curvature * step * step <= 2.0 * abs(r) * polish and lo < tau + step < hi:
                 self._go(saved, t0, tau + step - t0)
                 return tau + step
-            if ends:    # the first guess evaluated: the quintic through it and both ends
-                better = _interpolated_zero([ends[0], (tau, g, r), ends[1]], tau + step,
-                                            lo, hi)
-                ends = None
-                if better is not None:
-                    tau = better
-                    continue
             tau += step
 
     def _bisect(self, saved, t0, h, passed) -> float:
