@@ -5,8 +5,10 @@ by Ctrl-C or SIGTERM (one line naming what was interrupted), 1 a sweep with fail
 another failure.
 
 ``main`` installs the signal handler first and imports the commands' modules under it
-(numpy, scipy and fmpy take ~0.3 s): this module imports nothing heavy, so a stop at any
-time after Python has started is a stop with its one line.
+(numpy, scipy and fmpy take ~0.3 s): this module imports nothing heavy, so for ``piezofmu``,
+``python -m piezofmu`` and ``python -m piezofmu.cli`` a stop at any time after Python has
+started is a stop with its one line (``python -m piezofmu.cli.sweep`` and ``.analysis``
+import their modules first: a stop during those imports gets Python's default).
 """
 import argparse
 import json
