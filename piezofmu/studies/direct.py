@@ -57,11 +57,11 @@ def describe(r: dict) -> str:
 
 
 def _bimorph(parameters: dict | None = None):
-    from ..fmi.beam_slave import piezo_bimorph_from
+    from ..fmi.beam_slave import piezo_model_from
     from ..fmi.variables import PIEZO_BIMORPH
     values = {v.name: v.start for v in PIEZO_BIMORPH if v.causality == "parameter"}
     values.update({"parameters_from": "geometry", **(parameters or {}), "base_excited": True})
-    return piezo_bimorph_from(values).model
+    return piezo_model_from(values)
 
 
 def natural_frequency_hz(parameters: dict | None = None) -> float:
