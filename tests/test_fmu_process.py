@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from piezofmu.cosim.instance import FmuInstance
 from piezofmu.packaging import build
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -195,3 +196,14 @@ def test_shipped_shim_is_built_from_the_current_source():
 def test_shipped_shim_is_what_the_source_compiles_to(tmp_path):
     assert build.compile_shim(tmp_path / "shim.so").read_bytes() == \
         build.PREBUILT_SHIM.read_bytes()
+
+
+# --- sys.path ------------------------------------------------------------------------------
+def test_instantiations_add_at_most_one_sys_path_entry_per_fmu_folder(fmu_dir):
+    """pythonfmu adds the resources folder to sys.path at every instantiation; 20
+    instances of each of two FMUs leave one entry per folder."""
+    before = list(sys.path)
+    for _ in range(20):
+        for name in ("DrivingBeam", "ImpactController"):
+            FmuInstance(fmu_dir / f"{name}.fmu").close()
+    assert len(sys.path) - len(before) <= 2

@@ -16,6 +16,7 @@ until fmi2Reset or fmi2SetFMUstate with a state saved before the failure.
 """
 import math
 import operator
+import sys
 
 from pythonfmu import Boolean, Fmi2Slave, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
@@ -139,6 +140,7 @@ class FmiSlave(FmuStates, Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        _one_path_entry(getattr(self, "resources", None))
         self.core = SlaveCore(self, self.VARIABLES)
         self.phase = INSTANTIATED
         self.start_time = 0.0
@@ -346,6 +348,13 @@ def _not_settable(call: str, var, phase: str) -> str:
         return (f"{call}: parameter {var.name} is fixed: it can be set only before "
                 f"fmi2ExitInitializationMode (state is {phase})")
     return f"{call}: {var.name} cannot be set in state {phase}"
+
+
+def _one_path_entry(folder):
+    """pythonfmu adds the resources folder to sys.path at every instantiation: keep one
+    entry per folder (a sweep's instances would grow sys.path without bound)."""
+    if folder and sys.path.count(folder) > 1:
+        sys.path.remove(folder)
 
 
 def _zero(kind):
