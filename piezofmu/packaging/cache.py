@@ -18,7 +18,9 @@ parent's). A build into the cache removes
 the folders of other source hashes (older builds, ~7 MB each) whose in-use and build locks
 it can take exclusively, that is, that no running process uses (``_remove_superseded``).
 A folder with no ``.in-use.lock`` was only used by versions before these locks and is
-kept: such a process may still run from it.
+kept: such a process may still run from it. On NFS, where flock is emulated with POSIX
+locks (per process), a process that builds new sources may remove a folder it holds
+itself; set PIEZOFMU_FMU_DIR there (no removal).
 """
 import os
 import re
