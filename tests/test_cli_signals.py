@@ -230,3 +230,47 @@ def test_a_stop_while_the_command_imports_exits_130_with_its_line(tmp_path, sign
     assert process.returncode == 130, "".join(said)
     assert said == [f"piezofmu: simulate interrupted by {name}\n"]
     assert not (tmp_path / "out").exists()
+
+
+def _as_the_command(tmp_path, body: str) -> Path:
+    """A script named ``piezofmu`` (as the installed command is) that runs ``body``, then
+    ``piezofmu simulate BOUNCE --out <tmp>/out -q`` through ``main``."""
+    script = tmp_path / "piezofmu"
+    script.write_text("import os, signal, sys, threading\n" + body + "\n"
+                      "from piezofmu.cli import main\n"
+                      f"sys.exit(main(['simulate', {str(BOUNCE)!r}, '--out', "
+                      f"{str(tmp_path / 'out')!r}, '-q', '--set', "
+                      "'simulation.stop_time_s=0.5']))\n")
+    return script
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_before_main_runs_exits_130_with_its_line(tmp_path, signum):
+    """A stop that lands after the CLI module is imported and before ``main`` installs its
+    handler (the command's imports): noted, and ``main`` ends with exit 130 and its line,
+    not a traceback (SIGINT) or a silent end (SIGTERM). Deterministic: the script signals
+    itself between the import and the call."""
+    script = _as_the_command(tmp_path, "")
+    text = script.read_text().replace(
+        "from piezofmu.cli import main\n",
+        f"from piezofmu.cli import main\nos.kill(os.getpid(), {int(signum)})\n")
+    script.write_text(text)
+    done = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    name = signal.Signals(signum).name
+    assert done.returncode == 130, done.stderr
+    assert done.stderr == f"piezofmu: simulate interrupted by {name}\n"
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_signal_the_caller_ignores_stays_ignored(tmp_path):
+    """A background job of a shell without job control starts with SIGINT ignored: the
+    command keeps ignoring it (a SIGINT during the run, 0.2 s after main starts, changes
+    nothing) and the run ends normally, exit 0."""
+    script = _as_the_command(tmp_path, (
+        "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT)).start()"))
+    done = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "out" / "summary.json").is_file()

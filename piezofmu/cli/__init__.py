@@ -4,16 +4,42 @@ Exit codes: 0 success, 2 bad input or an FMU error (one line naming the cause), 
 by Ctrl-C or SIGTERM (one line naming what was interrupted), 1 a sweep with failed points or
 another failure.
 
-``main`` installs the signal handler first and imports the commands' modules under it
-(numpy, scipy and fmpy take ~0.3 s): this module imports nothing heavy, so for ``piezofmu``,
-``python -m piezofmu`` and ``python -m piezofmu.cli`` a stop at any time after Python has
-started is a stop with its one line (``python -m piezofmu.cli.sweep`` and ``.analysis``
-import their modules first: a stop during those imports gets Python's default).
+In the command (``piezofmu``, ``python -m piezofmu...``), this module notes a stop first
+thing when imported, and ``main`` installs the signal handler before it imports the
+commands' modules (numpy, scipy and fmpy take ~0.3 s): a stop at any time after Python's
+own start-up (the first ~0.1 s, before this module) ends with its one line. Signals the
+caller ignores stay ignored.
 """
-import argparse
-import json
+import os as _os
+import signal as _signal
 import sys
-from pathlib import Path
+
+
+def _note_stop(signum, frame):
+    _stops.append(signum)
+
+
+def _is_the_program() -> bool:
+    """Is this process the piezofmu command (its script, ``python -m piezofmu...``), not a
+    program that imports the CLI (pytest, a notebook)?"""
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    return (getattr(spec, "name", "") or "").startswith("piezofmu") or \
+        _os.path.basename(getattr(main, "__file__", "") or "") == "piezofmu"
+
+
+# First of all, in the command: a stop before ``main`` installs its handler (this module's
+# imports, a command module's, main's own) is noted, and ``main`` ends with its line.
+# Signals the caller ignores stay ignored.
+_stops: list = []
+if _is_the_program():
+    for _sig in (_signal.SIGINT, _signal.SIGTERM):
+        if _signal.getsignal(_sig) is not _signal.SIG_IGN:
+            _signal.signal(_sig, _note_stop)
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 
 def _overrides(pairs):
@@ -227,10 +253,13 @@ def _named_command(argv) -> str:
 
 def main(argv=None) -> int:
     """The ``piezofmu`` command; its exit code (the module doc)."""
-    from ..run.signals import interrupt_on_signals
+    from ..run.signals import Interrupted, interrupt_on_signals
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         with interrupt_on_signals(_named_command(argv)):    # before the slow imports
+            if _stops:      # noted before the handler was there (``_note_stop``)
+                raise Interrupted(f"{_named_command(argv)} interrupted by "
+                                  f"{_signal.Signals(_stops[0]).name}")
             return run_command(parser().parse_args(argv))
     except KeyboardInterrupt as stop:   # while importing (run_command handles the rest)
         print(interrupted_line(_named_command(argv), stop), file=sys.stderr)

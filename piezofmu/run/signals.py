@@ -39,11 +39,14 @@ def _installable() -> bool:
 
 @contextmanager
 def _handling(handler):
-    """``handler`` for SIGINT and SIGTERM in the block; the previous handlers after it."""
+    """``handler`` for SIGINT and SIGTERM in the block, but for one the caller ignores (a
+    background job of a shell without job control ignores SIGINT); the previous handlers
+    after it."""
     if not _installable():
         yield
         return
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)
+                if signal.getsignal(sig) is not signal.SIG_IGN}
     try:
         yield
     finally:
