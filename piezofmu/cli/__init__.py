@@ -24,7 +24,8 @@ def _is_the_program() -> bool:
     program that imports the CLI (pytest, a notebook)?"""
     main = sys.modules.get("__main__")
     spec = getattr(main, "__spec__", None)
-    return (getattr(spec, "name", "") or "").startswith("piezofmu") or \
+    name = getattr(spec, "name", "") or ""
+    return name == "piezofmu" or name.startswith("piezofmu.") or \
         _os.path.basename(getattr(main, "__file__", "") or "") == "piezofmu"
 
 

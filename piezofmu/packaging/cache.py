@@ -232,9 +232,7 @@ def ensure_fmus(fmu_dir: Path | None = None) -> Path:
 
 def build_fmus(out_dir=None) -> list[Path]:
     """Build every FMU into ``out_dir`` (default: the cache the runs use); the paths."""
-    out = Path(out_dir) if out_dir else fmu_cache_dir()
-    if not out_dir:
-        _hold(out)
+    out = use_folder(out_dir)
     (out / EXTRACTED).mkdir(parents=True, exist_ok=True)
     with _build_lock(out):
         built = fmu_build.build_all(out)
