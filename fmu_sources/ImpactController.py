@@ -79,4 +79,4 @@ class ImpactController(OutputsOnRead, Fmi2Slave):
 
     def reference_of(self, model, snapshot, values):
         # the snapshot's own form (this instance's base may have been rebuilt since)
-        return ExternalBase().state_of(snapshot) if snapshot is not None else {}
+        return ExternalBase.state_of(snapshot) if snapshot is not None else {}

@@ -39,6 +39,7 @@ class DerivativeChannel:
     def declare_input_derivatives(self):
         """Give every interpolated input its derivative value 0 (held), so that the set of
         values, and thus of the FMU state, is the same before and after one is set."""
+        self._plans = {}       # batch of value references -> its plan (``_plan``)
         for name in self.INTERPOLATED:
             self.core.values[derivative_key(name)] = 0.0
 
@@ -139,5 +140,4 @@ class InterpolatingSlave(DerivativeChannel, FmiSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._plans = {}       # batch of value references -> its plan (``_plan``)
         self.declare_input_derivatives()

@@ -33,15 +33,16 @@ class Snapshot(tuple):
     def reference_form(self) -> dict:
         """The state as the reference (JSON-safe) dict."""
         owner, phase, start_time, values, model, slave, _ = self
-        values = dict(values)
+        values = dict(values)       # the reference's own copy (reference_of may fill it)
         return _reference(owner, phase, start_time, values,
                           owner.reference_of(model, slave, values))
 
 
 def _reference(owner, phase, start_time, values, slave) -> dict:
-    """The reference form of a state of ``owner`` (``slave``: its slave state or None)."""
+    """The reference form of a state of ``owner`` (``slave``: its slave state or None;
+    ``values``: a copy of the values dict, kept as it is)."""
     return {"format": STATE_FORMAT, "fmu": owner.state_owner(), "phase": phase,
-            "start_time": start_time, "values": dict(values), "slave": slave}
+            "start_time": start_time, "values": values, "slave": slave}
 
 
 class FmuStates:
@@ -97,7 +98,7 @@ class FmuStates:
                          self.slave_snapshot(), self.published.saved()))
 
     def _reference_state(self) -> dict:
-        return _reference(self, self.phase, self.start_time, self.core.values,
+        return _reference(self, self.phase, self.start_time, dict(self.core.values),
                           self.slave_state() if self.core.model is not None else None)
 
     # --- fmi2SetFMUstate ----------------------------------------------------------------

@@ -75,7 +75,8 @@ def source_hash() -> str:
     short = _hashes.get(signature)
     if short is None:
         digest = hashlib.sha256()
-        for path in map(Path, (path for path, _ in signature)):
+        for name, _ in signature:
+            path = Path(name)
             digest.update(path.relative_to(ROOT).as_posix().encode())
             digest.update(path.read_bytes())
         short = digest.hexdigest()[:12]

@@ -153,7 +153,8 @@ class ExternalBase:
     def restore(self, snapshot: tuple):
         self.z, self.zdot, self.acceleration, self.slope = snapshot
 
-    def state_of(self, snapshot: tuple) -> dict:
+    @staticmethod
+    def state_of(snapshot: tuple) -> dict:
         return dict(zip(("z", "zdot", "acceleration", "slope"), map(float, snapshot)))
 
     def get_state(self) -> dict:
