@@ -33,10 +33,11 @@ def _is_the_program() -> bool:
 # imports, a command module's, main's own) is noted, and ``main`` ends with its line.
 # Signals the caller ignores stay ignored.
 _stops: list = []
+_before_noting: dict = {}       # signal -> its handler before ``_note_stop``
 if _is_the_program():
     for _sig in (_signal.SIGINT, _signal.SIGTERM):
         if _signal.getsignal(_sig) is not _signal.SIG_IGN:
-            _signal.signal(_sig, _note_stop)
+            _before_noting[_sig] = _signal.signal(_sig, _note_stop)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -256,15 +257,19 @@ def main(argv=None) -> int:
     """The ``piezofmu`` command; its exit code (the module doc)."""
     from ..run.signals import Interrupted, interrupt_on_signals
     argv = list(sys.argv[1:] if argv is None else argv)
+    command = _named_command(argv)
     try:
-        with interrupt_on_signals(_named_command(argv)):    # before the slow imports
+        with interrupt_on_signals(command):    # before the slow imports
             if _stops:      # noted before the handler was there (``_note_stop``)
-                raise Interrupted(f"{_named_command(argv)} interrupted by "
+                raise Interrupted(f"{command} interrupted by "
                                   f"{_signal.Signals(_stops[0]).name}")
             return run_command(parser().parse_args(argv))
     except KeyboardInterrupt as stop:   # while importing (run_command handles the rest)
-        print(interrupted_line(_named_command(argv), stop), file=sys.stderr)
+        print(interrupted_line(command, stop), file=sys.stderr)
         return 130
+    finally:        # the process's own handlers again (a stop while it exits is not lost)
+        for sig, handler in _before_noting.items():
+            _signal.signal(sig, handler)
 
 
 def run_command(args) -> int:

@@ -223,8 +223,8 @@ class PredictedSteps:
     def _series_falls_short(self, g0: float, r0: float, h: float) -> bool:
         """Would a series read at a step's start surely not keep the gap open over h?
         L(h) = g(h) - (its remainder) - B h^N / N!, the remainder at most B h^N / N! / MARGIN:
-        L(h) < 0 where the rest of the bound outgrows the largest g(h) the search's bound
-        on |g''| allows (step lengths over which the tips' fastest motion turns more than
+        L(h) < 0 where the rest of the bound outgrows g + |g'| h + a h^2 / 2, at least the
+        largest g(h) the search's bound a on |g''| allows (step lengths over which the tips' fastest motion turns more than
         about a radian, like model I's bimorph at 10 ms). Saves the derivative reads and
         L's roots of steps the search takes anyway; an estimate, like both bounds: it only
         decides which of two exact ways takes the step."""

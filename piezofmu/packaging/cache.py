@@ -13,14 +13,14 @@ extractions of FMU files no longer in the folder are removed (``_remove_old_extr
 
 Every process that uses a folder of the default cache (by default, or by its path, as
 sweep workers and Dask workers on the same host do) holds a shared lock on its
-``.in-use.lock`` for its life (``_hold``, in ``ensure_fmus``; forked workers share their
-parent's). A build into the cache removes
+``.in-use.lock`` for its life (``_hold``, taken by ``use_folder``; forked workers share
+their parent's). A build into the cache removes
 the folders of other source hashes (older builds, ~7 MB each) whose in-use and build locks
 it can take exclusively, that is, that no running process uses (``_remove_superseded``).
 A folder with no ``.in-use.lock`` was only used by versions before these locks and is
-kept: such a process may still run from it. On NFS, where flock is emulated with POSIX
-locks (per process), a process that builds new sources may remove a folder it holds
-itself; set PIEZOFMU_FMU_DIR there (no removal).
+kept: such a process may still run from it. A process never removes a folder it holds
+itself (on NFS flock is per process, so its own lock would not stop it, and reopening the
+lock file would drop its hold).
 """
 import os
 import re
@@ -176,10 +176,12 @@ def _remove_superseded(current: Path):
     a killed remover left."""
     if fcntl is None or os.environ.get("PIEZOFMU_FMU_DIR"):
         return
+    mine = {Path(folder).resolve() for folder, handle in _held.items() if handle}
     for folder in current.parent.iterdir():
         if folder.name.startswith(_REMOVING):
             shutil.rmtree(folder, ignore_errors=True)
-        elif folder != current and _SOURCE_HASH.fullmatch(folder.name) and folder.is_dir():
+        elif folder != current and _SOURCE_HASH.fullmatch(folder.name) and folder.is_dir() \
+                and folder.resolve() not in mine:
             _remove_unused(folder)
 
 
@@ -216,27 +218,27 @@ def use_folder(fmu_dir: Path | None = None) -> Path:
 def ensure_fmus(fmu_dir: Path | None = None) -> Path:
     """Build the FMUs into ``fmu_dir`` (default: the cache, held in use by this process)
     unless they are there, whole."""
-    default = not fmu_dir
-    fmu_dir = use_folder(fmu_dir)
-    if not _missing(fmu_dir):
-        return fmu_dir
-    (fmu_dir / EXTRACTED).mkdir(parents=True, exist_ok=True)
-    with _build_lock(fmu_dir):
-        for name in _missing(fmu_dir):      # again: another process may have built them
-            fmu_build.build_one(name, fmu_dir)
-        _remove_old_extractions(fmu_dir)
-        if default:
-            _remove_superseded(fmu_dir)
-    return fmu_dir
+    folder = use_folder(fmu_dir)
+    if _missing(folder):
+        def build_missing(out):
+            for name in _missing(out):      # again: another process may have built them
+                fmu_build.build_one(name, out)
+        _build_into(folder, build_missing, default=not fmu_dir)
+    return folder
 
 
 def build_fmus(out_dir=None) -> list[Path]:
     """Build every FMU into ``out_dir`` (default: the cache the runs use); the paths."""
-    out = use_folder(out_dir)
-    (out / EXTRACTED).mkdir(parents=True, exist_ok=True)
-    with _build_lock(out):
-        built = fmu_build.build_all(out)
-        _remove_old_extractions(out)
-        if not out_dir:
-            _remove_superseded(out)
+    return _build_into(use_folder(out_dir), fmu_build.build_all, default=not out_dir)
+
+
+def _build_into(folder: Path, build, default: bool):
+    """``build(folder)`` under the folder's build lock, then the extractions of files no
+    longer there removed and, in the default cache, the older builds nobody holds."""
+    (folder / EXTRACTED).mkdir(parents=True, exist_ok=True)
+    with _build_lock(folder):
+        built = build(folder)
+        _remove_old_extractions(folder)
+        if default:
+            _remove_superseded(folder)
         return built
