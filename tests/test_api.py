@@ -94,3 +94,11 @@ def test_readme_python_snippet_runs_as_written(fmu_dir, tmp_path, monkeypatch):
     # orbit's average power is the run's over its last second to within a few percent
     assert (orbit.n, orbit.m) == (1, 1)
     assert orbit.power == pytest.approx(result.average_power_after(1.0), rel=0.05)
+
+
+def test_open_result_of_a_csv_run_says_what_it_reads(tmp_path):
+    """A folder without results.h5 (a CSV run's) gives a FileNotFoundError naming the file
+    and the output formats that write it, not h5py's "unable to open" message."""
+    with pytest.raises(FileNotFoundError, match=r"results\.h5: no such file .*"
+                       r"output\.format = \"hdf5\" or \"both\""):
+        piezofmu.open_result(tmp_path)

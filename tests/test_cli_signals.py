@@ -202,15 +202,20 @@ def test_brute_force_sigterm_ends_its_workers_at_once(tmp_path):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-@pytest.mark.parametrize("entry", ["script", "module"])
+@pytest.mark.parametrize("entry", ["script", "module", "sweep module"])
 def test_a_stop_while_the_command_imports_exits_130_with_its_line(tmp_path, signum, entry):
     """Stopped while Python imports numpy, before the command line is parsed (the first
     ~0.3 s): exit 130 and the one line, not a traceback (SIGINT) or a silent end (SIGTERM).
-    ``-X importtime`` tells when numpy is being imported."""
-    start = ([str(Path(sys.executable).with_name("piezofmu"))] if entry == "script"
-             else ["-m", "piezofmu"])
-    process = subprocess.Popen([sys.executable, "-X", "importtime", *start, "simulate",
-                                str(BOUNCE), "--out", str(tmp_path / "out"), "-q"],
+    ``-X importtime`` tells when numpy is being imported. ``python -m piezofmu.cli.sweep``
+    imports numpy in its own module, before ``main``."""
+    command = "sweep" if entry == "sweep module" else "simulate"
+    start = {"script": [str(Path(sys.executable).with_name("piezofmu")), "simulate"],
+             "module": ["-m", "piezofmu", "simulate"],
+             "sweep module": ["-m", "piezofmu.cli.sweep"]}[entry]
+    sweep = ["--param", "excitation.frequency_hz", "--from", "7", "--to", "8", "--points",
+             "2"] if command == "sweep" else []
+    process = subprocess.Popen([sys.executable, "-X", "importtime", *start, str(BOUNCE),
+                                *sweep, "--out", str(tmp_path / "out"), "-q"],
                                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                text=True)
     try:
@@ -228,7 +233,7 @@ def test_a_stop_while_the_command_imports_exits_130_with_its_line(tmp_path, sign
             if not line.startswith("import time:")]
     name = signal.Signals(signum).name
     assert process.returncode == 130, "".join(said)
-    assert said == [f"piezofmu: simulate interrupted by {name}\n"]
+    assert said == [f"piezofmu: {command} interrupted by {name}\n"]
     assert not (tmp_path / "out").exists()
 
 

@@ -25,19 +25,21 @@ def _is_the_program() -> bool:
     main = sys.modules.get("__main__")
     spec = getattr(main, "__spec__", None)
     name = getattr(spec, "name", "") or ""
-    return name == "piezofmu" or name.startswith("piezofmu.") or \
-        _os.path.basename(getattr(main, "__file__", "") or "") == "piezofmu"
+    # ``python -m piezofmu.cli.sweep``: runpy imports the target's packages, this one
+    # among them, with sys.argv[0] == "-m", before it makes the target ``__main__``
+    return name == "piezofmu" or name.startswith("piezofmu.") or sys.argv[:1] == ["-m"] \
+        or _os.path.basename(getattr(main, "__file__", "") or "") == "piezofmu"
 
 
 # First of all, in the command: a stop before ``main`` installs its handler (this module's
 # imports, a command module's, main's own) is noted, and ``main`` ends with its line.
 # Signals the caller ignores stay ignored.
 _stops: list = []
-_before_noting: dict = {}       # signal -> its handler before ``_note_stop``
 if _is_the_program():
     for _sig in (_signal.SIGINT, _signal.SIGTERM):
         if _signal.getsignal(_sig) is not _signal.SIG_IGN:
-            _before_noting[_sig] = _signal.signal(_sig, _note_stop)
+            _signal.signal(_sig, _note_stop)    # after main too: a stop while the
+                                                # process exits keeps main's exit code
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -267,9 +269,6 @@ def main(argv=None) -> int:
     except KeyboardInterrupt as stop:   # while importing (run_command handles the rest)
         print(interrupted_line(command, stop), file=sys.stderr)
         return 130
-    finally:        # the process's own handlers again (a stop while it exits is not lost)
-        for sig, handler in _before_noting.items():
-            _signal.signal(sig, handler)
 
 
 def run_command(args) -> int:

@@ -194,6 +194,10 @@ def open_result(out_dir) -> Result:
     """The Result of a finished run from ``DIR/results.h5`` (or a path to the file)."""
     path = Path(out_dir)
     path = path / RESULTS_H5 if path.is_dir() else path
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{path}: no such file (open_result reads the HDF5 results of a run with "
+            f"output.format = \"hdf5\" or \"both\"; a CSV run's tables are its CSV files)")
     meta = read_hdf5_meta(path)
     tables = {name: _H5Table(path, name) for name in ("timeseries", "impacts", "phases",
                                                        "windows")}
