@@ -21,6 +21,16 @@
  *     (piezofmu/fmi/published.py); a read of valid entries alone, while the slave says
  *     reads may be served, is answered here with the values and fmi2OK, exactly what the
  *     slave would return (it logs nothing for such a read). Any other read goes to it.
+ *   - fmi2DoStep, fmi2GetFMUstate, fmi2SetFMUstate and fmi2FreeFMUstate without pythonfmu's
+ *     C++ where they can: the slave registers itself and its log queue while fmi2Instantiate
+ *     or fmi2Reset runs (piezofmu_direct_calls, piezofmu/fmi/shim.py), and the shim then calls
+ *     the slave's method by its interned name itself and delivers the queued messages, as
+ *     pythonfmu's library does (its PySlaveInstance.cpp and fmi2.cpp, 0.7): the GIL held
+ *     around the call, messages in order through the same logger, the same statuses, an
+ *     exception escaping the method fmi2Fatal with pythonfmu's message. The shim keeps the
+ *     time fmi2GetRealStatus(fmi2LastSuccessfulTime) and fmi2GetBooleanStatus(fmi2Terminated)
+ *     report, for both paths, by pythonfmu's rule. Without a registration (a slave of another
+ *     make, no Python C API in the process) every call goes to pythonfmu's library.
  *   - Clean process exit: pythonfmu's library keeps its interpreter guard in a static
  *     std::shared_ptr that both its C++ static destructor and its ELF destructor release,
  *     which is a double free at exit (glibc "corrupted double-linked list", exit 134). The
@@ -43,7 +53,8 @@
  *   - Each FMU (each extracted copy) has its own shim file and thus its own inner library,
  *     and the function table lives in each instance, so several instances of the same or of
  *     different FMUs coexist in one process.
- *   - Everything except the exported fmi2* functions and piezofmu_published_reals is
+ *   - Everything except the exported fmi2* functions, piezofmu_published_reals and
+ *     piezofmu_direct_calls is
  *     static, and the shim locates itself with the address of a static object: if a host
  *     loads several of these FMUs with RTLD_GLOBAL, the shims' like-named exports cannot be
  *     mixed up (the slave looks its function up in its own shim's handle).
@@ -53,6 +64,7 @@
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <math.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -278,6 +290,10 @@ typedef struct {
 typedef struct {
     fmi2Component inner;
     PublishedReals *published;   /* NULL until the slave asks for it (piezofmu_published_reals) */
+    void *slave;                 /* the slave (a PyObject, owned) and its log queue (a list, */
+    void *log_queue;             /* owned) while registered (piezofmu_direct_calls), else NULL */
+    double last_successful_time; /* what pythonfmu's fmi2GetRealStatus and fmi2GetBoolean- */
+    int terminated;              /* Status report: its rule, kept here for both paths */
     InnerApi api;
     fmi2CallbackFunctions host;  /* the host's callbacks (the struct may not outlive us) */
     fmi2CallbackFunctions own;   /* what the inner library gets: our logger, env = this */
@@ -287,7 +303,8 @@ typedef struct {
     size_t n_categories;
     char categories[MAX_CATEGORIES][64];
     int errors;                  /* messages of status >= fmi2Error during the current call */
-    int fatal;                   /* the inner instance returned fmi2Fatal: it is gone */
+    int fatal;                   /* fmi2Fatal was returned: every later call returns it */
+    int inner_gone;              /* the inner instance returned fmi2Fatal: it is gone */
 } Shim;
 
 /* The inner library's messages: count errors, pass on what the host asked for. pythonfmu
@@ -337,8 +354,8 @@ static fmi2Status shim_error(Shim *s, const char *message)
 /* The status of a forwarded call: fmi2Error if the FMU logged an error during it. */
 static fmi2Status finish(Shim *s, fmi2Status status)
 {
-    if (status == fmi2Fatal)
-        s->fatal = 1;
+    if (status == fmi2Fatal && !s->fatal) /* the inner library's (direct calls set it) */
+        s->fatal = s->inner_gone = 1;
     if (s->errors && status < fmi2Error)
         status = fmi2Error;
     s->errors = 0;
@@ -462,6 +479,230 @@ static int serve_reals(const Shim *s, const fmi2ValueReference vr[], size_t nvr,
     return 1;
 }
 
+/* ---- Direct calls into the slave --------------------------------------------------------- */
+
+/* The functions of Python's C API the direct calls use (functions only, no macros, so no
+ * object layout is assumed), resolved in the process on the first registration: the slave
+ * registers from Python, so they are there; if one is missing nothing is registered. */
+typedef void *PyObj;
+static struct {
+    int (*GILState_Ensure)(void);
+    void (*GILState_Release)(int);
+    void (*IncRef)(PyObj);
+    void (*DecRef)(PyObj); /* Py_XDECREF: NULL is ignored */
+    PyObj (*Float_FromDouble)(double);
+    PyObj (*Object_CallMethodObjArgs)(PyObj, PyObj, ...);
+    int (*Object_IsTrue)(PyObj);
+    PyObj (*Object_GetAttr)(PyObj, PyObj);
+    PyObj (*Object_Repr)(PyObj);
+    PyObj (*Unicode_InternFromString)(const char *);
+    PyObj (*Unicode_AsEncodedString)(PyObj, const char *, const char *);
+    char *(*Bytes_AsString)(PyObj);
+    long (*Long_AsLong)(PyObj);
+    ssize_t (*List_Size)(PyObj);
+    PyObj (*List_GetItem)(PyObj, ssize_t);
+    int (*List_SetSlice)(PyObj, ssize_t, ssize_t, PyObj);
+    void (*Err_Fetch)(PyObj *, PyObj *, PyObj *);
+    void (*Err_Clear)(void);
+    PyObj None;
+    /* interned names: the slave's methods and a log message's attributes (pythonfmu's) */
+    PyObj do_step, get_fmu_state, set_fmu_state, msg, category, status;
+    int resolved; /* 1: all there, -1: not, 0: not tried yet */
+} py;
+
+/* Resolve `py` (with the GIL held); 1 if the direct calls can be made. */
+static int python_api(void)
+{
+    if (py.resolved)
+        return py.resolved > 0;
+    py.resolved = -1;
+#define PY(field, symbol)                                                \
+    do {                                                                 \
+        *(void **)(&py.field) = dlsym(RTLD_DEFAULT, symbol);             \
+        if (!py.field)                                                   \
+            return 0;                                                    \
+    } while (0)
+    PY(GILState_Ensure, "PyGILState_Ensure");
+    PY(GILState_Release, "PyGILState_Release");
+    PY(IncRef, "Py_IncRef");
+    PY(DecRef, "Py_DecRef");
+    PY(Float_FromDouble, "PyFloat_FromDouble");
+    PY(Object_CallMethodObjArgs, "PyObject_CallMethodObjArgs");
+    PY(Object_IsTrue, "PyObject_IsTrue");
+    PY(Object_GetAttr, "PyObject_GetAttr");
+    PY(Object_Repr, "PyObject_Repr");
+    PY(Unicode_InternFromString, "PyUnicode_InternFromString");
+    PY(Unicode_AsEncodedString, "PyUnicode_AsEncodedString");
+    PY(Bytes_AsString, "PyBytes_AsString");
+    PY(Long_AsLong, "PyLong_AsLong");
+    PY(List_Size, "PyList_Size");
+    PY(List_GetItem, "PyList_GetItem");
+    PY(List_SetSlice, "PyList_SetSlice");
+    PY(Err_Fetch, "PyErr_Fetch");
+    PY(Err_Clear, "PyErr_Clear");
+    PY(None, "_Py_NoneStruct");
+#undef PY
+    PyObj *names[] = {&py.do_step, &py.get_fmu_state, &py.set_fmu_state, &py.msg,
+                      &py.category, &py.status};
+    const char *texts[] = {"do_step", "_get_fmu_state", "_set_fmu_state", "msg", "category",
+                           "status"};
+    for (size_t i = 0; i < sizeof names / sizeof *names; ++i)
+        if (!(*names[i] = py.Unicode_InternFromString(texts[i])))
+            return 0; /* kept for the process: interned names live that long anyway */
+    py.resolved = 1;
+    return 1;
+}
+
+/* Register `slave` (the Python slave object being constructed) and its log queue (a list)
+ * for the direct calls of the instance being instantiated or reset; 1 if registered.
+ * Exported: the slave calls it through ctypes, with the GIL held (ctypes.PyDLL). */
+__attribute__((visibility("default"))) int piezofmu_direct_calls(PyObj slave, PyObj log_queue)
+{
+    Shim *s = instantiating;
+    if (!s || !slave || !log_queue || !python_api())
+        return 0;
+    py.IncRef(slave);
+    py.IncRef(log_queue);
+    py.DecRef(s->slave);
+    py.DecRef(s->log_queue);
+    s->slave = slave;
+    s->log_queue = log_queue;
+    return 1;
+}
+
+/* Drop the registration (the slave is being replaced or freed). */
+static void unregister_direct(Shim *s)
+{
+    if (!s->slave)
+        return;
+    int gil = py.GILState_Ensure();
+    py.DecRef(s->slave);
+    py.DecRef(s->log_queue);
+    py.GILState_Release(gil);
+    s->slave = s->log_queue = NULL;
+}
+
+/* The messages the slave queued, through the logger in their order, and the queue emptied:
+ * pythonfmu's clearLogBuffer (a category of None or "" is passed as NULL). GIL held. */
+static void deliver_messages(Shim *s)
+{
+    ssize_t n = py.List_Size(s->log_queue);
+    for (ssize_t i = 0; i < n; ++i) {
+        PyObj message = py.List_GetItem(s->log_queue, i); /* borrowed */
+        PyObj text = py.Object_GetAttr(message, py.msg);
+        PyObj category = py.Object_GetAttr(message, py.category);
+        PyObj status = py.Object_GetAttr(message, py.status);
+        PyObj text_bytes = text ? py.Unicode_AsEncodedString(text, "utf-8", NULL) : NULL;
+        PyObj category_bytes = category && category != py.None
+                                   ? py.Unicode_AsEncodedString(category, "utf-8", NULL)
+                                   : NULL;
+        fmi2Status level = status ? (fmi2Status)py.Long_AsLong(status) : fmi2Error;
+        const char *category_text = category_bytes ? py.Bytes_AsString(category_bytes) : NULL;
+        if (!status || !text_bytes || (category != py.None && !category_bytes))
+            py.Err_Clear(); /* not a message as pythonfmu's Fmi2Slave.log makes them */
+        shim_logger(s, s->name, level, category_text && *category_text ? category_text : NULL,
+                    text_bytes ? py.Bytes_AsString(text_bytes) : "");
+        py.DecRef(text_bytes);
+        py.DecRef(category_bytes);
+        py.DecRef(text);
+        py.DecRef(category);
+        py.DecRef(status);
+    }
+    if (n > 0)
+        py.List_SetSlice(s->log_queue, 0, n, NULL);
+}
+
+/* The slave's method `name` with the arguments `a`, `b` (NULL: fewer), as pythonfmu calls
+ * it, GIL held: its result (a new reference), the queued messages delivered. If an
+ * exception escapes: NULL, the messages delivered, the shim fatal and `*fatal` pythonfmu's
+ * message for it ("Fatal py exception encountered: <what>\n<repr>", malloc'd) for the caller
+ * to log once the GIL is released, as pythonfmu does. */
+static PyObj call_slave(Shim *s, PyObj name, const char *what, PyObj a, PyObj b, char **fatal)
+{
+    PyObj result = py.Object_CallMethodObjArgs(s->slave, name, a, b, NULL);
+    if (result) {
+        deliver_messages(s);
+        return result;
+    }
+    PyObj type = NULL, value = NULL, traceback = NULL;
+    py.Err_Fetch(&type, &value, &traceback);
+    deliver_messages(s);
+    PyObj repr = value ? py.Object_Repr(value) : NULL;
+    PyObj bytes = repr ? py.Unicode_AsEncodedString(repr, "utf-8", NULL) : NULL;
+    const char *reason = bytes ? py.Bytes_AsString(bytes) : "unknown error";
+    const char *head = "Fatal py exception encountered: ";
+    size_t size = strlen(head) + strlen(what) + strlen(reason) + 2;
+    if ((*fatal = malloc(size)))
+        snprintf(*fatal, size, "%s%s\n%s", head, what, reason);
+    py.Err_Clear();
+    py.DecRef(bytes);
+    py.DecRef(repr);
+    py.DecRef(type);
+    py.DecRef(value);
+    py.DecRef(traceback);
+    s->fatal = 1; /* the inner instance is intact: fmi2FreeInstance frees it */
+    return NULL;
+}
+
+/* After a direct call, the GIL released: fmi2Fatal with its message if it failed. */
+static fmi2Status direct_status(Shim *s, char *fatal, fmi2Status status)
+{
+    if (!s->fatal)
+        return status;
+    shim_logger(s, s->name, fmi2Fatal, NULL, fatal ? fatal : "Fatal py exception encountered");
+    free(fatal);
+    return fmi2Fatal;
+}
+
+/* pythonfmu's fmi2DoStep: fmi2OK if do_step returned true, fmi2Discard if not. */
+static fmi2Status direct_step(Shim *s, fmi2Real time, fmi2Real step)
+{
+    char *fatal = NULL;
+    fmi2Status status = fmi2OK;
+    int gil = py.GILState_Ensure();
+    PyObj t = py.Float_FromDouble(time), h = py.Float_FromDouble(step);
+    PyObj result = call_slave(s, py.do_step, "[doStep] PyObject_CallMethod", t, h, &fatal);
+    if (result)
+        status = py.Object_IsTrue(result) ? fmi2OK : fmi2Discard; /* its bool cast */
+    py.DecRef(result);
+    py.DecRef(t);
+    py.DecRef(h);
+    py.GILState_Release(gil);
+    return direct_status(s, fatal, status);
+}
+
+/* pythonfmu's fmi2GetFMUstate: the state is what _get_fmu_state returns. */
+static fmi2Status direct_get_state(Shim *s, fmi2FMUstate *state)
+{
+    char *fatal = NULL;
+    int gil = py.GILState_Ensure();
+    PyObj result = call_slave(s, py.get_fmu_state, "[_get_fmu_state] PyObject_CallMethod",
+                              NULL, NULL, &fatal);
+    if (result)
+        *state = result;
+    py.GILState_Release(gil);
+    return direct_status(s, fatal, fmi2OK);
+}
+
+/* pythonfmu's fmi2SetFMUstate. */
+static fmi2Status direct_set_state(Shim *s, fmi2FMUstate state)
+{
+    char *fatal = NULL;
+    int gil = py.GILState_Ensure();
+    py.DecRef(call_slave(s, py.set_fmu_state, "[_set_fmu_state] PyObject_CallMethod", state,
+                         NULL, &fatal));
+    py.GILState_Release(gil);
+    return direct_status(s, fatal, fmi2OK);
+}
+
+/* pythonfmu's fmi2FreeFMUstate: its states are Python objects (one reference each). */
+static void direct_free_state(fmi2FMUstate state)
+{
+    int gil = py.GILState_Ensure();
+    py.DecRef(state);
+    py.GILState_Release(gil);
+}
+
 /* A call on a component: the shim, or fmi2Error for NULL and fmi2Fatal after fmi2Fatal. */
 #define SHIM_OR_ERROR(c)            \
     Shim *s = (Shim *)(c);          \
@@ -515,11 +756,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     snprintf(s->name, sizeof s->name, "%s", instanceName);
     snprintf(s->guid, sizeof s->guid, "%s", fmuGUID);
     s->logging_on = loggingOn;
+    s->last_successful_time = NAN; /* pythonfmu's start value */
     instantiating = s;
     s->inner = s->api.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
                                   &s->own, visible, fmi2True);
     instantiating = NULL;
     if (!s->inner) { /* the inner library has logged why */
+        unregister_direct(s);
         free(s->published);
         free(s);
         return NULL;
@@ -532,7 +775,8 @@ void fmi2FreeInstance(fmi2Component c)
     Shim *s = (Shim *)c;
     if (!s)
         return;
-    if (!s->fatal) /* after fmi2Fatal pythonfmu has released the instance's objects */
+    unregister_direct(s);
+    if (!s->inner_gone) /* after its fmi2Fatal pythonfmu has released the instance's objects */
         s->api.FreeInstance(s->inner);
     free(s->published);
     free(s);
@@ -580,6 +824,7 @@ fmi2Status fmi2Reset(fmi2Component c)
     SHIM_OR_ERROR(c);
     if (s->published)
         s->published->servable = 0;
+    unregister_direct(s); /* the new slave registers itself */
     instantiating = s;
     fmi2Status status = s->api.Reset(s->inner);
     instantiating = NULL;
@@ -613,6 +858,16 @@ FORWARD_VALUES(Integer, 0)
 FORWARD_VALUES(Boolean, 0)
 FORWARD_VALUES(String, 0)
 
+/* Free a state: directly where the slave is registered (pythonfmu's states are Python
+ * objects, whoever made them), else through pythonfmu. */
+static fmi2Status free_state(Shim *s, fmi2FMUstate state)
+{
+    if (!s->slave)
+        return s->api.FreeFMUstate(s->inner, &state);
+    direct_free_state(state);
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     SHIM_OR_ERROR(c);
@@ -621,9 +876,10 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     /* FMI 2.0: a non-NULL *FMUstate is an earlier state to update. pythonfmu writes a new
        state over the pointer and drops nothing, so the earlier one is freed here. */
     fmi2FMUstate previous = *FMUstate;
-    fmi2Status status = s->api.GetFMUstate(s->inner, FMUstate);
+    fmi2Status status = s->slave ? direct_get_state(s, FMUstate)
+                                 : s->api.GetFMUstate(s->inner, FMUstate);
     if (previous && *FMUstate != previous)
-        s->api.FreeFMUstate(s->inner, &previous);
+        free_state(s, previous);
     return finish(s, status);
 }
 
@@ -632,7 +888,8 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
     SHIM_OR_ERROR(c);
     if (!FMUstate)
         return shim_error(s, "fmi2SetFMUstate: NULL state");
-    return finish(s, s->api.SetFMUstate(s->inner, FMUstate));
+    return finish(s, s->slave ? direct_set_state(s, FMUstate)
+                              : s->api.SetFMUstate(s->inner, FMUstate));
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
@@ -640,7 +897,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     SHIM_OR_ERROR(c);
     if (!FMUstate || !*FMUstate)
         return fmi2OK; /* FMI 2.0: freeing NULL does nothing */
-    fmi2Status status = finish(s, s->api.FreeFMUstate(s->inner, FMUstate));
+    fmi2Status status = finish(s, free_state(s, *FMUstate));
     *FMUstate = NULL;
     return status;
 }
@@ -769,11 +1026,34 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     SHIM_OR_ERROR(c);
-    return finish(s, s->api.DoStep(s->inner, currentCommunicationPoint, communicationStepSize,
-                                   noSetFMUStatePriorToCurrentPoint));
+    fmi2Status status = s->slave ? direct_step(s, currentCommunicationPoint,
+                                               communicationStepSize)
+                                 : s->api.DoStep(s->inner, currentCommunicationPoint,
+                                                 communicationStepSize,
+                                                 noSetFMUStatePriorToCurrentPoint);
+    /* pythonfmu's rule (its fmi2DoStep), kept here whichever path stepped */
+    if (status == fmi2OK) {
+        s->last_successful_time = currentCommunicationPoint + communicationStepSize;
+    } else if (status == fmi2Discard) {
+        s->last_successful_time = currentCommunicationPoint;
+        s->terminated = 1;
+    }
+    return finish(s, status);
 }
 
-/* Status inquiries: fmi2GetStatus, fmi2GetRealStatus, ... forwarded as they are. */
+/* Status inquiries: forwarded as they are, but for the two that the shim keeps (fmi2DoStep).
+ * `kept` is the kind answered with `field`; FORWARD_STATUS forwards every kind. */
+#define STATUS_INQUIRY(Name, Type, kept, field)                                        \
+    fmi2Status fmi2Get##Name(fmi2Component c, const fmi2StatusKind kind, Type *value) \
+    {                                                                                  \
+        SHIM_OR_ERROR(c);                                                              \
+        if (kind != (kept))                                                            \
+            return finish(s, s->api.Get##Name(s->inner, kind, value));                 \
+        if (!value)                                                                    \
+            return shim_error(s, "fmi2Get" #Name ": NULL value pointer");              \
+        *value = s->field;                                                             \
+        return fmi2OK;                                                                 \
+    }
 #define FORWARD_STATUS(Name, Type)                                                     \
     fmi2Status fmi2Get##Name(fmi2Component c, const fmi2StatusKind kind, Type *value) \
     {                                                                                  \
@@ -782,7 +1062,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
 
 FORWARD_STATUS(Status, fmi2Status)
-FORWARD_STATUS(RealStatus, fmi2Real)
+STATUS_INQUIRY(RealStatus, fmi2Real, fmi2LastSuccessfulTime, last_successful_time)
 FORWARD_STATUS(IntegerStatus, fmi2Integer)
-FORWARD_STATUS(BooleanStatus, fmi2Boolean)
+STATUS_INQUIRY(BooleanStatus, fmi2Boolean, fmi2Terminated, terminated)
 FORWARD_STATUS(StringStatus, fmi2String)

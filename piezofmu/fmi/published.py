@@ -10,19 +10,16 @@ marks valid exactly the outputs its own fmi2GetReal would return unchanged, with
 logged (``FmiSlave.share_outputs``): a lazily published output (``lazy_outputs``) stays
 invalid until the slave has published it.
 
-The slave finds its shim at ``binaries/linux64/<model>.so`` beside its resources folder,
-only if the host has already loaded it (RTLD_NOLOAD), and asks it for this instance's table
-while the shim's fmi2Instantiate or fmi2Reset runs. Without the shim (another platform,
-pythonfmu's own binary, a slave made in Python) ``NoTable`` stands in and the slave serves
-every read, as before.
+The slave asks its shim (``shim.py``) for this instance's table while the shim's
+fmi2Instantiate or fmi2Reset runs. Without the shim ``NoTable`` stands in and the slave
+serves every read, as before.
 """
 import ctypes
 import functools
 import operator
-import os
 import struct
-import sys
-from pathlib import Path
+
+from .shim import shim_library
 
 
 class _Table(ctypes.Structure):
@@ -138,28 +135,17 @@ class PublishedTable:
             self.table.servable = 1
 
 
-_tables = {}        # shim path -> its piezofmu_published_reals, or None
-
-
 def published_table(slave, declared: dict, first=()):
     """The shim's table for ``slave`` (its Real outputs among ``declared``, {value
     reference: Var}; ``first``: see ``PublishedTable``), or ``NoTable()`` without a shim
     (module doc)."""
-    resources = getattr(slave, "resources", None)
-    if not resources or not sys.platform.startswith("linux"):
-        return NoTable()
-    path = str(Path(resources).parent / "binaries" / "linux64" / f"{type(slave).__name__}.so")
-    if path not in _tables:
-        try:
-            function = ctypes.CDLL(path, mode=os.RTLD_NOW | os.RTLD_NOLOAD).piezofmu_published_reals
-        except (OSError, AttributeError):       # not loaded by the host, or no such shim
-            function = None
-        else:
-            function.restype = ctypes.POINTER(_Table)
-            function.argtypes = (ctypes.c_uint, ctypes.c_uint)
-        _tables[path] = function
-    function = _tables[path]
+    library = shim_library(slave)
+    function = getattr(library, "piezofmu_published_reals", None) if library else None
     outputs = {vr: var.name for vr, var in declared.items()
                if var.kind == "Real" and var.causality == "output"}
-    table = function(len(declared), len(outputs)) if function is not None and outputs else None
+    if function is None or not outputs:
+        return NoTable()
+    function.restype = ctypes.POINTER(_Table)
+    function.argtypes = (ctypes.c_uint, ctypes.c_uint)
+    table = function(len(declared), len(outputs))
     return PublishedTable(table.contents, outputs, first) if table else NoTable()

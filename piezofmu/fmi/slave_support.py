@@ -23,6 +23,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
 from .fmu_state import STEPPING, FmuStates
 from .published import published_table
+from .shim import register_direct_calls
 
 _TYPES = {"Real": Real, "Boolean": Boolean, "String": String}
 _PYTHON = {"Real": (float, int), "Boolean": (bool, int), "String": (str,), "Integer": (int,)}
@@ -146,6 +147,8 @@ class FmiSlave(FmuStates, Fmi2Slave):
         self.start_time = 0.0
         #: the shim's table of published Real outputs (``published.py``)
         self.published = published_table(self, self.core.declared, self.PUBLISHED_FIRST)
+        #: the shim calls do_step and the state methods itself (``shim.py``)
+        self.direct_calls = register_direct_calls(self)
 
     # --- hooks ------------------------------------------------------------------------
     def make_model(self):

@@ -1,0 +1,289 @@
+"""fmi2DoStep, fmi2GetFMUstate, fmi2SetFMUstate and fmi2FreeFMUstate made by the status
+shim itself, straight into the slave (fmu_sources/shim/status_shim.c, piezofmu/fmi/shim.py):
+the same statuses, log messages (in order, with their categories), fmi2LastSuccessfulTime
+and fmi2Terminated as through pythonfmu's library, in every case its path distinguishes (a
+step refused in each state, after an error, after terminate, an exception escaping the
+slave: fmi2Fatal with pythonfmu's message, then fmi2Fatal for good), on the host's thread or
+another; and the same bits.
+
+pythonfmu's path is forced by making the slave's registration fail (``register_direct_calls``
+of the bundled package); that the direct path is taken shows in pythonfmu's own
+fmi2LastSuccessfulTime, which no direct step reaches (it stays NaN).
+"""
+import ctypes
+import os
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+from fmpy import calloc, free, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2FMUstate)
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.logmsg import LogMsg
+
+from piezofmu.cosim.library import _unzipped
+from piezofmu.packaging.build import bundled_package_name, slave_module_name
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
+                                reason="the shim is Linux only")
+OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
+DO_STEP_STATUS, LAST_SUCCESSFUL_TIME, TERMINATED = 0, 2, 3      # fmi2StatusKind
+BEAM = dict(base_amplitude=1e-3, base_frequency=12.5, zdot_start=0.05)
+PARAMETERS = {"DrivingBeam": BEAM, "PiezoBimorph": BEAM, "ImpactController": {"lever_gain": 1.0}}
+H = 1e-3
+
+
+class Host:
+    """One instance through raw FMI calls: ``call`` returns (status, the messages logged
+    during the call as (status, category, message))."""
+
+    def __init__(self, fmu: Path, name: str, instance: str):
+        md = read_model_description(str(fmu))
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.outputs = [v.valueReference for v in md.modelVariables
+                        if v.causality == "output" and v.type == "Real"]
+        self.log = []
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=_unzipped(fmu),
+                             modelIdentifier=md.coSimulation.modelIdentifier,
+                             instanceName=instance)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.name = name
+
+    def _log(self, env, instance, status, category, message):
+        self.log.append((status, category and category.decode(), message.decode()))
+
+    def call(self, function, *args):
+        start = len(self.log)
+        status = self.fmu._functions[function](self.fmu.component, *args)
+        return status, self.log[start:]
+
+    def step(self, t, h):
+        return self.call("fmi2DoStep", t, h, 0)
+
+    def statuses(self):
+        """What fmi2GetRealStatus(fmi2LastSuccessfulTime) and fmi2GetBooleanStatus(
+        fmi2Terminated) answer, with their statuses (repr: NaN compares)."""
+        time, flag = ctypes.c_double(), ctypes.c_int()
+        real = self.call("fmi2GetRealStatus", LAST_SUCCESSFUL_TIME, ctypes.byref(time))
+        boolean = self.call("fmi2GetBooleanStatus", TERMINATED, ctypes.byref(flag))
+        return real, repr(time.value), boolean, flag.value
+
+    def inner_last_successful_time(self) -> float:
+        """pythonfmu's own fmi2LastSuccessfulTime (its component is the shim's first field)."""
+        inner = ctypes.CDLL(str(Path(self.fmu.unzipDirectory, "binaries", "linux64",
+                                     "pythonfmu-export.so")), mode=os.RTLD_NOW | os.RTLD_NOLOAD)
+        function = inner.fmi2GetRealStatus
+        function.argtypes = (ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(ctypes.c_double))
+        time = ctypes.c_double()
+        component = ctypes.c_void_p.from_address(self.fmu.component).value
+        assert function(component, LAST_SUCCESSFUL_TIME, ctypes.byref(time)) == OK
+        return time.value
+
+    def initialize(self, **parameters):
+        for name, value in parameters.items():
+            reference = (ctypes.c_uint * 1)(self.vr[name])
+            assert self.call("fmi2SetReal", reference, 1, (ctypes.c_double * 1)(value))[0] == OK
+        assert self.call("fmi2SetupExperiment", 0, 0.0, 0.0, 0, 0.0)[0] == OK
+        assert self.call("fmi2EnterInitializationMode")[0] == OK
+        return self.call("fmi2ExitInitializationMode")
+
+    def outputs_now(self):
+        values = (ctypes.c_double * len(self.outputs))()
+        assert self.call("fmi2GetReal", (ctypes.c_uint * len(self.outputs))(*self.outputs),
+                         len(self.outputs), values)[0] == OK
+        return list(values)
+
+    def get_state(self):
+        state = fmi2FMUstate()
+        return state, self.call("fmi2GetFMUstate", ctypes.byref(state))
+
+    def free(self):
+        self.fmu.fmi2FreeInstance(self.fmu.component)
+
+
+@pytest.fixture
+def hosts(fmu_dir, monkeypatch):
+    """hosts(name, direct) -> a Host whose slave registered for the direct calls or, with
+    direct False, did not (pythonfmu's path); freed after the test."""
+    made = []
+
+    def make(name, direct=True):
+        fmu = fmu_dir / f"{name}.fmu"
+        if direct:
+            made.append(Host(fmu, name, f"{name}_host"))
+            return made[-1]
+        if not made:       # the bundled package is imported by the first instance
+            made.append(Host(fmu, name, f"{name}_first"))
+        support = sys.modules[f"{bundled_package_name()}.fmi.slave_support"]
+        with monkeypatch.context() as patch:
+            patch.setattr(support, "register_direct_calls", lambda slave: False)
+            made.append(Host(fmu, name, f"{name}_host"))
+        return made[-1]
+
+    yield make
+    for host in made:
+        host.free()
+
+
+def both(hosts, name, script):
+    """``script(host)`` on a host of each path: their transcripts, the direct path's first."""
+    return [script(hosts(name, direct)) for direct in (True, False)]
+
+
+def calling_sequence(host):
+    """Steps refused before initialization, with NaN, negative and infinite lengths, after
+    terminate, accepted ones, states, and the status inquiries after each."""
+    transcript = [host.statuses(), host.step(0.0, H), host.statuses()]
+    transcript.append(host.initialize(**PARAMETERS.get(host.name, {})))
+    for t, h in ((0.0, H), (H, float("nan")), (H, -H), (H, float("inf")), (H, 2 * H),
+                 (float("nan"), H)):
+        transcript += [host.step(t, h), host.statuses()]
+    state, got = host.get_state()
+    transcript += [got, host.step(3 * H, H), host.call("fmi2SetFMUstate", state),
+                   host.outputs_now(), host.call("fmi2FreeFMUstate", ctypes.byref(state))]
+    flag = ctypes.c_int()
+    transcript += [host.call("fmi2GetStatus", DO_STEP_STATUS, ctypes.byref(flag)),
+                   host.call("fmi2GetRealStatus", DO_STEP_STATUS,
+                             ctypes.byref(ctypes.c_double())),
+                   host.call("fmi2GetBooleanStatus", DO_STEP_STATUS, ctypes.byref(flag))]
+    transcript += [host.call("fmi2Terminate"), host.step(3 * H, H), host.statuses()]
+    # a reset slave is a new one (it registers anew); pythonfmu keeps the two statuses
+    transcript += [host.call("fmi2Reset"), host.statuses(),
+                   host.initialize(**PARAMETERS.get(host.name, {})), host.step(0.0, H),
+                   host.statuses()]
+    return transcript
+
+
+@pytest.mark.parametrize("name", ["DrivingBeam", "PiezoBimorph", "ImpactController",
+                                  "ContactForce", "BaseExcitation"])
+def test_the_calling_sequence_gives_what_pythonfmus_path_gives(hosts, name):
+    direct, fallback = both(hosts, name, calling_sequence)
+    assert direct == fallback
+    # what that is (pythonfmu's rule): a refused step is fmi2Error with the slave's message,
+    # its time the last successful one, and the FMU "terminated" from then on
+    assert direct[0] == ((OK, []), "nan", (OK, []), 0)
+    status, messages = direct[1]
+    assert status == ERROR and messages == [
+        (ERROR, "logStatusError", f"{name}_host: fmi2DoStep is not allowed in state "
+                                  "instantiated (FMI 2.0 allows it in stepComplete)")]
+    assert direct[2] == ((OK, []), "0.0", (OK, []), 1)
+    assert direct[4] == (OK, []) and direct[5][1] == repr(H)
+    assert direct[6][0] == ERROR and "must be finite" in direct[6][1][0][2]
+    assert direct[7][1] == repr(H)          # refused: the time it was asked from
+    assert direct[-7][0] == ERROR and "state terminated" in direct[-7][1][0][2]
+    assert direct[-4] == ((OK, []), repr(3 * H), (OK, []), 1)
+    assert direct[-2] == (OK, []) and direct[-1][1] == repr(H)
+
+
+def test_the_direct_path_is_taken_and_pythonfmus_otherwise(hosts):
+    direct, fallback = hosts("DrivingBeam"), hosts("DrivingBeam", direct=False)
+    for host in (direct, fallback):
+        host.initialize(**BEAM)
+        for k in range(3):
+            assert host.step(k * H, H) == (OK, [])
+    assert direct.statuses()[1] == fallback.statuses()[1] == repr(3 * H)
+    assert repr(direct.inner_last_successful_time()) == "nan"     # pythonfmu never stepped
+    assert fallback.inner_last_successful_time() == 3 * H
+    # a reset builds a new slave, which registers (the forcing is gone by now)
+    for host in (direct, fallback):
+        assert host.call("fmi2Reset") == (OK, [])
+        host.initialize(**BEAM)
+        assert host.step(0.0, 2 * H) == (OK, [])
+        assert host.statuses()[1] == repr(2 * H)
+    assert repr(direct.inner_last_successful_time()) == "nan"
+    assert fallback.inner_last_successful_time() == 3 * H
+
+
+def test_a_step_after_an_error_and_the_error_itself(hosts):
+    def script(host):
+        status, messages = host.initialize(mass=-1.0)
+        return [(status, messages), host.step(0.0, H), host.statuses(), host.get_state()[1]]
+    direct, fallback = both(hosts, "DrivingBeam", script)
+    assert direct == fallback
+    assert direct[0][0] == ERROR and "invalid parameter" in direct[0][1][-1][2]
+    assert direct[1][0] == ERROR and "state error" in direct[1][1][0][2]
+
+
+def exploding(method, *, before=True):
+    """A replacement of a slave method that queues two messages (one without a category)
+    and raises."""
+    def explode(slave, *args):
+        if before:
+            slave.log("about to fail", Fmi2Status.warning)
+            slave.log_queue.append(LogMsg(Fmi2Status.ok, None, "no category"))
+        raise RuntimeError(f"{method} failed on purpose")
+    return explode
+
+
+@pytest.mark.parametrize("queued", [False, True])
+@pytest.mark.parametrize("method, what", [("do_step", "doStep"),
+                                          ("_get_fmu_state", "_get_fmu_state"),
+                                          ("_set_fmu_state", "_set_fmu_state")])
+def test_an_exception_escaping_the_slave_is_fatal_with_pythonfmus_message(
+        hosts, monkeypatch, method, what, queued):
+    def script(host):
+        host.initialize(**BEAM)
+        assert host.step(0.0, H) == (OK, [])
+        state, _ = host.get_state()
+        slave_class = sys.modules[slave_module_name("PiezoBimorph")].PiezoBimorph
+        with monkeypatch.context() as patch:
+            patch.setattr(slave_class, method, exploding(method, before=queued))
+            failed = {"do_step": lambda: host.step(H, H),
+                      "_get_fmu_state": lambda: host.get_state()[1],
+                      "_set_fmu_state": lambda: host.call("fmi2SetFMUstate", state)}[method]()
+        # fmi2Fatal is final, whatever is called next (the slave would work again)
+        return [failed, host.step(H, H), host.statuses(), host.get_state()[1],
+                host.call("fmi2FreeFMUstate", ctypes.byref(state))]
+    direct, fallback = both(hosts, "PiezoBimorph", script)
+    fatal = f"Fatal py exception encountered: [{what}] PyObject_CallMethod\n"
+    queue = [(Fmi2Status.warning, "logStatusWarning", "about to fail"),
+             (Fmi2Status.ok, None, "no category")] if queued else []
+    assert direct[0] == (FATAL, [*queue, (FATAL, None, f"{fatal}RuntimeError('{method} "
+                                                       "failed on purpose')")])
+    assert direct[1:] == fallback[1:] == [(FATAL, []), ((FATAL, []), "0.0", (FATAL, []), 0),
+                                          (FATAL, []), (FATAL, [])]
+    # pythonfmu delivers the queued messages with the exception still set: a Python host's
+    # logger (ctypes) then swallows it, and its message is lost; the shim fetches it first
+    assert fallback[0] == ((FATAL, [*queue, (FATAL, None, fatal + "unknown error")])
+                           if queued else direct[0])
+
+
+def run(host):
+    """Steps of repeated and new lengths, impulses, a failed event trial rolled back:
+    every output after each call."""
+    host.initialize(**BEAM)
+    impulse = (ctypes.c_uint * 1)(host.vr["impulse"])
+    outputs, t = [], 0.0
+    for k, h in enumerate((H, H, 0.37 * H, H, 2 * H, H)):
+        if k % 2:
+            host.call("fmi2SetReal", impulse, 1, (ctypes.c_double * 1)(1e-5))
+        state, _ = host.get_state()
+        assert host.step(t, 0.5 * h)[0] == OK
+        outputs.append(host.outputs_now())
+        host.call("fmi2SetFMUstate", state)
+        host.call("fmi2FreeFMUstate", ctypes.byref(state))
+        assert host.step(t, h)[0] == OK
+        t += h
+        outputs.append(host.outputs_now())
+    return outputs
+
+
+def test_the_same_bits_on_the_hosts_thread_and_on_another(hosts):
+    direct, fallback = both(hosts, "PiezoBimorph", run)
+    assert direct == fallback
+    done = {}
+
+    def on_a_thread(direct):
+        host = hosts("PiezoBimorph", direct)     # made here, stepped on the worker
+        worker = threading.Thread(target=lambda: done.setdefault(direct, run(host)))
+        worker.start()
+        worker.join()
+    on_a_thread(True)
+    on_a_thread(False)
+    assert done[True] == done[False] == direct
