@@ -118,11 +118,15 @@ class ExactLTI:
         forms = np.array([factor * (vectors.T @ q @ vectors)
                           for q, factor in self._forms.values()]).reshape(-1, n * n)
         sums = (values[:, None] + values[None, :]).ravel()
-        # (exp(s h) - 1) / s = h (1 + s h / 2 + ...): h itself where |s| h is far below
-        # rounding for any step (a damping of 1e-323 would overflow 1 / s)
+        # the weights (exp(s h) - 1) / s = h (1 + s h / 2 + ...): h itself where |s| h is
+        # far below rounding for any step (a damping of 1e-323 would overflow 1 / s)
         zero = np.abs(sums) < _NEGLIGIBLE_RATE
-        return (values, real_part_map(phi_map), real_part_map(gram_map), forms, sums,
-                np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, sums)), np.flatnonzero(zero))
+        # G_k = Re(sum_ij w_ij forms_kij gram_map_ij) with w = expm1(s h) / s: the forms and
+        # the 1 / s folded into one map of expm1(s h) (h where s ~ 0) to the whole stack
+        scaled = forms * np.where(zero, 1.0, 1.0 / np.where(zero, 1.0, sums))
+        stack_map = (scaled.T[:, :, None] * gram_map[:, None, :]).reshape(n * n, -1)
+        return (values, real_part_map(phi_map), real_part_map(stack_map), sums,
+                np.flatnonzero(zero))
 
     def _entry(self, h: float) -> list:
         """[Phi(h), Gram stack or None] of a step length, cached (least recently used out)."""
@@ -180,14 +184,14 @@ class ExactLTI:
         return phi
 
     def _spectral_grams(self, h: float) -> np.ndarray:
-        """The Gram stack from the spectral map (the weights (exp(s h) - 1) / s)."""
-        _, _, gram_map, forms, sums, inverse_sums, zero = self._spectral
+        """The Gram stack from the spectral map: one real product of expm1(s h) (h where
+        l_i + l_j ~ 0), the weights' 1 / s being part of the map."""
+        _, _, stack_map, sums, zero = self._spectral
         weights = sums * h
         np.expm1(weights, out=weights)
-        weights *= inverse_sums
         if zero.size:
-            weights[zero] = h                    # the weight where l_i + l_j ~ 0
-        grams = np.dot((forms * weights).view(float), gram_map)
+            weights[zero] = h
+        grams = np.dot(weights.view(float), stack_map)
         grams.shape = self._stack_shape
         grams.flags.writeable = False
         return grams
