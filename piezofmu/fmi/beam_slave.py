@@ -3,6 +3,8 @@
 The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variables and
 physics factory.
 """
+import operator
+
 from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase,
                        StructuralModel, driving_beam, piezo_bimorph)
 from .derivatives import InterpolatingSlave, derivative_key
@@ -237,13 +239,20 @@ def _kinematics_into(values: dict, sub, electric: bool) -> tuple:
     return out
 
 
+#: a settled ledger's values of the ledger outputs, in ``_LEDGER_OUTPUTS`` order
+_MECHANICAL_LEDGER = operator.itemgetter("energy_dissipated", "work_base", "work_contact")
+_ELECTRIC_LEDGER = operator.itemgetter("energy_dissipated", "work_base", "work_contact",
+                                       "energy_harvested")
+
+
 def _ledger_into(values: dict, ledger: dict, electric: bool) -> tuple:
     """The ledger outputs of a subsystem's settled ``ledger`` into ``values``, and returned
     in ``_LEDGER_OUTPUTS`` order."""
     v = values
-    out = (v["energy_dissipated"], v["work_base"], v["work_contact"]) = (
-        ledger["energy_dissipated"], ledger["work_base"], ledger["work_contact"])
-    if not electric:
-        return out
-    v["energy"] = ledger["energy_harvested"]
-    return (*out, v["energy"])
+    if electric:
+        out = (v["energy_dissipated"], v["work_base"], v["work_contact"], v["energy"]) = \
+            _ELECTRIC_LEDGER(ledger)
+    else:
+        out = (v["energy_dissipated"], v["work_base"], v["work_contact"]) = \
+            _MECHANICAL_LEDGER(ledger)
+    return out
