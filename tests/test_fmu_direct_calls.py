@@ -287,3 +287,19 @@ def test_the_same_bits_on_the_hosts_thread_and_on_another(hosts):
     on_a_thread(True)
     on_a_thread(False)
     assert done[True] == done[False] == direct
+
+
+def test_without_a_loaded_shim_nothing_is_registered(tmp_path):
+    """A slave whose FMU binary is not a loaded shim (pythonfmu's own, another platform, a
+    slave made in Python) registers nothing: every call goes through pythonfmu."""
+    from piezofmu.fmi.shim import register_direct_calls
+
+    class Slave:                    # no shim at binaries/linux64/Slave.so beside resources
+        resources = str(tmp_path / "resources")
+        log_queue = []
+
+        def _get_log_queue(self):
+            return self.log_queue
+    assert register_direct_calls(Slave()) is False
+    Slave.resources = None
+    assert register_direct_calls(Slave()) is False
