@@ -137,6 +137,49 @@ def test_an_event_search_reads_every_point_it_steps_to(fmu_dir, monkeypatch):
         assert ("_go", "_go") not in set(zip(inside, inside[1:]))
 
 
+def test_the_first_guess_interpolates_the_earlier_points_of_the_free_flight():
+    """The Hermite interpolant of g, g' at four points is the septic through them (a septic
+    is reproduced), and its zero in the bracket is found by Newton from a start; None
+    where Newton leaves the bracket."""
+    p = np.polynomial.Polynomial([2e-4, -0.3, -40.0, 3e3, 5e4, -2e6, 1e8, -4e10])
+    dp = p.deriv()
+    points = [(t, p(t), dp(t)) for t in (-2e-3, -1e-3, 0.0, 1.0e-3)]
+    at = search._hermite(points)
+    for t in np.linspace(-2e-3, 1.0e-3, 13):
+        value, slope = at(t)
+        assert value == pytest.approx(p(t), rel=1e-9, abs=1e-18)
+        assert slope == pytest.approx(dp(t), rel=1e-9, abs=1e-15)
+    root = min(r.real for r in p.roots() if abs(r.imag) < 1e-12 and 0.0 < r.real < 1e-3)
+    assert search._interpolated_zero(points, 5e-4, 0.0, 1.0e-3) == \
+        pytest.approx(root, abs=1e-16)
+    assert search._interpolated_zero(points, 5e-4, 0.0, 0.5 * root) is None
+
+
+def test_an_impact_is_located_in_about_two_steps(fmu_dir, monkeypatch):
+    """On the impact-rich run at 1 ms, the first guess from g, g' at both ends and at the
+    two communication points before (the same free flight) is about 2e-10 s off (the cubic
+    Hermite zero of both ends alone: about 2e-7 s), so Newton's step from it is taken
+    without another evaluation: two steps from the saved state per impact (2.9 from the
+    cubic's guess), the impacts still the exact reference's."""
+    points = []
+    go, locate = Master._go, Master._locate
+
+    def counting(self, *args):
+        points.append(1)
+        return go(self, *args)
+
+    def locating(self, *args):
+        monkeypatch.setattr(Master, "_go", counting)
+        try:
+            return locate(self, *args)
+        finally:
+            monkeypatch.setattr(Master, "_go", go)
+    monkeypatch.setattr(Master, "_locate", locating)
+    result = run(fmu_dir, short_config())
+    assert len(points) <= 2.2 * len(result.impacts)
+    assert_exact_impact_times(result)
+
+
 def test_impact_times_match_the_exact_reference(saved_every_step):
     assert_exact_impact_times(saved_every_step)
 
@@ -180,6 +223,31 @@ def test_read_few_reads_the_tips_alone_until_a_row_needs_more(instantiate):
         assert calls[-1] == len(full) and piezo.read_few() is full
         assert [full[slot] for slot in tips] == [few[slot] for slot in tips]
     assert calls == [2, len(full)] * 2
+
+
+def test_setting_an_input_no_output_depends_on_keeps_the_batched_read(instantiate):
+    """An impulse or a held force (no output depends on them: the model structure's empty
+    dependencies) leaves the batch read before (no getReal: the values single reads give
+    after the set); the controller's z_base, which its output x depends on, is read again."""
+    piezo = instantiate("PiezoBimorph", **fmu_parameters(short_config())["piezo"])
+    piezo.slots("z", "zdot", "energy")
+    piezo.set(impulse=1e-4)
+    piezo.step(1.3e-3)
+    before = piezo.read()
+    assert before[1] != 0.0
+    calls = []
+    get_real = piezo._get_real
+    piezo._get_real = lambda *args: calls.append(args[2]) or get_real(*args)
+    piezo.set(impulse=1e-4)
+    piezo.set(f_contact=0.5)
+    assert piezo.read() is before and calls == []
+    assert before == [piezo.fmu.getReal([piezo.vr(name)])[0] for name in ("z", "zdot",
+                                                                           "energy")]
+    controller = instantiate("ImpactController")
+    assert "z_base" not in controller.inert_inputs
+    x = controller.get("x")
+    controller.set(z_base=1e-3)
+    assert controller.get("x") != x
 
 
 def test_set_reals_in_one_fmi2SetReal_and_its_refusal_named(instantiate):

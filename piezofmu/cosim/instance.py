@@ -34,6 +34,17 @@ _SETTERS = {"Real": (float, "setReal"), "Boolean": (bool, "setBoolean"),
             "String": (str, "setString")}
 
 
+def _inert_inputs(description) -> frozenset:
+    """Names of the inputs that no output depends on (the model structure's dependencies;
+    an output without them depends on every input), so setting them leaves the outputs."""
+    inputs = {v.name for v in description.modelVariables if v.causality == "input"}
+    for unknown in description.outputs:
+        if unknown.dependencies is None:
+            return frozenset()
+        inputs.difference_update(variable.name for variable in unknown.dependencies)
+    return frozenset(inputs)
+
+
 class FmuError(RuntimeError):
     """An FMU call failed; ``messages`` holds what the FMU logged."""
 
@@ -97,6 +108,7 @@ class FmuInstance:
         self._slot = {}           # output name -> its position in ``read()``'s list
         self._batch = {"Real": [], "Boolean": []}
         self._arrays = {}         # kind -> (vr array, value array)
+        self.inert_inputs = _inert_inputs(self.description)  # no output depends on them
 
     def _watch(self, names):
         """Add outputs to the batch read by ``read()`` (slots are kept: appended only)."""
@@ -217,9 +229,15 @@ class FmuInstance:
     def set(self, **values):
         """Set variables by name, one call per FMI type (the type follows the model
         description; Real where it is another). Reals go straight to fmi2SetReal (an
-        impulse or a contact force is set during a run), the others through fmpy."""
-        # outputs may depend on inputs (feedthrough)
-        self._values = self._partial = self._derived = None
+        impulse or a contact force is set during a run), the others through fmpy.
+
+        The outputs read are kept where the model structure says that none depends on the
+        variables set (an impulse or a held force: the next doStep applies them), else
+        read again (feedthrough); output derivatives are always read again (they may
+        depend on the inputs held over the next step)."""
+        self._derived = None
+        if not self.inert_inputs.issuperset(values):
+            self._values = self._partial = None
         if len(values) == 1:        # the run's case (an impulse, a held force): one Real
             (name, value), = values.items()
             var = self.variables.get(name)

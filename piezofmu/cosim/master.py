@@ -15,8 +15,9 @@ a touch-and-return inside a step is excluded with a bound on |g''|, else the ste
 and searched again. The bound is the largest relative acceleration seen so far (a probe
 step at the start, then every step), doubled: an estimate, as the master knows nothing of
 the FMUs' equations. A zero is located by rollback (get/set FMU state) and safeguarded
-Newton on g with the exact rate g', from the zero of the cubic Hermite interpolant, to far
-inside ``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
+Newton on g with the exact rate g', from the zero of the Hermite interpolant of g, g' at
+both ends and at the last steps' starts in the same free flight (``_past``), to far inside
+``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
 saved state (``_clear_step``): saving the FMUs' state costs about as much as a step. With
 ``Settings.output_derivatives`` (``simulation.predict_events``; off by default, slower with
 cheap rollbacks), FMUs that give output derivatives (maxOutputDerivativeOrder >= 3) let the
@@ -85,12 +86,7 @@ class Stats:
 def _independent(links) -> bool:
     """Does no output of an FMU that ``links`` ((src, output, dst, input)) pass inputs to
     depend on those inputs (the dependencies its model structure declares)?"""
-    for _, _, dst, inp in links:
-        for unknown in dst.description.outputs:
-            if unknown.dependencies is None or \
-                    any(variable.name == inp for variable in unknown.dependencies):
-                return False
-    return True
+    return all(inp in dst.inert_inputs for _, _, dst, inp in links)
 
 
 class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
@@ -140,6 +136,12 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         self._lazy_inputs = not self._free_inputs and \
             _independent(self.connections + self.held_slopes)
         self._unpropagated = False
+        # (t, g, g') at the starts of the last steps taken in free flight, no impulse, held
+        # force or stroke change since (the search's first guess interpolates them too);
+        # kept only where no input passed on goes to the tips' FMUs (their flight is smooth)
+        self._past = ()
+        self._smooth = not any(dst in (lower, upper) for _, _, dst, _ in
+                               self.connections + self.held_slopes)
         self._propagate()
         if self.s.mode == "pluck":
             self.stroke = math.copysign(1.0, self.lower.get("zdot") or 1.0)
@@ -184,6 +186,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         self._pending_rate = self.pending_velocities = None
         if force != self._held_force:      # after a rollback the FMUs hold what was saved
             self._window = None
+            self._past = ()
             self.lower.set(f_contact=-force)
             self.upper.set(f_contact=force)
             self._held_force = force
@@ -332,7 +335,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
     # --- checkpoints -----------------------------------------------------------------
     _STATE = ("stuck", "force", "accel_bound", "wrong_side", "stroke", "armed", "grazed",
               "log", "_pending_rate", "pending_velocities", "_stick_limit", "_held_force",
-              "_start_time", "_outputs", "_segment_lengths", "derivative_bound")
+              "_start_time", "_outputs", "_segment_lengths", "derivative_bound", "_past")
 
     def get_state(self) -> dict:
         """The master's own state between steps, JSON-safe (the FMUs' states are theirs)."""
@@ -349,6 +352,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         if self.pending_velocities is not None:
             self.pending_velocities = tuple(self.pending_velocities)
         self.log = list(self.log)
+        self._past = tuple(tuple(point) for point in self._past)
         self._gap_per_force = {h: slope for h, slope in state["gap_per_force"]}
         self.stats = Stats(**state["stats"])
         window = state["window"]
@@ -402,12 +406,16 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         accel = abs(r1 - r0) / h
         if accel > bound:           # max(bound, accel) without the call, NaNs alike
             self.accel_bound = accel
-        # what the search of a saved step would look at: a crossing, or a possible dip
-        if enabled and (g1 <= 0.0 or self._dip_possible(g0, r0, g1, r1, h)):
+        # what the search of a saved step would look at: a crossing, or a possible dip (with
+        # the bound unchanged, ruled out by the check from the start above: its floor 0 is
+        # above the search's, -gap_tolerance)
+        if enabled and (g1 <= 0.0 or (accel > bound
+                                      and self._dip_possible(g0, r0, g1, r1, h))):
             self.accel_bound = bound
             self._replay(t0)
             return False
         steps.append((t0, h))
+        self._passed(t0, g0, r0)
         self.stats.clear_steps += 1
         if self.grazed or self.wrong_side:      # else ``_after_free_step`` has nothing to do
             self._after_free_step()
@@ -482,7 +490,13 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         # the FMUs are where the step took them, bit for bit: its saved state anchors the
         # clear steps that follow (a replay re-runs it)
         self._anchor = (saved, [(t0, h)])
+        self._passed(t0, g0, r0)
         self._after_free_step()
+
+    def _passed(self, t0: float, g0: float, r0: float):
+        """Keep (t0, g, g') of a free step taken from t0 (``_past``: the last two)."""
+        if self._smooth:
+            self._past = self._past[-1:] + ((t0, g0, r0),)
 
     def _after_free_step(self):
         if self.grazed:
@@ -501,6 +515,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         """At a stroke reversal: re-arm for the new direction if the lower tip is on the
         approach side for it; otherwise (it fell back without passing) wait for the next."""
         self.stroke = -self.stroke
+        self._past = ()
         self.armed = self.stroke * self.gap() > 0.0
         self.stats.events["reversal"] += 1
 
@@ -522,8 +537,8 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
     # --- impacts ---------------------------------------------------------------------
     def _impact(self):
         direction = self._direction()
-        vd, vp = self.lower.get("zdot"), self.upper.get("zdot")
-        md, mp = self.lower.get("m_eff"), self.upper.get("m_eff")
+        vd, md = self.lower.get("zdot", "m_eff")
+        vp, mp = self.upper.get("zdot", "m_eff")
         u = direction * (vd - vp)
         if u <= 0.0:
             self.stats.events["grazing"] += 1
@@ -569,6 +584,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
         self.lower.set(impulse=md * (outcome.vd_after - outcome.vd_before))
         self.upper.set(impulse=mp * (outcome.vp_after - outcome.vp_before))
         self._pending_rate = outcome.vp_after - outcome.vd_after
+        self._past = ()
         self._window = None
         self.pending_velocities = (outcome.vd_after, outcome.vp_after)
 

@@ -6,7 +6,8 @@ zero, a touch-and-return inside the step is excluded with the bound |g''| <= a (
 master's ``_curvature``), else the interval is halved and searched again, each point
 reached by rolling back to the saved state and stepping there (``_go``). A bracketed
 zero is located by safeguarded Newton on g with the exact rate g', from the zero of the
-cubic Hermite interpolant, to far inside ``event_tolerance``; switches that decide what
+Hermite interpolant of g, g' at both ends and at earlier points of the same free flight
+(the master's ``_past``), to far inside ``event_tolerance``; switches that decide what
 comes next (engagement, a stroke reversal) are bisected to ``switch_tolerance``.
 """
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
@@ -50,9 +51,50 @@ def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
     return lo + s * h
 
 
+def _hermite(points):
+    """p(t) and p'(t) of the Hermite interpolant of g and g' at ``points`` ((t, g, g'),
+    distinct times): Newton's form on the doubled nodes (confluent divided differences)."""
+    nodes = [t for t, _, _ in points for _ in (0, 1)]
+    table = [g for _, g, _ in points for _ in (0, 1)]
+    coefficients = [table[0]]
+    for j in range(1, len(nodes)):
+        table = [points[i // 2][2] if j == 1 and i % 2 == 0 else
+                 (table[i + 1] - table[i]) / (nodes[i + j] - nodes[i])
+                 for i in range(len(table) - 1)]
+        coefficients.append(table[0])
+
+    def at(t):
+        value, slope = coefficients[-1], 0.0
+        for node, c in zip(reversed(nodes[:-1]), reversed(coefficients[:-1])):
+            slope = slope * (t - node) + value
+            value = value * (t - node) + c
+        return value, slope
+    return at
+
+
+def _interpolated_zero(points, start: float, lo: float, hi: float):
+    """A zero in (lo, hi) of the Hermite interpolant of ``points`` ((t, g, g')), by Newton
+    from ``start`` to rounding; None where Newton leaves (lo, hi) or does not settle. Times
+    are taken from lo (the divided differences then keep their digits)."""
+    at = _hermite([(t - lo, g, r) for t, g, r in points])
+    s, settled, width = start - lo, 1e-13 * (hi - lo), hi - lo
+    for _ in range(12):
+        value, slope = at(s)
+        if slope == 0.0:
+            return None
+        nxt = s - value / slope
+        if not 0.0 < nxt < width:
+            return None
+        if abs(nxt - s) <= settled:
+            return lo + nxt
+        s = nxt
+    return None
+
+
 class EventSearch:
     """The master's search for contacts and switches inside a step. Uses the master's
-    ``_go``, ``_signed``, ``_curvature``, ``_engaged``, ``s`` (settings) and ``stats``."""
+    ``_go``, ``_signed``, ``_curvature``, ``_engaged``, ``_past``, ``s`` (settings) and
+    ``stats``."""
 
     def _polish(self) -> float:
         """s: a Newton step this short ends a zero's location (a time error grows from
@@ -138,8 +180,11 @@ class EventSearch:
     def _locate(self, saved, t0, lo, glo, rlo, hi, ghi, rhi):
         """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi)).
 
-        The first guess is the zero of the cubic Hermite interpolant of g and g' at both
-        ends. Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
+        The first guess is the zero of the Hermite interpolant of g and g' at both ends and
+        at the master's ``_past`` points before lo (the same free flight: the septic of two
+        is about 2e-10 s off at 1 ms steps of the impact-rich run, so Newton's step from it
+        is taken without evaluation), else of the cubic at both ends (about 2e-7 s off).
+        Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
         (with the acceleration bound): once that is below a thousandth of the tolerance,
         the last step is taken without another evaluation, so impact times are far inside
         the tolerance (a time error grows from impact to impact) at no extra iteration.
@@ -148,6 +193,11 @@ class EventSearch:
         polish = self._polish()
         curvature = self._curvature()
         tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
+        past = [point for point in self._past if point[0] < lo]
+        if past:        # earlier points of the same free flight: a closer first guess
+            closer = _interpolated_zero([*past, (lo, glo, rlo), (hi, ghi, rhi)], tau, lo, hi)
+            if closer is not None:
+                tau = closer
         while True:
             if not lo < tau < hi:
                 tau = 0.5 * (lo + hi)

@@ -113,6 +113,6 @@ class StickingSteps:
 
     def _equalise_velocities(self):
         """Plastic correction of the O(h^2) velocity drift of a held force."""
-        vd, vp = self.lower.get("zdot"), self.upper.get("zdot")
-        md, mp = self.lower.get("m_eff"), self.upper.get("m_eff")
+        vd, md = self.lower.get("zdot", "m_eff")
+        vp, mp = self.upper.get("zdot", "m_eff")
         self._apply(restitution_impulse(vd, vp, md, mp, 0.0), md, mp)
