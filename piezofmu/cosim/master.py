@@ -315,7 +315,8 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
                 elif not ((self._order and self._predicted_step(h)) or self._clear_step(h)):
                     self._drop_anchor()
                     self._free_step(h)
-                self._settle()          # a step may end at a search point: inputs on
+                if self._unpropagated:  # a step may end at a search point: inputs on
+                    self._settle()
                 stats.communication_steps += 1
                 if lower.time == t_end and abs(t_end - target) <= on_target:
                     for instance in self.instances:   # onto the output grid, not a sum of
@@ -415,7 +416,8 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
             self._replay(t0)
             return False
         steps.append((t0, h))
-        self._passed(t0, g0, r0)
+        if self._smooth:                        # ``_passed``, written out: every step
+            self._past = self._past[-1:] + ((t0, g0, r0),)
         self.stats.clear_steps += 1
         if self.grazed or self.wrong_side:      # else ``_after_free_step`` has nothing to do
             self._after_free_step()
