@@ -17,6 +17,7 @@ Issue 13's impact-rich run (benchmarks/impact_rich.toml, 0.4 s, 20 impacts):
   * a beam FMU steps the same bits whatever step lengths came before (a state restored in
     another instance continues identically).
 """
+import json
 import math
 from pathlib import Path
 
@@ -178,6 +179,28 @@ def test_an_impact_is_located_in_about_two_steps(fmu_dir, monkeypatch):
     result = run(fmu_dir, short_config())
     assert len(points) <= 2.2 * len(result.impacts)
     assert_exact_impact_times(result)
+
+
+def test_a_master_state_keeps_the_earlier_points_of_the_free_flight(instantiate):
+    """A checkpoint's master state carries ``_past`` (the first guess's earlier points), so
+    a resumed run locates its next impact from the same points, the same bits."""
+    params = fmu_parameters(short_config())
+
+    class NoRows:
+        def row(self, master, event):
+            pass
+
+    def master():
+        return Master(instantiate("DrivingBeam", **params["driving"]),
+                      instantiate("PiezoBimorph", **params["piezo"]),
+                      master_module.Settings(mode="bounce", restitution=0.8, rest_gap=2e-3),
+                      NoRows())
+    first = master()
+    first.run(5e-3)
+    assert len(first._past) == 2 and first._past[-1][0] == pytest.approx(4e-3)
+    second = master()
+    second.set_state(json.loads(json.dumps(first.get_state())))
+    assert second._past == first._past
 
 
 def test_impact_times_match_the_exact_reference(saved_every_step):
