@@ -53,21 +53,23 @@ def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
 
 def _hermite(points):
     """p(t) and p'(t) of the Hermite interpolant of g and g' at ``points`` ((t, g, g'),
-    distinct times): Newton's form on the doubled nodes (confluent divided differences)."""
+    distinct times): Newton's form on the doubled nodes (confluent divided differences,
+    made in place: one loop, no list per order)."""
     nodes = [t for t, _, _ in points for _ in (0, 1)]
-    table = [g for _, g, _ in points for _ in (0, 1)]
-    coefficients = [table[0]]
-    for j in range(1, len(nodes)):
-        table = [points[i // 2][2] if j == 1 and i % 2 == 0 else
-                 (table[i + 1] - table[i]) / (nodes[i + j] - nodes[i])
-                 for i in range(len(table) - 1)]
-        coefficients.append(table[0])
+    c = [g for _, g, _ in points for _ in (0, 1)]
+    n = len(nodes)
+    for i in range(n - 1, 0, -1):       # first order: g' at a doubled node
+        c[i] = points[i >> 1][2] if i & 1 else (c[i] - c[i - 1]) / (nodes[i] - nodes[i - 1])
+    for j in range(2, n):
+        for i in range(n - 1, j - 1, -1):
+            c[i] = (c[i] - c[i - 1]) / (nodes[i] - nodes[i - j])
+    top, pairs = c[-1], list(zip(nodes[-2::-1], c[-2::-1]))
 
     def at(t):
-        value, slope = coefficients[-1], 0.0
-        for node, c in zip(reversed(nodes[:-1]), reversed(coefficients[:-1])):
+        value, slope = top, 0.0
+        for node, coefficient in pairs:
             slope = slope * (t - node) + value
-            value = value * (t - node) + c
+            value = value * (t - node) + coefficient
         return value, slope
     return at
 
@@ -77,7 +79,7 @@ def _interpolated_zero(points, start: float, lo: float, hi: float):
     from ``start`` to rounding; None where Newton leaves (lo, hi) or does not settle. Times
     are taken from lo (the divided differences then keep their digits)."""
     at = _hermite([(t - lo, g, r) for t, g, r in points])
-    s, settled, width = start - lo, 1e-13 * (hi - lo), hi - lo
+    s, settled, width = start - lo, 1e-12 * (hi - lo), hi - lo
     for _ in range(12):
         value, slope = at(s)
         if slope == 0.0:
@@ -192,12 +194,13 @@ class EventSearch:
         tol = self.s.event_tolerance
         polish = self._polish()
         curvature = self._curvature()
-        tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
         past = [point for point in self._past if point[0] < lo]
-        if past:        # earlier points of the same free flight: a closer first guess
-            closer = _interpolated_zero([*past, (lo, glo, rlo), (hi, ghi, rhi)], tau, lo, hi)
-            if closer is not None:
-                tau = closer
+        # earlier points of the same free flight: a closer first guess, by Newton on their
+        # interpolant from the secant's zero (the cubic's where that does not settle)
+        tau = _interpolated_zero([*past, (lo, glo, rlo), (hi, ghi, rhi)],
+                                 lo + glo / (glo - ghi) * (hi - lo), lo, hi) if past else None
+        if tau is None:
+            tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
         while True:
             if not lo < tau < hi:
                 tau = 0.5 * (lo + hi)
