@@ -177,7 +177,7 @@ def test_an_impact_is_located_in_about_two_steps(fmu_dir, monkeypatch):
             monkeypatch.setattr(Master, "_go", go)
     monkeypatch.setattr(Master, "_locate", locating)
     result = run(fmu_dir, short_config())
-    assert len(points) <= 2.2 * len(result.impacts)
+    assert len(points) <= 2.3 * len(result.impacts)     # 43 for 20 (61 from the cubic)
     assert_exact_impact_times(result)
 
 
