@@ -3,7 +3,7 @@
 The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variables and
 physics factory.
 """
-from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase,
+from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase, SineBase,
                        StructuralModel, driving_beam, piezo_bimorph)
 from .derivatives import InterpolatingSlave, derivative_key
 from .slave_support import bool_param
@@ -36,9 +36,16 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
     return _subsystem(piezo_model_from(values), values)
 
 
+def base_from(values):
+    """The beam's base motion generator: an ExternalBase (``external_base_from``), else
+    the internal sine of base_amplitude, base_frequency."""
+    base = external_base_from(values)
+    return base if base is not None else SineBase(values["base_amplitude"],
+                                                  values["base_frequency"])
+
+
 def _subsystem(model: StructuralModel, values) -> BeamSubsystem:
-    return BeamSubsystem(model, values["base_amplitude"], values["base_frequency"],
-                         external_base_from(values))
+    return BeamSubsystem(model, base=base_from(values))
 
 
 def driving_model_from(values) -> StructuralModel:

@@ -245,11 +245,12 @@ def validate(raw: dict, base_dir=None) -> dict:
 
 
 def _check_physics(config: dict):
-    """Run the physics constructors once so that their range errors surface at load."""
+    """Run the physics constructors once so that their range errors surface at load (not
+    the beams' stepping machinery, which checks nothing more: ``wiring.checked_models``)."""
     from .guards import check_initial_state
-    from .wiring import build_models
+    from .wiring import checked_models
     try:
-        models = build_models(config)
+        models = checked_models(config)
     except (ValueError, ArithmeticError) as error:
         raise ConfigError(str(error)) from None
     sim = config["simulation"]
@@ -258,12 +259,27 @@ def _check_physics(config: dict):
     check_initial_state(config, models)
 
 
-def load_config(path, overrides: dict | None = None) -> dict:
+def load_config(path, overrides: dict | None = None, raw: dict | None = None) -> dict:
     """Load and validate a TOML config; ``overrides`` maps 'section.key' to values (None
-    removes the key)."""
+    removes the key). ``raw``: the file's TOML as ``read_toml(path)`` gave it, for a caller
+    that loads one file with many overrides (a sweep; it is not changed)."""
+    path = Path(path)
+    raw = read_toml(path) if raw is None else \
+        {name: dict(table) if isinstance(table, dict) else table for name, table in raw.items()}
+    for dotted, value in (overrides or {}).items():
+        section, _, name = dotted.partition(".")
+        if value is None:       # None removes the key (e.g. amplitude_m when kind changes)
+            raw.get(section, {}).pop(name, None)
+        else:
+            raw.setdefault(section, {})[name] = value
+    return validate(raw, path.parent)
+
+
+def read_toml(path) -> dict:
+    """The parsed TOML of a config file (ConfigError naming what is wrong with the file)."""
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"config file {path} not found") from None
     except IsADirectoryError:
@@ -274,10 +290,3 @@ def load_config(path, overrides: dict | None = None) -> dict:
         raise ConfigError(f"config {path}: cannot read ({error.strerror or error})") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML: {error}") from None
-    for dotted, value in (overrides or {}).items():
-        section, _, name = dotted.partition(".")
-        if value is None:       # None removes the key (e.g. amplitude_m when kind changes)
-            raw.get(section, {}).pop(name, None)
-        else:
-            raw.setdefault(section, {})[name] = value
-    return validate(raw, path.parent)

@@ -44,11 +44,12 @@ def check_initial_state(config: dict, models: dict):
     contact waits until the gap opens (the master's wrong-side rule). pluck: the driving tip
     passes the bimorph's tip in both directions, so either side is an approach side; the
     master arms the contact only in the stroke that approaches (no check needed).
+    ``models``: the config's ``wiring.checked_models`` (the base motion and the controller).
     """
     mode, gap = config["contact"]["mode"], initial_gap(config)
     if mode == "pluck" or gap >= -OVERLAP_TOLERANCE:
         return
-    zb0, _ = models["driving"].base_motion()
+    zb0, _ = models["base"].motion(0.0)
     if mode == "controlled" and not models["controller"].engaged(zb0):
         return
     ini = config["initial"]

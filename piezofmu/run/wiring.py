@@ -57,11 +57,28 @@ def structural_models(config: dict) -> dict:
             "piezo": piezo_model_from(params["piezo"])}
 
 
+def checked_models(config: dict) -> dict:
+    """What ``load_config`` checks a config's physics with, from the factories the FMUs
+    use but without the beams' stepping machinery (``build_models``): the 'driving' and
+    'piezo' StructuralModels, the beams' 'base' motion generator and the 'controller'
+    SliderCrank. Each constructor raises ValueError for a value out of its range, in the
+    order ``build_models`` meets them (the bimorph's base is the driving beam's)."""
+    from ..fmi.beam_slave import base_from, driving_model_from, piezo_model_from
+    params = fmu_parameters(config)
+    driving = driving_model_from(params["driving"])
+    base = base_from(params["driving"])
+    return {"driving": driving, "base": base, "piezo": piezo_model_from(params["piezo"]),
+            "controller": _slider_crank(params["controller"])}
+
+
+def _slider_crank(values: dict) -> physics.SliderCrank:
+    return physics.SliderCrank(**{k: values[k] for k in CONTROLLER_KEYS.values()})
+
+
 def build_models(config: dict) -> dict:
     """The physics objects of a config (the same factories the FMUs use)."""
     from ..fmi.beam_slave import driving_beam_from, piezo_bimorph_from
     params = fmu_parameters(config)
     return {"driving": driving_beam_from(params["driving"]),
             "piezo": piezo_bimorph_from(params["piezo"]),
-            "controller": physics.SliderCrank(**{k: params["controller"][k]
-                                                 for k in CONTROLLER_KEYS.values()})}
+            "controller": _slider_crank(params["controller"])}

@@ -41,7 +41,7 @@ import os
 import sys
 from pathlib import Path
 
-from ...run.config import ConfigError, load_config
+from ...run.config import ConfigError, load_config, read_toml
 from ...run.outputs import FolderLock
 from .grid import _check_key, _plain, axis_values, grid_points, normalize_axes
 from .plots import plot_sweep
@@ -86,10 +86,12 @@ def run_sweep(config_path, axes, results_path, *, overrides=None, workers=None,
     pool = None if scheduler is not None else start_local(workers, len(points), folder)
     ran = False
     try:
-        configs = [load_config(config_path, {**overrides, **points[0]})]
+        raw = read_toml(config_path)        # parsed once, validated per point
+        configs = [load_config(config_path, {**overrides, **points[0]}, raw)]
         if pool is not None:    # they load the FMUs on the first point (runners._warm_up)
             warm_up(pool, configs[0], folder)
-        configs += [load_config(config_path, {**overrides, **point}) for point in points[1:]]
+        configs += [load_config(config_path, {**overrides, **point}, raw)
+                    for point in points[1:]]
         fmu_dir = ensure_fmus(fmu_dir)
         results_path.parent.mkdir(parents=True, exist_ok=True)
         with FolderLock(results_path.parent):
