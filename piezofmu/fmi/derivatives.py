@@ -60,7 +60,7 @@ class DerivativeChannel:
                     continue
                 vr = int(vr) & _UINT32
                 order, target = divmod(vr, DERIVATIVE_VR_STRIDE)
-                var = self.vars.get(target)
+                var = self.core.declared.get(target)
                 encoded.append((index, vr, order, var.name if var is not None else None))
             plan = (plain, encoded)
             if len(plans) < self._PLANS:

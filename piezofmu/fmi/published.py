@@ -138,7 +138,8 @@ class PublishedTable:
             self.table.servable = 1
 
 
-_tables = {}        # shim path -> its piezofmu_published_reals, or None
+_tables = {}        # (resources folder, slave class name) -> the shim's
+                    # piezofmu_published_reals, or None
 
 
 def published_table(slave, declared: dict, first=()):
@@ -148,8 +149,9 @@ def published_table(slave, declared: dict, first=()):
     resources = getattr(slave, "resources", None)
     if not resources or not sys.platform.startswith("linux"):
         return NoTable()
-    path = str(Path(resources).parent / "binaries" / "linux64" / f"{type(slave).__name__}.so")
-    if path not in _tables:
+    key = (resources, type(slave).__name__)
+    if key not in _tables:
+        path = str(Path(resources).parent / "binaries" / "linux64" / f"{key[1]}.so")
         try:
             function = ctypes.CDLL(path, mode=os.RTLD_NOW | os.RTLD_NOLOAD).piezofmu_published_reals
         except (OSError, AttributeError):       # not loaded by the host, or no such shim
@@ -157,8 +159,8 @@ def published_table(slave, declared: dict, first=()):
         else:
             function.restype = ctypes.POINTER(_Table)
             function.argtypes = (ctypes.c_uint, ctypes.c_uint)
-        _tables[path] = function
-    function = _tables[path]
+        _tables[key] = function
+    function = _tables[key]
     outputs = {vr: var.name for vr, var in declared.items()
                if var.kind == "Real" and var.causality == "output"}
     table = function(len(declared), len(outputs)) if function is not None and outputs else None

@@ -38,37 +38,29 @@ READABLE = (INITIALIZATION, STEPPING, TERMINATED, ERROR)
 _INF = math.inf
 
 
-class SlaveCore:
-    """The values of the declared variables (``piezofmu.fmi.variables``) of a slave."""
+class Layout:
+    """What a list of declared variables (``piezofmu.fmi.variables``) gives every slave
+    that declares it: start values, value references by FMI type, the settable ones per
+    state. Made once per list and process (``layout_of``): pythonfmu runs the FMU script,
+    and so makes a new slave class, at every instantiation, but the list is the same
+    object of ``fmi.variables``. Read-only."""
 
-    _READERS = 64          # batches of value references with a reader (remember_reader)
-
-    def __init__(self, slave, variables):
-        self.slave = slave
-        self.values = {}
-        self.declared = {}         # value reference -> Var
-        self.by_kind = {kind: {} for kind in _PYTHON}   # FMI type -> {value reference: Var}
-        self.model = None          # the physics object, built at exit_initialization_mode
-        self.names = {kind: {} for kind in _PYTHON}     # FMI type -> {value reference: name}
-        self.readers = {}          # (FMI type, *value references) -> reader (remember_reader)
-        self._settable = {}        # (FMI type, state) -> settable(...)
-        for var in variables:
-            self.values[var.name] = var.start if var.start is not None else _zero(var.kind)
-            kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
-                          variability=getattr(Fmi2Variability, var.effective_variability),
-                          description=var.description,
-                          getter=self._getter(var.name), setter=self._setter(var.name))
-            if var.start is not None:
-                kwargs["start"] = var.start
-            slave.register_variable(_TYPES[var.kind](var.name, **kwargs))
-            self.by_kind[var.kind][len(self.declared)] = var
-            self.names[var.kind][len(self.declared)] = var.name
-            self.declared[len(self.declared)] = var
-        parameters = [var.name for var in variables if var.causality == "parameter"]
+    def __init__(self, variables):
+        self.variables = tuple(variables)
+        self.start = {var.name: var.start if var.start is not None else _zero(var.kind)
+                      for var in self.variables}
+        self.declared = dict(enumerate(self.variables))    # value reference -> Var
+        #: FMI type -> {value reference: Var}, and -> {value reference: name}
+        self.by_kind = {kind: {vr: var for vr, var in self.declared.items()
+                               if var.kind == kind} for kind in _PYTHON}
+        self.names = {kind: {vr: var.name for vr, var in by_vr.items()}
+                      for kind, by_vr in self.by_kind.items()}
+        parameters = [var.name for var in self.variables if var.causality == "parameter"]
         #: the parameter values of a values dict, as one tuple (restores compare them; the
         #: first name twice so that one parameter gives a tuple too)
         self.parameter_values = (operator.itemgetter(*parameters, parameters[0]) if parameters
                                  else lambda values: ())
+        self._settable = {}        # (FMI type, state) -> settable(...)
 
     def settable(self, kind: str, phase: str) -> dict:
         """{value reference: name} of the ``kind`` variables a master may set in ``phase``."""
@@ -78,6 +70,48 @@ class SlaveCore:
                                                    self.by_kind[kind].items()
                                                    if var.causality in SETTABLE[phase]}
         return table
+
+
+_layouts: dict = {}     # id of a variables list -> (the list, its Layout)
+
+
+def layout_of(variables) -> Layout:
+    """The Layout of a variables list, made at its first use in this process."""
+    entry = _layouts.get(id(variables))
+    if entry is None or entry[0] is not variables:
+        entry = _layouts[id(variables)] = (variables, Layout(variables))
+    return entry[1]
+
+
+class SlaveCore:
+    """The values of the declared variables (``piezofmu.fmi.variables``) of a slave; the
+    rest of what they give is their ``Layout``, shared by the slaves that declare them."""
+
+    _READERS = 64          # batches of value references with a reader (remember_reader)
+
+    def __init__(self, slave, variables):
+        layout = layout_of(variables)
+        self.slave = slave
+        self.layout = layout
+        self.values = dict(layout.start)
+        self.declared, self.by_kind, self.names = layout.declared, layout.by_kind, layout.names
+        self.parameter_values, self.settable = layout.parameter_values, layout.settable
+        self.model = None          # the physics object, built at exit_initialization_mode
+        self.readers = {}          # (FMI type, *value references) -> reader (remember_reader)
+
+    def register(self):
+        """Register the declared variables with pythonfmu, in value reference order, for
+        its model description (``FmiSlave.to_xml``, at build time). At run time nothing
+        reads pythonfmu's registry: every call is answered from the values and the layout,
+        so an instantiation does not make them."""
+        for var in self.layout.variables:
+            kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
+                          variability=getattr(Fmi2Variability, var.effective_variability),
+                          description=var.description,
+                          getter=self._getter(var.name), setter=self._setter(var.name))
+            if var.start is not None:
+                kwargs["start"] = var.start
+            self.slave.register_variable(_TYPES[var.kind](var.name, **kwargs))
 
     def remember_reader(self, key, names):
         """Keep a reader of ``names`` (one C-level itemgetter) for the getXXX of ``key``:
@@ -146,6 +180,13 @@ class FmiSlave(FmuStates, Fmi2Slave):
         self.start_time = 0.0
         #: the shim's table of published Real outputs (``published.py``)
         self.published = published_table(self, self.core.declared, self.PUBLISHED_FIRST)
+
+    def to_xml(self, model_options=None):
+        """pythonfmu's model description (at build time), of the variables registered
+        with it first (``SlaveCore.register``)."""
+        if not self.vars:
+            self.core.register()
+        return super().to_xml(model_options or {})
 
     # --- hooks ------------------------------------------------------------------------
     def make_model(self):
