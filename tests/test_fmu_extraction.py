@@ -186,7 +186,7 @@ def test_an_fmu_rewritten_in_place_with_its_times_kept_is_a_new_version(tmp_path
     os.utime(fmu, ns=(old, old))
     before = os.stat(fmu)
     assert cache.fmu_is_usable(fmu)
-    assert library._description(fmu).description.startswith("variant A")
+    assert library._description(fmu)[0].description.startswith("variant A")
     extraction = Path(library._unzipped(fmu)) / "modelDescription.xml"
     assert b"variant A" in extraction.read_bytes()
 
@@ -194,7 +194,7 @@ def test_an_fmu_rewritten_in_place_with_its_times_kept_is_a_new_version(tmp_path
     after = os.stat(fmu)
     assert (after.st_ino, after.st_size, after.st_mtime_ns) == \
         (before.st_ino, before.st_size, before.st_mtime_ns)
-    assert library._description(fmu).description.startswith("variant B")
+    assert library._description(fmu)[0].description.startswith("variant B")
     extraction = Path(library._unzipped(fmu)) / "modelDescription.xml"
     assert b"variant B" in extraction.read_bytes()
 

@@ -52,9 +52,8 @@ class FmuInstance:
     def __init__(self, path, instance_name: str | None = None, parameters: dict | None = None,
                  start_time: float = 0.0):
         self.path = Path(path)
-        self.description = _description(self.path)
+        self.description, self.variables = _description(self.path)     # (shared: read only)
         self.name = instance_name or f"{self.description.modelName}_{next(_counter)}"
-        self.variables = {v.name: v for v in self.description.modelVariables}
         self.messages: list[str] = []
         # Our own logger collects the FMU's messages; keep references: C calls them.
         self._callbacks = fmi2CallbackFunctions()

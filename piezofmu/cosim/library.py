@@ -30,7 +30,8 @@ from ..packaging.versions import file_digest
 
 _extracted: dict = {}         # (absolute path, content digest) -> its extraction's folder
 _temporary: list = []         # this process's own extraction folders (removed at exit)
-_descriptions: dict = {}      # content digest -> fmpy ModelDescription (read-only)
+_descriptions: dict = {}      # content digest -> (fmpy ModelDescription, its variables
+                              # by name), read-only: shared by the file's instances
 _slaves: dict = {}            # (extraction, model identifier) -> fmpy FMU2Slave, never
                               # instantiated: the loaded library and its ctypes functions
 _PREFIX = "piezofmu-fmu-"       # + pid: the extraction folders of one process
@@ -84,11 +85,13 @@ def _temporary_extraction(path: Path) -> str:
         raise
 
 
-def _description(path: Path):
-    """The FMU's model description, parsed once per file content and process."""
+def _description(path: Path) -> tuple:
+    """(model description, {name: model variable}) of the FMU, parsed once per file
+    content and process."""
     key = file_digest(path)
     if key not in _descriptions:
-        _descriptions[key] = read_model_description(str(path))
+        description = read_model_description(str(path))
+        _descriptions[key] = description, {v.name: v for v in description.modelVariables}
     return _descriptions[key]
 
 
