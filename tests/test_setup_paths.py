@@ -7,7 +7,8 @@
   * a slave's declared variables give one ``Layout`` per list and process, shared by its
     instances; pythonfmu's registry of them is made only for the model description
     (``to_xml``, at build time), in value reference order;
-  * instances of one FMU file share its variables by name.
+  * instances of one FMU file share its variables by name, and set their parameters with
+    one call per FMI type, straight to the FMI functions.
 """
 import copy
 import sys
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from piezofmu.cosim.instance import FmuError
 from piezofmu.fmi.slave_support import SlaveCore
 from piezofmu.fmi.variables import DRIVING_BEAM, PIEZO_BIMORPH
 from piezofmu.packaging.build import slave_module_name
@@ -90,3 +92,19 @@ def test_instances_of_one_fmu_share_its_variables(instantiate):
     a, b = instantiate("PiezoBimorph"), instantiate("PiezoBimorph")
     assert a.variables is b.variables
     assert list(a.variables) == [var.name for var in PIEZO_BIMORPH]
+
+
+def test_boolean_and_string_parameters_go_straight_to_the_fmu(instantiate):
+    """One fmi2SetBoolean and one fmi2SetString carry them (with the Reals' one call); a
+    refused set names its call and what the FMU logged."""
+    beam = instantiate("DrivingBeam", model="euler_bernoulli", parameters_from="geometry",
+                       base_excited=False, base_correction=False, damping_ratio=0.05)
+    assert beam.get("model", "parameters_from", "base_excited", "base_correction",
+                    "damping_ratio") == ["euler_bernoulli", "geometry", False, False, 0.05]
+    with pytest.raises(FmuError, match=r"setString\(model\) failed: .*parameter model is "
+                                       r"fixed"):
+        beam.set(model="lumped")
+    with pytest.raises(FmuError, match=r"setBoolean\(base_excited\) failed: .*parameter "
+                                       r"base_excited is fixed"):
+        beam.set(base_excited=True)
+    assert beam.get("model", "base_excited") == ["euler_bernoulli", False]

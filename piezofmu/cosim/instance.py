@@ -21,7 +21,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (fmi2Boolean, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                        fmi2CallbackAllocateMemoryTYPE, fmi2FMUstate, fmi2Integer, fmi2Real,
-                       fmi2ValueReference)
+                       fmi2String, fmi2ValueReference)
 from fmpy import calloc, free
 
 from .library import _description, _slave, _unzipped
@@ -29,9 +29,10 @@ from .library import loaded_fmus, remove_extractions  # noqa: F401  (sweeps use 
 
 _counter = itertools.count()
 _WARNING = 1          # fmi2Warning: worse statuses are errors
-#: FMI type -> (conversion of a value, fmpy setter) of ``FmuInstance.set``
-_SETTERS = {"Real": (float, "setReal"), "Boolean": (bool, "setBoolean"),
-            "String": (str, "setString")}
+#: FMI type -> (conversion of a value, its C type, FMI function) of ``FmuInstance.set``
+_SETTERS = {"Real": (float, fmi2Real, "fmi2SetReal"),
+            "Boolean": (bool, fmi2Boolean, "fmi2SetBoolean"),
+            "String": (lambda value: str(value).encode("utf-8"), fmi2String, "fmi2SetString")}
 
 
 class FmuError(RuntimeError):
@@ -215,8 +216,8 @@ class FmuInstance:
 
     def set(self, **values):
         """Set variables by name, one call per FMI type (the type follows the model
-        description; Real where it is another). Reals go straight to fmi2SetReal (an
-        impulse or a contact force is set during a run), the others through fmpy."""
+        description; Real where it is another), straight to the FMI functions (Reals with
+        their arrays kept: an impulse or a contact force is set during a run)."""
         # outputs may depend on inputs (feedthrough)
         self._values = self._partial = self._derived = None
         if len(values) == 1:        # the run's case (an impulse, a held force): one Real
@@ -229,13 +230,15 @@ class FmuInstance:
             kind = self.variables[name].type if name in self.variables else None
             groups.setdefault(kind if kind in _SETTERS else "Real", []).append(name)
         for kind, names in groups.items():
-            convert, setter = _SETTERS[kind]
+            convert, ctype, function = _SETTERS[kind]
             vrs, converted = [self.vr(n) for n in names], [convert(values[n]) for n in names]
             if kind == "Real":
                 self._set_reals(names, vrs, converted)
                 continue
-            self._call(f"set{kind}({', '.join(names)})",
-                       lambda: getattr(self.fmu, setter)(vrs, converted))
+            start = len(self.messages)
+            self._check(f"set{kind}({', '.join(names)})", self.fmu._functions[function](
+                self._component, (fmi2ValueReference * len(vrs))(*vrs), len(vrs),
+                (ctype * len(vrs))(*converted)), start)
 
     def _set_reals(self, names, vrs, values):
         key = tuple(vrs)

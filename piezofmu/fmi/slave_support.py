@@ -39,11 +39,10 @@ _INF = math.inf
 
 
 class Layout:
-    """What a list of declared variables (``piezofmu.fmi.variables``) gives every slave
-    that declares it: start values, value references by FMI type, the settable ones per
-    state. Made once per list and process (``layout_of``): pythonfmu runs the FMU script,
-    and so makes a new slave class, at every instantiation, but the list is the same
-    object of ``fmi.variables``. Read-only."""
+    """What a list of declared variables (``piezofmu.fmi.variables``) gives the slaves that
+    declare it: start values, value references by FMI type, the settable ones per state.
+    Made once per list and process (``layout_of``) and shared by their instances.
+    Read-only."""
 
     def __init__(self, variables):
         self.variables = tuple(variables)
