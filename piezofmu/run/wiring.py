@@ -58,16 +58,13 @@ def structural_models(config: dict) -> dict:
 
 
 def checked_models(config: dict) -> dict:
-    """What ``load_config`` checks a config's physics with, from the factories the FMUs
-    use but without the beams' stepping machinery (``build_models``): the 'driving' and
-    'piezo' StructuralModels, the beams' 'base' motion generator and the 'controller'
-    SliderCrank. Each constructor raises ValueError for a value out of its range, in the
-    order ``build_models`` meets them (the bimorph's base is the driving beam's)."""
-    from ..fmi.beam_slave import base_from, driving_model_from, piezo_model_from
+    """What ``load_config`` checks a config's physics with (each constructor raises
+    ValueError for a value out of its range): the ``structural_models``, the beams' 'base'
+    motion generator and the 'controller' SliderCrank, without the beams' stepping
+    machinery."""
+    from ..fmi.beam_slave import base_from
     params = fmu_parameters(config)
-    driving = driving_model_from(params["driving"])
-    base = base_from(params["driving"])
-    return {"driving": driving, "base": base, "piezo": piezo_model_from(params["piezo"]),
+    return {**structural_models(config), "base": base_from(params["driving"]),
             "controller": _slider_crank(params["controller"])}
 
 
