@@ -19,7 +19,7 @@ import os
 import sys
 from pathlib import Path
 
-_libraries = {}     # shim path -> the loaded shim (ctypes.PyDLL), or None
+_libraries = {}     # (resources folder, slave class) -> the loaded shim (ctypes.PyDLL), or None
 
 
 def shim_library(slave):
@@ -28,14 +28,15 @@ def shim_library(slave):
     resources = getattr(slave, "resources", None)
     if not resources or not sys.platform.startswith("linux"):
         return None
-    path = str(Path(resources).parent / "binaries" / "linux64" / f"{type(slave).__name__}.so")
-    if path not in _libraries:
+    key = (resources, type(slave).__name__)     # no path built per instance
+    if key not in _libraries:
+        path = Path(resources).parent / "binaries" / "linux64" / f"{key[1]}.so"
         try:
-            library = ctypes.PyDLL(path, mode=os.RTLD_NOW | os.RTLD_NOLOAD)
+            library = ctypes.PyDLL(str(path), mode=os.RTLD_NOW | os.RTLD_NOLOAD)
         except OSError:                 # not loaded by the host
             library = None
-        _libraries[path] = library
-    return _libraries[path]
+        _libraries[key] = library
+    return _libraries[key]
 
 
 def register_direct_calls(slave) -> bool:
