@@ -153,7 +153,7 @@ def calling_sequence(host):
                              ctypes.byref(ctypes.c_double())),
                    host.call("fmi2GetBooleanStatus", DO_STEP_STATUS, ctypes.byref(flag))]
     transcript += [host.call("fmi2Terminate"), host.step(3 * H, H), host.statuses()]
-    # a reset slave is a new one (it registers anew); pythonfmu keeps the two statuses
+    # a reset slave is a new one (it registers anew); the two statuses start again
     transcript += [host.call("fmi2Reset"), host.statuses(),
                    host.initialize(**PARAMETERS.get(host.name, {})), host.step(0.0, H),
                    host.statuses()]
@@ -177,7 +177,8 @@ def test_the_calling_sequence_gives_what_pythonfmus_path_gives(hosts, name):
     assert direct[6][0] == ERROR and "must be finite" in direct[6][1][0][2]
     assert direct[7][1] == repr(H)          # refused: the time it was asked from
     assert direct[-7][0] == ERROR and "state terminated" in direct[-7][1][0][2]
-    assert direct[-4] == ((OK, []), repr(3 * H), (OK, []), 1)
+    # FMI 2.0: after fmi2Reset the FMU is as after fmi2Instantiate (pythonfmu kept both)
+    assert direct[-4] == ((OK, []), "nan", (OK, []), 0)
     assert direct[-2] == (OK, []) and direct[-1][1] == repr(H)
 
 

@@ -157,6 +157,22 @@ def test_resume_refuses_a_checkpoint_of_another_fmu_build(finished_run, fmu_dir,
     assert "another build of PiezoBimorph.fmu" in lines[0]
 
 
+def test_resume_refuses_a_checkpoint_of_an_older_format(finished_run, fmu_dir, capsys):
+    """A checkpoint of format 1 (its master state has no ``_past``: the master of that
+    version) is refused in one line, not resumed into a KeyError."""
+    out, overrides = finished_run
+    path = out / "spool" / "checkpoint.json"
+    saved = json.loads(path.read_text())
+    del saved["master"]["_past"]
+    path.write_text(json.dumps(dict(saved, complete=False, format="piezofmu checkpoint 1")))
+    capsys.readouterr()
+    code = main(["simulate", str(BOUNCE), "--out", str(out), "-q", "--resume", "--fmu-dir",
+                 str(fmu_dir), *_sets(overrides)])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1
+    assert "written by another version of piezofmu (format 'piezofmu checkpoint 1'" in lines[0]
+
+
 def test_resume_refuses_a_spool_shorter_than_its_checkpoint(finished_run, fmu_dir, capsys):
     out, overrides = finished_run
     path = out / "spool" / "checkpoint.json"

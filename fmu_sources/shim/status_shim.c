@@ -11,9 +11,10 @@
  *     every message otherwise), and the shim filters what reaches the host by the host's
  *     loggingOn and fmi2SetDebugLogging categories; messages of status fmi2Error or worse
  *     always reach it.
- *   - fmi2Fatal is final: after it (a Python exception, a bug) pythonfmu has freed the
- *     instance's Python objects and any further call would crash, so the shim answers
- *     fmi2Fatal itself and fmi2FreeInstance releases only the shim's part.
+ *   - fmi2Fatal is final: after it (a Python exception, a bug) the shim answers fmi2Fatal
+ *     itself. Where pythonfmu's library returned it, pythonfmu has freed the instance's
+ *     Python objects and any further call would crash, so fmi2FreeInstance releases only
+ *     the shim's part; after a fatal direct call the inner instance is intact and freed.
  *   - Serialized states carry a header with the FMU's GUID: bytes of another FMU, or bytes
  *     that are no state, give fmi2Error at fmi2DeSerializeFMUstate.
  *   - fmi2GetReal without Python where it can: each instance has a table of published
@@ -818,12 +819,15 @@ FORWARD_COMPONENT_ONLY(ExitInitializationMode)
 FORWARD_COMPONENT_ONLY(Terminate)
 FORWARD_COMPONENT_ONLY(CancelStep)
 
-/* pythonfmu's reset builds a new slave object, which asks for the table again. */
+/* pythonfmu's reset builds a new slave object, which asks for the table again. The two
+ * statuses start again too (FMI 2.0: the FMU as after fmi2Instantiate; pythonfmu keeps them). */
 fmi2Status fmi2Reset(fmi2Component c)
 {
     SHIM_OR_ERROR(c);
     if (s->published)
         s->published->servable = 0;
+    s->last_successful_time = NAN;
+    s->terminated = 0;
     unregister_direct(s); /* the new slave registers itself */
     instantiating = s;
     fmi2Status status = s->api.Reset(s->inner);

@@ -21,7 +21,7 @@ from .config import ConfigError
 from .store import SPOOL
 
 CHECKPOINT = "checkpoint.json"
-FORMAT = "piezofmu checkpoint 1"
+FORMAT = "piezofmu checkpoint 2"   # 2: the master keeps earlier points of a free flight
 #: config keys that may differ between a run and its resumption (they change no result)
 FREE_KEYS = ("checkpoint_interval_s", "checkpoint_wall_s")
 
@@ -56,10 +56,13 @@ def load(out_dir, expected: dict) -> dict | None:
         return None
     try:
         saved = json.loads(path.read_text())
-        if saved.get("format") != FORMAT:
-            raise ValueError(f"format {saved.get('format')!r}")
     except ValueError as error:
         raise CheckpointError(f"checkpoint {path} is not readable ({error})") from None
+    written = saved.get("format") if isinstance(saved, dict) else None
+    if written != FORMAT:
+        raise CheckpointError(f"checkpoint {path} was written by another version of piezofmu "
+                              f"(format {written!r}, this one {FORMAT!r}); run without "
+                              f"--resume to start again")
     found = saved["fingerprint"]
     if found["config"] != expected["config"]:
         raise CheckpointError(f"checkpoint {path} was made with another config (sha256 "
