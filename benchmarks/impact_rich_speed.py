@@ -8,7 +8,9 @@ a 1 g / 400 N/m bimorph (theta 1e-4 N/V, Cp 20 nF, R 50 kOhm), gap 2 mm, e = 0.8
 terminal gap event and a restitution restart at each impact, output on the same grid
 (t_eval), written from docs/design.md's equations (tests/solve_ivp_reference.py). Exact
 reference for the impact times: ``analysis.trajectory.EventSimulation`` (matrix
-exponentials of the coupled flow, the gap's zeros found on that analytic function). Each
+exponentials of the coupled flow, the gap's zeros found on that analytic function); the
+same reference from a driving tip started 1e-15 m off shows how fast a rounding-level
+difference grows from impact to impact on this run. Each
 wall time is the best of ``--repeat`` rounds in this one process, the runs alternating; the
 ratio compares the two measured here. The co-simulation runs as configured (event search with
 rollbacks) and with ``simulation.predict_events`` (steps chosen from the beams' output
@@ -83,9 +85,15 @@ def main(argv=None):
     print(f"first {n} impact times, co-simulation vs exact event-driven reference: largest "
           f"difference {np.max(np.abs(ours[:n] - ref[:n])):.1e} s "
           f"(solve_ivp: {np.max(np.abs(ivp_t[:n] - ref[:n])):.1e} s)")
-    common = min(len(ours), len(ref))
+    # the run's sensitivity: the exact reference from a driving tip started 1e-15 m off
+    nudged = np.array([i["t"] for i in EventSimulation(system).run(
+        system.from_tips(1e-15, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0, stop).impacts])
+    common = min(len(ours), len(ref), len(nudged))
     print(f"all {common} impacts vs the exact reference ({len(ref)} impacts): largest "
-          f"difference {np.max(np.abs(ours[:common] - ref[:common])):.1e} s")
+          f"difference {np.max(np.abs(ours[:common] - ref[:common])):.1e} s; the exact "
+          f"reference itself, its driving tip started 1e-15 m off, moves by "
+          f"{np.max(np.abs(nudged[:common] - ref[:common])):.1e} s (errors grow from impact "
+          f"to impact)")
     return ivp_wall / cosim_wall
 
 
