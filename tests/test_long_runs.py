@@ -132,14 +132,21 @@ def finished_run(fmu_dir, tmp_path):
     return out, overrides
 
 
-def test_resume_refuses_a_checkpoint_of_another_config(finished_run, fmu_dir, capsys):
-    out, overrides = finished_run
+def _refused_resume(out, fmu_dir, overrides, capsys) -> str:
+    """``piezofmu simulate --resume`` of ``out``: it exits 2 with one line, returned."""
     capsys.readouterr()
     code = main(["simulate", str(BOUNCE), "--out", str(out), "-q", "--resume", "--fmu-dir",
-                 str(fmu_dir), *_sets(dict(overrides, **{"contact.restitution": 0.5}))])
+                 str(fmu_dir), *_sets(overrides)])
     lines = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(lines) == 1
-    assert lines[0].startswith("piezofmu: error: checkpoint ") and "another config" in lines[0]
+    return lines[0]
+
+
+def test_resume_refuses_a_checkpoint_of_another_config(finished_run, fmu_dir, capsys):
+    out, overrides = finished_run
+    line = _refused_resume(out, fmu_dir, dict(overrides, **{"contact.restitution": 0.5}),
+                           capsys)
+    assert line.startswith("piezofmu: error: checkpoint ") and "another config" in line
 
 
 def test_resume_refuses_a_checkpoint_of_another_fmu_build(finished_run, fmu_dir, tmp_path,
@@ -149,12 +156,8 @@ def test_resume_refuses_a_checkpoint_of_another_fmu_build(finished_run, fmu_dir,
     shutil.copytree(fmu_dir, other)
     with zipfile.ZipFile(other / "PiezoBimorph.fmu", "a") as fmu:   # another build
         fmu.writestr("documentation/rebuilt.txt", "rebuilt")
-    capsys.readouterr()
-    code = main(["simulate", str(BOUNCE), "--out", str(out), "-q", "--resume", "--fmu-dir",
-                 str(other), *_sets(overrides)])
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(lines) == 1
-    assert "another build of PiezoBimorph.fmu" in lines[0]
+    line = _refused_resume(out, other, overrides, capsys)
+    assert "another build of PiezoBimorph.fmu" in line
 
 
 def test_resume_refuses_a_checkpoint_of_an_older_format(finished_run, fmu_dir, capsys):
@@ -165,12 +168,8 @@ def test_resume_refuses_a_checkpoint_of_an_older_format(finished_run, fmu_dir, c
     saved = json.loads(path.read_text())
     del saved["master"]["_past"]
     path.write_text(json.dumps(dict(saved, complete=False, format="piezofmu checkpoint 1")))
-    capsys.readouterr()
-    code = main(["simulate", str(BOUNCE), "--out", str(out), "-q", "--resume", "--fmu-dir",
-                 str(fmu_dir), *_sets(overrides)])
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(lines) == 1
-    assert "written by another version of piezofmu (format 'piezofmu checkpoint 1'" in lines[0]
+    line = _refused_resume(out, fmu_dir, overrides, capsys)
+    assert "written by another version of piezofmu (format 'piezofmu checkpoint 1'" in line
 
 
 def test_resume_refuses_a_spool_shorter_than_its_checkpoint(finished_run, fmu_dir, capsys):
@@ -180,12 +179,8 @@ def test_resume_refuses_a_spool_shorter_than_its_checkpoint(finished_run, fmu_di
     path.write_text(json.dumps(dict(saved, complete=False)))
     spool = out / "spool" / "timeseries.bin"
     spool.write_bytes(spool.read_bytes()[:1000])
-    capsys.readouterr()
-    code = main(["simulate", str(BOUNCE), "--out", str(out), "-q", "--resume", "--fmu-dir",
-                 str(fmu_dir), *_sets(overrides)])
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(lines) == 1
-    assert "timeseries.bin holds" in lines[0] and "the spool is incomplete" in lines[0]
+    line = _refused_resume(out, fmu_dir, overrides, capsys)
+    assert "timeseries.bin holds" in line and "the spool is incomplete" in line
 
 
 def test_a_new_run_leaves_nothing_of_an_older_one(finished_run, fmu_dir):
