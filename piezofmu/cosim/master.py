@@ -416,8 +416,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
             self._replay(t0)
             return False
         steps.append((t0, h))
-        if self._smooth:                        # ``_passed``, written out: every step
-            self._past = self._past[-1:] + ((t0, g0, r0),)
+        self._passed(t0, g0, r0)
         self.stats.clear_steps += 1
         if self.grazed or self.wrong_side:      # else ``_after_free_step`` has nothing to do
             self._after_free_step()

@@ -51,8 +51,11 @@ def structural_models(config: dict) -> dict:
     """{'driving', 'piezo'}: the beams' StructuralModels (natural frequency, tip mass) of a
     config, without the subsystems' stepping machinery that ``build_models`` makes
     (~2 ms each)."""
+    return _structural(fmu_parameters(config))
+
+
+def _structural(params: dict) -> dict:
     from ..fmi.beam_slave import driving_model_from, piezo_model_from
-    params = fmu_parameters(config)
     return {"driving": driving_model_from(params["driving"]),
             "piezo": piezo_model_from(params["piezo"])}
 
@@ -64,7 +67,7 @@ def checked_models(config: dict) -> dict:
     machinery."""
     from ..fmi.beam_slave import base_from
     params = fmu_parameters(config)
-    return {**structural_models(config), "base": base_from(params["driving"]),
+    return {**_structural(params), "base": base_from(params["driving"]),
             "controller": _slider_crank(params["controller"])}
 
 
