@@ -279,3 +279,24 @@ def test_a_signal_the_caller_ignores_stays_ignored(tmp_path):
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "out" / "summary.json").is_file()
+
+
+def test_another_program_that_imports_the_cli_keeps_its_signals(tmp_path):
+    """``python -m foo`` whose package imports ``piezofmu.cli`` is not the piezofmu command:
+    its Ctrl-C stays Python's (a KeyboardInterrupt), not noted for a ``main`` that never
+    runs (which left the program unstoppable by SIGINT and SIGTERM)."""
+    package = tmp_path / "foo"
+    package.mkdir()
+    (package / "__init__.py").write_text("import piezofmu.cli\n")
+    (package / "__main__.py").write_text(
+        "import os, signal, time\n"
+        "print(signal.getsignal(signal.SIGINT) is signal.default_int_handler, flush=True)\n"
+        "os.kill(os.getpid(), signal.SIGINT)\n"
+        "time.sleep(5)\n")
+    done = subprocess.run([sys.executable, "-m", "foo"], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120,
+                          env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+                              [str(tmp_path), *sys.path])))
+    assert done.stdout == "True\n"
+    assert done.returncode == -signal.SIGINT                    # Python's own end of it
+    assert done.stderr.rstrip().endswith("KeyboardInterrupt")

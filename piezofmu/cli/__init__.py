@@ -19,16 +19,27 @@ def _note_stop(signum, frame):
     _stops.append(signum)
 
 
+#: the interpreter's options that take the next word as their value
+_VALUED_OPTIONS = ("-W", "-X", "--check-hash-based-pycs")
+
+
 def _is_the_program() -> bool:
-    """Is this process the piezofmu command (its script, ``python -m piezofmu...``), not a
-    program that imports the CLI (pytest, a notebook)?"""
-    main = sys.modules.get("__main__")
-    spec = getattr(main, "__spec__", None)
-    name = getattr(spec, "name", "") or ""
-    # ``python -m piezofmu.cli.sweep``: runpy imports the target's packages, this one
-    # among them, with sys.argv[0] == "-m", before it makes the target ``__main__``
-    return name == "piezofmu" or name.startswith("piezofmu.") or sys.argv[:1] == ["-m"] \
-        or _os.path.basename(getattr(main, "__file__", "") or "") == "piezofmu"
+    """Is this process the piezofmu command (the ``piezofmu`` script, ``python -m piezofmu``
+    or ``python -m piezofmu.<module>``), not a program that imports the CLI (pytest, a
+    notebook, ``python -m`` of another package)? Read from the interpreter's own command
+    line: while runpy imports a ``-m`` target's packages nothing else tells yet."""
+    words = iter(sys.orig_argv[1:])
+    for word in words:
+        if word in _VALUED_OPTIONS:
+            next(words, None)
+        elif word.startswith("-m"):
+            module = word[2:] or next(words, "")
+            return module == "piezofmu" or module.startswith("piezofmu.")
+        elif word.startswith("-c") or word == "-":
+            return False
+        elif not word.startswith("-"):          # a script
+            return _os.path.basename(word) == "piezofmu"
+    return False
 
 
 # First of all, in the command: a stop before ``main`` installs its handler (this module's
@@ -256,7 +267,8 @@ def _named_command(argv) -> str:
 
 
 def main(argv=None) -> int:
-    """The ``piezofmu`` command; its exit code (the module doc)."""
+    """The ``piezofmu`` command; its exit code, with one line on stderr for bad input, an
+    FMU error, a stop or another failure (the module doc)."""
     from ..run.signals import Interrupted, interrupt_on_signals
     argv = list(sys.argv[1:] if argv is None else argv)
     command = _named_command(argv)
@@ -265,39 +277,32 @@ def main(argv=None) -> int:
             if _stops:      # noted before the handler was there (``_note_stop``)
                 raise Interrupted(f"{command} interrupted by "
                                   f"{_signal.Signals(_stops[0]).name}")
-            return run_command(parser().parse_args(argv))
-    except KeyboardInterrupt as stop:   # while importing (run_command handles the rest)
-        print(interrupted_line(command, stop), file=sys.stderr)
-        return 130
-
-
-def run_command(args) -> int:
-    """Run a parsed command under the CLI's signal handler: its exit code, with one line on
-    stderr for bad input, an FMU error, a stop or another failure (the module doc)."""
-    from ..run.config import ConfigError
-    from ..run.signals import interrupt_on_signals
-    from .checks import check_paths
-    try:
-        with interrupt_on_signals(args.command):
+            args = parser().parse_args(argv)
+            from .checks import check_paths
             check_paths(args)
             return args.run(args)
-    except ConfigError as error:
+    except KeyboardInterrupt as stop:   # SIGINT or SIGTERM (run.signals.interrupt_on_signals)
+        print(interrupted_line(command, stop), file=sys.stderr)
+        return 130
+    except Exception as error:  # noqa: BLE001 - the command's one error handling
+        return _failed(error)
+
+
+def _failed(error: Exception) -> int:
+    """The exit code of a command that raised ``error``, its one line on stderr: 2 for bad
+    input (ConfigError), a path the checks could not foresee or an FMU that failed to load
+    or instantiate; 1 for anything else."""
+    from ..cosim.instance import FmuError
+    from ..run.config import ConfigError
+    if isinstance(error, (ConfigError, FmuError)):
         print(f"piezofmu: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as stop:   # SIGINT or SIGTERM (run.signals.interrupt_on_signals)
-        print(interrupted_line(args.command, stop), file=sys.stderr)
-        return 130
-    except OSError as error:            # a path the checks could not foresee
+    if isinstance(error, OSError):
         print(f"piezofmu: error: {error.filename or ''}: {error.strerror or error}",
               file=sys.stderr)
         return 2
-    except Exception as error:  # an FMU that failed to load or instantiate, and the like
-        from ..cosim.instance import FmuError
-        if isinstance(error, FmuError):
-            print(f"piezofmu: error: {error}", file=sys.stderr)
-            return 2
-        print(f"piezofmu: run failed: {type(error).__name__}: {error}", file=sys.stderr)
-        return 1
+    print(f"piezofmu: run failed: {type(error).__name__}: {error}", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":
