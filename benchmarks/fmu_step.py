@@ -14,13 +14,14 @@ function called directly), and the Python physics alone in this process
 The other calls of a communication point, on the beams and on the other FMUs of
 piezofmu.fmi (ImpactController, ContactForce, BaseExcitation, each also timed for a doStep
 of 1 ms): the batched read of every Real output in one fmi2GetReal (the master's
-``FmuInstance.outputs``: fmpy's ctypes function with preallocated arrays; and fmpy's
+``FmuInstance.read``: fmpy's ctypes function with preallocated arrays; and fmpy's
 ``FMU2Slave.getReal``, which builds them per call), an fmi2SetReal of one input
 (``FMU2Slave.setReal``), and the state calls of a rollback (``FmuInstance.get_state`` +
 ``free_state``, and ``set_state``).
 
 The beams compute the energy integrals of a step of a new length only when the ledger
-is next needed (the next doStep, a read of a ledger output, getFMUstate), so a doStep
+is next needed (the next doStep, a read of a ledger output; a saved FMU state carries
+the pending step), so a doStep
 alone does not show the whole cost of a step. Two patterns show it:
   * a communication point of a repeated length: doStep + the batched fmi2GetReal of every
     Real output;

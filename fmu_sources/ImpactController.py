@@ -10,7 +10,6 @@ them twice); with a_base the outputs follow
 the integrated base at each doStep.
 """
 from piezofmu.fmi.derivatives import InterpolatingSlave as Fmi2Slave  # see its docstring
-from piezofmu.fmi.derivatives import derivative_key
 from piezofmu.fmi.feedthrough import OutputsOnRead
 from piezofmu.fmi.slave_support import bool_param
 from piezofmu.fmi.variables import IMPACT_CONTROLLER
@@ -40,10 +39,7 @@ class ImpactController(OutputsOnRead, Fmi2Slave):
 
     def advance(self, current_time, step_size):
         if self.base is not None:
-            v = self.core.values
-            key = derivative_key("a_base")
-            slope, v[key] = float(v[key]), 0.0
-            self.base.set_input(float(v["a_base"]), slope)   # ValueError: fails the step
+            self.base.set_input(*self.take_input("a_base"))   # ValueError: fails the step
             self.base.step(step_size)
         self.publish()
 

@@ -94,7 +94,7 @@ def test_instances_of_one_fmu_share_its_variables(instantiate):
     assert list(a.variables) == [var.name for var in PIEZO_BIMORPH]
 
 
-def test_boolean_and_string_parameters_go_straight_to_the_fmu(instantiate):
+def test_boolean_and_string_parameters_reach_the_fmu(instantiate):
     """One fmi2SetBoolean and one fmi2SetString carry them (with the Reals' one call); a
     refused set names its call and what the FMU logged."""
     beam = instantiate("DrivingBeam", model="euler_bernoulli", parameters_from="geometry",

@@ -21,7 +21,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (fmi2Boolean, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                        fmi2CallbackAllocateMemoryTYPE, fmi2FMUstate, fmi2Integer, fmi2Real,
-                       fmi2String, fmi2ValueReference)
+                       fmi2ValueReference)
 from fmpy import calloc, free
 
 from .library import _description, _slave, _unzipped
@@ -29,21 +29,9 @@ from .library import loaded_fmus, remove_extractions  # noqa: F401  (sweeps use 
 
 _counter = itertools.count()
 _WARNING = 1          # fmi2Warning: worse statuses are errors
-#: FMI type -> (conversion of a value, its C type, FMI function) of ``FmuInstance.set``
-_SETTERS = {"Real": (float, fmi2Real, "fmi2SetReal"),
-            "Boolean": (bool, fmi2Boolean, "fmi2SetBoolean"),
-            "String": (lambda value: str(value).encode("utf-8"), fmi2String, "fmi2SetString")}
-
-
-def _inert_inputs(description) -> frozenset:
-    """Names of the inputs that no output depends on (the model structure's dependencies;
-    an output without them depends on every input), so setting them leaves the outputs."""
-    inputs = {v.name for v in description.modelVariables if v.causality == "input"}
-    for unknown in description.outputs:
-        if unknown.dependencies is None:
-            return frozenset()
-        inputs.difference_update(variable.name for variable in unknown.dependencies)
-    return frozenset(inputs)
+#: FMI type -> (conversion of a value, fmpy setter) of ``FmuInstance.set``
+_SETTERS = {"Real": (float, "setReal"), "Boolean": (bool, "setBoolean"),
+            "String": (str, "setString")}
 
 
 class FmuError(RuntimeError):
@@ -64,7 +52,8 @@ class FmuInstance:
     def __init__(self, path, instance_name: str | None = None, parameters: dict | None = None,
                  start_time: float = 0.0):
         self.path = Path(path)
-        self.description, self.variables = _description(self.path)     # (shared: read only)
+        # shared by the instances of one file: read only
+        self.description, self.variables, self.inert_inputs = _description(self.path)
         self.name = instance_name or f"{self.description.modelName}_{next(_counter)}"
         self.messages: list[str] = []
         # Our own logger collects the FMU's messages; keep references: C calls them.
@@ -108,7 +97,6 @@ class FmuInstance:
         self._slot = {}           # output name -> its position in ``read()``'s list
         self._batch = {"Real": [], "Boolean": []}
         self._arrays = {}         # kind -> (vr array, value array)
-        self.inert_inputs = _inert_inputs(self.description)  # no output depends on them
 
     def _watch(self, names):
         """Add outputs to the batch read by ``read()`` (slots are kept: appended only)."""
@@ -228,8 +216,9 @@ class FmuInstance:
 
     def set(self, **values):
         """Set variables by name, one call per FMI type (the type follows the model
-        description; Real where it is another), straight to the FMI functions (Reals with
-        their arrays kept: an impulse or a contact force is set during a run).
+        description; Real where it is another). Reals go straight to fmi2SetReal (an
+        impulse or a contact force is set during a run), the others through fmpy (they are
+        parameters, set once).
 
         The outputs read are kept where the model structure says that none depends on the
         variables set (an impulse or a held force: the next doStep applies them), else
@@ -248,15 +237,13 @@ class FmuInstance:
             kind = self.variables[name].type if name in self.variables else None
             groups.setdefault(kind if kind in _SETTERS else "Real", []).append(name)
         for kind, names in groups.items():
-            convert, ctype, function = _SETTERS[kind]
+            convert, setter = _SETTERS[kind]
             vrs, converted = [self.vr(n) for n in names], [convert(values[n]) for n in names]
             if kind == "Real":
                 self._set_reals(names, vrs, converted)
                 continue
-            start = len(self.messages)
-            self._check(f"set{kind}({', '.join(names)})", self.fmu._functions[function](
-                self._component, (fmi2ValueReference * len(vrs))(*vrs), len(vrs),
-                (ctype * len(vrs))(*converted)), start)
+            self._call(f"set{kind}({', '.join(names)})",
+                       lambda: getattr(self.fmu, setter)(vrs, converted))
 
     def _set_reals(self, names, vrs, values):
         key = tuple(vrs)

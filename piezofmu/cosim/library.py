@@ -30,8 +30,8 @@ from ..packaging.versions import file_digest
 
 _extracted: dict = {}         # (absolute path, content digest) -> its extraction's folder
 _temporary: list = []         # this process's own extraction folders (removed at exit)
-_descriptions: dict = {}      # content digest -> (fmpy ModelDescription, its variables
-                              # by name), read-only: shared by the file's instances
+_descriptions: dict = {}      # content digest -> ``_description``'s triple, read-only:
+                              # shared by the file's instances
 _slaves: dict = {}            # (extraction, model identifier) -> fmpy FMU2Slave, never
                               # instantiated: the loaded library and its ctypes functions
 _PREFIX = "piezofmu-fmu-"       # + pid: the extraction folders of one process
@@ -86,13 +86,25 @@ def _temporary_extraction(path: Path) -> str:
 
 
 def _description(path: Path) -> tuple:
-    """(model description, {name: model variable}) of the FMU, parsed once per file
-    content and process."""
+    """(model description, {name: model variable}, the inputs no output depends on) of
+    the FMU, made once per file content and process."""
     key = file_digest(path)
     if key not in _descriptions:
         description = read_model_description(str(path))
-        _descriptions[key] = description, {v.name: v for v in description.modelVariables}
+        _descriptions[key] = (description, {v.name: v for v in description.modelVariables},
+                              _inert_inputs(description))
     return _descriptions[key]
+
+
+def _inert_inputs(description) -> frozenset:
+    """Names of the inputs that no output depends on (the model structure's dependencies;
+    an output without them depends on every input), so setting them leaves the outputs."""
+    inputs = {v.name for v in description.modelVariables if v.causality == "input"}
+    for unknown in description.outputs:
+        if unknown.dependencies is None:
+            return frozenset()
+        inputs.difference_update(variable.name for variable in unknown.dependencies)
+    return frozenset(inputs)
 
 
 def _slave(description, unzipdir: str, instance_name: str) -> FMU2Slave:

@@ -315,8 +315,7 @@ class Master(StickingSteps, EventSearch, prediction.PredictedSteps):
                 elif not ((self._order and self._predicted_step(h)) or self._clear_step(h)):
                     self._drop_anchor()
                     self._free_step(h)
-                if self._unpropagated:  # a step may end at a search point: inputs on
-                    self._settle()
+                self._settle()          # a step may end at a search point: inputs on
                 stats.communication_steps += 1
                 if lower.time == t_end and abs(t_end - target) <= on_target:
                     for instance in self.instances:   # onto the output grid, not a sum of

@@ -133,9 +133,8 @@ class BeamFmu(InterpolatingSlave):
         sub.time = current_time          # the master's clock is authoritative
         impulse, v["impulse"] = v["impulse"], 0.0
         if sub.base.external:
-            # the input polynomial of this step; its derivative applies to this step only
-            slope, v[_A_BASE_RATE] = float(v[_A_BASE_RATE]), 0.0
-            sub.set_base_input(float(v["a_base"]), slope)   # ValueError: fails the step
+            # the input polynomial of this step
+            sub.set_base_input(*self.take_input("a_base"))   # ValueError: fails the step
         if impulse:
             sub.apply_impulse(float(impulse))
         electric = self._electric

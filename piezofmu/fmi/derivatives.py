@@ -43,6 +43,13 @@ class DerivativeChannel:
         for name in self.INTERPOLATED:
             self.core.values[derivative_key(name)] = 0.0
 
+    def take_input(self, name: str) -> tuple:
+        """(value, first derivative) of the interpolated input ``name`` for the doStep
+        that runs now; the derivative is reset to 0 (held): it applies to this step only."""
+        v, key = self.core.values, derivative_key(name)
+        slope, v[key] = float(v[key]), 0.0
+        return float(v[name]), slope
+
     _PLANS = 64         # batches of value references with a kept plan (``_plan``)
 
     def _plan(self, vrs):

@@ -14,7 +14,9 @@ What pythonfmu 0.7 leaves to do, and why:
     that a rebuild gives the same bytes.
   * Binaries: on Linux the FMU's library is a small shim (``fmu_sources/shim``) over
     pythonfmu's, so that a rejected call returns fmi2Error instead of fmi2OK or fmi2Fatal
-    (and an fmi2GetReal of outputs the slave has published is answered without Python).
+    (and an fmi2GetReal of outputs the slave has published is answered without Python;
+    fmi2DoStep and the FMU state calls go into the slave without pythonfmu's per-call C++,
+    ``piezofmu/fmi/shim.py``).
     The shim ships compiled (``fmu_sources/shim/linux64/status_shim.so``, built from the
     source with the source's SHA-256 inside), so no C compiler is needed; only a changed
     ``status_shim.c`` is compiled again (``python build_fmu.py --refresh-shim``).

@@ -123,7 +123,7 @@ class ExactLTI:
         zero = np.abs(sums) < _NEGLIGIBLE_RATE
         # G_k = Re(sum_ij w_ij forms_kij gram_map_ij) with w = expm1(s h) / s: the forms and
         # the 1 / s folded into one map of expm1(s h) (h where s ~ 0) to the whole stack
-        scaled = forms * np.where(zero, 1.0, 1.0 / np.where(zero, 1.0, sums))
+        scaled = forms * (1.0 / np.where(zero, 1.0, sums))     # 1 / 1 where s ~ 0
         stack_map = (scaled.T[:, :, None] * gram_map[:, None, :]).reshape(n * n, -1)
         return (values, real_part_map(phi_map), real_part_map(stack_map), sums,
                 np.flatnonzero(zero))
