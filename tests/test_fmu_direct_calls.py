@@ -165,17 +165,19 @@ def calling_sequence(host):
 def test_the_calling_sequence_gives_what_pythonfmus_path_gives(hosts, name):
     direct, fallback = both(hosts, name, calling_sequence)
     assert direct == fallback
-    # what that is (pythonfmu's rule): a refused step is fmi2Error with the slave's message,
-    # its time the last successful one, and the FMU "terminated" from then on
+    # what that is: a refused step is fmi2Error with the slave's message and changes nothing,
+    # the two statuses included (pythonfmu's rule made the FMU "terminated" for good)
     assert direct[0] == ((OK, []), "nan", (OK, []), 0)
     status, messages = direct[1]
     assert status == ERROR and messages == [
         (ERROR, "logStatusError", f"{name}_host: fmi2DoStep is not allowed in state "
                                   "instantiated (FMI 2.0 allows it in stepComplete)")]
-    assert direct[2] == ((OK, []), "0.0", (OK, []), 1)
+    assert direct[2] == ((OK, []), "nan", (OK, []), 0)
     assert direct[4] == (OK, []) and direct[5][1] == repr(H)
     assert direct[6][0] == ERROR and "must be finite" in direct[6][1][0][2]
-    assert direct[7][1] == repr(H)          # refused: the time it was asked from
+    assert direct[7] == ((OK, []), repr(H), (OK, []), 0)     # refused: as it was
+    assert direct[13] == ((OK, []), repr(3 * H), (OK, []), 0)
+    assert direct[15] == ((OK, []), repr(3 * H), (OK, []), 0)   # refused from t = NaN
     assert direct[-7][0] == ERROR and "state terminated" in direct[-7][1][0][2]
     # FMI 2.0: after fmi2Reset the FMU is as after fmi2Instantiate (pythonfmu kept both)
     assert direct[-4] == ((OK, []), "nan", (OK, []), 0)

@@ -1035,14 +1035,16 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                                  : s->api.DoStep(s->inner, currentCommunicationPoint,
                                                  communicationStepSize,
                                                  noSetFMUStatePriorToCurrentPoint);
-    /* pythonfmu's rule (its fmi2DoStep), kept here whichever path stepped */
+    /* pythonfmu's rule (its fmi2DoStep), kept here whichever path stepped, on the status
+     * the host gets: a step refused with fmi2Error changed nothing, these included */
+    status = finish(s, status);
     if (status == fmi2OK) {
         s->last_successful_time = currentCommunicationPoint + communicationStepSize;
     } else if (status == fmi2Discard) {
         s->last_successful_time = currentCommunicationPoint;
         s->terminated = 1;
     }
-    return finish(s, status);
+    return status;
 }
 
 /* Status inquiries: forwarded as they are, but for the two that the shim keeps (fmi2DoStep).
