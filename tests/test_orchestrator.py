@@ -24,7 +24,7 @@ from records import rows
 from solve_ivp_reference import impact_times, lumped_parameters
 
 from piezofmu.analysis.system import CoupledSystem
-from piezofmu.analysis.trajectory import EventSimulation
+from piezofmu.analysis.trajectory import EventSimulation, first_crossing
 from piezofmu.run.config import load_config
 from piezofmu.cosim.instance import FmuError, FmuInstance
 from piezofmu.cosim.master import Master, Settings
@@ -356,6 +356,26 @@ def test_sticks_and_releases_are_those_of_the_exact_reference(fmu_dir):
     assert {k: events[k] for k in ("impact", "stick", "release", "grazing")} == \
         {k: exact.events[k] for k in ("impact", "stick", "release", "grazing")} == \
         {"impact": 45, "stick": 5, "release": 5, "grazing": 0}
+
+
+def test_releases_are_where_the_exact_contact_force_reaches_zero(chatter_run):
+    """Each release lies where the contact force of the exact stuck motion (the reference's
+    ``CoupledSystem.stuck_flow``) from the row before it falls to zero, to 2e-8 s: measured
+    within 5.5e-9 s (the held-force steps between that row and the release's last saved
+    state move the stuck motion by that much), against 1.2e-7 to 4.1e-7 s when the release
+    was found to about a microsecond by the fit of held forces alone."""
+    config, result = chatter_run
+    system, table = CoupledSystem(config), rows(result)
+    flow, lam = system.stuck_flow()
+    scan = EventSimulation(system).scan
+    releases = [i for i, row in enumerate(table) if row["event"] == "release"]
+    assert len(releases) == 11
+    for i in releases:
+        before, release = table[i - 1], table[i]
+        y = system.from_tips(before["time"], before["driving.z"], before["driving.zdot"],
+                             before["piezo.z"], before["piezo.zdot"], before["piezo.voltage"])
+        tau = first_crossing(flow, y, 1e-3, lam, 0.0, scan)
+        assert release["time"] - before["time"] == pytest.approx(tau, abs=2e-8)
 
 
 def test_chatter_ends_in_sticking_in_bounded_time(chatter_run):

@@ -3,8 +3,11 @@ keeps the gap closed, until that force falls to zero (``StickingSteps``, mixed i
 ``master.Master``; docs/design.md "Contact rules").
 
 Every FMU of the contact interface is linear and time-invariant in its held tip force, so
-the gap at the end of a step is affine in it: trial steps give the force exactly, and the
-release is located by a quadratic fit of the held forces over h, h/2 and h/4.
+the gap at the end of a step is affine in it: trial steps give the force exactly. A
+quadratic fit of the held forces over h, h/2 and h/4 tells about where the contact force
+falls to zero; close to there, the Taylor series of the free gap and of the gap's response
+to a held force give the contact force of the exact stuck motion, and its zero is the
+release.
 """
 import math
 
@@ -12,17 +15,18 @@ import numpy as np
 
 from .contact import restitution_impulse
 
-_RELEASE_TOLERANCE = 1e-8     # s: a predicted release this close is taken
-_RELEASE_PROBE = 1e-7         # s: step over which the force at a release is checked
-_FIT_MIN_STEP = 1e-6          # s: below this the force's sign is read directly, not fitted
+_RELEASE_PROBE = 1e-7         # s: step over which the force at a grazing stick is checked
+_LOCATE_WITHIN = 1e-4         # s: a release guessed this close is located exactly
+_NODES = 4                    # trial lengths of that location (lambda of degree _NODES - 1)
 
 
 class StickingSteps:
     """The master's steps while stuck. Uses the master's ``_save``/``_go``/``_free``,
     ``gap``, ``gate``, ``lower``/``upper``, ``_apply``, ``_release`` and ``_on_switch``."""
 
-    def _stick_force(self, saved, t0, h) -> float:
-        """Force held over [t0, t0+h] that closes the gap at t0+h.
+    def _gap_response(self, saved, t0, h) -> tuple[float, float]:
+        """(g_free, dg/dF): the gap at t0+h with no force held over [t0, t0+h], and its
+        change per newton of a force held over it.
 
         g(t0 + h) is affine in the held force: g_free + F dg/dF. For FMUs that are linear
         and time-invariant in the force (the contact interface's premise) dg/dF depends on
@@ -37,15 +41,23 @@ class StickingSteps:
             slope = self._gap_per_force[h] = (self.gap() - g_free) / probe
             if len(self._gap_per_force) > 256:
                 self._gap_per_force.clear()
+        return g_free, slope
+
+    def _stick_force(self, saved, t0, h) -> float:
+        """Force (N) held over [t0, t0+h] that closes the gap at t0+h."""
+        g_free, slope = self._gap_response(saved, t0, h)
         return -g_free / slope
 
     def _stick_step(self, h: float):
         """One step stuck together, or up to the release where the contact force ends.
 
         The held force that closes the gap over a step of length h is a weighted mean of
-        the instantaneous force, int_0^h 2 (h - s) lambda(s) ds / h^2. With lambda(s) =
-        a + b s + c s^2 that is a + b h/3 + c h^2/6; the held forces for h, h/2 and h/4 give
-        a, b, c, hence where lambda crosses zero (error O(h^3)).
+        the instantaneous force, int_0^h 2 (h - s) lambda(s) ds / h^2 to leading order.
+        With lambda(s) = a + b s + c s^2 that is a + b h/3 + c h^2/6; the held forces for
+        h, h/2 and h/4 give a, b, c, hence about where lambda crosses zero. Within
+        ``_LOCATE_WITHIN`` of the step's start that guess is replaced by the exact zero
+        (``_release_time``); farther away the tips stay stuck for most of the way and
+        look again from there.
         """
         t0, saved = self.time, self._save()
         if self.gate is not None:
@@ -58,18 +70,6 @@ class StickingSteps:
                 self.force = force
                 return self._on_switch(False)
         h = min(h, self._stick_limit)
-        if h <= _FIT_MIN_STEP:
-            # close to a release: the sign of the force held over this short step decides
-            force = self._stick_force(saved, t0, h)
-            if force <= 0.0:
-                self._go(saved, t0, 0.0)
-                self._free(saved)
-                return self._release("contact force reached zero")
-            self._stick_limit = 2.0 * h        # still pressing: lengthen the steps again
-            self._go(saved, t0, h, force)
-            self._free(saved)
-            self.force = force
-            return self._equalise_velocities()
         lengths = (h, 0.5 * h, 0.25 * h)
         held = [self._stick_force(saved, t0, length) for length in lengths]
         a, b, c = np.linalg.solve([[1.0, L / 3.0, L * L / 6.0] for L in lengths], held)
@@ -78,13 +78,21 @@ class StickingSteps:
             release = 0.0
         if release is not None:
             self.stats.root_iterations += 1
+            guess = max(release, 0.25 * h)  # one near t0 is searched for over [0, h/2]
+            if release <= _LOCATE_WITHIN:
+                at = self._release_time(saved, t0, guess)
+                if at is not None:
+                    if at > 0.0:
+                        self.force = self._stick_force(saved, t0, at)
+                        self._go(saved, t0, at, self.force)
+                        self._equalise_velocities()
+                    else:
+                        self._go(saved, t0, 0.0)
+                    self._free(saved)
+                    return self._release("contact force reached zero")
             # home in: stay stuck for most of the way, then look again on a shorter step
-            self._stick_limit = max(0.4 * release, _RELEASE_PROBE)
-            if release <= _RELEASE_TOLERANCE:
-                self._go(saved, t0, 0.0)
-                self._free(saved)
-                return self._stick_step(self._stick_limit)
-            h = 0.8 * release
+            self._stick_limit = 0.4 * guess
+            h = 0.8 * guess
             held = [self._stick_force(saved, t0, h)]
         else:
             self._stick_limit = math.inf
@@ -92,6 +100,41 @@ class StickingSteps:
         self._free(saved)
         self.force = held[0]
         self._equalise_velocities()
+
+    def _release_time(self, saved, t0, guess: float):
+        """s in [0, 2 guess] at which the contact force of the exact stuck motion from the
+        saved state (taken at t0) falls to zero, or None if it does not there.
+
+        That force lambda keeps g at g(t0) + g'(t0) s: with P(s) the closing the free gap
+        needs, g(t0) + g'(t0) s - g_free(s), and G(s) = dg/dF of a force held over s,
+        P = K * lambda (a convolution) with K = G' (the FMUs are linear and time-invariant
+        in the force; G(0) = G'(0) = 0). P and G at ``_NODES`` lengths across the span give
+        their Taylor series from s^2 on, and the Laplace transforms (P^ = z G^ lambda^) the
+        series of lambda: P_K = sum_k G_k lambda_(K-k), in derivatives at t0.
+        """
+        span, n = 2.0 * guess, _NODES
+        self._go(saved, t0, 0.0)
+        g0, r0 = self._signed()
+        nodes = [span * (i + 1) / n for i in range(n)]
+        closing, response = [], []
+        for s in nodes:
+            g_free, slope = self._gap_response(saved, t0, s)
+            closing.append(g0 + r0 * s - g_free)
+            response.append(slope)
+        # in x = s / span: P = sum_k p_k x^k, G = sum_k q_k x^k, lambda = sum_m l_m x^m
+        powers = [[((i + 1) / n) ** k for k in range(2, n + 2)] for i in range(n)]
+        p = np.linalg.solve(powers, closing)
+        q = np.linalg.solve(powers, response)
+        lam = []
+        for m in range(n):          # K = m + 2: p_K = sum_k q_k l_(K-k) / C(K, k)
+            big = m + 2
+            rest = sum(q[k - 2] * lam[big - k] / math.comb(big, k) for k in range(3, big + 1))
+            lam.append((p[m] - rest) * math.comb(big, 2) / q[0])
+        if lam[0] <= 0.0:
+            return 0.0
+        roots = np.roots(lam[::-1])
+        real = sorted(r.real for r in roots if abs(r.imag) < 1e-9 and 0.0 < r.real <= 1.0)
+        return real[0] * span if real else None
 
     def _still_pressing(self) -> bool:
         """Is the force that holds the tips together over a very short step positive?"""
