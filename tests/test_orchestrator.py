@@ -378,6 +378,27 @@ def test_releases_are_where_the_exact_contact_force_reaches_zero(chatter_run):
         assert release["time"] - before["time"] == pytest.approx(tau, abs=2e-8)
 
 
+def test_first_release_of_model_ii_is_the_exact_references(fmu_dir):
+    """Model II's beams in bounce mode at 0.1 ms steps stick at 0.0686 s and release at
+    0.1372 s where the exact event-driven reference does (``EventSimulation``: the stuck
+    flow from its plastic impact), to 5e-8 s: measured 1.2e-8 s, what the steps' held
+    forces leave of the stuck motion (1.7e-7 s at 0.25 ms steps, 1.2e-6 s at 0.5 ms); it
+    was 1.6e-7 s when the release was found to about a microsecond."""
+    config = load_config(ROOT / "examples" / "model2_low_frequency.toml",
+                         {"simulation.stop_time_s": 0.2, "contact.mode": "bounce",
+                          "simulation.output_interval_s": 1e-4})
+    result = simulate(config, fmu_dir=fmu_dir, progress=False)
+    system = CoupledSystem(config)
+    exact = EventSimulation(system)
+    run = exact.run(system.from_tips(0, 0, 0, 0, 0, 0), 0.0, 0.2)
+    stick = next(impact for impact in run.impacts if impact["stick"])
+    flow, lam = system.stuck_flow()
+    tau = first_crossing(flow, stick["y_after"], 0.2 - stick["t"], lam, 0.0, exact.scan)
+    releases = [row["time"] for row in rows(result) if row["event"] == "release"]
+    assert run.events["release"] == len(releases) == 1
+    assert releases[0] == pytest.approx(stick["t"] + tau, abs=5e-8)
+
+
 def test_chatter_ends_in_sticking_in_bounded_time(chatter_run):
     config, result = chatter_run
     stats = result.summary["statistics"]
