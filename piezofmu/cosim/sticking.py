@@ -60,6 +60,7 @@ class StickingSteps:
         look again from there.
         """
         t0, saved = self.time, self._save()
+        start = self._signed()      # (g, g') at t0, which the stuck motion keeps
         if self.gate is not None:
             self._go(saved, t0, h)
             if not self._engaged():
@@ -80,7 +81,7 @@ class StickingSteps:
             self.stats.root_iterations += 1
             guess = max(release, 0.25 * h)  # one near t0 is searched for over [0, h/2]
             if release <= _LOCATE_WITHIN:
-                at = self._release_time(saved, t0, guess)
+                at = self._release_time(saved, t0, start, guess)
                 if at is not None:
                     if at > 0.0:
                         self.force = self._stick_force(saved, t0, at)
@@ -101,9 +102,10 @@ class StickingSteps:
         self.force = held[0]
         self._equalise_velocities()
 
-    def _release_time(self, saved, t0, guess: float):
+    def _release_time(self, saved, t0, start, guess: float):
         """s in [0, 2 guess] at which the contact force of the exact stuck motion from the
-        saved state (taken at t0) falls to zero, or None if it does not there.
+        saved state (taken at t0, where (g, g') was ``start``) falls to zero, or None if it
+        does not there.
 
         That force lambda keeps g at g(t0) + g'(t0) s: with P(s) the closing the free gap
         needs, g(t0) + g'(t0) s - g_free(s), and G(s) = dg/dF of a force held over s,
@@ -112,9 +114,7 @@ class StickingSteps:
         their Taylor series from s^2 on, and the Laplace transforms (P^ = z G^ lambda^) the
         series of lambda: P_K = sum_k G_k lambda_(K-k), in derivatives at t0.
         """
-        span, n = 2.0 * guess, _NODES
-        self._go(saved, t0, 0.0)
-        g0, r0 = self._signed()
+        (g0, r0), span, n = start, 2.0 * guess, _NODES
         nodes = [span * (i + 1) / n for i in range(n)]
         closing, response = [], []
         for s in nodes:
