@@ -15,14 +15,15 @@ import numpy as np
 
 from .contact import restitution_impulse
 
-_RELEASE_PROBE = 1e-7         # s: step over which the force at a grazing stick is checked
+_RELEASE_PROBE = 1e-7         # s: shortest step a held force is measured over
 _LOCATE_WITHIN = 1e-4         # s: a release guessed this close is located exactly
 _NODES = 4                    # trial lengths of that location (lambda of degree _NODES - 1)
 
 
 class StickingSteps:
     """The master's steps while stuck. Uses the master's ``_save``/``_go``/``_free``,
-    ``gap``, ``gate``, ``lower``/``upper``, ``_apply``, ``_release`` and ``_on_switch``."""
+    ``gap``, ``gate``, ``lower``/``upper``, ``_apply``, ``_release``, ``_on_switch`` and
+    ``grazed``."""
 
     def _gap_response(self, saved, t0, h) -> tuple[float, float]:
         """(g_free, dg/dF): the gap at t0+h with no force held over [t0, t0+h], and its
@@ -83,13 +84,19 @@ class StickingSteps:
             if release <= _LOCATE_WITHIN:
                 at = self._release_time(saved, t0, start, guess)
                 if at is not None:
-                    if at > 0.0:
-                        self.force = self._stick_force(saved, t0, at)
+                    if at > self.s.event_tolerance:
+                        # below the probe the gap's response to a force is at rounding
+                        # level: the force held over the probe is as close to lambda
+                        self.force = self._stick_force(saved, t0, max(at, _RELEASE_PROBE))
                         self._go(saved, t0, at, self.force)
                         self._equalise_velocities()
                     else:
                         self._go(saved, t0, 0.0)
                     self._free(saved)
+                    # the tips part with g = g' = g'' = 0: whether they touch again at
+                    # rounding level right after is chance, and no contact (as for the
+                    # exact reference, whose free flight starts from grazing there)
+                    self.grazed = True
                     return self._release("contact force reached zero")
             # home in: stay stuck for most of the way, then look again on a shorter step
             self._stick_limit = 0.4 * guess
