@@ -399,6 +399,22 @@ def test_first_release_of_model_ii_is_the_exact_references(fmu_dir):
     assert releases[0] == pytest.approx(stick["t"] + tau, abs=5e-8)
 
 
+def test_chatter_at_short_steps_has_the_exact_references_events(fmu_dir):
+    """The chatter run at 0.25 ms steps: 131 impacts, 11 sticks and 11 releases, no grazing
+    contact, as in the exact reference. A release at the contact force's exact zero parts
+    the tips with g = g' = g'' = 0; counted as a contact, their touch at rounding level
+    right after one (about 1.6e-7 s later, g about -1e-17 m) was a grazing contact and
+    a stick and release more."""
+    config = load_config(BOUNCE, {**CHATTER, "simulation.output_interval_s": 2.5e-4})
+    result = simulate(config, fmu_dir=fmu_dir, progress=False)
+    system = CoupledSystem(config)
+    exact = EventSimulation(system).run(system.from_tips(0, 0, 0, 0, 0, 0), 0.0, 1.0)
+    events = result.summary["statistics"]["events"]
+    assert {k: events[k] for k in ("impact", "stick", "release", "grazing")} == \
+        {k: exact.events[k] for k in ("impact", "stick", "release", "grazing")} == \
+        {"impact": 131, "stick": 11, "release": 11, "grazing": 0}
+
+
 def test_chatter_ends_in_sticking_in_bounded_time(chatter_run):
     config, result = chatter_run
     stats = result.summary["statistics"]
