@@ -419,7 +419,7 @@ def test_chatter_ends_in_sticking_in_bounded_time(chatter_run):
     config, result = chatter_run
     stats = result.summary["statistics"]
     # bounded work, not wall time (shared machines): the master takes its output steps plus
-    # a bounded number of trial steps per event (measured: 2202 steps, 7924 rollbacks for
+    # a bounded number of trial steps per event (measured: 2152 steps, 2609 rollbacks for
     # 131 impacts and 11 sticks); a Zeno accumulation of impacts would blow both up
     events = stats["events"]["impact"] + stats["events"]["stick"] + stats["events"]["release"]
     outputs = config["simulation"]["stop_time_s"] / config["simulation"]["output_interval_s"]
