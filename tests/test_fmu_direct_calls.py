@@ -4,7 +4,7 @@ the same statuses, log messages (in order, with their categories), fmi2LastSucce
 and fmi2Terminated as through pythonfmu's library, in every case its path distinguishes (a
 step refused in each state, after an error, after terminate, an exception escaping the
 slave: fmi2Fatal with pythonfmu's message, then fmi2Fatal for good), on the host's thread or
-another; and the same bits.
+another; and the same bits. A saved state carries the two status inquiries (both paths).
 
 pythonfmu's path is forced by making the slave's registration fail (``register_direct_calls``
 of the bundled package); that the direct path is taken shows in pythonfmu's own
@@ -255,6 +255,72 @@ def test_an_exception_escaping_the_slave_is_fatal_with_pythonfmus_message(
     # logger (ctypes) then swallows it, and its message is lost; the shim fetches it first
     assert fallback[0] == ((FATAL, [*queue, (FATAL, None, fatal + "unknown error")])
                            if queued else direct[0])
+
+
+def saved_statuses(host, other, monkeypatch):
+    """States saved at steps that leave different status inquiries (fmi2OK; fmi2Discard,
+    which makes the FMU terminated), set back, serialized and deserialized, updated, and
+    one refused (``other``'s, another FMU): the status inquiries after each call."""
+    host.initialize(**BEAM)
+    host.step(0.0, H)
+    first, _ = host.get_state()                  # at H, not terminated
+    transcript = [host.step(H, H), host.statuses()]
+    slave_class = sys.modules[slave_module_name("DrivingBeam")].DrivingBeam
+    with monkeypatch.context() as patch:         # a step the slave discards without an error
+        patch.setattr(slave_class, "do_step", lambda slave, t, h: False)
+        transcript += [host.step(2 * H, H), host.statuses()]
+    ended, _ = host.get_state()                  # terminated, last successful time 2 H
+    transcript += [host.call("fmi2SetFMUstate", first), host.statuses(),
+                   host.step(H, 3 * H), host.statuses(),
+                   host.call("fmi2SetFMUstate", ended), host.statuses()]
+    restored = host.fmu.deSerializeFMUstate(host.fmu.serializeFMUstate(ended))
+    transcript += [host.call("fmi2SetFMUstate", first), host.statuses(),
+                   host.call("fmi2SetFMUstate", restored), host.statuses()]
+    # an earlier state updated by fmi2GetFMUstate holds the statuses of now
+    transcript += [host.call("fmi2GetFMUstate", ctypes.byref(first)), host.step(2 * H, H),
+                   host.call("fmi2SetFMUstate", first), host.statuses()]
+    other.initialize(**BEAM)
+    foreign, _ = other.get_state()
+    host.step(2 * H, H)
+    transcript += [host.call("fmi2SetFMUstate", foreign)[0], host.statuses()]
+    for state in (first, ended, restored):
+        host.call("fmi2FreeFMUstate", ctypes.byref(state))
+    other.call("fmi2FreeFMUstate", ctypes.byref(foreign))
+    return transcript
+
+
+def test_a_saved_state_carries_the_status_inquiries(hosts, monkeypatch):
+    """FMI 2.0 (2.1.8): the FMU state includes the FMU's "internal status information", and
+    fmi2SetFMUstate makes the saved state the actual one: after it fmi2LastSuccessfulTime
+    and fmi2Terminated are what they were at fmi2GetFMUstate, also after serialization; a
+    state refused leaves them. Both paths alike."""
+    direct, fallback = both(hosts, "DrivingBeam", lambda host: saved_statuses(
+        host, hosts("PiezoBimorph"), monkeypatch))
+    assert direct == fallback
+
+    def now(time, terminated):
+        return (OK, []), repr(time), (OK, []), terminated
+    assert direct[:4] == [(OK, []), now(2 * H, 0), (DISCARD, []), now(2 * H, 1)]
+    assert direct[4:10] == [(OK, []), now(H, 0), (OK, []), now(4 * H, 0),
+                            (OK, []), now(2 * H, 1)]                # set: as when saved
+    assert direct[10:14] == [(OK, []), now(H, 0), (OK, []), now(2 * H, 1)]  # deserialized
+    assert direct[14:18] == [(OK, []), (OK, []), (OK, []), now(2 * H, 1)]    # updated
+    assert direct[18:] == [ERROR, now(3 * H, 1)]                    # refused: unchanged
+
+
+def test_a_state_of_the_older_format_is_refused_at_deserialization(hosts):
+    """Bytes of format 1 (no status inquiries in the header) are refused, with why."""
+    host = hosts("DrivingBeam")
+    host.initialize(**BEAM)
+    state, _ = host.get_state()
+    head, guid, body = host.fmu.serializeFMUstate(state).split(b"\n", 2)
+    assert head.startswith(b"piezofmu FMU state 2 ")
+    older = b"\n".join([b"piezofmu FMU state 1", guid, body])
+    handle = fmi2FMUstate()
+    status, messages = host.call("fmi2DeSerializeFMUstate", older, len(older),
+                                 ctypes.byref(handle))
+    assert status == ERROR and "older format" in messages[-1][2] and not handle
+    host.call("fmi2FreeFMUstate", ctypes.byref(state))
 
 
 def run(host):

@@ -15,8 +15,13 @@
  *     itself. Where pythonfmu's library returned it, pythonfmu has freed the instance's
  *     Python objects and any further call would crash, so fmi2FreeInstance releases only
  *     the shim's part; after a fatal direct call the inner instance is intact and freed.
- *   - Serialized states carry a header with the FMU's GUID: bytes of another FMU, or bytes
- *     that are no state, give fmi2Error at fmi2DeSerializeFMUstate.
+ *   - A saved state carries the two status inquiries the shim keeps (below): FMI 2.0 counts
+ *     "FMU internal status information" in the state (2.1.8), and fmi2SetFMUstate makes
+ *     the saved state the actual one, so after it fmi2LastSuccessfulTime and fmi2Terminated
+ *     are what they were at fmi2GetFMUstate. The host's fmi2FMUstate is the shim's
+ *     SavedState: the inner state (pythonfmu's, whichever path made it) and the two values.
+ *   - Serialized states carry a header with the two values and the FMU's GUID: bytes of
+ *     another FMU, or bytes that are no state, give fmi2Error at fmi2DeSerializeFMUstate.
  *   - fmi2GetReal without Python where it can: each instance has a table of published
  *     Real outputs (PublishedReals) that the slave writes into and marks valid
  *     (piezofmu/fmi/published.py); a read of valid entries alone, while the slave says
@@ -111,7 +116,11 @@ typedef struct {
 /* ---- The inner (pythonfmu) library ------------------------------------------------------ */
 
 #define INNER_LIBRARY "pythonfmu-export.so"
-#define STATE_MAGIC "piezofmu FMU state 1\n" /* then the GUID, a newline, the inner bytes */
+/* A serialized state: STATE_MAGIC, the bits of fmi2LastSuccessfulTime (16 hex digits), a
+ * space, fmi2Terminated (0 or 1), a newline, the GUID, a newline, then the inner bytes. */
+#define STATE_MAGIC "piezofmu FMU state 2 "
+#define STATE_MAGIC_ANY "piezofmu FMU state " /* of any format (older ones are refused) */
+#define STATUS_FIELDS 19                         /* "%016llx %d\n" */
 #define MAX_CATEGORIES 16
 
 /* Function types of the FMI 2.0 co-simulation API. */
@@ -862,13 +871,39 @@ FORWARD_VALUES(Integer, 0)
 FORWARD_VALUES(Boolean, 0)
 FORWARD_VALUES(String, 0)
 
-/* Free a state: directly where the slave is registered (pythonfmu's states are Python
- * objects, whoever made them), else through pythonfmu. */
-static fmi2Status free_state(Shim *s, fmi2FMUstate state)
+/* What the host holds as fmi2FMUstate (top of this file). */
+typedef struct {
+    fmi2FMUstate inner;          /* pythonfmu's state: a Python object, whichever path made it */
+    double last_successful_time; /* the two status inquiries when the state was saved */
+    int terminated;
+} SavedState;
+
+/* Free an inner state: directly where the slave is registered (pythonfmu's states are
+ * Python objects, whoever made them), else through pythonfmu. */
+static fmi2Status free_inner_state(Shim *s, fmi2FMUstate state)
 {
     if (!s->slave)
         return s->api.FreeFMUstate(s->inner, &state);
     direct_free_state(state);
+    return fmi2OK;
+}
+
+/* `inner` and the two status inquiries, saved into `*state` (NULL: a new SavedState; else
+ * that earlier one, its inner state freed); fmi2Error if out of memory. */
+static fmi2Status keep_state(Shim *s, fmi2FMUstate inner, double last_successful_time,
+                             int terminated, fmi2FMUstate *state)
+{
+    SavedState *saved = *state;
+    if (saved)
+        free_inner_state(s, saved->inner);
+    else if (!(saved = malloc(sizeof *saved))) {
+        free_inner_state(s, inner);
+        return shim_error(s, "fmi2GetFMUstate/fmi2DeSerializeFMUstate: out of memory");
+    }
+    saved->inner = inner;
+    saved->last_successful_time = last_successful_time;
+    saved->terminated = terminated;
+    *state = saved;
     return fmi2OK;
 }
 
@@ -877,23 +912,30 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     SHIM_OR_ERROR(c);
     if (!FMUstate)
         return shim_error(s, "fmi2GetFMUstate: NULL state pointer");
-    /* FMI 2.0: a non-NULL *FMUstate is an earlier state to update. pythonfmu writes a new
-       state over the pointer and drops nothing, so the earlier one is freed here. */
-    fmi2FMUstate previous = *FMUstate;
-    fmi2Status status = s->slave ? direct_get_state(s, FMUstate)
-                                 : s->api.GetFMUstate(s->inner, FMUstate);
-    if (previous && *FMUstate != previous)
-        free_state(s, previous);
-    return finish(s, status);
+    /* FMI 2.0: a non-NULL *FMUstate is an earlier state to update (keep_state) */
+    fmi2FMUstate inner = NULL;
+    fmi2Status status = finish(s, s->slave ? direct_get_state(s, &inner)
+                                           : s->api.GetFMUstate(s->inner, &inner));
+    if (!inner)
+        return status;
+    fmi2Status kept = keep_state(s, inner, s->last_successful_time, s->terminated, FMUstate);
+    return kept > status ? kept : status;
 }
 
+/* A state refused (fmi2Error: the slave changed nothing) leaves the two values too. */
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
     SHIM_OR_ERROR(c);
-    if (!FMUstate)
+    const SavedState *saved = FMUstate;
+    if (!saved)
         return shim_error(s, "fmi2SetFMUstate: NULL state");
-    return finish(s, s->slave ? direct_set_state(s, FMUstate)
-                              : s->api.SetFMUstate(s->inner, FMUstate));
+    fmi2Status status = finish(s, s->slave ? direct_set_state(s, saved->inner)
+                                           : s->api.SetFMUstate(s->inner, saved->inner));
+    if (status < fmi2Error) {
+        s->last_successful_time = saved->last_successful_time;
+        s->terminated = saved->terminated;
+    }
+    return status;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
@@ -901,21 +943,28 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     SHIM_OR_ERROR(c);
     if (!FMUstate || !*FMUstate)
         return fmi2OK; /* FMI 2.0: freeing NULL does nothing */
-    fmi2Status status = finish(s, free_state(s, *FMUstate));
+    SavedState *saved = *FMUstate;
+    fmi2Status status = finish(s, free_inner_state(s, saved->inner));
+    free(saved);
     *FMUstate = NULL;
     return status;
 }
 
-/* Serialized state: STATE_MAGIC, the GUID, '\n', then pythonfmu's bytes. */
-static size_t header_size(const Shim *s) { return strlen(STATE_MAGIC) + strlen(s->guid) + 1; }
+/* Serialized state: the header (STATE_MAGIC) then pythonfmu's bytes. */
+static size_t header_size(const Shim *s)
+{
+    return strlen(STATE_MAGIC) + STATUS_FIELDS + strlen(s->guid) + 1;
+}
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     SHIM_OR_ERROR(c);
     size_t inner = 0;
-    if (!FMUstate || !size)
+    const SavedState *saved = FMUstate;
+    if (!saved || !size)
         return shim_error(s, "fmi2SerializedFMUstateSize: NULL state or size");
-    fmi2Status status = finish(s, s->api.SerializedFMUstateSize(s->inner, FMUstate, &inner));
+    fmi2Status status = finish(s, s->api.SerializedFMUstateSize(s->inner, saved->inner,
+                                                                &inner));
     *size = inner + header_size(s);
     return status;
 }
@@ -925,34 +974,73 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
 {
     SHIM_OR_ERROR(c);
     size_t head = header_size(s), inner = 0;
-    if (!FMUstate || !serializedState)
+    const SavedState *saved = FMUstate;
+    if (!saved || !serializedState)
         return shim_error(s, "fmi2SerializeFMUstate: NULL state or buffer");
-    fmi2Status status = finish(s, s->api.SerializedFMUstateSize(s->inner, FMUstate, &inner));
+    fmi2Status status = finish(s, s->api.SerializedFMUstateSize(s->inner, saved->inner,
+                                                                &inner));
     if (status >= fmi2Error)
         return status;
     if (size != head + inner)
         return shim_error(s, "fmi2SerializeFMUstate: size is not fmi2SerializedFMUstateSize");
-    snprintf(serializedState, head + 1, "%s%s\n", STATE_MAGIC, s->guid);
-    return finish(s, s->api.SerializeFMUstate(s->inner, FMUstate, serializedState + head,
+    char header[sizeof STATE_MAGIC + STATUS_FIELDS + sizeof s->guid + 1];
+    unsigned long long bits;
+    memcpy(&bits, &saved->last_successful_time, sizeof bits); /* exact, locale-free */
+    snprintf(header, sizeof header, "%s%016llx %d\n%s\n", STATE_MAGIC, bits,
+             saved->terminated ? 1 : 0, s->guid);
+    memcpy(serializedState, header, head);
+    return finish(s, s->api.SerializeFMUstate(s->inner, saved->inner, serializedState + head,
                                               inner));
+}
+
+/* The two values of a header's status fields (STATUS_FIELDS bytes); 0 if malformed. */
+static int parse_statuses(const fmi2Byte *fields, double *last_successful_time,
+                          int *terminated)
+{
+    unsigned long long bits = 0;
+    for (int i = 0; i < 16; ++i) {
+        const char *digits = "0123456789abcdef", *digit = memchr(digits, fields[i], 16);
+        if (!digit)
+            return 0;
+        bits = bits << 4 | (unsigned long long)(digit - digits);
+    }
+    if (fields[16] != ' ' || (fields[17] != '0' && fields[17] != '1') || fields[18] != '\n')
+        return 0;
+    memcpy(last_successful_time, &bits, sizeof bits);
+    *terminated = fields[17] == '1';
+    return 1;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
                                    size_t size, fmi2FMUstate *FMUstate)
 {
     SHIM_OR_ERROR(c);
-    size_t magic = strlen(STATE_MAGIC), head = header_size(s);
+    size_t magic = strlen(STATE_MAGIC), head = header_size(s), guid = magic + STATUS_FIELDS;
+    double last_successful_time;
+    int terminated;
     if (!serializedState || !FMUstate)
         return shim_error(s, "fmi2DeSerializeFMUstate: NULL bytes or state pointer");
-    if (size < head || memcmp(serializedState, STATE_MAGIC, magic) != 0)
+    if (size >= strlen(STATE_MAGIC_ANY) &&
+        memcmp(serializedState, STATE_MAGIC_ANY, strlen(STATE_MAGIC_ANY)) == 0 &&
+        (size < magic || memcmp(serializedState, STATE_MAGIC, magic) != 0))
+        return shim_error(s, "fmi2DeSerializeFMUstate: the state was serialized in an older "
+                             "format of piezofmu's (this FMU reads format 2)");
+    if (size < head || memcmp(serializedState, STATE_MAGIC, magic) != 0 ||
+        !parse_statuses(serializedState + magic, &last_successful_time, &terminated))
         return shim_error(s, "fmi2DeSerializeFMUstate: the bytes are no serialized state "
                              "of a piezofmu FMU");
-    if (memcmp(serializedState + magic, s->guid, head - magic - 1) != 0 ||
+    if (memcmp(serializedState + guid, s->guid, head - guid - 1) != 0 ||
         serializedState[head - 1] != '\n')
         return shim_error(s, "fmi2DeSerializeFMUstate: the state was serialized by another "
                              "FMU (its GUID is not this FMU's)");
-    return finish(s, s->api.DeSerializeFMUstate(s->inner, serializedState + head,
-                                                size - head, FMUstate));
+    fmi2FMUstate inner = NULL;
+    fmi2Status status = finish(s, s->api.DeSerializeFMUstate(s->inner, serializedState + head,
+                                                             size - head, &inner));
+    if (!inner)
+        return status;
+    *FMUstate = NULL; /* a new state (FMI 2.0: *FMUstate is written, not updated) */
+    fmi2Status kept = keep_state(s, inner, last_successful_time, terminated, FMUstate);
+    return kept > status ? kept : status;
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
