@@ -194,9 +194,10 @@ class EventSearch:
         tol = self.s.event_tolerance
         polish = self._polish()
         curvature = self._curvature()
-        past = [point for point in self._past if point[0] < lo]
-        # earlier points of the same free flight: a closer first guess, by Newton on their
-        # interpolant from the secant's zero (the cubic's where that does not settle)
+        past = self._past
+        # earlier points of the same free flight (starts of earlier steps, so before lo: the
+        # times are distinct): a closer first guess, by Newton on their interpolant from the
+        # secant's zero (the cubic's where that does not settle)
         tau = _interpolated_zero([*past, (lo, glo, rlo), (hi, ghi, rhi)],
                                  lo + glo / (glo - ghi) * (hi - lo), lo, hi) if past else None
         if tau is None:
