@@ -156,6 +156,48 @@ def test_the_first_guess_interpolates_the_earlier_points_of_the_free_flight():
     assert search._interpolated_zero(points, 5e-4, 0.0, 0.5 * root) is None
 
 
+@pytest.mark.parametrize("omega_h, used", [(0.3, True), (1.0, True), (4.0, False)])
+def test_earlier_points_far_apart_for_the_gap_give_no_first_guess(omega_h, used):
+    """g = cos(w t) - 0.3 at both ends of a step and at the two steps' starts before, Newton
+    from the secant's zero as in the search: with w h = 0.3 or 1 the septic through them is
+    closer to the zero than the cubic of the ends and is the first guess; in this case with
+    w h = 4 its series in the points does not converge, it is worse than the cubic, and none
+    is given (the search takes the cubic's; before, the septic's). A heuristic, not a rule:
+    for a pure cosine near w h = 3 it also refuses septics that are better (model I at
+    10 ms steps is the case it is for: the next test)."""
+    w, h = omega_h / 1e-3, 1e-3
+    zero = math.acos(0.3) / w
+    start = zero - 0.4 * h                   # the step in which g reaches zero
+
+    def point(t):
+        return t, math.cos(w * t) - 0.3, -w * math.sin(w * t)
+    lo, hi = point(start), point(start + h)
+    points = [lo, hi, point(start - h), point(start - 2 * h)]
+    cubic = search._hermite_zero(*lo, *hi)
+    guess = search._interpolated_zero(points, start + lo[1] / (lo[1] - hi[1]) * h, start,
+                                      start + h)
+    if used:
+        assert abs(guess - zero) < abs(cubic - zero)
+        return
+    at = search._hermite(points)            # the septic's zero: its first sign change
+    septic = next(start + h * s for s in np.linspace(0.0, 1.0, 100001)
+                  if at(start + h * s)[0] <= 0.0)
+    assert guess is None and abs(cubic - zero) < abs(septic - zero)
+
+
+def test_model1_at_10ms_locates_its_impacts_with_no_more_iterations_than_the_cubic(fmu_dir):
+    """Model I at 10 ms steps (earlier points 10 and 20 ms back, beyond the bimorph's
+    120 Hz): the search takes the earlier points only where they converge; 34 root
+    iterations for 17 impacts, against 35 from the cubic alone and 39 from the earlier
+    points everywhere."""
+    example = Path(__file__).resolve().parent.parent / "examples" / "model1_bounce.toml"
+    result = run(fmu_dir, load_config(example, {"simulation.stop_time_s": 2.0,
+                                                "simulation.output_interval_s": 0.01,
+                                                "simulation.max_step_s": 0.01}))
+    assert len(result.impacts) == 17
+    assert result.summary["statistics"]["root_iterations"] <= 35
+
+
 def test_an_impact_is_located_in_about_two_steps(fmu_dir, monkeypatch):
     """On the impact-rich run at 1 ms, the first guess from g, g' at both ends and at the
     two communication points before (the same free flight) is about 2e-10 s off (the cubic

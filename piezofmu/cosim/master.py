@@ -16,8 +16,8 @@ and searched again. The bound is the largest relative acceleration seen so far (
 step at the start, then every step), doubled: an estimate, as the master knows nothing of
 the FMUs' equations. A zero is located by rollback (get/set FMU state) and safeguarded
 Newton on g with the exact rate g', from the zero of the Hermite interpolant of g, g' at
-both ends and at the last steps' starts in the same free flight (``_past``), to far inside
-``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
+both ends and at the last steps' starts in the same free flight (``_past``, where their
+series converges), to far inside ``event_tolerance`` seconds. Steps that the bound keeps clear of contact share one
 saved state (``_clear_step``): saving the FMUs' state costs about as much as a step. With
 ``Settings.output_derivatives`` (``simulation.predict_events``; off by default, slower with
 cheap rollbacks), FMUs that give output derivatives (maxOutputDerivativeOrder >= 3) let the

@@ -7,11 +7,12 @@ master's ``_curvature``), else the interval is halved and searched again, each p
 reached by rolling back to the saved state and stepping there (``_go``). A bracketed
 zero is located by safeguarded Newton on g with the exact rate g', from the zero of the
 Hermite interpolant of g, g' at both ends and at earlier points of the same free flight
-(the master's ``_past``), to far inside ``event_tolerance``; switches that decide what
+(the master's ``_past``, where they converge), to far inside ``event_tolerance``; switches that decide what
 comes next (engagement, a stroke reversal) are bisected to ``switch_tolerance``.
 """
 _MIN_SEARCH_INTERVAL = 1e-9   # s: below this a touch-and-return cannot be resolved
 _POLISH = 1e-3                # of the event tolerance: a zero is placed this far inside it
+_CONVERGING = 0.5             # a first guess from earlier points: each adds this much less
 
 
 def stays_open(g: float, rate: float, h: float, a: float, floor: float) -> bool:
@@ -51,10 +52,11 @@ def _hermite_zero(lo, glo, rlo, hi, ghi, rhi) -> float:
     return lo + s * h
 
 
-def _hermite(points):
-    """p(t) and p'(t) of the Hermite interpolant of g and g' at ``points`` ((t, g, g'),
-    distinct times): Newton's form on the doubled nodes (confluent divided differences,
-    made in place: one loop, no list per order)."""
+def _newton_form(points):
+    """(nodes, coefficients): Newton's form of the Hermite interpolant of g and g' at
+    ``points`` ((t, g, g'), distinct times), each time a doubled node (confluent divided
+    differences, made in place: one loop, no list per order). The first 2k terms are the
+    interpolant of the first k points."""
     nodes = [t for t, _, _ in points for _ in (0, 1)]
     c = [g for _, g, _ in points for _ in (0, 1)]
     n = len(nodes)
@@ -63,6 +65,17 @@ def _hermite(points):
     for j in range(2, n):
         for i in range(n - 1, j - 1, -1):
             c[i] = (c[i] - c[i - 1]) / (nodes[i] - nodes[i - j])
+    return nodes, c
+
+
+def _hermite(points):
+    """p(t) and p'(t) of the Hermite interpolant of g and g' at ``points`` ((t, g, g'),
+    distinct times)."""
+    return _horner(*_newton_form(points))
+
+
+def _horner(nodes, c):
+    """p(t) and p'(t) of a Newton form (``_newton_form``), by Horner's rule."""
     top, pairs = c[-1], list(zip(nodes[-2::-1], c[-2::-1]))
 
     def at(t):
@@ -74,11 +87,33 @@ def _hermite(points):
     return at
 
 
-def _interpolated_zero(points, start: float, lo: float, hi: float):
+def _point_terms(nodes, c, t) -> list:
+    """What each point adds to a Newton form (``_newton_form``) at t: the sum of the
+    magnitudes of its two terms (a sum of magnitudes: a point's terms can cancel at t
+    without the series being short)."""
+    sums, product = [], 1.0
+    for i in range(0, len(nodes), 2):
+        first = abs(c[i] * product)
+        product *= t - nodes[i]
+        sums.append(first + abs(c[i + 1] * product))
+        product *= t - nodes[i + 1]
+    return sums
+
+
+def _interpolated_zero(points, start, lo, hi):
     """A zero in (lo, hi) of the Hermite interpolant of ``points`` ((t, g, g')), by Newton
     from ``start`` to rounding; None where Newton leaves (lo, hi) or does not settle. Times
-    are taken from lo (the divided differences then keep their digits)."""
-    at = _hermite([(t - lo, g, r) for t, g, r in points])
+    are taken from lo (the divided differences then keep their digits).
+
+    Also None where the series in the points does not clearly converge at the zero: the
+    last point adds more there than ``_CONVERGING`` times what the one before it adds
+    (``_point_terms``). That is a sign of points far apart for g's time scale, where the
+    interpolant can be worse than the cubic of the first two (model I at 10 ms steps, the
+    bimorph at 120 Hz: worse in 13 of its 17 impacts). A heuristic: in doubt the search
+    starts from the cubic, at the cost of the cubic's iterations.
+    """
+    nodes, c = _newton_form([(t - lo, g, r) for t, g, r in points])
+    at = _horner(nodes, c)
     s, settled, width = start - lo, 1e-12 * (hi - lo), hi - lo
     for _ in range(12):
         value, slope = at(s)
@@ -88,9 +123,12 @@ def _interpolated_zero(points, start: float, lo: float, hi: float):
         if not 0.0 < nxt < width:
             return None
         if abs(nxt - s) <= settled:
-            return lo + nxt
+            break
         s = nxt
-    return None
+    else:
+        return None
+    added = _point_terms(nodes, c, nxt)
+    return lo + nxt if added[-1] <= _CONVERGING * added[-2] else None
 
 
 class EventSearch:
@@ -183,9 +221,10 @@ class EventSearch:
         """Safeguarded Newton for the zero of g in [lo, hi] (g(lo) > 0 >= g(hi)).
 
         The first guess is the zero of the Hermite interpolant of g and g' at both ends and
-        at the master's ``_past`` points before lo (the same free flight: the septic of two
-        is about 2e-10 s off at 1 ms steps of the impact-rich run, so Newton's step from it
-        is taken without evaluation), else of the cubic at both ends (about 2e-7 s off).
+        at the master's ``_past`` points (the same free flight: the septic of two is about
+        2e-10 s off at 1 ms steps of the impact-rich run, so Newton's step from it is taken
+        without evaluation), where its series in the points converges
+        (``_interpolated_zero``), else of the cubic at both ends (about 2e-7 s off).
         Newton's error after a step s is at most C s^2, C = max|g''| / (2 |g'|)
         (with the acceleration bound): once that is below a thousandth of the tolerance,
         the last step is taken without another evaluation, so impact times are far inside
@@ -196,9 +235,10 @@ class EventSearch:
         curvature = self._curvature()
         past = self._past
         # earlier points of the same free flight (starts of earlier steps, so before lo: the
-        # times are distinct): a closer first guess, by Newton on their interpolant from the
-        # secant's zero (the cubic's where that does not settle)
-        tau = _interpolated_zero([*past, (lo, glo, rlo), (hi, ghi, rhi)],
+        # times are distinct), nearest first: a closer first guess, by Newton on their
+        # interpolant from the secant's zero, where it settles and the series in the points
+        # converges (else the cubic's)
+        tau = _interpolated_zero([(lo, glo, rlo), (hi, ghi, rhi), *reversed(past)],
                                  lo + glo / (glo - ghi) * (hi - lo), lo, hi) if past else None
         if tau is None:
             tau = _hermite_zero(lo, glo, rlo, hi, ghi, rhi)
