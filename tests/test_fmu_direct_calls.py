@@ -319,7 +319,7 @@ def test_a_state_of_the_older_format_is_refused_at_deserialization(hosts):
     handle = fmi2FMUstate()
     status, messages = host.call("fmi2DeSerializeFMUstate", older, len(older),
                                  ctypes.byref(handle))
-    assert status == ERROR and "older format" in messages[-1][2] and not handle
+    assert status == ERROR and "another format" in messages[-1][2] and not handle
     host.call("fmi2FreeFMUstate", ctypes.byref(state))
 
 

@@ -119,7 +119,7 @@ typedef struct {
 /* A serialized state: STATE_MAGIC, the bits of fmi2LastSuccessfulTime (16 hex digits), a
  * space, fmi2Terminated (0 or 1), a newline, the GUID, a newline, then the inner bytes. */
 #define STATE_MAGIC "piezofmu FMU state 2 "
-#define STATE_MAGIC_ANY "piezofmu FMU state " /* of any format (older ones are refused) */
+#define STATE_MAGIC_ANY "piezofmu FMU state " /* of any format (others are refused) */
 #define STATUS_FIELDS 19                         /* "%016llx %d\n" */
 #define MAX_CATEGORIES 16
 
@@ -1023,7 +1023,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     if (size >= strlen(STATE_MAGIC_ANY) &&
         memcmp(serializedState, STATE_MAGIC_ANY, strlen(STATE_MAGIC_ANY)) == 0 &&
         (size < magic || memcmp(serializedState, STATE_MAGIC, magic) != 0))
-        return shim_error(s, "fmi2DeSerializeFMUstate: the state was serialized in an older "
+        return shim_error(s, "fmi2DeSerializeFMUstate: the state was serialized in another "
                              "format of piezofmu's (this FMU reads format 2)");
     if (size < head || memcmp(serializedState, STATE_MAGIC, magic) != 0 ||
         !parse_statuses(serializedState + magic, &last_successful_time, &terminated))
