@@ -210,3 +210,54 @@ def test_a_system_without_quadratic_forms_steps_by_its_exponential(matrix):
         y1, integrals = lti.advance(y0, h)
         np.testing.assert_allclose(y1, expm(matrix * h) @ y0, rtol=1e-13, atol=1e-18)
         assert len(integrals) == 0
+
+
+def _immutable(value) -> bool:
+    """True for a value no instance can change: a read-only array, a number, a string,
+    None, a polynomial transition (never changed after it is made), a tuple of those."""
+    from piezofmu.physics.polynomial_input import PolynomialInputTransition
+    if isinstance(value, np.ndarray):
+        return not value.flags.writeable
+    if isinstance(value, tuple):
+        return all(map(_immutable, value))
+    if isinstance(value, PolynomialInputTransition):
+        return not value._map.flags.writeable
+    return value is None or isinstance(value, (int, float, str))
+
+
+@pytest.mark.parametrize("make", [driving, piezo, resonant_undamped, external_piezo])
+def test_instances_of_one_model_share_only_immutable_parts(make):
+    """The parts of ExactLTI that depend on (M, forms) alone are made once per process;
+    each instance keeps its own step cache and buffers, so stepping one leaves another
+    as it was, and the bits are those of parts made afresh."""
+    from piezofmu.physics import exact
+    first, second = make().lti, make().lti
+    shared = {name for name, value in vars(first).items() if vars(second)[name] is value}
+    assert {"_spectral", "_polynomial", "_matrix", "form_names"} <= shared
+    assert all(_immutable(vars(first)[name]) for name in shared), shared
+    y = np.linspace(-1e-3, 2e-3, first.step_matrix(1e-3).shape[1])
+    stepped = first.advance(y, 1e-3)
+    assert not second._steps and second._last[0] is None
+    exact._PARTS.clear()
+    afresh = make().lti
+    assert all(vars(afresh)[name] is not vars(first)[name] for name in shared
+               if isinstance(vars(first)[name], np.ndarray))     # made again
+    again = afresh.advance(y, 1e-3)
+    assert stepped[0].tobytes() == again[0].tobytes()
+    assert stepped[1].tobytes() == again[1].tobytes()
+
+
+def test_a_model_of_other_forms_or_matrix_gets_its_own_parts():
+    """The per-process parts are keyed by M and every named form: the same M with the
+    forms doubled has Gram matrices exactly twice (a power of two), another M its own
+    expm."""
+    sub = piezo()
+    matrix, forms = sub.state_matrix(), sub.quadratic_forms()
+    one, doubled = ExactLTI(matrix, forms), ExactLTI(matrix, {n: 2 * q for n, q in forms.items()})
+    renamed = ExactLTI(matrix, {f"{n}'": q for n, q in forms.items()})
+    assert renamed.form_names == tuple(f"{n}'" for n in forms)
+    for name in forms:
+        assert np.array_equal(doubled.gram(1e-3, name), 2 * one.gram(1e-3, name)), name
+    other = piezo(damping_ratio=0.03)
+    assert relative(other.lti.transition(1e-3), expm(other.state_matrix() * 1e-3)) < 1e-13
+    assert relative(one.transition(1e-3), expm(matrix * 1e-3)) < 1e-13

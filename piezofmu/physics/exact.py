@@ -31,7 +31,10 @@ length is asked for. A step is y(h) = Phi y (one product; ``propagate``); its in
 are (G y reshaped to (k, N)) y (``integrals``), the same numbers whenever they are asked
 for. Both are functions of (M, Q, h) alone, so a step's bits do not depend on which
 lengths came before (a state restored in another instance steps identically). The
-balancing scale is a power of two: leaving the balanced coordinates changes no bit.
+balancing scale is a power of two: leaving the balanced coordinates changes no bit. What
+depends on (M, Q) alone (the balancing, the eigendecomposition, the maps: about 1.2 ms) is
+made once per process and model and shared, read-only, by its instances (a sweep's
+points, a benchmark's rounds build the same beams again); each keeps its own cache.
 """
 from collections import OrderedDict
 
@@ -54,79 +57,23 @@ class ExactLTI:
     """
 
     _CACHE_SIZE = 64
-    _MAX_CONDITION = 1e7   # of the eigenvector matrix, for the spectral evaluation
 
     def __init__(self, matrix, quadratic_forms):
-        matrix = np.asarray(matrix, dtype=float)
-        # A diagonal similarity (balancing) equalises row and column norms: states in m,
-        # m/s and V differ by orders of magnitude, and expm is accurate in the norm.
-        _, (scale, _) = matrix_balance(matrix, permute=False, separate=True)
-        self._scale = scale
-        self._matrix = matrix / scale[:, None] * scale[None, :]
-        self._norm = np.linalg.norm(self._matrix, 1)
-        # G is linear in Q: factor each Q to the norm of M so that Q does not inflate the
-        # block exponential's norm (and its cost), and multiply back afterwards.
-        self._forms = {}
-        for name, q in quadratic_forms.items():
-            qs = np.asarray(q, dtype=float) * scale[:, None] * scale[None, :]
-            factor = np.linalg.norm(qs, 1) / max(self._norm, 1e-300) or 1.0
-            self._forms[name] = (qs / factor, factor)
-        self.form_names = tuple(self._forms)
-        n = self._n = self._matrix.shape[0]
-        self._products = np.empty(len(self._forms) * n)     # G y of ``integrals``
-        self._product_rows = self._products.reshape(len(self._forms), n)
-        # Phi and y^T G y in physical coordinates: Phi_ij s_i / s_j, G_ij / (s_i s_j)
-        self._to_physical = np.concatenate(
-            (scale[:, None] / scale[None, :],
-             np.broadcast_to(1.0 / (scale[:, None] * scale[None, :]),
-                             (len(self._forms), n, n)).reshape(-1, n)))
-        # the Van Loan blocks [[-M^T, Q_i], [0, M]] of unit length (``_block_propagator``)
-        self._van_loan = np.zeros((len(self._forms), 2 * n, 2 * n))
-        self._van_loan[:, :n, :n] = -self._matrix.T
-        self._van_loan[:, n:, n:] = self._matrix
-        self._van_loan[:, :n, n:] = np.array([q for q, _ in self._forms.values()]).reshape(-1, n, n)
-        self._factors = np.array([f for _, f in self._forms.values()]).reshape(-1, 1, 1)
+        # the immutable parts, shared with every instance of the same (M, forms); then the
+        # per-instance caches and buffers
+        vars(self).update(_immutable_parts(matrix, quadratic_forms))
+        n = self._n
+        self._products = np.empty(len(self.form_names) * n)     # G y of ``integrals``
+        self._product_rows = self._products.reshape(len(self.form_names), n)
         self._steps = OrderedDict()      # h -> [Phi(h), Gram stack or None] (module doc)
         self._last = (None, None, None)  # (h, Phi(h), its cache entry) of the last step
         self._last_gram = (None, None)   # (h, Gram stack) of the last integrals
-        self._spectral = self._polynomial = None
-        values, vectors = np.linalg.eig(self._matrix)
-        if np.linalg.cond(vectors) < self._MAX_CONDITION:
-            self._spectral = self._spectral_maps(values, vectors)
-            self._exponential_map = self._spectral[:2]
-        else:
-            self._polynomial = PolynomialInputTransition.from_matrix(
-                self._matrix, scale, self._MAX_CONDITION)
-        self._square, self._stack_shape = (n, n), (len(self._forms) * n, n)
 
     @property
     def spectral(self) -> bool:
         """True: P(h) from the eigendecomposition; False: the Gram stack from the block
         exponential, Phi from it too or, for a polynomial input, from ``polynomial_input``."""
         return self._spectral is not None
-
-    def _spectral_maps(self, values, vectors):
-        """The linear maps from exp(l h) and the weights to P(h) (module doc), in physical
-        coordinates y = s y_b: Phi_ij = sum_m s_i V_im e_m (V^-1)_mj / s_j, and
-        G_ab = sum_ij R_ia R_jb (V^T Q V)_ij w_ij with R = V^-1 / s, symmetrised in (a, b)."""
-        n, scale = self._n, self._scale
-        left, right = vectors * scale[:, None], np.linalg.inv(vectors) / scale[None, :]
-        phi_map = np.einsum("im,mj->mij", left, right).reshape(n, n * n)
-        gram_map = np.einsum("ia,jb->ijab", right, right)
-        gram_map = (0.5 * (gram_map + gram_map.transpose(0, 1, 3, 2))).reshape(n * n, n * n)
-        # the forms in modal coordinates, their normalising factors multiplied back
-        forms = np.array([factor * (vectors.T @ q @ vectors)
-                          for q, factor in self._forms.values()]).reshape(-1, n * n)
-        sums = (values[:, None] + values[None, :]).ravel()
-        # the weights (exp(s h) - 1) / s = h (1 + s h / 2 + ...): h itself where |s| h is
-        # far below rounding for any step (a damping of 1e-323 would overflow 1 / s)
-        zero = np.abs(sums) < _NEGLIGIBLE_RATE
-        # G_k = Re(sum_ij w_ij forms_kij gram_map_ij) with w = expm1(s h) / s: the forms and
-        # the 1 / s folded into one map of expm1(s h) (h where s ~ 0) to the whole stack
-        scaled = forms * (1.0 / np.where(zero, 1.0, sums))     # 1 / 1 where s ~ 0
-        stack_map = (scaled.T[:, :, None] * gram_map[:, None, :]).reshape(n * n, -1)
-        return (values, real_part_map(phi_map), real_part_map(stack_map), sums,
-                np.flatnonzero(zero))
 
     def _entry(self, h: float) -> list:
         """[Phi(h), Gram stack or None] of a step length, cached (least recently used out)."""
@@ -211,7 +158,7 @@ class ExactLTI:
         n = self._n
         doublings = max(0, int(np.ceil(np.log2(max(self._norm * h, 1e-300)))))
         h0 = h / 2.0**doublings
-        if not self._forms:
+        if not self.form_names:
             phi, grams = expm(self._matrix * h0), np.zeros((0, n, n))
         else:
             # each block times h0: the same bits as scaling M and Q_i apart (-M^T exact)
@@ -289,6 +236,97 @@ class ExactLTI:
         y = np.asarray(y, dtype=float)
         y1, increments = self.advance(y, h)
         return y1, dict(zip(self.form_names, increments.tolist()))
+
+
+_MAX_CONDITION = 1e7   # of the eigenvector matrix, for the spectral evaluation
+_PARTS = OrderedDict()  # the key of an (M, forms) -> its ``_immutable_parts``, per process
+_PARTS_SIZE = 32        # models kept (a sweep's points, a benchmark's rounds)
+
+
+def _immutable_parts(matrix, quadratic_forms) -> dict:
+    """ExactLTI's attributes that depend on (M, forms) alone (about 1.2 ms to make), made
+    once per process and model: read-only arrays, tuples and a ``PolynomialInputTransition``
+    (never changed after it is made), so instances share no mutable object. Keyed by the
+    bytes of M and of each named form: the same key gives the same bits."""
+    matrix = np.asarray(matrix, dtype=float)
+    forms = {name: np.asarray(q, dtype=float) for name, q in quadratic_forms.items()}
+    key = (matrix.shape, matrix.tobytes(), *((name, q.tobytes()) for name, q in forms.items()))
+    parts = _PARTS.get(key)
+    if parts is None:
+        parts = _PARTS[key] = _make_parts(matrix, forms)
+        if len(_PARTS) > _PARTS_SIZE:
+            _PARTS.popitem(last=False)
+    else:
+        _PARTS.move_to_end(key)
+    return parts
+
+
+def _make_parts(matrix: np.ndarray, forms: dict) -> dict:
+    """``_immutable_parts`` of a float M and {name: float Q}."""
+    # A diagonal similarity (balancing) equalises row and column norms: states in m,
+    # m/s and V differ by orders of magnitude, and expm is accurate in the norm.
+    _, (scale, _) = matrix_balance(matrix, permute=False, separate=True)
+    balanced = matrix / scale[:, None] * scale[None, :]
+    norm = np.linalg.norm(balanced, 1)
+    # G is linear in Q: factor each Q to the norm of M so that Q does not inflate the
+    # block exponential's norm (and its cost), and multiply back afterwards.
+    scaled = []
+    for q in forms.values():
+        qs = q * scale[:, None] * scale[None, :]
+        factor = np.linalg.norm(qs, 1) / max(norm, 1e-300) or 1.0
+        scaled.append((qs / factor, factor))
+    n, k = balanced.shape[0], len(scaled)
+    # the Van Loan blocks [[-M^T, Q_i], [0, M]] of unit length (``_block_propagator``)
+    van_loan = np.zeros((k, 2 * n, 2 * n))
+    van_loan[:, :n, :n] = -balanced.T
+    van_loan[:, n:, n:] = balanced
+    van_loan[:, :n, n:] = np.array([q for q, _ in scaled]).reshape(-1, n, n)
+    parts = {
+        "form_names": tuple(forms), "_n": n, "_norm": norm, "_matrix": balanced,
+        "_scale": scale, "_van_loan": van_loan,
+        "_factors": np.array([f for _, f in scaled]).reshape(-1, 1, 1),
+        # Phi and y^T G y in physical coordinates: Phi_ij s_i / s_j, G_ij / (s_i s_j)
+        "_to_physical": np.concatenate(
+            (scale[:, None] / scale[None, :],
+             np.broadcast_to(1.0 / (scale[:, None] * scale[None, :]), (k, n, n)).reshape(-1, n))),
+        "_spectral": None, "_polynomial": None, "_exponential_map": None,
+        "_square": (n, n), "_stack_shape": (k * n, n)}
+    values, vectors = np.linalg.eig(balanced)
+    if np.linalg.cond(vectors) < _MAX_CONDITION:
+        spectral = parts["_spectral"] = _spectral_maps(values, vectors, scale, scaled)
+        parts["_exponential_map"] = spectral[:2]
+    else:
+        parts["_polynomial"] = PolynomialInputTransition.from_matrix(
+            balanced, scale, _MAX_CONDITION)
+    for value in (*parts.values(), *(parts["_spectral"] or ())):
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return parts
+
+
+def _spectral_maps(values, vectors, scale, forms) -> tuple:
+    """The linear maps from exp(l h) and the weights to P(h) (module doc), in physical
+    coordinates y = s y_b: Phi_ij = sum_m s_i V_im e_m (V^-1)_mj / s_j, and
+    G_ab = sum_ij R_ia R_jb (V^T Q V)_ij w_ij with R = V^-1 / s, symmetrised in (a, b);
+    ``forms``: [(balanced Q / factor, factor)]."""
+    n = len(values)
+    left, right = vectors * scale[:, None], np.linalg.inv(vectors) / scale[None, :]
+    phi_map = np.einsum("im,mj->mij", left, right).reshape(n, n * n)
+    gram_map = np.einsum("ia,jb->ijab", right, right)
+    gram_map = (0.5 * (gram_map + gram_map.transpose(0, 1, 3, 2))).reshape(n * n, n * n)
+    # the forms in modal coordinates, their normalising factors multiplied back
+    modal = np.array([factor * (vectors.T @ q @ vectors)
+                      for q, factor in forms]).reshape(-1, n * n)
+    sums = (values[:, None] + values[None, :]).ravel()
+    # the weights (exp(s h) - 1) / s = h (1 + s h / 2 + ...): h itself where |s| h is
+    # far below rounding for any step (a damping of 1e-323 would overflow 1 / s)
+    zero = np.abs(sums) < _NEGLIGIBLE_RATE
+    # G_k = Re(sum_ij w_ij forms_kij gram_map_ij) with w = expm1(s h) / s: the forms and
+    # the 1 / s folded into one map of expm1(s h) (h where s ~ 0) to the whole stack
+    weighted = modal * (1.0 / np.where(zero, 1.0, sums))     # 1 / 1 where s ~ 0
+    stack_map = (weighted.T[:, :, None] * gram_map[:, None, :]).reshape(n * n, -1)
+    return (values, real_part_map(phi_map), real_part_map(stack_map), sums,
+            np.flatnonzero(zero))
 
 
 def _read_only(matrix: np.ndarray) -> np.ndarray:

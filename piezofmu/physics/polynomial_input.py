@@ -38,6 +38,7 @@ class PolynomialInputTransition:
                         for i, v in enumerate(values)]
         self._order = order                   # p
         self._map = weight_map                # real, (2 (r + r p + p), n^2)
+        weight_map.flags.writeable = False    # ExactLTI instances of one model share it
         self._square = (n, n)
         self._inverse_factorials = [1.0 / math.factorial(m) for m in range(order + 1)]
         self._series = [1.0 / math.factorial(j + order) for j in range(_SERIES_TERMS)][::-1]
