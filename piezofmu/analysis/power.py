@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from ..physics import BeamSubsystem, HarmonicLoad
+from ..physics import BeamSubsystem, HarmonicLoad, SineBase
 
 
 def average_power(orbit) -> float:
@@ -48,7 +48,7 @@ def direct_bimorph(system, resistance: float | None = None) -> BeamSubsystem:
     if resistance is not None:
         model = dataclasses.replace(
             model, electrical=dataclasses.replace(model.electrical, resistance=resistance))
-    return BeamSubsystem(model, system.amplitude, system.frequency)
+    return BeamSubsystem(model, SineBase(system.amplitude, system.frequency))
 
 
 def optimal_load(system) -> float:

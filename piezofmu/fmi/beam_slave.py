@@ -21,13 +21,6 @@ def _source(values) -> str:
     return source
 
 
-def external_base_from(values):
-    """An ExternalBase when the parameter external_base is set, else None (internal sine)."""
-    if not bool_param(values.get("external_base", False)):
-        return None
-    return ExternalBase(values.get("z_base_start", 0.0), values.get("zdot_base_start", 0.0))
-
-
 def driving_beam_from(values) -> BeamSubsystem:
     """Build the driving beam subsystem from the FMU's parameter values."""
     return _subsystem(driving_model_from(values), values)
@@ -39,15 +32,16 @@ def piezo_bimorph_from(values) -> BeamSubsystem:
 
 
 def base_from(values):
-    """The beam's base motion generator: an ExternalBase (``external_base_from``), else
-    the internal sine of base_amplitude, base_frequency."""
-    base = external_base_from(values)
-    return base if base is not None else SineBase(values["base_amplitude"],
-                                                  values["base_frequency"])
+    """The beam's base motion generator: an ExternalBase from z_base_start,
+    zdot_base_start when the parameter external_base is set, else the internal sine of
+    base_amplitude, base_frequency (the one home of that rule)."""
+    if bool_param(values.get("external_base", False)):
+        return ExternalBase(values.get("z_base_start", 0.0), values.get("zdot_base_start", 0.0))
+    return SineBase(values["base_amplitude"], values["base_frequency"])
 
 
 def _subsystem(model: StructuralModel, values) -> BeamSubsystem:
-    return BeamSubsystem(model, base=base_from(values))
+    return BeamSubsystem(model, base_from(values))
 
 
 def driving_model_from(values) -> StructuralModel:

@@ -19,7 +19,6 @@ many lengths) never makes its Gram matrices; a repeated length adds its integral
 import numpy as np
 
 from . import checks
-from .base_motion import SineBase
 from .exact import ExactLTI
 from .model import StructuralModel
 
@@ -31,16 +30,15 @@ LEDGER = ("energy_harvested", "energy_dissipated", "work_base", "work_contact")
 class BeamSubsystem:
     """One beam (optionally with its RC load) under base motion.
 
-    Parameters: ``model`` (StructuralModel), ``base_amplitude`` Q (m), ``base_frequency``
-    f (Hz) of the internal sine zb = Q sin(2 pi f t); or ``base``, a generator of
-    ``base_motion`` (``ExternalBase`` for a base that follows the input a_base). Positions
-    and velocities in the public API are absolute tip values (m, m/s).
+    Parameters: ``model`` (StructuralModel) and ``base``, a generator of ``base_motion``:
+    ``SineBase`` for the internal sine zb = Q sin(2 pi f t), ``ExternalBase`` for a base
+    that follows the input a_base. Positions and velocities in the public API are
+    absolute tip values (m, m/s).
     """
 
-    def __init__(self, model: StructuralModel, base_amplitude: float = 0.0,
-                 base_frequency: float = 0.0, base=None):
+    def __init__(self, model: StructuralModel, base):
         self.model = model
-        self.base = base if base is not None else SineBase(base_amplitude, base_frequency)
+        self.base = base
         self.size = BASE + self.base.size
         self.lti = ExactLTI(self.state_matrix(), self.quadratic_forms())
         m, el = model, model.electrical
