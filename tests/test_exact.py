@@ -261,3 +261,23 @@ def test_a_model_of_other_forms_or_matrix_gets_its_own_parts():
     other = piezo(damping_ratio=0.03)
     assert relative(other.lti.transition(1e-3), expm(other.state_matrix() * 1e-3)) < 1e-13
     assert relative(one.transition(1e-3), expm(matrix * 1e-3)) < 1e-13
+
+
+@pytest.mark.parametrize("make", [driving, piezo, resonant_undamped, external_piezo])
+def test_a_lazy_step_gives_the_same_bits_with_or_without_its_gram_rows(make):
+    """advance_lazily of a length whose Gram rows are made (the integrals at once) and of
+    one whose are not (they wait; ``integrals`` gives them later): the same y(t + h) and
+    the same integrals, bit for bit, over random states and lengths."""
+    seasoned, fresh = make().lti, make().lti
+    rng = np.random.default_rng(13)
+    n = seasoned.step_matrix(1e-3).shape[1]
+    for h in 10.0 ** rng.uniform(-6, -2, size=8):
+        seasoned.step_matrix(h)                          # its Gram rows made
+        for _ in range(25):
+            y = rng.normal(size=n) * 10.0 ** rng.uniform(-6, 1, size=n)
+            made, waiting = seasoned.advance_lazily(y, h), fresh.advance_lazily(y, h)
+            assert waiting[1] is None or not fresh.spectral     # the block path: at once
+            assert made[0].tobytes() == waiting[0].tobytes()
+            assert made[1] == fresh.integrals(y, h).tolist() == (waiting[1] or made[1])
+            assert made[0].tobytes() == fresh.propagate(y, h).tobytes()
+            fresh = make().lti                           # none made again

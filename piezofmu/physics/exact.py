@@ -24,12 +24,13 @@ Two ways to evaluate Phi = expm(M h) and G, same results to rounding:
     tries and rolls back never needs the block exponential.
 
 Cost (an FMU steps thousands of times per simulated second, and event location asks for a
-new length at nearly every trial step, then rolls it back): each step length has two real
-matrices in physical coordinates, Phi(h) (N x N) and the Gram stack [G_1; ...; G_k]
-(k N x N), kept in a small cache; the Gram stack is made only when an integral of that
-length is asked for. A step is y(h) = Phi y (one product; ``propagate``); its integrals
-are (G y reshaped to (k, N)) y (``integrals``), the same numbers whenever they are asked
-for. Both are functions of (M, Q, h) alone, so a step's bits do not depend on which
+new length at nearly every trial step, then rolls it back): each step length has one real
+matrix in physical coordinates, P(h) = [Phi(h); G_1; ...; G_k] ((k + 1) N x N), kept in
+a small cache; its Gram rows are made only when an integral of that length is asked for
+(0 until then). A step is one product P y: y(h) = Phi y (``propagate``) and G y, whose
+rows reshaped to (k, N) times y are its integrals (``integrals``), the same numbers
+whenever they are asked for. The product has the same shape whether or not the Gram rows
+are made, and P is a function of (M, Q, h) alone, so a step's bits do not depend on which
 lengths came before (a state restored in another instance steps identically). The
 balancing scale is a power of two: leaving the balanced coordinates changes no bit. What
 depends on (M, Q) alone (the balancing, the eigendecomposition, the maps: about 1.2 ms) is
@@ -63,11 +64,11 @@ class ExactLTI:
         # per-instance caches and buffers
         vars(self).update(_immutable_parts(matrix, quadratic_forms))
         n = self._n
-        self._products = np.empty(len(self.form_names) * n)     # G y of ``integrals``
-        self._product_rows = self._products.reshape(len(self.form_names), n)
-        self._steps = OrderedDict()      # h -> [Phi(h), Gram stack or None] (module doc)
-        self._last = (None, None, None)  # (h, Phi(h), its cache entry) of the last step
-        self._last_gram = (None, None)   # (h, Gram stack) of the last integrals
+        self._products = np.empty(self._stack_shape[0])     # [Phi y; G y] of a step
+        self._head = self._products[:n]
+        self._product_rows = self._products[n:].reshape(len(self.form_names), n)
+        self._steps = OrderedDict()      # h -> [P(h), Gram stack or None] (module doc)
+        self._last = (None, None)        # (h, its cache entry) of the last length asked for
 
     @property
     def spectral(self) -> bool:
@@ -76,80 +77,78 @@ class ExactLTI:
         return self._spectral is not None
 
     def _entry(self, h: float) -> list:
-        """[Phi(h), Gram stack or None] of a step length, cached (least recently used out)."""
+        """[P(h), its Gram rows (read-only) or None] of a step length, cached (least recently
+        used out): P(h) = [Phi; G_1; ...; G_k], the Gram rows 0 until they are made."""
+        last, entry = self._last
+        if h == last:
+            return entry
         entry = self._steps.get(h)
         if entry is None:
+            n, stack = self._n, np.zeros(self._stack_shape)
+            entry = [stack, None]
             if self._spectral:
-                entry = [self._spectral_transition(h), None]
+                self._spectral_transition(h, stack.reshape(-1)[:n * n])
             elif self._polynomial:
-                entry = [self._polynomial(h), None]
+                stack[:n] = self._polynomial(h)
             else:
-                entry = [*self._block_matrices(h)]
+                stack[:n], stack[n:] = self._block_matrices(h)
+                entry[1] = _read_only(stack[n:])
             self._steps[h] = entry
             if len(self._steps) > self._CACHE_SIZE:
                 self._steps.popitem(last=False)
         else:
             self._steps.move_to_end(h)
+        self._last = (h, entry)
         return entry
 
     def _transition_matrix(self, h: float) -> np.ndarray:
-        """Phi(h) in physical coordinates (read-only, cached)."""
-        if h == self._last[0]:
-            return self._last[1]
-        entry = self._entry(h)
-        self._last = (h, entry[0], entry)
-        return entry[0]
+        """Phi(h) in physical coordinates (a read-only view of the cached P(h))."""
+        return _read_only(self._entry(h)[0][:self._n])
 
-    def _gram_stack(self, h: float) -> np.ndarray:
-        """[G_1; ...; G_k] (k N x N) in physical coordinates (read-only), made at the first
-        integral asked for of this length (the callers on the hot paths have looked at
-        ``_last_gram`` already)."""
-        # the pending integrals of an FMU are of its last step: no second cache look-up
-        last, _, entry = self._last
-        if h != last:
-            entry = self._entry(h)
+    def _gram_stack(self, h: float, entry=None) -> np.ndarray:
+        """[G_1; ...; G_k] (k N x N) in physical coordinates (read-only), made into P(h) at
+        the first integral asked for of this length (``entry``: its cache entry)."""
+        entry = entry or self._entry(h)
         grams = entry[1]
         if grams is None:
-            grams = entry[1] = (self._spectral_grams(h) if self._spectral
-                                else self._block_matrices(h)[1])
-        self._last_gram = (h, grams)
+            n, stack = self._n, entry[0]
+            if self._spectral:
+                self._spectral_grams(h, stack.reshape(-1)[n * n:])
+            else:
+                stack[n:] = self._block_matrices(h)[1]
+            grams = entry[1] = _read_only(stack[n:])
         return grams
 
     def step_matrix(self, h: float) -> np.ndarray:
         """P(h) = [Phi; G_1; ...; G_k] in physical coordinates ((k + 1) N x N, a new
         read-only array)."""
-        return _read_only(np.concatenate((self._transition_matrix(h), self._gram_stack(h))))
+        entry = self._entry(h)
+        self._gram_stack(h, entry)
+        return _read_only(entry[0].copy())
 
-    def _spectral_transition(self, h: float) -> np.ndarray:
-        """Phi(h) from the spectral map: the real part of one complex product, as one real
-        product on the complex vector's float view (event location asks for many lengths:
-        a new one costs exp, one product and no more)."""
+    def _spectral_transition(self, h: float, out: np.ndarray):
+        """Phi(h) (flat) into ``out`` from the spectral map: the real part of one complex
+        product, as one real product on the complex vector's float view (event location
+        asks for many lengths: a new one costs exp, one product and no more)."""
         values, phi_map = self._exponential_map
-        phi = np.dot(np.exp(values * h).view(float), phi_map)
-        phi.shape = self._square
-        phi.flags.writeable = False
-        return phi
+        np.dot(np.exp(values * h).view(float), phi_map, out)
 
-    def _spectral_grams(self, h: float) -> np.ndarray:
-        """The Gram stack from the spectral map: one real product of expm1(s h) (h where
-        l_i + l_j ~ 0), the weights' 1 / s being part of the map."""
+    def _spectral_grams(self, h: float, out: np.ndarray):
+        """The Gram stack (flat) into ``out`` from the spectral map: one real product of
+        expm1(s h) (h where l_i + l_j ~ 0), the weights' 1 / s being part of the map."""
         _, _, stack_map, sums, zero = self._spectral
         weights = sums * h
         np.expm1(weights, out=weights)
         if zero.size:
             weights[zero] = h
-        grams = np.dot(weights.view(float), stack_map)
-        grams.shape = self._stack_shape
-        grams.flags.writeable = False
-        return grams
+        np.dot(weights.view(float), stack_map, out)
 
     def _block_matrices(self, h: float):
         """(Phi, Gram stack) in physical coordinates from the block exponential (both at
         once: one computation gives them)."""
         phi, grams = self._block_propagator(h)
         n, physical = self._n, self._to_physical
-        return (_read_only(phi * physical[:n]),
-                _read_only(grams.reshape(-1, n) * physical[n:]))
+        return phi * physical[:n], grams.reshape(-1, n) * physical[n:]
 
     def _block_propagator(self, h: float):
         """(Phi, (k, N, N) stack of G) of a step h in balanced coordinates: one (stacked)
@@ -180,44 +179,38 @@ class ExactLTI:
         i = self.form_names.index(name)
         return self._gram_stack(h)[i * self._n:(i + 1) * self._n].copy()
 
+    # Every state and integral comes from one product P(h) y of the same shape, made Gram
+    # rows or not (module doc): a BLAS's result for one row may depend on the number of
+    # rows, so a product of Phi alone could differ in the last bit.
     def propagate(self, y: np.ndarray, h: float) -> np.ndarray:
-        """y(t+h) of a float array y(t), h (s): one matrix-vector product (a new array)."""
-        if h == self._last[0]:
-            return self._last[1].dot(y)
+        """y(t+h) of a float array y(t), h (s): Phi y (a new array)."""
         if h == 0.0:
             return np.array(y, dtype=float)
-        return self._transition_matrix(h).dot(y)
+        self._entry(h)[0].dot(y, self._products)
+        return self._head.copy()
 
     def advance_lazily(self, y: np.ndarray, h: float):
         """(y(t+h), the integrals as Python floats, or None where the Gram stack of h is not
         made yet: ``integrals(y, h)`` gives them later, the same numbers). The step of an
         FMU: a length met before adds its integrals at once, a new one waits."""
-        last, phi, entry = self._last
+        last, entry = self._last
         if h != last:
             if h == 0.0:
                 return np.array(y, dtype=float), None
-            entry = self._entry(h)              # ``_transition_matrix`` inlined: hot
-            phi = entry[0]
-            self._last = (h, phi, entry)
-        y1 = phi.dot(y)
-        last, grams = self._last_gram
-        if h != last:
-            grams = entry[1]
-            if grams is None:                    # a length whose integrals are not made
-                return y1, None
-            self._last_gram = (h, grams)         # made before (lengths alternate): add now
-        grams.dot(y, self._products)             # as ``integrals``
-        return y1, self._product_rows.dot(y).tolist()
+            entry = self._entry(h)
+        entry[0].dot(y, self._products)          # [Phi y; G y] in one product
+        if entry[1] is None:                     # a length whose integrals are not made
+            return self._head.copy(), None
+        return self._head.copy(), self._product_rows.dot(y).tolist()
 
     def integrals(self, y: np.ndarray, h: float) -> np.ndarray:
         """int_t^{t+h} y^T Q y dt of each form (order of ``form_names``) along the step
         from y(t) = y: (G y reshaped to (k, N)) y."""
-        last, grams = self._last_gram
-        if h != last:
-            if h == 0.0 or not self.form_names:
-                return np.zeros(len(self.form_names))
-            grams = self._gram_stack(h)
-        grams.dot(y, self._products)             # G y, into a buffer seen as (k, N) rows
+        if h == 0.0 or not self.form_names:
+            return np.zeros(len(self.form_names))
+        entry = self._entry(h)
+        self._gram_stack(h, entry)
+        entry[0].dot(y, self._products)          # G y, in a buffer seen as (k, N) rows
         return self._product_rows.dot(y)
 
     def add_integrals(self, ledger: dict, y: np.ndarray, h: float):
@@ -290,7 +283,7 @@ def _make_parts(matrix: np.ndarray, forms: dict) -> dict:
             (scale[:, None] / scale[None, :],
              np.broadcast_to(1.0 / (scale[:, None] * scale[None, :]), (k, n, n)).reshape(-1, n))),
         "_spectral": None, "_polynomial": None, "_exponential_map": None,
-        "_square": (n, n), "_stack_shape": (k * n, n)}
+        "_stack_shape": ((k + 1) * n, n)}
     values, vectors = np.linalg.eig(balanced)
     if np.linalg.cond(vectors) < _MAX_CONDITION:
         spectral = parts["_spectral"] = _spectral_maps(values, vectors, scale, scaled)
