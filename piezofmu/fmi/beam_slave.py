@@ -3,8 +3,6 @@
 The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variables and
 physics factory.
 """
-import operator
-
 from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase, SineBase,
                        StructuralModel, driving_beam, piezo_bimorph)
 from .derivatives import InterpolatingSlave, derivative_key
@@ -140,7 +138,7 @@ class BeamFmu(InterpolatingSlave):
                 self._mark_ledger(False)
         else:
             self._pack_step(*_kinematics_into(v, sub, electric),
-                            *_ledger_into(v, sub.settled_ledger(), electric))
+                            *_ledger_into(v, sub.ledger_totals(), electric))
             if self.ledger_stale:
                 self.ledger_stale = False
                 self._mark_ledger(True)
@@ -159,7 +157,7 @@ class BeamFmu(InterpolatingSlave):
         self._publish_ledger()
 
     def _publish_ledger(self):
-        self._pack_ledger(*_ledger_into(self.core.values, self.core.model.settled_ledger(),
+        self._pack_ledger(*_ledger_into(self.core.values, self.core.model.ledger_totals(),
                                         self._electric))
         if self.ledger_stale:
             self.ledger_stale = False
@@ -222,7 +220,9 @@ class BeamFmu(InterpolatingSlave):
         state, stale = snapshot
         reference = model.state_of(state)         # its pending integrals added
         if stale:
-            _ledger_into(values, reference["ledger"], self._electric)
+            ledger = reference["ledger"]
+            _ledger_into(values, [ledger[name] for name in model.lti.form_names],
+                         self._electric)
         return reference
 
 
@@ -239,20 +239,12 @@ def _kinematics_into(values: dict, sub, electric: bool) -> tuple:
     return out
 
 
-#: a settled ledger's values of the ledger outputs, in ``_LEDGER_OUTPUTS`` order
-_MECHANICAL_LEDGER = operator.itemgetter("energy_dissipated", "work_base", "work_contact")
-_ELECTRIC_LEDGER = operator.itemgetter("energy_dissipated", "work_base", "work_contact",
-                                       "energy_harvested")
-
-
-def _ledger_into(values: dict, ledger: dict, electric: bool) -> tuple:
-    """The ledger outputs of a subsystem's settled ``ledger`` into ``values``, and returned
-    in ``_LEDGER_OUTPUTS`` order."""
+def _ledger_into(values: dict, totals, electric: bool):
+    """The ledger outputs into ``values`` from a subsystem's ``ledger_totals`` (the forms'
+    order is that of ``_LEDGER_OUTPUTS``, energy being energy_harvested), and returned."""
     v = values
     if electric:
-        out = (v["energy_dissipated"], v["work_base"], v["work_contact"], v["energy"]) = \
-            _ELECTRIC_LEDGER(ledger)
+        (v["energy_dissipated"], v["work_base"], v["work_contact"], v["energy"]) = totals
     else:
-        out = (v["energy_dissipated"], v["work_base"], v["work_contact"]) = \
-            _MECHANICAL_LEDGER(ledger)
-    return out
+        (v["energy_dissipated"], v["work_base"], v["work_contact"]) = totals
+    return totals

@@ -213,12 +213,6 @@ class ExactLTI:
         entry[0].dot(y, self._products)          # G y, in a buffer seen as (k, N) rows
         return self._product_rows.dot(y)
 
-    def add_integrals(self, ledger: dict, y: np.ndarray, h: float):
-        """ledger[name] += ``integrals(y, h)`` (the same numbers, added in the order of
-        ``form_names``): the pending step of an FMU, settled in one call."""
-        for name, value in zip(self.form_names, self.integrals(y, h).tolist()):
-            ledger[name] += value
-
     def advance(self, y: np.ndarray, h: float):
         """Advance y (a float array) by h (s): (y(t+h), array of int_t^{t+h} y^T Q y dt in
         the order of ``form_names``)."""

@@ -16,6 +16,8 @@ depend on when it is read. A step of a new length rolled back unread (event loca
 many lengths) never makes its Gram matrices; a repeated length adds its integrals at once.
 """
 
+from operator import add
+
 import numpy as np
 
 from . import checks
@@ -52,7 +54,12 @@ class BeamSubsystem:
         # generator into it, or into a copy where a snapshot holds it (``_shared``).
         self._y = np.zeros(self.size)
         self._shared = False
-        self._ledger = dict.fromkeys(LEDGER, 0.0)
+        # the ledger as Python floats: the totals of the forms (``ledger_totals``), which
+        # steps replace, and of the LEDGER names without a form (a beam without electrics:
+        # energy_harvested), which no step changes
+        forms = self.lti.form_names
+        self._unformed = tuple(name for name in LEDGER if name not in forms)
+        self._totals, self._fixed = [0.0] * len(forms), (0.0,) * len(self._unformed)
         self._pending = None       # (y, h) of the last step, its integrals not yet added
 
     @property
@@ -74,21 +81,34 @@ class BeamSubsystem:
 
     @property
     def ledger(self) -> dict:
-        """{name: J} since the start (LEDGER names), the last step's integrals included (a
-        new dict: later steps do not change it)."""
-        return dict(self.settled_ledger())
+        """{name: J} since the start (in LEDGER order), the last step's integrals included
+        (a new dict: later steps do not change it)."""
+        return self._ledger_of(self.ledger_totals(), self._fixed)
 
     @ledger.setter
     def ledger(self, value: dict):
-        self._ledger = {name: float(value[name]) for name in LEDGER}   # in LEDGER order
+        self._totals = [float(value[name]) for name in self.lti.form_names]
+        self._fixed = tuple(float(value[name]) for name in self._unformed)
         self._pending = None
 
-    def settled_ledger(self) -> dict:
-        """``ledger`` without the copy, for a caller that reads it at once (an FMU's
-        publish): the dict that later steps change."""
+    def ledger_totals(self) -> list:
+        """The ledger's entries of the forms, in ``lti.form_names`` order (energy_dissipated,
+        work_base, work_contact and, with electrics, energy_harvested), the last step's
+        integrals included: for a caller that reads them at once (an FMU's publish), the
+        list that later steps and impulses change."""
         if self._pending is not None:
             self._settle()
-        return self._ledger
+        return self._totals
+
+    def _ledger_of(self, totals, fixed) -> dict:
+        """{name: J} in LEDGER order of the forms' ``totals`` and the ``fixed`` rest."""
+        found = dict(zip(self.lti.form_names + self._unformed, (*totals, *fixed)))
+        return {name: found[name] for name in LEDGER}
+
+    def _with_pending(self, totals: list, pending) -> list:
+        """``totals`` plus the integrals of the ``pending`` step (y, h), added in the order
+        of the forms, as a step adds them."""
+        return list(map(add, totals, self.lti.integrals(*pending).tolist()))
 
     @property
     def integrals_pending(self) -> bool:
@@ -98,9 +118,8 @@ class BeamSubsystem:
 
     def _settle(self):
         """Add the pending step's integrals to the ledger."""
-        y, h = self._pending
+        self._totals = self._with_pending(self._totals, self._pending)
         self._pending = None
-        self.lti.add_integrals(self._ledger, y, h)
 
     # --- equations -------------------------------------------------------------------
     @property
@@ -246,7 +265,7 @@ class BeamSubsystem:
         """``kinematics`` and the voltage (V) and power (W): what an FMU publishes after a
         step, from one evaluation of the base motion and one read of the state."""
         zb, zbd = self.base.motion(self.time)
-        q, qd, v = self._y[:3].tolist()
+        q, qd, v = self._y.tolist()[:3]
         t, be = self._tip
         half_rigid, inertia, half_mass, half_stiffness, half_capacitance = self._energy
         clamp = be * zbd
@@ -278,20 +297,20 @@ class BeamSubsystem:
             return
         if self._pending is not None:
             self._settle()                         # the impulse comes after the last step
-        m, ledger = self.model, self._ledger
+        m, totals, forms = self.model, self._totals, self.lti.form_names
         before = self.zdot
         y = self._y = self._y.copy()       # a snapshot or a view of x may hold the old one
         self._shared = False
         y[QD] += m.tip_gain * impulse / m.mass_q
-        ledger["work_contact"] += impulse * 0.5 * (before + self.zdot)
+        totals[forms.index("work_contact")] += impulse * 0.5 * (before + self.zdot)
         # The root force zb'(M zb'' + I_q q'' - F) has an impulsive part too: q' jumps by
         # T J / m_q, so the clamp transmits (I_q T / m_q - 1) J while moving at zb'. Zero
         # for a point mass on a spring (I_q = m_q, T = 1: base_correction off), mu - 1 for
         # the corrected lumped model, I_1 Phi(L) - 1 ~ 0.57 for the modal one.
         if m.base_excited:
             _, zbd = self.base_motion()
-            ledger["work_base"] += zbd * impulse * (m.base_inertia * m.tip_gain / m.mass_q
-                                                         - 1.0)
+            totals[forms.index("work_base")] += zbd * impulse * (
+                m.base_inertia * m.tip_gain / m.mass_q - 1.0)
 
     def step(self, h: float, force: float = 0.0) -> bool:
         """Advance exactly by h (s) with the tip force ``force`` (N) held over the step.
@@ -309,9 +328,7 @@ class BeamSubsystem:
         if increments is None:
             self._pending = (y, h)
             return True
-        ledger = self._ledger
-        for name, value in zip(lti.form_names, increments):
-            ledger[name] += value
+        self._totals = list(map(add, self._totals, increments))
         return False
 
     # --- saved states ------------------------------------------------------------------
@@ -320,24 +337,24 @@ class BeamSubsystem:
         not written again: the next step copies y): what ``restore`` takes back, in this
         process."""
         self._shared = True
-        return (self.time, self._y, tuple(self._ledger.values()), self._pending,
+        return (self.time, self._y, (tuple(self._totals), self._fixed), self._pending,
                 self.initial_stored, self.base.snapshot())
 
     def restore(self, snapshot: tuple):
         """Take back a ``snapshot`` of this subsystem (or of one with the same model)."""
-        self.time, self._y, ledger, self._pending, self.initial_stored, base = snapshot
+        self.time, self._y, (totals, self._fixed), self._pending, self.initial_stored, base = \
+            snapshot
         self._shared = True
-        self._ledger = dict(zip(LEDGER, ledger))
+        self._totals = list(totals)
         self.base.restore(base)
 
     def state_of(self, snapshot: tuple) -> dict:
         """The JSON form of a ``snapshot`` (Python floats, its pending integrals added):
         ``get_state`` of the subsystem as it was."""
-        time, y, ledger, pending, initial_stored, base = snapshot
-        ledger = dict(zip(LEDGER, ledger))
+        time, y, (totals, fixed), pending, initial_stored, base = snapshot
         if pending is not None:
-            self.lti.add_integrals(ledger, *pending)
-        return {"time": float(time), "x": y[:3].tolist(), "ledger": ledger,
+            totals = self._with_pending(totals, pending)
+        return {"time": float(time), "x": y[:3].tolist(), "ledger": self._ledger_of(totals, fixed),
                 "initial_stored": float(initial_stored), "base": self.base.state_of(base)}
 
     def get_state(self) -> dict:
