@@ -68,6 +68,12 @@ class ExactLTI:
         self._head = self._products[:n]
         self._product_rows = self._products[n:].reshape(len(self.form_names), n)
         self._steps = OrderedDict()      # h -> [P(h), Gram stack or None] (module doc)
+        if self._spectral:
+            # the weights of a new length, computed in place (a view made once: a numpy
+            # call is ~1 us here)
+            values, _, _, sums, _ = self._spectral
+            self._exponentials, self._expm1s = np.empty_like(values), np.empty_like(sums)
+            self._weights = (self._exponentials.view(float), self._expm1s.view(float))
         self._last = (None, None)        # (h, its cache entry) of the last length asked for
 
     @property
@@ -77,8 +83,8 @@ class ExactLTI:
         return self._spectral is not None
 
     def _entry(self, h: float) -> list:
-        """[P(h), its Gram rows (read-only) or None] of a step length, cached (least recently
-        used out): P(h) = [Phi; G_1; ...; G_k], the Gram rows 0 until they are made."""
+        """[P(h), its Gram rows or None] of a step length, cached (least recently used out):
+        P(h) = [Phi; G_1; ...; G_k], the Gram rows 0 until they are made (``_make_grams``)."""
         last, entry = self._last
         if h == last:
             return entry
@@ -92,7 +98,7 @@ class ExactLTI:
                 stack[:n] = self._polynomial(h)
             else:
                 stack[:n], stack[n:] = self._block_matrices(h)
-                entry[1] = _read_only(stack[n:])
+                entry[1] = stack[n:]
             self._steps[h] = entry
             if len(self._steps) > self._CACHE_SIZE:
                 self._steps.popitem(last=False)
@@ -105,43 +111,45 @@ class ExactLTI:
         """Phi(h) in physical coordinates (a read-only view of the cached P(h))."""
         return _read_only(self._entry(h)[0][:self._n])
 
-    def _gram_stack(self, h: float, entry=None) -> np.ndarray:
-        """[G_1; ...; G_k] (k N x N) in physical coordinates (read-only), made into P(h) at
-        the first integral asked for of this length (``entry``: its cache entry)."""
-        entry = entry or self._entry(h)
-        grams = entry[1]
-        if grams is None:
-            n, stack = self._n, entry[0]
-            if self._spectral:
-                self._spectral_grams(h, stack.reshape(-1)[n * n:])
-            else:
-                stack[n:] = self._block_matrices(h)[1]
-            grams = entry[1] = _read_only(stack[n:])
-        return grams
+    def _make_grams(self, h: float, entry: list):
+        """The Gram rows of ``entry`` (of length h) into its P(h), at the first integral
+        asked for of this length."""
+        n, stack = self._n, entry[0]
+        if self._spectral:
+            self._spectral_grams(h, stack.reshape(-1)[n * n:])
+        else:
+            stack[n:] = self._block_matrices(h)[1]
+        entry[1] = stack[n:]
+
+    def _step_matrix(self, h: float) -> np.ndarray:
+        """P(h) with its Gram rows made (the cached array: not to be written)."""
+        entry = self._entry(h)
+        if entry[1] is None:
+            self._make_grams(h, entry)
+        return entry[0]
 
     def step_matrix(self, h: float) -> np.ndarray:
         """P(h) = [Phi; G_1; ...; G_k] in physical coordinates ((k + 1) N x N, a new
         read-only array)."""
-        entry = self._entry(h)
-        self._gram_stack(h, entry)
-        return _read_only(entry[0].copy())
+        return _read_only(self._step_matrix(h).copy())
 
     def _spectral_transition(self, h: float, out: np.ndarray):
         """Phi(h) (flat) into ``out`` from the spectral map: the real part of one complex
         product, as one real product on the complex vector's float view (event location
         asks for many lengths: a new one costs exp, one product and no more)."""
         values, phi_map = self._exponential_map
-        np.dot(np.exp(values * h).view(float), phi_map, out)
+        np.exp(np.multiply(values, h, out=self._exponentials), out=self._exponentials)
+        np.dot(self._weights[0], phi_map, out)
 
     def _spectral_grams(self, h: float, out: np.ndarray):
         """The Gram stack (flat) into ``out`` from the spectral map: one real product of
         expm1(s h) (h where l_i + l_j ~ 0), the weights' 1 / s being part of the map."""
         _, _, stack_map, sums, zero = self._spectral
-        weights = sums * h
-        np.expm1(weights, out=weights)
+        weights = self._expm1s
+        np.expm1(np.multiply(sums, h, out=weights), out=weights)
         if zero.size:
             weights[zero] = h
-        np.dot(weights.view(float), stack_map, out)
+        np.dot(self._weights[1], stack_map, out)
 
     def _block_matrices(self, h: float):
         """(Phi, Gram stack) in physical coordinates from the block exponential (both at
@@ -176,8 +184,8 @@ class ExactLTI:
     def gram(self, h: float, name: str) -> np.ndarray:
         """G(h) of the quadratic form ``name`` in physical coordinates (int y^T Q y dt
         = y(0)^T G y(0))."""
-        i = self.form_names.index(name)
-        return self._gram_stack(h)[i * self._n:(i + 1) * self._n].copy()
+        i, n = self.form_names.index(name), self._n
+        return self._step_matrix(h)[(i + 1) * n:(i + 2) * n].copy()
 
     # Every state and integral comes from one product P(h) y of the same shape, made Gram
     # rows or not (module doc): a BLAS's result for one row may depend on the number of
@@ -208,9 +216,7 @@ class ExactLTI:
         from y(t) = y: (G y reshaped to (k, N)) y."""
         if h == 0.0 or not self.form_names:
             return np.zeros(len(self.form_names))
-        entry = self._entry(h)
-        self._gram_stack(h, entry)
-        entry[0].dot(y, self._products)          # G y, in a buffer seen as (k, N) rows
+        self._step_matrix(h).dot(y, self._products)   # G y, in a buffer seen as (k, N) rows
         return self._product_rows.dot(y)
 
     def advance(self, y: np.ndarray, h: float):
