@@ -67,6 +67,7 @@ class ExactLTI:
         self._products = np.empty(self._stack_shape[0])     # [Phi y; G y] of a step
         self._head = self._products[:n]
         self._product_rows = self._products[n:].reshape(len(self.form_names), n)
+        self._increments = np.empty(len(self.form_names))   # of ``advance_lazily``
         self._steps = OrderedDict()      # h -> [P(h), Gram stack or None] (module doc)
         if self._spectral:
             # the weights of a new length, computed in place (a view made once: a numpy
@@ -209,7 +210,7 @@ class ExactLTI:
         entry[0].dot(y, self._products)          # [Phi y; G y] in one product
         if entry[1] is None:                     # a length whose integrals are not made
             return self._head.copy(), None
-        return self._head.copy(), self._product_rows.dot(y).tolist()
+        return self._head.copy(), self._product_rows.dot(y, self._increments).tolist()
 
     def integrals(self, y: np.ndarray, h: float) -> np.ndarray:
         """int_t^{t+h} y^T Q y dt of each form (order of ``form_names``) along the step
