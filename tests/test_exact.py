@@ -238,7 +238,7 @@ def test_instances_of_one_model_share_only_immutable_parts(make):
     y = np.linspace(-1e-3, 2e-3, first.step_matrix(1e-3).shape[1])
     stepped = first.advance(y, 1e-3)
     assert not second._steps and second._last[0] is None
-    exact._PARTS.clear()
+    exact._parts_of.cache_clear()
     afresh = make().lti
     assert all(vars(afresh)[name] is not vars(first)[name] for name in shared
                if isinstance(vars(first)[name], np.ndarray))     # made again

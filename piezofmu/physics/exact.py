@@ -37,6 +37,7 @@ depends on (M, Q) alone (the balancing, the eigendecomposition, the maps: about 
 made once per process and model and shared, read-only, by its instances (a sweep's
 points, a benchmark's rounds build the same beams again); each keeps its own cache.
 """
+import functools
 from collections import OrderedDict
 
 import numpy as np
@@ -233,8 +234,6 @@ class ExactLTI:
 
 
 _MAX_CONDITION = 1e7   # of the eigenvector matrix, for the spectral evaluation
-_PARTS = OrderedDict()  # the key of an (M, forms) -> its ``_immutable_parts``, per process
-_PARTS_SIZE = 32        # models kept (a sweep's points, a benchmark's rounds)
 
 
 def _immutable_parts(matrix, quadratic_forms) -> dict:
@@ -243,16 +242,17 @@ def _immutable_parts(matrix, quadratic_forms) -> dict:
     (never changed after it is made), so instances share no mutable object. Keyed by the
     bytes of M and of each named form: the same key gives the same bits."""
     matrix = np.asarray(matrix, dtype=float)
-    forms = {name: np.asarray(q, dtype=float) for name, q in quadratic_forms.items()}
-    key = (matrix.shape, matrix.tobytes(), *((name, q.tobytes()) for name, q in forms.items()))
-    parts = _PARTS.get(key)
-    if parts is None:
-        parts = _PARTS[key] = _make_parts(matrix, forms)
-        if len(_PARTS) > _PARTS_SIZE:
-            _PARTS.popitem(last=False)
-    else:
-        _PARTS.move_to_end(key)
-    return parts
+    forms = tuple((name, np.asarray(q, dtype=float).tobytes())
+                  for name, q in quadratic_forms.items())
+    return _parts_of(matrix.shape, matrix.tobytes(), forms)
+
+
+@functools.lru_cache(maxsize=32)    # a sweep's points, a benchmark's rounds; thread-safe
+def _parts_of(shape: tuple, matrix: bytes, forms: tuple) -> dict:
+    """``_immutable_parts`` of M and the forms given by their float bytes (a function of
+    the key alone)."""
+    return _make_parts(np.frombuffer(matrix).reshape(shape),
+                       {name: np.frombuffer(q).reshape(shape) for name, q in forms})
 
 
 def _make_parts(matrix: np.ndarray, forms: dict) -> dict:
