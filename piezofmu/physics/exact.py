@@ -24,15 +24,20 @@ Two ways to evaluate Phi = expm(M h) and G, same results to rounding:
     tries and rolls back never needs the block exponential.
 
 Cost (an FMU steps thousands of times per simulated second, and event location asks for a
-new length at nearly every trial step, then rolls it back): each step length has two real
-matrices in physical coordinates, Phi(h) (N x N) and the Gram stack [G_1; ...; G_k]
-(k N x N), kept in a small cache; the Gram stack is made only when an integral of that
-length is asked for. A step is y(h) = Phi y (one product; ``propagate``); its integrals
-are (G y reshaped to (k, N)) y (``integrals``), the same numbers whenever they are asked
-for. Both are functions of (M, Q, h) alone, so a step's bits do not depend on which
+new length at nearly every trial step, then rolls it back): each step length has one real
+matrix in physical coordinates, P(h) = [Phi(h); G_1; ...; G_k] ((k + 1) N x N), kept in
+a small cache; its Gram rows are made only when an integral of that length is asked for
+(0 until then). A step is one product P y: y(h) = Phi y (``propagate``) and G y, whose
+rows reshaped to (k, N) times y are its integrals (``integrals``), the same numbers
+whenever they are asked for. The product has the same shape whether or not the Gram rows
+are made, and P is a function of (M, Q, h) alone, so a step's bits do not depend on which
 lengths came before (a state restored in another instance steps identically). The
-balancing scale is a power of two: leaving the balanced coordinates changes no bit.
+balancing scale is a power of two: leaving the balanced coordinates changes no bit. What
+depends on (M, Q) alone (the balancing, the eigendecomposition, the maps: about 1.2 ms) is
+made once per process and model and shared, read-only, by its instances (a sweep's
+points, a benchmark's rounds build the same beams again); each keeps its own cache.
 """
+import functools
 from collections import OrderedDict
 
 import numpy as np
@@ -54,50 +59,24 @@ class ExactLTI:
     """
 
     _CACHE_SIZE = 64
-    _MAX_CONDITION = 1e7   # of the eigenvector matrix, for the spectral evaluation
 
     def __init__(self, matrix, quadratic_forms):
-        matrix = np.asarray(matrix, dtype=float)
-        # A diagonal similarity (balancing) equalises row and column norms: states in m,
-        # m/s and V differ by orders of magnitude, and expm is accurate in the norm.
-        _, (scale, _) = matrix_balance(matrix, permute=False, separate=True)
-        self._scale = scale
-        self._matrix = matrix / scale[:, None] * scale[None, :]
-        self._norm = np.linalg.norm(self._matrix, 1)
-        # G is linear in Q: factor each Q to the norm of M so that Q does not inflate the
-        # block exponential's norm (and its cost), and multiply back afterwards.
-        self._forms = {}
-        for name, q in quadratic_forms.items():
-            qs = np.asarray(q, dtype=float) * scale[:, None] * scale[None, :]
-            factor = np.linalg.norm(qs, 1) / max(self._norm, 1e-300) or 1.0
-            self._forms[name] = (qs / factor, factor)
-        self.form_names = tuple(self._forms)
-        n = self._n = self._matrix.shape[0]
-        self._products = np.empty(len(self._forms) * n)     # G y of ``integrals``
-        self._product_rows = self._products.reshape(len(self._forms), n)
-        # Phi and y^T G y in physical coordinates: Phi_ij s_i / s_j, G_ij / (s_i s_j)
-        self._to_physical = np.concatenate(
-            (scale[:, None] / scale[None, :],
-             np.broadcast_to(1.0 / (scale[:, None] * scale[None, :]),
-                             (len(self._forms), n, n)).reshape(-1, n)))
-        # the Van Loan blocks [[-M^T, Q_i], [0, M]] of unit length (``_block_propagator``)
-        self._van_loan = np.zeros((len(self._forms), 2 * n, 2 * n))
-        self._van_loan[:, :n, :n] = -self._matrix.T
-        self._van_loan[:, n:, n:] = self._matrix
-        self._van_loan[:, :n, n:] = np.array([q for q, _ in self._forms.values()]).reshape(-1, n, n)
-        self._factors = np.array([f for _, f in self._forms.values()]).reshape(-1, 1, 1)
-        self._steps = OrderedDict()      # h -> [Phi(h), Gram stack or None] (module doc)
-        self._last = (None, None, None)  # (h, Phi(h), its cache entry) of the last step
-        self._last_gram = (None, None)   # (h, Gram stack) of the last integrals
-        self._spectral = self._polynomial = None
-        values, vectors = np.linalg.eig(self._matrix)
-        if np.linalg.cond(vectors) < self._MAX_CONDITION:
-            self._spectral = self._spectral_maps(values, vectors)
-            self._exponential_map = self._spectral[:2]
-        else:
-            self._polynomial = PolynomialInputTransition.from_matrix(
-                self._matrix, scale, self._MAX_CONDITION)
-        self._square, self._stack_shape = (n, n), (len(self._forms) * n, n)
+        # the immutable parts, shared with every instance of the same (M, forms); then the
+        # per-instance caches and buffers
+        vars(self).update(_immutable_parts(matrix, quadratic_forms))
+        n = self._n
+        self._products = np.empty(self._stack_shape[0])     # [Phi y; G y] of a step
+        self._head = self._products[:n]
+        self._product_rows = self._products[n:].reshape(len(self.form_names), n)
+        self._increments = np.empty(len(self.form_names))   # of ``advance_lazily``
+        self._steps = OrderedDict()      # h -> [P(h), Gram stack or None] (module doc)
+        if self._spectral:
+            # the weights of a new length, computed in place (a view made once: a numpy
+            # call is ~1 us here)
+            values, _, _, sums, _ = self._spectral
+            self._exponentials, self._expm1s = np.empty_like(values), np.empty_like(sums)
+            self._weights = (self._exponentials.view(float), self._expm1s.view(float))
+        self._last = (None, None)        # (h, its cache entry) of the last length asked for
 
     @property
     def spectral(self) -> bool:
@@ -105,104 +84,81 @@ class ExactLTI:
         exponential, Phi from it too or, for a polynomial input, from ``polynomial_input``."""
         return self._spectral is not None
 
-    def _spectral_maps(self, values, vectors):
-        """The linear maps from exp(l h) and the weights to P(h) (module doc), in physical
-        coordinates y = s y_b: Phi_ij = sum_m s_i V_im e_m (V^-1)_mj / s_j, and
-        G_ab = sum_ij R_ia R_jb (V^T Q V)_ij w_ij with R = V^-1 / s, symmetrised in (a, b)."""
-        n, scale = self._n, self._scale
-        left, right = vectors * scale[:, None], np.linalg.inv(vectors) / scale[None, :]
-        phi_map = np.einsum("im,mj->mij", left, right).reshape(n, n * n)
-        gram_map = np.einsum("ia,jb->ijab", right, right)
-        gram_map = (0.5 * (gram_map + gram_map.transpose(0, 1, 3, 2))).reshape(n * n, n * n)
-        # the forms in modal coordinates, their normalising factors multiplied back
-        forms = np.array([factor * (vectors.T @ q @ vectors)
-                          for q, factor in self._forms.values()]).reshape(-1, n * n)
-        sums = (values[:, None] + values[None, :]).ravel()
-        # the weights (exp(s h) - 1) / s = h (1 + s h / 2 + ...): h itself where |s| h is
-        # far below rounding for any step (a damping of 1e-323 would overflow 1 / s)
-        zero = np.abs(sums) < _NEGLIGIBLE_RATE
-        # G_k = Re(sum_ij w_ij forms_kij gram_map_ij) with w = expm1(s h) / s: the forms and
-        # the 1 / s folded into one map of expm1(s h) (h where s ~ 0) to the whole stack
-        scaled = forms * (1.0 / np.where(zero, 1.0, sums))     # 1 / 1 where s ~ 0
-        stack_map = (scaled.T[:, :, None] * gram_map[:, None, :]).reshape(n * n, -1)
-        return (values, real_part_map(phi_map), real_part_map(stack_map), sums,
-                np.flatnonzero(zero))
-
     def _entry(self, h: float) -> list:
-        """[Phi(h), Gram stack or None] of a step length, cached (least recently used out)."""
+        """[P(h), its Gram rows or None] of a step length, cached (least recently used out):
+        P(h) = [Phi; G_1; ...; G_k], the Gram rows 0 until they are made (``_make_grams``)."""
+        last, entry = self._last
+        if h == last:
+            return entry
         entry = self._steps.get(h)
         if entry is None:
+            n, stack = self._n, np.zeros(self._stack_shape)
+            entry = [stack, None]
             if self._spectral:
-                entry = [self._spectral_transition(h), None]
+                self._spectral_transition(h, stack.reshape(-1)[:n * n])
             elif self._polynomial:
-                entry = [self._polynomial(h), None]
+                stack[:n] = self._polynomial(h)
             else:
-                entry = [*self._block_matrices(h)]
+                stack[:n], stack[n:] = self._block_matrices(h)
+                entry[1] = stack[n:]
             self._steps[h] = entry
             if len(self._steps) > self._CACHE_SIZE:
                 self._steps.popitem(last=False)
         else:
             self._steps.move_to_end(h)
+        self._last = (h, entry)
         return entry
 
     def _transition_matrix(self, h: float) -> np.ndarray:
-        """Phi(h) in physical coordinates (read-only, cached)."""
-        if h == self._last[0]:
-            return self._last[1]
-        entry = self._entry(h)
-        self._last = (h, entry[0], entry)
-        return entry[0]
+        """Phi(h) in physical coordinates (a read-only view of the cached P(h))."""
+        return _read_only(self._entry(h)[0][:self._n])
 
-    def _gram_stack(self, h: float) -> np.ndarray:
-        """[G_1; ...; G_k] (k N x N) in physical coordinates (read-only), made at the first
-        integral asked for of this length (the callers on the hot paths have looked at
-        ``_last_gram`` already)."""
-        # the pending integrals of an FMU are of its last step: no second cache look-up
-        last, _, entry = self._last
-        if h != last:
-            entry = self._entry(h)
-        grams = entry[1]
-        if grams is None:
-            grams = entry[1] = (self._spectral_grams(h) if self._spectral
-                                else self._block_matrices(h)[1])
-        self._last_gram = (h, grams)
-        return grams
+    def _make_grams(self, h: float, entry: list):
+        """The Gram rows of ``entry`` (of length h) into its P(h), at the first integral
+        asked for of this length."""
+        n, stack = self._n, entry[0]
+        if self._spectral:
+            self._spectral_grams(h, stack.reshape(-1)[n * n:])
+        else:
+            stack[n:] = self._block_matrices(h)[1]
+        entry[1] = stack[n:]
+
+    def _step_matrix(self, h: float) -> np.ndarray:
+        """P(h) with its Gram rows made (the cached array: not to be written)."""
+        entry = self._entry(h)
+        if entry[1] is None:
+            self._make_grams(h, entry)
+        return entry[0]
 
     def step_matrix(self, h: float) -> np.ndarray:
         """P(h) = [Phi; G_1; ...; G_k] in physical coordinates ((k + 1) N x N, a new
         read-only array)."""
-        return _read_only(np.concatenate((self._transition_matrix(h), self._gram_stack(h))))
+        return _read_only(self._step_matrix(h).copy())
 
-    def _spectral_transition(self, h: float) -> np.ndarray:
-        """Phi(h) from the spectral map: the real part of one complex product, as one real
-        product on the complex vector's float view (event location asks for many lengths:
-        a new one costs exp, one product and no more)."""
+    def _spectral_transition(self, h: float, out: np.ndarray):
+        """Phi(h) (flat) into ``out`` from the spectral map: the real part of one complex
+        product, as one real product on the complex vector's float view (event location
+        asks for many lengths: a new one costs exp, one product and no more)."""
         values, phi_map = self._exponential_map
-        phi = np.dot(np.exp(values * h).view(float), phi_map)
-        phi.shape = self._square
-        phi.flags.writeable = False
-        return phi
+        np.exp(np.multiply(values, h, out=self._exponentials), out=self._exponentials)
+        np.dot(self._weights[0], phi_map, out)
 
-    def _spectral_grams(self, h: float) -> np.ndarray:
-        """The Gram stack from the spectral map: one real product of expm1(s h) (h where
-        l_i + l_j ~ 0), the weights' 1 / s being part of the map."""
+    def _spectral_grams(self, h: float, out: np.ndarray):
+        """The Gram stack (flat) into ``out`` from the spectral map: one real product of
+        expm1(s h) (h where l_i + l_j ~ 0), the weights' 1 / s being part of the map."""
         _, _, stack_map, sums, zero = self._spectral
-        weights = sums * h
-        np.expm1(weights, out=weights)
+        weights = self._expm1s
+        np.expm1(np.multiply(sums, h, out=weights), out=weights)
         if zero.size:
             weights[zero] = h
-        grams = np.dot(weights.view(float), stack_map)
-        grams.shape = self._stack_shape
-        grams.flags.writeable = False
-        return grams
+        np.dot(self._weights[1], stack_map, out)
 
     def _block_matrices(self, h: float):
         """(Phi, Gram stack) in physical coordinates from the block exponential (both at
         once: one computation gives them)."""
         phi, grams = self._block_propagator(h)
         n, physical = self._n, self._to_physical
-        return (_read_only(phi * physical[:n]),
-                _read_only(grams.reshape(-1, n) * physical[n:]))
+        return phi * physical[:n], grams.reshape(-1, n) * physical[n:]
 
     def _block_propagator(self, h: float):
         """(Phi, (k, N, N) stack of G) of a step h in balanced coordinates: one (stacked)
@@ -211,7 +167,7 @@ class ExactLTI:
         n = self._n
         doublings = max(0, int(np.ceil(np.log2(max(self._norm * h, 1e-300)))))
         h0 = h / 2.0**doublings
-        if not self._forms:
+        if not self.form_names:
             phi, grams = expm(self._matrix * h0), np.zeros((0, n, n))
         else:
             # each block times h0: the same bits as scaling M and Q_i apart (-M^T exact)
@@ -230,54 +186,40 @@ class ExactLTI:
     def gram(self, h: float, name: str) -> np.ndarray:
         """G(h) of the quadratic form ``name`` in physical coordinates (int y^T Q y dt
         = y(0)^T G y(0))."""
-        i = self.form_names.index(name)
-        return self._gram_stack(h)[i * self._n:(i + 1) * self._n].copy()
+        i, n = self.form_names.index(name), self._n
+        return self._step_matrix(h)[(i + 1) * n:(i + 2) * n].copy()
 
+    # Every state and integral comes from one product P(h) y of the same shape, made Gram
+    # rows or not (module doc): a BLAS's result for one row may depend on the number of
+    # rows, so a product of Phi alone could differ in the last bit.
     def propagate(self, y: np.ndarray, h: float) -> np.ndarray:
-        """y(t+h) of a float array y(t), h (s): one matrix-vector product (a new array)."""
-        if h == self._last[0]:
-            return self._last[1].dot(y)
+        """y(t+h) of a float array y(t), h (s): Phi y (a new array)."""
         if h == 0.0:
             return np.array(y, dtype=float)
-        return self._transition_matrix(h).dot(y)
+        self._entry(h)[0].dot(y, self._products)
+        return self._head.copy()
 
     def advance_lazily(self, y: np.ndarray, h: float):
         """(y(t+h), the integrals as Python floats, or None where the Gram stack of h is not
         made yet: ``integrals(y, h)`` gives them later, the same numbers). The step of an
         FMU: a length met before adds its integrals at once, a new one waits."""
-        last, phi, entry = self._last
+        last, entry = self._last
         if h != last:
             if h == 0.0:
                 return np.array(y, dtype=float), None
-            entry = self._entry(h)              # ``_transition_matrix`` inlined: hot
-            phi = entry[0]
-            self._last = (h, phi, entry)
-        y1 = phi.dot(y)
-        last, grams = self._last_gram
-        if h != last:
-            grams = entry[1]
-            if grams is None:                    # a length whose integrals are not made
-                return y1, None
-            self._last_gram = (h, grams)         # made before (lengths alternate): add now
-        grams.dot(y, self._products)             # as ``integrals``
-        return y1, self._product_rows.dot(y).tolist()
+            entry = self._entry(h)
+        entry[0].dot(y, self._products)          # [Phi y; G y] in one product
+        if entry[1] is None:                     # a length whose integrals are not made
+            return self._head.copy(), None
+        return self._head.copy(), self._product_rows.dot(y, self._increments).tolist()
 
     def integrals(self, y: np.ndarray, h: float) -> np.ndarray:
         """int_t^{t+h} y^T Q y dt of each form (order of ``form_names``) along the step
         from y(t) = y: (G y reshaped to (k, N)) y."""
-        last, grams = self._last_gram
-        if h != last:
-            if h == 0.0 or not self.form_names:
-                return np.zeros(len(self.form_names))
-            grams = self._gram_stack(h)
-        grams.dot(y, self._products)             # G y, into a buffer seen as (k, N) rows
+        if h == 0.0 or not self.form_names:
+            return np.zeros(len(self.form_names))
+        self._step_matrix(h).dot(y, self._products)   # G y, in a buffer seen as (k, N) rows
         return self._product_rows.dot(y)
-
-    def add_integrals(self, ledger: dict, y: np.ndarray, h: float):
-        """ledger[name] += ``integrals(y, h)`` (the same numbers, added in the order of
-        ``form_names``): the pending step of an FMU, settled in one call."""
-        for name, value in zip(self.form_names, self.integrals(y, h).tolist()):
-            ledger[name] += value
 
     def advance(self, y: np.ndarray, h: float):
         """Advance y (a float array) by h (s): (y(t+h), array of int_t^{t+h} y^T Q y dt in
@@ -289,6 +231,96 @@ class ExactLTI:
         y = np.asarray(y, dtype=float)
         y1, increments = self.advance(y, h)
         return y1, dict(zip(self.form_names, increments.tolist()))
+
+
+_MAX_CONDITION = 1e7   # of the eigenvector matrix, for the spectral evaluation
+
+
+def _immutable_parts(matrix, quadratic_forms) -> dict:
+    """ExactLTI's attributes that depend on (M, forms) alone (about 1.2 ms to make), made
+    once per process and model: read-only arrays, tuples and a ``PolynomialInputTransition``
+    (never changed after it is made), so instances share no mutable object. Keyed by the
+    bytes of M and of each named form: the same key gives the same bits."""
+    matrix = np.asarray(matrix, dtype=float)
+    forms = tuple((name, np.asarray(q, dtype=float).tobytes())
+                  for name, q in quadratic_forms.items())
+    return _parts_of(matrix.shape, matrix.tobytes(), forms)
+
+
+@functools.lru_cache(maxsize=32)    # a sweep's points, a benchmark's rounds; thread-safe
+def _parts_of(shape: tuple, matrix: bytes, forms: tuple) -> dict:
+    """``_immutable_parts`` of M and the forms given by their float bytes (a function of
+    the key alone)."""
+    return _make_parts(np.frombuffer(matrix).reshape(shape),
+                       {name: np.frombuffer(q).reshape(shape) for name, q in forms})
+
+
+def _make_parts(matrix: np.ndarray, forms: dict) -> dict:
+    """``_immutable_parts`` of a float M and {name: float Q}."""
+    # A diagonal similarity (balancing) equalises row and column norms: states in m,
+    # m/s and V differ by orders of magnitude, and expm is accurate in the norm.
+    _, (scale, _) = matrix_balance(matrix, permute=False, separate=True)
+    balanced = matrix / scale[:, None] * scale[None, :]
+    norm = np.linalg.norm(balanced, 1)
+    # G is linear in Q: factor each Q to the norm of M so that Q does not inflate the
+    # block exponential's norm (and its cost), and multiply back afterwards.
+    scaled = []
+    for q in forms.values():
+        qs = q * scale[:, None] * scale[None, :]
+        factor = np.linalg.norm(qs, 1) / max(norm, 1e-300) or 1.0
+        scaled.append((qs / factor, factor))
+    n, k = balanced.shape[0], len(scaled)
+    # the Van Loan blocks [[-M^T, Q_i], [0, M]] of unit length (``_block_propagator``)
+    van_loan = np.zeros((k, 2 * n, 2 * n))
+    van_loan[:, :n, :n] = -balanced.T
+    van_loan[:, n:, n:] = balanced
+    van_loan[:, :n, n:] = np.array([q for q, _ in scaled]).reshape(-1, n, n)
+    parts = {
+        "form_names": tuple(forms), "_n": n, "_norm": norm, "_matrix": balanced,
+        "_scale": scale, "_van_loan": van_loan,
+        "_factors": np.array([f for _, f in scaled]).reshape(-1, 1, 1),
+        # Phi and y^T G y in physical coordinates: Phi_ij s_i / s_j, G_ij / (s_i s_j)
+        "_to_physical": np.concatenate(
+            (scale[:, None] / scale[None, :],
+             np.broadcast_to(1.0 / (scale[:, None] * scale[None, :]), (k, n, n)).reshape(-1, n))),
+        "_spectral": None, "_polynomial": None, "_exponential_map": None,
+        "_stack_shape": ((k + 1) * n, n)}
+    values, vectors = np.linalg.eig(balanced)
+    if np.linalg.cond(vectors) < _MAX_CONDITION:
+        spectral = parts["_spectral"] = _spectral_maps(values, vectors, scale, scaled)
+        parts["_exponential_map"] = spectral[:2]
+    else:
+        parts["_polynomial"] = PolynomialInputTransition.from_matrix(
+            balanced, scale, _MAX_CONDITION)
+    for value in (*parts.values(), *(parts["_spectral"] or ())):
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return parts
+
+
+def _spectral_maps(values, vectors, scale, forms) -> tuple:
+    """The linear maps from exp(l h) and the weights to P(h) (module doc), in physical
+    coordinates y = s y_b: Phi_ij = sum_m s_i V_im e_m (V^-1)_mj / s_j, and
+    G_ab = sum_ij R_ia R_jb (V^T Q V)_ij w_ij with R = V^-1 / s, symmetrised in (a, b);
+    ``forms``: [(balanced Q / factor, factor)]."""
+    n = len(values)
+    left, right = vectors * scale[:, None], np.linalg.inv(vectors) / scale[None, :]
+    phi_map = np.einsum("im,mj->mij", left, right).reshape(n, n * n)
+    gram_map = np.einsum("ia,jb->ijab", right, right)
+    gram_map = (0.5 * (gram_map + gram_map.transpose(0, 1, 3, 2))).reshape(n * n, n * n)
+    # the forms in modal coordinates, their normalising factors multiplied back
+    modal = np.array([factor * (vectors.T @ q @ vectors)
+                      for q, factor in forms]).reshape(-1, n * n)
+    sums = (values[:, None] + values[None, :]).ravel()
+    # the weights (exp(s h) - 1) / s = h (1 + s h / 2 + ...): h itself where |s| h is
+    # far below rounding for any step (a damping of 1e-323 would overflow 1 / s)
+    zero = np.abs(sums) < _NEGLIGIBLE_RATE
+    # G_k = Re(sum_ij w_ij forms_kij gram_map_ij) with w = expm1(s h) / s: the forms and
+    # the 1 / s folded into one map of expm1(s h) (h where s ~ 0) to the whole stack
+    weighted = modal * (1.0 / np.where(zero, 1.0, sums))     # 1 / 1 where s ~ 0
+    stack_map = (weighted.T[:, :, None] * gram_map[:, None, :]).reshape(n * n, -1)
+    return (values, real_part_map(phi_map), real_part_map(stack_map), sums,
+            np.flatnonzero(zero))
 
 
 def _read_only(matrix: np.ndarray) -> np.ndarray:
