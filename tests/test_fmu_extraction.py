@@ -298,3 +298,46 @@ def test_a_read_only_cache_is_used_as_it_is(tmp_path, fmu_dir, monkeypatch):
 
 def _missing_any(folder: Path) -> bool:
     return not all((folder / f"{name}.fmu").is_file() for name in cache.fmu_build.FMUS)
+
+
+def test_a_just_written_fmu_is_read_and_hashed_once_per_check(tmp_path, fmu_dir, monkeypatch):
+    """An FMU file changed in the last SETTLED_S seconds (its digest is not kept): a check
+    reads and hashes it once, the bytes it tests being those it hashed; a broken one fails."""
+    import hashlib
+    import types
+    from piezofmu.packaging import versions
+    hashed = []
+
+    def sha256(data):
+        hashed.append(len(data))
+        return hashlib.sha256(data)
+    monkeypatch.setattr(versions, "hashlib", types.SimpleNamespace(sha256=sha256))
+    monkeypatch.setattr(cache, "_verified", set())
+    fmu = _managed_copy(fmu_dir, tmp_path / "fmus")
+    assert not versions.settled(versions.file_version(fmu))
+    assert cache.fmu_is_usable(fmu)
+    assert hashed == [fmu.stat().st_size]
+    broken = bytearray(fmu.read_bytes())
+    broken[len(broken) // 3] ^= 0xFF
+    fmu.write_bytes(bytes(broken))
+    hashed.clear()
+    assert not cache.fmu_is_usable(fmu)
+    assert hashed == [len(broken)]
+
+
+def test_the_folder_of_piezofmu_fmu_dir_is_not_held(tmp_path, fmu_dir, monkeypatch):
+    """$PIEZOFMU_FMU_DIR outside the per-source-hash cache: no build removes it, so a
+    process that uses it takes no in-use lock there (nothing would ever test it)."""
+    folder = tmp_path / "fmus"
+    for name in cache.fmu_build.FMUS:
+        _copy_fmu(fmu_dir, folder, name)
+    monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(folder))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setattr(cache, "_held", {})
+    assert ensure_fmus() == folder
+    assert not (folder / cache.IN_USE).exists() and cache._held == {folder: None}
+    inside = cache._cache_root() / "0123456789ab"   # in the cache: removable, so held
+    monkeypatch.setenv("PIEZOFMU_FMU_DIR", str(inside))
+    for name in cache.fmu_build.FMUS:
+        _copy_fmu(fmu_dir, inside, name)
+    assert ensure_fmus() == inside and cache._held[inside] is not None

@@ -22,6 +22,7 @@ kept: such a process may still run from it. A process never removes a folder it 
 itself (on NFS flock is per process, so its own lock would not stop it, and reopening the
 lock file would drop its hold).
 """
+import io
 import os
 import re
 import shutil
@@ -31,7 +32,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from . import build as fmu_build
-from .versions import file_digest
+from .versions import file_content, file_digest, known_digest
 
 try:
     import fcntl
@@ -52,9 +53,14 @@ def fmu_cache_dir() -> Path:
     """Where built FMUs are kept: $PIEZOFMU_FMU_DIR, else a per-source-hash user cache."""
     if os.environ.get("PIEZOFMU_FMU_DIR"):
         return Path(os.environ["PIEZOFMU_FMU_DIR"])
+    return _cache_root() / fmu_build.source_hash()
+
+
+def _cache_root() -> Path:
+    """The per-source-hash cache's folder (its folders are the builds of each hash)."""
     base = os.environ.get("XDG_CACHE_HOME")        # (the home folder only if unset)
     base = Path(base) if base is not None else Path.home() / ".cache"
-    return base / "piezofmu" / "fmus" / fmu_build.source_hash()
+    return base / "piezofmu" / "fmus"
 
 
 _verified: set = set()      # digests of the FMU files found whole in this process (a
@@ -62,18 +68,21 @@ _verified: set = set()      # digests of the FMU files found whole in this proce
 
 
 def fmu_is_usable(path: Path) -> bool:
-    """Is ``path`` a whole FMU archive (every member's CRC right, a model description)?"""
+    """Is ``path`` a whole FMU archive (every member's CRC right, a model description)?
+    The bytes checked are the bytes hashed: read and hashed once."""
     try:
-        digest = file_digest(path)
+        if known_digest(path) in _verified:
+            return True
+        content, digest = file_content(path)
         if digest in _verified:
             return True
-        with zipfile.ZipFile(path) as archive:
+        with zipfile.ZipFile(io.BytesIO(content)) as archive:
             whole = ("modelDescription.xml" in archive.namelist()
                      and archive.testzip() is None)
-        if whole and file_digest(path) == digest:     # the checked bytes were the hashed
-            _verified.add(digest)
     except (OSError, zipfile.BadZipFile, EOFError, ValueError, zlib.error):
         return False
+    if whole:
+        _verified.add(digest)
     return whole
 
 
@@ -161,11 +170,9 @@ def _hold(folder: Path):
 
 def _in_cache(folder: Path) -> bool:
     """Is ``folder`` one of the per-source-hash cache's folders (which a build of other
-    sources removes unless a process holds it)?"""
-    if os.environ.get("PIEZOFMU_FMU_DIR"):
-        return False
+    sources removes unless a process holds it), whatever $PIEZOFMU_FMU_DIR says?"""
     try:
-        return folder.resolve().parent == fmu_cache_dir().parent.resolve()
+        return folder.resolve().parent == _cache_root().resolve()
     except OSError:
         return False
 
@@ -203,15 +210,14 @@ def _remove_unused(folder: Path):
 
 def use_folder(fmu_dir: Path | None = None) -> Path:
     """The FMU folder ``fmu_dir`` (default: the cache's), held in use by this process for
-    its life where it is the cache's (``_hold``), so that no build of other sources removes
-    it; nothing is built."""
-    default = not fmu_dir
+    its life where it is a folder of the per-source-hash cache (``_hold``), so that no
+    build of other sources removes it; nothing is built."""
     fmu_dir = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
     if fmu_dir not in _held:
-        if default or _in_cache(fmu_dir):   # by its path: a sweep's or Dask's workers
+        if _in_cache(fmu_dir):  # by default, or by its path: a sweep's or Dask's workers
             _hold(fmu_dir)  # a cache made before the persistent extractions gets them too
-        else:
-            _held[fmu_dir] = None           # a folder of the user's: never removed
+        else:           # $PIEZOFMU_FMU_DIR or a folder of the user's: never removed
+            _held[fmu_dir] = None
     return fmu_dir
 
 

@@ -31,11 +31,20 @@ def settled(version: tuple) -> bool:
 
 def file_digest(path) -> str:
     """SHA-256 (hex) of the file's content: read once per settled version and process."""
+    return known_digest(path) or file_content(path)[1]
+
+
+def known_digest(path) -> str | None:
+    """The digest kept for the file's current version, None if it is not known yet."""
+    return _digests.get(file_version(path))
+
+
+def file_content(path) -> tuple:
+    """(the file's bytes, their SHA-256 hex), the digest kept for a settled version."""
     version = file_version(path)
-    digest = _digests.get(version)
-    if digest is None:
-        with open(path, "rb") as handle:
-            digest = hashlib.sha256(handle.read()).hexdigest()
-        if settled(version):
-            _digests[version] = digest
-    return digest
+    with open(path, "rb") as handle:
+        content = handle.read()
+    digest = hashlib.sha256(content).hexdigest()
+    if settled(version):
+        _digests[version] = digest
+    return content, digest
