@@ -21,25 +21,30 @@ def best_of_interleaved(runs, *fns):
 def best_batch_us(parts, batch: int, repeat: int) -> list:
     """The best mean time (us) over ``repeat`` batches of ``batch`` rounds (on a shared
     machine the best batch is the least disturbed) of a round, one call of each of
-    ``parts`` in turn: [each call timed alone, ..., the whole round]. With one part there is
-    no clock inside the round, and both figures are the call's."""
-    clock, alone = time.perf_counter, len(parts) == 1
-    best = [float("inf")] * (len(parts) + 1)
+    ``parts`` in turn: [each call timed alone, ..., the whole round]. The whole round is
+    timed in batches of its own, with no clock inside; each call between two clock reads,
+    less what such a pair of reads costs with nothing between (timed in the same batch),
+    so that the figures are the calls'. With one part both figures are the whole round's."""
+    clock, best = time.perf_counter, [float("inf")] * (len(parts) + 1)
     for _ in range(repeat):
-        totals = [0.0] * (len(parts) + 1)
         start = clock()
         for _ in range(batch):
-            if alone:
-                parts[0]()
-                continue
+            for part in parts:
+                part()
+        best[-1] = min(best[-1], (clock() - start) / batch)
+        if len(parts) == 1:
+            continue
+        totals = [0.0] * (len(parts) + 1)       # the last: the pair of clock reads alone
+        for _ in range(batch):
             for i, part in enumerate(parts):
                 before = clock()
                 part()
                 totals[i] += clock() - before
-        totals[-1] = clock() - start
-        if alone:
-            totals[0] = totals[-1]
-        best = [min(b, t / batch) for b, t in zip(best, totals)]
+            before = clock()
+            totals[-1] += clock() - before
+        best[:-1] = [min(b, (t - totals[-1]) / batch) for b, t in zip(best, totals[:-1])]
+    if len(parts) == 1:
+        best[0] = best[-1]
     return [1e6 * b for b in best]
 
 
