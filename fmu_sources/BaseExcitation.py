@@ -6,7 +6,7 @@ acceleration's time derivative through fmi2GetRealOutputDerivatives (so that a h
 pass a_base on as a first-order hold to the beams' input a_base), the instantaneous
 frequency and the next time the acceleration's rate jumps. No inputs; the state is the time.
 """
-from piezofmu.fmi.derivatives import InterpolatingSlave as Fmi2Slave  # see its docstring
+from piezofmu.fmi.derivatives import InterpolatingSlave
 from piezofmu.fmi.variables import BASE_EXCITATION, OUTPUT_DERIVATIVES
 from piezofmu.physics.excitation import motion_from
 
@@ -14,12 +14,10 @@ _NO_BREAKPOINT = 1e300
 _DERIVATIVE_OF = OUTPUT_DERIVATIVES["BaseExcitation"]
 
 
-class BaseExcitation(Fmi2Slave):
+class BaseExcitation(InterpolatingSlave):
     description = "Base motion: sine, chirp, measured record or band-limited random"
     VARIABLES = BASE_EXCITATION
 
-    # pythonfmu 0.7's library crashes on the second instantiation of a slave whose
-    # __init__ is inherited from another module (seen here); defining it here avoids that.
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.time = 0.0

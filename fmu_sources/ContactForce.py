@@ -34,8 +34,8 @@ saved), not at every set (``piezofmu.fmi.feedthrough``): once per communication 
 instead of twice.
 """
 from piezofmu.fmi.feedthrough import OutputsOnRead
-from piezofmu.fmi.slave_support import FmiSlave as Fmi2Slave, bool_param  # the loader
-from piezofmu.fmi.variables import CONTACT_FORCE        # looks for "class X(Fmi2Slave)"
+from piezofmu.fmi.slave_support import FmiSlave, bool_param
+from piezofmu.fmi.variables import CONTACT_FORCE
 from piezofmu.physics import CompliantContact, ContactPoint
 from piezofmu.physics.checks import non_negative
 
@@ -43,7 +43,7 @@ _PARAMETERS = ("stiffness", "exponent", "restitution", "rest_gap", "min_approach
 _EVOLVING = ("time", "input_time", "last_step", "latched")
 
 
-class ContactForce(OutputsOnRead, Fmi2Slave):
+class ContactForce(OutputsOnRead, FmiSlave):
     description = "Compliant Hunt-Crossley contact between the driving and the piezo tip"
     VARIABLES = CONTACT_FORCE
 

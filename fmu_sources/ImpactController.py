@@ -9,7 +9,7 @@ soon as it is set (computed when they are next read or the state is saved,
 them twice); with a_base the outputs follow
 the integrated base at each doStep.
 """
-from piezofmu.fmi.derivatives import InterpolatingSlave as Fmi2Slave  # see its docstring
+from piezofmu.fmi.derivatives import InterpolatingSlave
 from piezofmu.fmi.feedthrough import OutputsOnRead
 from piezofmu.fmi.slave_support import bool_param
 from piezofmu.fmi.variables import IMPACT_CONTROLLER
@@ -19,13 +19,11 @@ _GEOMETRY = ("pinion_radius", "crank_radius", "rod_length", "crank_offset",
              "crank_angle_at_rest", "lever_gain", "engage_offset")
 
 
-class ImpactController(OutputsOnRead, Fmi2Slave):
+class ImpactController(OutputsOnRead, InterpolatingSlave):
     description = "Rack-pinion and in-line slider crank that gates the impacts"
     VARIABLES = IMPACT_CONTROLLER
     INTERPOLATED = ("a_base",)
 
-    # pythonfmu 0.7's library crashes on the second instantiation of a slave whose
-    # __init__ is inherited from another module (seen here); defining it here avoids that.
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.base = None        # ExternalBase with external_base, else None

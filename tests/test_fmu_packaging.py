@@ -471,3 +471,46 @@ def test_c_host_needs_libpython_preloaded(fmu_dir, tmp_path):
     assert "setReal 0" in out and "enter 0" in out, out
     assert re.search(r"log 3: .*mass must be > 0 \(allowed range \(0, inf\)\)", out), out
     assert f"exit {FMI2_ERROR}" in out, out
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_script_pythonfmu_runs_at_every_instantiation_is_two_lines(fmu_dir, name):
+    """pythonfmu compiles and runs the script named in slavemodule.txt again at every
+    fmi2Instantiate: it only imports the model class from its own module (the model's
+    code, fmu_sources/<name>.py, is compiled once per process)."""
+    with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as archive:
+        module = archive.read("resources/slavemodule.txt").decode()
+        loader = archive.read(f"resources/{module}.py").decode()
+        model = archive.read(f"resources/{module.replace('_', '_model_', 1)}.py").decode()
+    assert module == slave_module_name(name)
+    assert loader.splitlines() == [
+        f"from {name}_model_{module.rsplit('_', 1)[1]} import {name}",
+        f"from {bundled_package(fmu_dir / f'{name}.fmu')}.fmi.slave_support import "
+        "hold_namespace; hold_namespace(globals())"]
+    assert f"class {name}(" in model and "from piezofmu." not in model
+
+
+_REINSTANTIATE = """
+import gc, sys
+from piezofmu.cosim.instance import FmuInstance
+fmu, name, module = sys.argv[1:]
+counts = []
+for i in range(12):
+    FmuInstance(fmu, f"i{i}").close()
+    gc.collect()        # what the script's runs left behind is freed
+    counts.append(sys.getrefcount(vars(sys.modules[module])))
+print(counts)
+"""
+
+
+@pytest.mark.parametrize("name", ["DrivingBeam", "ContactForce"])
+def test_many_instantiations_keep_the_scripts_namespace(fmu_dir, name):
+    """pythonfmu drops a reference to the script module's dict after every run of the
+    script that it never took; the script gives it one each time (hold_namespace), so the
+    dict's count stays put and the process does not crash at the second instantiation."""
+    done = subprocess.run([sys.executable, "-c", _REINSTANTIATE, str(fmu_dir / f"{name}.fmu"),
+                           name, slave_module_name(name)], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert done.returncode == 0, done.stderr
+    counts = json.loads(done.stdout.strip().splitlines()[-1])
+    assert len(set(counts)) == 1, counts

@@ -142,8 +142,7 @@ class DerivativeChannel:
 
 
 class InterpolatingSlave(DerivativeChannel, FmiSlave):
-    """An Fmi2Slave with the derivative channel. FMU scripts import it as ``Fmi2Slave``:
-    pythonfmu's loader finds the model class by the text ``class X(Fmi2Slave)``."""
+    """An FmiSlave with the derivative channel."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -400,6 +400,16 @@ def _one_path_entry(folder):
         sys.path.remove(folder)
 
 
+_namespaces = []    # one reference per run of an FMU's loader script (hold_namespace)
+
+
+def hold_namespace(namespace: dict):
+    """Called by an FMU's loader script each time it runs (``packaging/build.py``,
+    ``loader_script``) with its module's dict: the reference pythonfmu 0.7 drops after
+    every run without having taken it (kept for the process's life, 8 bytes each)."""
+    _namespaces.append(namespace)
+
+
 def _zero(kind):
     return {"Real": 0.0, "Boolean": False, "String": ""}[kind]
 

@@ -2,8 +2,10 @@
 
 What pythonfmu 0.7 leaves to do, and why:
   * Bundling: the physics is copied into each FMU as a package named ``_piezofmu_<hash>``
-    (hash of the sources), the script's ``piezofmu`` imports are rewritten to it, and the
-    script itself is the module ``<Model>_<hash>`` (pythonfmu imports it by that name). In
+    (hash of the sources), and the model's script (``fmu_sources/<Model>.py``, its
+    ``piezofmu`` imports rewritten to it) is the module ``<Model>_model_<hash>``. The
+    script pythonfmu loads, the module ``<Model>_<hash>``, imports the model class from
+    there (``loader_script``: pythonfmu runs it again at every instantiation). In
     a Python host every FMU shares ``sys.modules`` (pythonfmu issue 228); unique names keep
     an installed ``piezofmu`` or another build from shadowing the FMU's own code.
   * ``needsExecutionTool="false"``: the FMU holds its code (it needs a Python in the host's
@@ -107,11 +109,36 @@ def _stage(name: str, work: Path) -> Path:
         'os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")\n')
     for sub in _BUNDLED:
         shutil.copytree(PACKAGE / sub, pkg / sub, ignore=shutil.ignore_patterns("__pycache__"))
-    script = (SOURCES / f"{name}.py").read_text()
-    script = re.sub(r"^from piezofmu\.", f"from {package}.", script, flags=re.M)
-    (work / f"{slave_module_name(name)}.py").write_text(script)
+    model = (SOURCES / f"{name}.py").read_text()
+    model = re.sub(r"^from piezofmu\.", f"from {package}.", model, flags=re.M)
+    (work / f"{model_module_name(name)}.py").write_text(model)
+    (work / f"{slave_module_name(name)}.py").write_text(loader_script(name))
     (work / "requirements.txt").write_text(REQUIREMENTS)
     return pkg
+
+
+def model_module_name(name: str) -> str:
+    """The module name of the FMU's model (``fmu_sources/<name>.py``), beside the loader
+    script (a module of its own, as the loader: a new module of the shared bundled package
+    would be looked for in the folder of the first FMU that imported the package, which a
+    host may have removed since)."""
+    return f"{name}_model_{source_hash()}"
+
+
+def loader_script(name: str) -> str:
+    """The script pythonfmu's library loads: the model class imported from its module
+    (``model_module_name``).
+
+    At every fmi2Instantiate pythonfmu 0.7 compiles the whole script and runs it again in
+    its module's namespace, then regex-matches the MRO of every class it defined or
+    imported (PySlaveInstance.cpp, ``findClass``): two short lines cost that little. It
+    then drops a reference to the module's dict that it never took (``Py_DECREF(pGlobals)``):
+    each run of the script gives it one (``hold_namespace``), else the dict is freed and
+    the second instantiation crashes."""
+    package = bundled_package_name()
+    return (f"from {model_module_name(name)} import {name}\n"
+            f"from {package}.fmi.slave_support import hold_namespace; "
+            f"hold_namespace(globals())\n")
 
 
 def build_all(out: Path = DEFAULT_OUT) -> list[Path]:
@@ -130,17 +157,18 @@ def build_one(name: str, out: Path) -> Path:
         stage, raw = tmp / "stage", tmp / "raw"
         stage.mkdir()
         pkg = _stage(name, stage)
-        module_name = slave_module_name(name)      # hashes the sources: once
+        module_name, model = slave_module_name(name), model_module_name(name)
         sys.path.insert(0, str(stage))
         try:
             FmuBuilder.build_FMU(stage / f"{module_name}.py", dest=raw,
-                                 project_files=[pkg, stage / "requirements.txt"],
+                                 project_files=[pkg, stage / f"{model}.py",
+                                                stage / "requirements.txt"],
                                  canGetAndSetFMUstate=True, canSerializeFMUstate=True,
                                  needsExecutionTool=False)
         finally:  # forget the staged modules: later FMUs in this process load their own
             sys.path.remove(str(stage))
-            for module in [m for m in sys.modules if m == module_name
-                           or m == pkg.name or m.startswith(pkg.name + ".")]:
+            for module in [m for m in sys.modules if m in (module_name, model, pkg.name)
+                           or m.startswith(pkg.name + ".")]:
                 del sys.modules[module]
         with zipfile.ZipFile(raw / f"{name}.fmu") as archive:
             files = {n: archive.read(n) for n in archive.namelist() if not n.endswith("/")}
