@@ -5,7 +5,8 @@
   * a config file parsed once (``read_toml``) gives the configs its loads give, and is left
     as it was (a sweep validates every point from one parse);
   * a slave's declared variables give one ``Layout`` per list and process, shared by its
-    instances; pythonfmu's registry of them is made only for the model description
+    instances, with where its Real outputs go in the shim's table (``Slots``, per list and
+    first names); pythonfmu's registry of them is made only for the model description
     (``to_xml``, at build time), in value reference order;
   * instances of one FMU file share its variables by name, and set their parameters with
     one call per FMI type, straight to the FMI functions.
@@ -76,6 +77,26 @@ def test_instances_share_the_layout_and_skip_pythonfmus_registry():
         [var.name for var in DRIVING_BEAM]
     first.register()
     assert [var.name for var in one.registered] == [var.name for var in DRIVING_BEAM]
+
+
+def test_the_published_tables_slots_are_made_once_per_variables_list():
+    import ctypes
+    from piezofmu.fmi.beam_slave import BeamFmu
+    first = BeamFmu.PUBLISHED_FIRST
+    one, two = SlaveCore(_Registry(), DRIVING_BEAM), SlaveCore(_Registry(), DRIVING_BEAM)
+    slots = one.layout.slots(first)
+    assert two.layout.slots(first) is slots and one.layout.slots() is not slots
+    assert one.layout.slots() is two.layout.slots()
+    outputs = [var.name for var in DRIVING_BEAM if var.kind == "Real"
+               and var.causality == "output"]
+    assert slots.names == tuple(n for n in first if n in outputs) + tuple(
+        n for n in outputs if n not in first)
+    table = list((ctypes.c_int * len(DRIVING_BEAM)).from_buffer_copy(slots.slot_bytes))
+    assert table == [slots.names.index(var.name) if var.name in outputs else -1
+                     for var in DRIVING_BEAM]
+    assert slots.packing(("z", "zdot")) is slots.packing(("z", "zdot"))
+    with pytest.raises(ValueError, match="not in consecutive slots"):
+        slots.span(("z", "work_base"))
 
 
 def test_the_model_description_still_lists_every_variable(instantiate, tmp_path):

@@ -59,48 +59,80 @@ def _ignore(*values):
     pass
 
 
-class PublishedTable:
-    """The shim's table of one instance: ``outputs`` ({value reference: name}) in slots,
-    the names ``first`` (those among the outputs, in that order) first, so that a slave
-    packs what it computes together into consecutive slots at once (``packer``)."""
+class Slots:
+    """Where the Real outputs of ``declared`` ({value reference: Var}) go in the shim's
+    table: the names ``first`` (those among the outputs, in that order) first, so that a
+    slave packs what it computes together into consecutive slots at once (``packer``).
+    Made once per variables list and ``first`` (``slave_support.Layout.slots``) and shared
+    by the instances of their slaves. Read-only."""
 
-    def __init__(self, table: _Table, outputs: dict, first=()):
-        self.table = table
+    def __init__(self, declared: dict, first=()):
+        outputs = {vr: var.name for vr, var in declared.items()
+                   if var.kind == "Real" and var.causality == "output"}
+        self.references = len(declared)
         self.names = tuple(n for n in first if n in outputs.values()) + tuple(
             n for n in outputs.values() if n not in first)
         self.slot = {name: slot for slot, name in enumerate(self.names)}
-        for vr, name in outputs.items():
-            table.slot[vr] = self.slot[name]
         n = len(self.names)
-        # the values (n doubles) and their validity bytes, adjacent in the shim's memory
-        self._memory = memoryview((ctypes.c_char * (9 * n)).from_address(
-            ctypes.addressof(table.values.contents))).cast("B")
-        self._values, self._valid = self._memory[:8 * n], self._memory[8 * n:]
-        self._pack = struct.Struct(f"={n}d").pack_into
+        #: the table's slot of each value reference (-1: not published), as its C ints
+        self.slot_bytes = bytes((ctypes.c_int * self.references)(
+            *(self.slot[outputs[vr]] if vr in outputs else -1
+              for vr in range(self.references))))
+        self.pack = struct.Struct(f"={n}d").pack_into
         # a tuple of the values (itemgetter of one name gives the value alone)
-        first = self.names[0]
-        self._get = (operator.itemgetter(*self.names) if n > 1
-                     else lambda values: (values[first],))
+        only = self.names[0] if n else None
+        self.get = (operator.itemgetter(*self.names) if n > 1
+                    else lambda values: (values[only],))
         self._patterns = {}      # lazy names -> validity bytes
+        self._packs = {}         # names -> (their first slot, pack_into of their values)
 
-    def _span(self, names) -> slice:
+    def pattern(self, lazy) -> bytes:
+        """The validity bytes of the outputs, valid but for the names ``lazy``."""
+        pattern = self._patterns.get(lazy)
+        if pattern is None:
+            pattern = self._patterns[lazy] = bytes(name not in lazy for name in self.names)
+        return pattern
+
+    def span(self, names) -> slice:
         """The slots of ``names``, which must be consecutive, in order."""
         start = self.slot[names[0]]
         if [self.slot[name] for name in names] != list(range(start, start + len(names))):
             raise ValueError(f"outputs {names} are not in consecutive slots")
         return slice(start, start + len(names))
 
+    def packing(self, names) -> tuple:
+        """(first slot, ``pack_into`` of the values) of ``names`` (consecutive slots)."""
+        found = self._packs.get(names)
+        if found is None:
+            found = self._packs[names] = (self.span(names).start, struct.Struct(
+                f"={len(names)}d").pack_into)
+        return found
+
+
+class PublishedTable:
+    """The shim's table of one instance, laid out by ``slots`` (``Slots``)."""
+
+    def __init__(self, table: _Table, slots: Slots):
+        self.table, self.slots = table, slots
+        self.names, self.slot = slots.names, slots.slot
+        ctypes.memmove(table.slot, slots.slot_bytes, len(slots.slot_bytes))
+        n = len(self.names)
+        # the values (n doubles) and their validity bytes, adjacent in the shim's memory
+        self._memory = memoryview((ctypes.c_char * (9 * n)).from_address(
+            ctypes.addressof(table.values.contents))).cast("B")
+        self._values, self._valid = self._memory[:8 * n], self._memory[8 * n:]
+        self._pack, self._get, self._pattern = slots.pack, slots.get, slots.pattern
+
     def packer(self, names):
         """A function of the values of ``names`` (consecutive slots) that writes them into
         the table (their validity unchanged)."""
-        span = self._span(names)
-        return functools.partial(struct.Struct(f"={len(names)}d").pack_into, self._values,
-                                 8 * span.start)
+        start, pack = self.slots.packing(tuple(names))
+        return functools.partial(pack, self._values, 8 * start)
 
     def marker(self, names):
         """A function of a bool that marks the outputs ``names`` (consecutive slots) valid
         or not."""
-        span, valid = self._span(names), self._valid
+        span, valid = self.slots.span(names), self._valid
         on, off = b"\1" * len(names), b"\0" * len(names)
 
         def mark(flag: bool):
@@ -110,11 +142,8 @@ class PublishedTable:
     def publish(self, values: dict, lazy=()):
         """The outputs in ``values`` into the table, valid but for the names ``lazy``, and
         the table servable."""
-        pattern = self._patterns.get(lazy)
-        if pattern is None:
-            pattern = self._patterns[lazy] = bytes(name not in lazy for name in self.names)
         self._pack(self._values, 0, *self._get(values))
-        self._valid[:] = pattern
+        self._valid[:] = self._pattern(lazy)
         self.table.servable = 1
 
     def withhold(self):
@@ -135,17 +164,14 @@ class PublishedTable:
             self.table.servable = 1
 
 
-def published_table(slave, declared: dict, first=()):
-    """The shim's table for ``slave`` (its Real outputs among ``declared``, {value
-    reference: Var}; ``first``: see ``PublishedTable``), or ``NoTable()`` without a shim
-    (module doc)."""
+def published_table(slave, slots: Slots):
+    """The shim's table for ``slave``, laid out by ``slots``, or ``NoTable()`` without a
+    shim (module doc)."""
     library = shim_library(slave)
     function = getattr(library, "piezofmu_published_reals", None) if library else None
-    outputs = {vr: var.name for vr, var in declared.items()
-               if var.kind == "Real" and var.causality == "output"}
-    if function is None or not outputs:
+    if function is None or not slots.names:
         return NoTable()
     function.restype = ctypes.POINTER(_Table)
     function.argtypes = (ctypes.c_uint, ctypes.c_uint)
-    table = function(len(declared), len(outputs))
-    return PublishedTable(table.contents, outputs, first) if table else NoTable()
+    table = function(slots.references, len(slots.names))
+    return PublishedTable(table.contents, slots) if table else NoTable()

@@ -22,7 +22,7 @@ from pythonfmu import Boolean, Fmi2Slave, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
 from .fmu_state import STEPPING, FmuStates
-from .published import published_table
+from .published import Slots, published_table
 from .shim import register_direct_calls
 
 _TYPES = {"Real": Real, "Boolean": Boolean, "String": String}
@@ -61,6 +61,7 @@ class Layout:
         self.parameter_values = (operator.itemgetter(*parameters, parameters[0]) if parameters
                                  else lambda values: ())
         self._settable = {}        # (FMI type, state) -> settable(...)
+        self._slots = {}           # first -> slots(first)
 
     def settable(self, kind: str, phase: str) -> dict:
         """{value reference: name} of the ``kind`` variables a master may set in ``phase``."""
@@ -70,6 +71,13 @@ class Layout:
                                                    self.by_kind[kind].items()
                                                    if var.causality in SETTABLE[phase]}
         return table
+
+    def slots(self, first=()) -> Slots:
+        """Where the Real outputs go in the shim's table, ``first`` first (``published.py``)."""
+        slots = self._slots.get(first)
+        if slots is None:
+            slots = self._slots[first] = Slots(self.declared, first)
+        return slots
 
 
 _layouts: dict = {}     # id of a variables list -> (the list, its Layout)
@@ -179,7 +187,8 @@ class FmiSlave(FmuStates, Fmi2Slave):
         self.phase = INSTANTIATED
         self.start_time = 0.0
         #: the shim's table of published Real outputs (``published.py``)
-        self.published = published_table(self, self.core.declared, self.PUBLISHED_FIRST)
+        self.published = published_table(self,
+                                         self.core.layout.slots(self.PUBLISHED_FIRST))
         #: the shim calls do_step and the state methods itself (``shim.py``)
         self.direct_calls = register_direct_calls(self)
 
