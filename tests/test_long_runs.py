@@ -379,3 +379,24 @@ def test_checkpoints_after_every_step_leave_the_run_unchanged(fmu_dir, tmp_path)
     saved = json.loads((tmp_path / "dense" / "spool" / "checkpoint.json").read_text())
     assert saved["complete"] and saved["time"] == pytest.approx(0.08)
     assert not (tmp_path / "plain" / "spool" / "checkpoint.json").exists()
+
+
+@pytest.mark.parametrize("fields", [[("t", "<f8"), ("event", "<u1"), ("on", "<i1")],
+                                    [("t", "<f8"), ("n", "<u4")]],
+                         ids=["struct", "numpy"])
+def test_the_spool_holds_numpys_bytes_of_its_records(tmp_path, fields):
+    """Records packed as they are appended (struct) or converted at a flush (numpy, a
+    field type struct is not used for) are numpy's records of those values, across the
+    buffer's flushes, on disk and in memory."""
+    from piezofmu.run import store
+    dtype = np.dtype(fields)
+    rows = [tuple(float(i) / 3 if f == "t" else (i % 2) for f, _ in fields)
+            for i in range(store.BUFFER_ROWS + 7)]
+    for path in (tmp_path / "table.bin", None):
+        table = store.Table(path, dtype)
+        for row in rows:
+            table.append(row)
+        assert len(table) == len(rows)
+        got = np.concatenate(list(table.chunks()))
+        assert got.tobytes() == np.array(rows, dtype).tobytes()
+        table.close()

@@ -35,7 +35,10 @@ class Table:
 
     def __init__(self, path, dtype: np.dtype, truncate_to: int | None = None):
         self.path, self.dtype = (Path(path) if path else None), np.dtype(dtype)
-        self._pending = []          # records not yet written, as tuples (cheap to append)
+        # records not yet written: their bytes, packed as they come (a row's values die
+        # with its tuple, and the floats of the next row reuse their memory), or tuples
+        # where a field's type has no struct code
+        self._pending = []
         self._pack = _packer(self.dtype)
         if self.path is None:
             self._file = io.BytesIO()
@@ -54,7 +57,7 @@ class Table:
 
     def append(self, values: tuple):
         pending = self._pending
-        pending.append(values)
+        pending.append(self._pack(*values) if self._pack is not None else values)
         if len(pending) == BUFFER_ROWS:
             self.flush()
 
@@ -62,9 +65,7 @@ class Table:
         if self._file.closed:
             return
         if self._pending:
-            pack = self._pack
-            self._file.write(b"".join([pack(*record) for record in self._pending])
-                             if pack is not None else
+            self._file.write(b"".join(self._pending) if self._pack is not None else
                              np.array(self._pending, self.dtype).tobytes())
             self._written += len(self._pending)
             self._pending = []
