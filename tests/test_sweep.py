@@ -292,6 +292,10 @@ def test_bad_key_or_range_fails_before_any_work(tmp_path, monkeypatch):
         raise AssertionError("work started before validation")
     monkeypatch.setattr(sweep, "_run_local", no_work)
     monkeypatch.setattr(sweep, "_run_dask", no_work)
+    # modules that bind ensure_fmus by name at import: imported first, so that none the CLI
+    # below loads keeps the stand-in after the test (it broke a later test's SSP export)
+    import piezofmu.packaging.ssp  # noqa: F401
+    import piezofmu.studies.demo  # noqa: F401
     monkeypatch.setattr("piezofmu.packaging.cache.ensure_fmus", no_work)
     results = tmp_path / "sweep.csv"
     cases = [([("excitation.freq_hz", [5.0, 6.0])], "excitation.freq_hz"),
