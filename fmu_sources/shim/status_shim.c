@@ -287,6 +287,99 @@ typedef struct {
     unsigned char *valid;    /* by slot: 1 while values[slot] is what the slave returns */
 } PublishedReals;
 
+
+/* ---- Fixed-order products and the armed repeated step (prototype, branch i13s) ---------
+ *
+ * Both the slave's Python step (through ctypes, piezofmu/physics/exact.py) and the shim's
+ * armed step use lti_products, so a step has the same bits whichever of them made it:
+ * every sum left to right, starting with its first product (numpy's dot, BLAS, does not
+ * say its order). */
+typedef struct {
+    int n, forms;                 /* state size, number of quadratic forms */
+    const double *phi, *grams;    /* Phi (n x n) and the Gram stack (forms n x n), row-major */
+    const double *y;              /* in: y at the start of the step */
+    double *y1;                   /* out (if not NULL): Phi y */
+    double *increments;           /* out (if grams): (G_f y) . y of each form */
+} LtiCall;
+
+static double dot_row(const double *row, const double *y, int n)
+{
+    double sum = row[0] * y[0];
+    for (int j = 1; j < n; ++j)
+        sum += row[j] * y[j];
+    return sum;
+}
+
+static void lti_products(const LtiCall *c)
+{
+    int n = c->n;
+    double product[16];
+    if (c->y1)
+        for (int i = 0; i < n; ++i)
+            c->y1[i] = dot_row(c->phi + i * n, c->y, n);
+    if (c->grams)
+        for (int f = 0; f < c->forms; ++f) {
+            for (int i = 0; i < n; ++i)
+                product[i] = dot_row(c->grams + (f * n + i) * n, c->y, n);
+            c->increments[f] = dot_row(product, c->y, n);
+        }
+}
+
+/* Exported: the slave's Python step calls it (ctypes, GIL held). */
+__attribute__((visibility("default"))) void piezofmu_lti_products(const LtiCall *c)
+{
+    lti_products(c);
+}
+
+#define ARMED_MAX_N 16
+#define ARMED_MAX_FORMS 4
+#define ARMED_MAX_ENTRIES 16
+#define ARMED_MAX_TERMS 48
+
+/* One term of a sum the slave describes: 0: c w[i]; 1: c w[i] w[j]; 2: w[i] w[j] / c;
+ * 3: c. A sum is its terms added left to right, from the first. */
+typedef struct {
+    int op, i, j;
+    double c;
+} Term;
+
+/* A repeated step the slave has armed the shim with (piezofmu/fmi/beam_slave.py has the
+ * same layout): the shim applies doSteps of length h itself until any other call, which
+ * first hands the state back to the slave (its _armed_sync). Nothing physical is written
+ * here: the matrices, the generator's and the outputs' terms are the slave's. */
+typedef struct {
+    int armed;                /* 1: doSteps of h are the shim's (the slave sets, shim clears) */
+    int stepped;              /* the shim has stepped since the slave's last sync */
+    int n, forms, force_index, generator_index, entries, outputs;
+    double h, time, force, omega;
+    const double *phi, *grams;          /* the slave keeps both arrays alive while armed */
+    double y[ARMED_MAX_N];              /* y at the end of the last step (the slave's _y) */
+    double ledger[ARMED_MAX_FORMS];     /* the ledger, by form */
+    Term generator[2];                  /* y[generator_index + g] over [sin, cos](omega t) */
+    int entry_terms[ARMED_MAX_ENTRIES]; /* entries over w = [y1, sin, cos (at t + h), entries] */
+    Term terms[ARMED_MAX_TERMS];
+    int output_entry[ARMED_MAX_ENTRIES], output_slot[ARMED_MAX_ENTRIES];  /* w index, slot */
+    int ledger_slot[ARMED_MAX_FORMS];
+} Armed;
+
+static double term_value(const Term *t, const double *w)
+{
+    switch (t->op) {
+    case 0: return t->c * w[t->i];
+    case 1: return t->c * w[t->i] * w[t->j];
+    case 2: return w[t->i] * w[t->j] / t->c;
+    default: return t->c;
+    }
+}
+
+static double terms_sum(const Term *t, int count, const double *w)
+{
+    double sum = term_value(t, w);
+    for (int k = 1; k < count; ++k)
+        sum += term_value(t + k, w);
+    return sum;
+}
+
 /* What the host holds as fmi2Component. */
 typedef struct {
     fmi2Component inner;
@@ -306,6 +399,7 @@ typedef struct {
     int errors;                  /* messages of status >= fmi2Error during the current call */
     int fatal;                   /* fmi2Fatal was returned: every later call returns it */
     int inner_gone;              /* the inner instance returned fmi2Fatal: it is gone */
+    Armed armed;                 /* a repeated step the slave armed (prototype) */
 } Shim;
 
 /* The inner library's messages: count errors, pass on what the host asked for. pythonfmu
@@ -507,7 +601,7 @@ static struct {
     void (*Err_Clear)(void);
     PyObj None;
     /* interned names: the slave's methods and a log message's attributes (pythonfmu's) */
-    PyObj do_step, get_fmu_state, set_fmu_state, msg, category, status;
+    PyObj do_step, get_fmu_state, set_fmu_state, msg, category, status, armed_sync;
     int resolved; /* 1: all there, -1: not, 0: not tried yet */
 } py;
 
@@ -544,9 +638,9 @@ static int python_api(void)
     PY(None, "_Py_NoneStruct");
 #undef PY
     PyObj *names[] = {&py.do_step, &py.get_fmu_state, &py.set_fmu_state, &py.msg,
-                      &py.category, &py.status};
+                      &py.category, &py.status, &py.armed_sync};
     const char *texts[] = {"do_step", "_get_fmu_state", "_set_fmu_state", "msg", "category",
-                           "status"};
+                           "status", "_armed_sync"};
     for (size_t i = 0; i < sizeof names / sizeof *names; ++i)
         if (!(*names[i] = py.Unicode_InternFromString(texts[i])))
             return 0; /* kept for the process: interned names live that long anyway */
@@ -704,6 +798,75 @@ static void direct_free_state(fmi2FMUstate state)
     py.GILState_Release(gil);
 }
 
+
+/* ---- The armed repeated step (prototype) ------------------------------------------------ */
+
+/* The armed struct of the instance being instantiated (or reset), disarmed; NULL outside
+ * fmi2Instantiate/fmi2Reset. Exported: the slave calls it through ctypes. */
+__attribute__((visibility("default"))) Armed *piezofmu_armed_step(void)
+{
+    Shim *s = instantiating;
+    if (!s)
+        return NULL;
+    s->armed.armed = s->armed.stepped = 0;
+    return &s->armed;
+}
+
+/* The slave's step of the armed length from `time` (the master's clock), as the slave's
+ * advance makes it: y[F] = force, the generator from [sin, cos](omega time), y1 = Phi y,
+ * the ledger += its increments, the outputs at time + h into the table. */
+static void armed_step(Shim *s, double time)
+{
+    Armed *a = &s->armed;
+    int n = a->n;
+    double y[ARMED_MAX_N], w[ARMED_MAX_N + 2 + ARMED_MAX_ENTRIES], wave[2], increments[4];
+    memcpy(y, a->y, n * sizeof *y);
+    y[a->force_index] = a->force;
+    wave[0] = sin(a->omega * time);
+    wave[1] = cos(a->omega * time);
+    y[a->generator_index] = term_value(&a->generator[0], wave);
+    y[a->generator_index + 1] = term_value(&a->generator[1], wave);
+    LtiCall call = {n, a->forms, a->phi, a->grams, y, a->y, increments};
+    lti_products(&call);
+    for (int f = 0; f < a->forms; ++f)
+        a->ledger[f] += increments[f];
+    a->time = time + a->h;
+    a->stepped = 1;
+    memcpy(w, a->y, n * sizeof *w);
+    w[n] = sin(a->omega * a->time);
+    w[n + 1] = cos(a->omega * a->time);
+    const Term *t = a->terms;
+    for (int e = 0; e < a->entries; t += a->entry_terms[e++])
+        w[n + 2 + e] = terms_sum(t, a->entry_terms[e], w);
+    fmi2Real *values = s->published->values;
+    for (int o = 0; o < a->outputs; ++o)
+        values[a->output_slot[o]] = w[a->output_entry[o]];
+    for (int f = 0; f < a->forms; ++f)
+        if (a->ledger_slot[f] >= 0)
+            values[a->ledger_slot[f]] = a->ledger[f];
+}
+
+/* Before any call but an armed doStep and a served read: the shim's steps handed back to
+ * the slave (one Python call, only if it stepped), and disarmed unless `keep` (a call that
+ * reads only). fmi2Fatal if the slave's _armed_sync raised. */
+static fmi2Status hand_back(Shim *s, int keep)
+{
+    Armed *a = &s->armed;
+    fmi2Status status = fmi2OK;
+    if (a->stepped) {
+        char *fatal = NULL;
+        int gil = py.GILState_Ensure();
+        py.DecRef(call_slave(s, py.armed_sync, "[_armed_sync] PyObject_CallMethod", NULL,
+                             NULL, &fatal));
+        py.GILState_Release(gil);
+        status = direct_status(s, fatal, fmi2OK);
+        a->stepped = 0;
+    }
+    if (!keep)
+        a->armed = 0;
+    return status;
+}
+
 /* A call on a component: the shim, or fmi2Error for NULL and fmi2Fatal after fmi2Fatal. */
 #define SHIM_OR_ERROR(c)            \
     Shim *s = (Shim *)(c);          \
@@ -712,6 +875,12 @@ static void direct_free_state(fmi2FMUstate state)
     if (s->fatal)                   \
         return fmi2Fatal;           \
     s->errors = 0
+
+/* SHIM_OR_ERROR, the armed step handed back first (`keep`: see hand_back). */
+#define SHIM_HANDED_BACK(c, keep)                                          \
+    SHIM_OR_ERROR(c);                                                      \
+    if (s->armed.armed && hand_back(s, keep) == fmi2Fatal)                 \
+        return fmi2Fatal
 
 /* ---- The FMI 2.0 co-simulation API ---------------------------------------------------- */
 
@@ -801,7 +970,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                                fmi2Real tolerance, fmi2Real startTime,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
-    SHIM_OR_ERROR(c);
+    SHIM_HANDED_BACK(c, 0);
     return finish(s, s->api.SetupExperiment(s->inner, toleranceDefined, tolerance, startTime,
                                             stopTimeDefined, stopTime));
 }
@@ -810,7 +979,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
 #define FORWARD_COMPONENT_ONLY(Name)                      \
     fmi2Status fmi2##Name(fmi2Component c)                \
     {                                                     \
-        SHIM_OR_ERROR(c);                                 \
+        SHIM_HANDED_BACK(c, 0);                           \
         return finish(s, s->api.Name(s->inner));          \
     }
 
@@ -824,6 +993,7 @@ FORWARD_COMPONENT_ONLY(CancelStep)
 fmi2Status fmi2Reset(fmi2Component c)
 {
     SHIM_OR_ERROR(c);
+    s->armed.armed = s->armed.stepped = 0; /* the slave is replaced: nothing to hand back */
     if (s->published)
         s->published->servable = 0;
     s->last_successful_time = NAN;
@@ -846,12 +1016,14 @@ fmi2Status fmi2Reset(fmi2Component c)
             return shim_error(s, "fmi2Get" #Type ": NULL array");                       \
         if (served)                                                                     \
             return fmi2OK;                                                              \
+        if (s->armed.armed && hand_back(s, 1) == fmi2Fatal)                             \
+            return fmi2Fatal;                                                           \
         return finish(s, s->api.Get##Type(s->inner, vr, nvr, value));                   \
     }                                                                                   \
     fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
                              const fmi2##Type value[])                                  \
     {                                                                                   \
-        SHIM_OR_ERROR(c);                                                               \
+        SHIM_HANDED_BACK(c, 0);                                                         \
         if (nvr && (!vr || !value))                                                     \
             return shim_error(s, "fmi2Set" #Type ": NULL array");                       \
         return finish(s, s->api.Set##Type(s->inner, vr, nvr, value));                   \
@@ -874,7 +1046,7 @@ static fmi2Status free_state(Shim *s, fmi2FMUstate state)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    SHIM_OR_ERROR(c);
+    SHIM_HANDED_BACK(c, 1);
     if (!FMUstate)
         return shim_error(s, "fmi2GetFMUstate: NULL state pointer");
     /* FMI 2.0: a non-NULL *FMUstate is an earlier state to update. pythonfmu writes a new
@@ -889,7 +1061,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
-    SHIM_OR_ERROR(c);
+    SHIM_HANDED_BACK(c, 0);
     if (!FMUstate)
         return shim_error(s, "fmi2SetFMUstate: NULL state");
     return finish(s, s->slave ? direct_set_state(s, FMUstate)
@@ -911,7 +1083,7 @@ static size_t header_size(const Shim *s) { return strlen(STATE_MAGIC) + strlen(s
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
-    SHIM_OR_ERROR(c);
+    SHIM_HANDED_BACK(c, 1);
     size_t inner = 0;
     if (!FMUstate || !size)
         return shim_error(s, "fmi2SerializedFMUstateSize: NULL state or size");
@@ -923,7 +1095,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
                                  fmi2Byte serializedState[], size_t size)
 {
-    SHIM_OR_ERROR(c);
+    SHIM_HANDED_BACK(c, 1);
     size_t head = header_size(s), inner = 0;
     if (!FMUstate || !serializedState)
         return shim_error(s, "fmi2SerializeFMUstate: NULL state or buffer");
@@ -940,7 +1112,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
                                    size_t size, fmi2FMUstate *FMUstate)
 {
-    SHIM_OR_ERROR(c);
+    SHIM_HANDED_BACK(c, 1);
     size_t magic = strlen(STATE_MAGIC), head = header_size(s);
     if (!serializedState || !FMUstate)
         return shim_error(s, "fmi2DeSerializeFMUstate: NULL bytes or state pointer");
@@ -961,7 +1133,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
                                         size_t nKnown, const fmi2Real dvKnown[],
                                         fmi2Real dvUnknown[])
 {
-    SHIM_OR_ERROR(c);
+    SHIM_HANDED_BACK(c, 1);
     return finish(s, s->api.GetDirectionalDerivative(s->inner, vUnknown_ref, nUnknown,
                                                      vKnown_ref, nKnown, dvKnown, dvUnknown));
 }
@@ -1013,7 +1185,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
                                        size_t nvr, const fmi2Integer order[],
                                        const fmi2Real value[])
 {
-    SHIM_OR_ERROR(c);
+    SHIM_HANDED_BACK(c, 0);
     return forward_derivatives(s, vr, nvr, order, (fmi2Real *)value, 1);
 }
 
@@ -1021,7 +1193,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         size_t nvr, const fmi2Integer order[],
                                         fmi2Real value[])
 {
-    SHIM_OR_ERROR(c);
+    SHIM_HANDED_BACK(c, 1);
     return forward_derivatives(s, vr, nvr, order, value, 0);
 }
 
@@ -1030,6 +1202,14 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     SHIM_OR_ERROR(c);
+    if (s->armed.armed && communicationStepSize == s->armed.h &&
+        isfinite(currentCommunicationPoint)) {
+        armed_step(s, currentCommunicationPoint); /* what the slave's do_step would do */
+        s->last_successful_time = currentCommunicationPoint + communicationStepSize;
+        return fmi2OK;
+    }
+    if (s->armed.armed && hand_back(s, 0) == fmi2Fatal)
+        return fmi2Fatal;
     fmi2Status status = s->slave ? direct_step(s, currentCommunicationPoint,
                                                communicationStepSize)
                                  : s->api.DoStep(s->inner, currentCommunicationPoint,
@@ -1053,6 +1233,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     fmi2Status fmi2Get##Name(fmi2Component c, const fmi2StatusKind kind, Type *value) \
     {                                                                                  \
         SHIM_OR_ERROR(c);                                                              \
+        if (kind != (kept) && s->armed.armed && hand_back(s, 1) == fmi2Fatal)         \
+            return fmi2Fatal;                                                          \
         if (kind != (kept))                                                            \
             return finish(s, s->api.Get##Name(s->inner, kind, value));                 \
         if (!value)                                                                    \
@@ -1063,7 +1245,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 #define FORWARD_STATUS(Name, Type)                                                     \
     fmi2Status fmi2Get##Name(fmi2Component c, const fmi2StatusKind kind, Type *value) \
     {                                                                                  \
-        SHIM_OR_ERROR(c);                                                              \
+        SHIM_HANDED_BACK(c, 1);                                                        \
         return finish(s, s->api.Get##Name(s->inner, kind, value));                     \
     }
 

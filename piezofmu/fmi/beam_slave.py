@@ -5,9 +5,12 @@ physics factory.
 """
 import operator
 
+import numpy as np
+
 from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase, SineBase,
                        StructuralModel, driving_beam, piezo_bimorph)
 from .derivatives import InterpolatingSlave, derivative_key
+from .shim import armed_step, fixed_order_products
 from .slave_support import bool_param
 from .variables import BEAM_DERIVATIVE_ORDER, BEAM_OUTPUT_DERIVATIVES
 
@@ -121,12 +124,79 @@ class BeamFmu(InterpolatingSlave):
         self._pack_ledger = self.published.packer(self._ledger_names)
         self._pack_step = self.published.packer(kinematics + self._ledger_names)
         self._mark_ledger = self.published.marker(self._ledger_names)
+        #: the shim's armed repeated step (prototype): None without it or direct calls
+        self._armed = armed_step(self) if self.direct_calls else None
+        if self._armed is not None:
+            # numpy views of the struct: a ctypes field write costs about 1 us here
+            a, view = self._armed, lambda kind, count, field: np.frombuffer(
+                self._armed, kind, count, getattr(type(self._armed), field).offset)
+            self._armed_flags = view(np.int32, 2, "armed")           # armed, stepped
+            self._armed_scalars = view(np.float64, 3, "h")           # h, time, force
+            self._armed_y = view(np.float64, len(a.y), "y")
+            self._armed_ledger = view(np.float64, len(a.ledger), "ledger")
 
     def make_model(self):
         v = self.core.values
         sub = self.FACTORY(v)
         sub.set_initial(self.start_time, v["z_start"], v["zdot_start"], v.get("voltage_start", 0.0))
+        if self._armed is not None:
+            products = fixed_order_products(self, sub.size, len(sub.lti.form_names))
+            sub.lti.use_fixed_order(products)
+            if not sub.base.external and products is not None:
+                self._program(sub)
         return sub
+
+    def _program(self, sub):
+        """Write ``sub``'s generator and outputs into the shim's Armed struct, and the
+        addresses of the buffers the armed matrices are copied into (``_arm``)."""
+        a, n, forms = self._armed, sub.size, len(sub.lti.form_names)
+        generator, entries, output_w = sub.output_program()
+        a.armed = a.stepped = 0
+        self._armed_phi, self._armed_grams = np.empty((n, n)), np.empty((forms * n, n))
+        self._armed_keep = None
+        a.phi, a.grams = self._armed_phi.ctypes.data, self._armed_grams.ctypes.data
+        a.n, a.forms, a.force_index, a.generator_index = sub.size, len(sub.lti.form_names), 3, 4
+        a.omega = sub.omega
+        for g, term in enumerate(generator):
+            a.generator[g] = term
+        a.entries = len(entries)
+        k = 0
+        for e, terms in enumerate(entries):
+            a.entry_terms[e] = len(terms)
+            for term in terms:
+                a.terms[k] = term
+                k += 1
+        kinematics = _KINEMATICS[:7 if self._electric else 5]
+        a.outputs = len(kinematics)
+        for o, name in enumerate(kinematics):
+            a.output_entry[o], a.output_slot[o] = output_w[o], self.published.slot[name]
+        for f, name in enumerate(sub.lti.form_names):
+            a.ledger_slot[f] = self.published.slot.get(
+                "energy" if name == "energy_harvested" else name, -1)
+        self._armed_model = sub
+
+    def _arm(self, sub, force: float, h: float):
+        """Arm the shim with the step just made (module doc of status_shim.c)."""
+        matrices = sub.lti.armed_matrices(h)
+        if getattr(self, "_armed_model", None) is not sub or matrices is None:
+            return
+        if matrices[0] is not self._armed_keep:     # copied where the shim reads them
+            self._armed_phi[...], self._armed_grams[...] = matrices
+            self._armed_keep = matrices[0]
+        y, time, ledger = sub.armed_values()
+        self._armed_y[:len(y)] = y
+        self._armed_ledger[:len(ledger)] = ledger
+        self._armed_scalars[:] = h, time, force
+        self._armed_flags[:] = 1, 0
+
+    def _armed_sync(self):
+        """Take back the state the shim's armed steps reached (the shim calls it)."""
+        sub = self.core.model
+        sub.resume(self._armed_y[:sub.size], float(self._armed_scalars[1]),
+                   self._armed_ledger[:len(sub.lti.form_names)].tolist())
+        v = self.core.values
+        _kinematics_into(v, sub, self._electric)
+        _ledger_into(v, sub.settled_ledger(), self._electric)
 
     def advance(self, current_time, step_size):
         sub, v = self.core.model, self.core.values
@@ -150,6 +220,8 @@ class BeamFmu(InterpolatingSlave):
             if self.ledger_stale:
                 self.ledger_stale = False
                 self._mark_ledger(True)
+            if self._armed is not None:
+                self._arm(sub, float(v["f_contact"]), step_size)
 
     def get_real(self, vrs, *args):
         if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):

@@ -49,3 +49,86 @@ def register_direct_calls(slave) -> bool:
         return False
     register.restype, register.argtypes = ctypes.c_int, (ctypes.py_object, ctypes.py_object)
     return register(slave, queue) == 1
+
+
+# --- the armed repeated step (prototype, branch i13s) ------------------------------------
+class _LtiCall(ctypes.Structure):
+    """LtiCall of status_shim.c (same layout)."""
+
+    _fields_ = [("n", ctypes.c_int), ("forms", ctypes.c_int), ("phi", ctypes.c_void_p),
+                ("grams", ctypes.c_void_p), ("y", ctypes.c_void_p), ("y1", ctypes.c_void_p),
+                ("increments", ctypes.c_void_p)]
+
+
+class Term(ctypes.Structure):
+    """Term of status_shim.c: (op, i, j, c)."""
+
+    _fields_ = [("op", ctypes.c_int), ("i", ctypes.c_int), ("j", ctypes.c_int),
+                ("c", ctypes.c_double)]
+
+
+class Armed(ctypes.Structure):
+    """Armed of status_shim.c (same layout)."""
+
+    _fields_ = [("armed", ctypes.c_int), ("stepped", ctypes.c_int), ("n", ctypes.c_int),
+                ("forms", ctypes.c_int), ("force_index", ctypes.c_int),
+                ("generator_index", ctypes.c_int), ("entries", ctypes.c_int),
+                ("outputs", ctypes.c_int), ("h", ctypes.c_double), ("time", ctypes.c_double),
+                ("force", ctypes.c_double), ("omega", ctypes.c_double),
+                ("phi", ctypes.c_void_p), ("grams", ctypes.c_void_p),
+                ("y", ctypes.c_double * 16), ("ledger", ctypes.c_double * 4),
+                ("generator", Term * 2), ("entry_terms", ctypes.c_int * 16),
+                ("terms", Term * 48), ("output_entry", ctypes.c_int * 16),
+                ("output_slot", ctypes.c_int * 16), ("ledger_slot", ctypes.c_int * 4)]
+
+
+def armed_step(slave):
+    """The shim's Armed struct of ``slave``'s instance (ctypes), or None without a shim
+    that has it (call while the shim's fmi2Instantiate or fmi2Reset runs)."""
+    library = shim_library(slave)
+    function = getattr(library, "piezofmu_armed_step", None) if library else None
+    if function is None:
+        return None
+    function.restype = ctypes.POINTER(Armed)
+    pointer = function()
+    return pointer.contents if pointer else None
+
+
+def fixed_order_products(slave, n: int, forms: int):
+    """``products(phi, grams, y) -> (Phi y or None, [increments] or None)`` by the shim's
+    piezofmu_lti_products (every sum left to right: the bits of the shim's armed step), or
+    None without a shim that has it. ``phi`` or ``grams`` None: that part is skipped. The
+    matrices are copied into buffers of fixed addresses when they change (an array's
+    ``ctypes.data`` costs 8 us here, a copy 0.4 us)."""
+    import numpy as np
+    library = shim_library(slave)
+    function = getattr(library, "piezofmu_lti_products", None) if library else None
+    if function is None:
+        return None
+    function.restype, function.argtypes = None, (ctypes.c_void_p,)
+    io = np.empty(2 * n + forms + n * n + forms * n * n)
+    y_in, y_out, increments = io[:n], io[n:2 * n], io[2 * n:2 * n + forms]
+    phi_buffer = io[2 * n + forms:2 * n + forms + n * n].reshape(n, n)
+    gram_buffer = io[2 * n + forms + n * n:].reshape(forms * n, n)
+    base = io.ctypes.data
+    at = {name: base + 8 * offset for name, offset in
+          (("y", 0), ("y1", n), ("increments", 2 * n), ("phi", 2 * n + forms),
+           ("grams", 2 * n + forms + n * n))}
+    calls = {(phi, grams): _LtiCall(n, forms, at["phi"] if phi else None,
+                                    at["grams"] if grams else None, at["y"],
+                                    at["y1"] if phi else None, at["increments"])
+             for phi in (True, False) for grams in (True, False)}
+    addresses = {key: ctypes.addressof(call) for key, call in calls.items()}
+    last = [None, None]         # the arrays copied into the buffers (kept: identity)
+
+    def products(phi, grams, y):
+        if phi is not None and phi is not last[0]:
+            phi_buffer[...] = last[0] = phi
+        if grams is not None and grams is not last[1]:
+            gram_buffer[...] = last[1] = grams
+        y_in[:] = y
+        function(addresses[phi is not None, grams is not None])
+        return (y_out.copy() if phi is not None else None,
+                increments.tolist() if grams is not None else None)
+    products.calls = calls      # kept alive with the closure
+    return products

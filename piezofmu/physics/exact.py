@@ -54,6 +54,7 @@ class ExactLTI:
     """
 
     _CACHE_SIZE = 64
+    _fixed = None          # products in a fixed order (``use_fixed_order``), else numpy's
     _MAX_CONDITION = 1e7   # of the eigenvector matrix, for the spectral evaluation
 
     def __init__(self, matrix, quadratic_forms):
@@ -98,6 +99,19 @@ class ExactLTI:
             self._polynomial = PolynomialInputTransition.from_matrix(
                 self._matrix, scale, self._MAX_CONDITION)
         self._square, self._stack_shape = (n, n), (len(self._forms) * n, n)
+
+    def use_fixed_order(self, products):
+        """Make the products of every step, its integrals included, by ``products(phi,
+        grams, y)`` (``piezofmu.fmi.shim.fixed_order_products``: the status shim's, which
+        its armed repeated step uses too, so that both give the same bits)."""
+        self._fixed = products
+
+    def armed_matrices(self, h: float):
+        """(Phi, Gram stack) of the last step, if it was of length h and had its
+        integrals added, else None (what the shim's armed step applies)."""
+        if self._last[0] == h and self._last_gram[0] == h:
+            return self._last[1], self._last_gram[1]
+        return None
 
     @property
     def spectral(self) -> bool:
@@ -235,10 +249,12 @@ class ExactLTI:
 
     def propagate(self, y: np.ndarray, h: float) -> np.ndarray:
         """y(t+h) of a float array y(t), h (s): one matrix-vector product (a new array)."""
-        if h == self._last[0]:
+        if h == self._last[0] and self._fixed is None:
             return self._last[1].dot(y)
         if h == 0.0:
             return np.array(y, dtype=float)
+        if self._fixed is not None:
+            return self._fixed(self._transition_matrix(h), None, y)[0]
         return self._transition_matrix(h).dot(y)
 
     def advance_lazily(self, y: np.ndarray, h: float):
@@ -252,13 +268,16 @@ class ExactLTI:
             entry = self._entry(h)              # ``_transition_matrix`` inlined: hot
             phi = entry[0]
             self._last = (h, phi, entry)
-        y1 = phi.dot(y)
         last, grams = self._last_gram
         if h != last:
             grams = entry[1]
-            if grams is None:                    # a length whose integrals are not made
-                return y1, None
-            self._last_gram = (h, grams)         # made before (lengths alternate): add now
+            if grams is not None:                # made before (lengths alternate): add now
+                self._last_gram = (h, grams)
+        if self._fixed is not None:
+            return self._fixed(phi, grams, y)
+        y1 = phi.dot(y)
+        if grams is None:                        # a length whose integrals are not made
+            return y1, None
         grams.dot(y, self._products)             # as ``integrals``
         return y1, self._product_rows.dot(y).tolist()
 
@@ -270,6 +289,8 @@ class ExactLTI:
             if h == 0.0 or not self.form_names:
                 return np.zeros(len(self.form_names))
             grams = self._gram_stack(h)
+        if self._fixed is not None:
+            return np.array(self._fixed(None, grams, y)[1])
         grams.dot(y, self._products)             # G y, into a buffer seen as (k, N) rows
         return self._product_rows.dot(y)
 

@@ -259,6 +259,41 @@ class BeamSubsystem:
         return (t * q + be * zb, t * qd + clamp, zb, zbd, stored, v,
                 v * v / self._resistance if self._resistance else 0.0)
 
+    def output_program(self):
+        """``outputs`` of the internal sine as sums of terms (op, i, j, c) over w = [y
+        (size), sin, cos (Omega t), entries...], in ``outputs``' order of operations (op
+        0: c w_i, 1: c w_i w_j, 2: w_i w_j / c, 3: c; a sum left to right): for the status
+        shim's armed step (``fmi/beam_slave.py``). Returns (the generator's two terms over
+        [sin, cos], the entries, the w index of each of ``outputs``' values)."""
+        n, amplitude = self.size, self.amplitude
+        t, be = self._tip
+        half_rigid, inertia, half_mass, half_stiffness, half_capacitance = self._energy
+        zb, zbd, clamp, stored, z, zdot, power = range(n + 2, n + 9)
+        nothing = (3, 0, 0, 0.0)
+        entries = [
+            [(0, n, 0, amplitude)],                            # zb = Q s
+            [(0, n + 1, 0, amplitude * self.omega)],           # zb' = (Q Omega) c
+            [(0, zbd, 0, be)],                                 # the clamp's velocity
+            [(1, clamp, clamp, half_rigid), (1, clamp, QD, inertia), (1, QD, QD, half_mass),
+             (1, Q_, Q_, half_stiffness),
+             (1, V, V, half_capacitance) if half_capacitance is not None else nothing],
+            [(0, Q_, 0, t), (0, zb, 0, be)],
+            [(0, QD, 0, t), (0, clamp, 0, 1.0)],
+            [(2, V, V, self._resistance) if self._resistance else nothing],
+        ]
+        generator = ((0, 0, 0, amplitude), (0, 1, 0, amplitude))
+        return generator, entries, (z, zdot, zb, zbd, stored, V, power)
+
+    def armed_values(self) -> tuple:
+        """(y, time, the ledger in the order of the forms) for the shim's armed step."""
+        return self._y, self.time, [self._ledger[name] for name in self.lti.form_names]
+
+    def resume(self, y, time: float, ledger):
+        """Take back the state the shim's armed steps reached (``armed_values``' form)."""
+        self._y, self._shared, self.time = np.array(y), False, time
+        for name, value in zip(self.lti.form_names, ledger):
+            self._ledger[name] = value
+
     @property
     def voltage(self) -> float:
         """Voltage across the load (V); 0 for a beam without electrics."""
