@@ -139,11 +139,12 @@ class BeamFmu(InterpolatingSlave):
         v = self.core.values
         sub = self.FACTORY(v)
         sub.set_initial(self.start_time, v["z_start"], v["zdot_start"], v.get("voltage_start", 0.0))
-        if self._armed is not None:
-            products = fixed_order_products(self, sub.size, len(sub.lti.form_names))
-            sub.lti.use_fixed_order(products)
-            if not sub.base.external and products is not None:
-                self._program(sub)
+        # with a shim every step's products are its own, armed or not (the same bits on
+        # the direct and on pythonfmu's path)
+        products = fixed_order_products(self, sub.size, len(sub.lti.form_names))
+        sub.lti.use_fixed_order(products)
+        if self._armed is not None and not sub.base.external and products is not None:
+            self._program(sub)
         return sub
 
     def _program(self, sub):
