@@ -600,6 +600,10 @@ static struct {
     void (*Err_Fetch)(PyObj *, PyObj *, PyObj *);
     void (*Err_Clear)(void);
     PyObj None;
+    /* the process's libm sin and cos, which Python's math.sin and math.cos call: the armed
+       step's generator has their bits (and the shim needs no libm of its own) */
+    double (*sin)(double);
+    double (*cos)(double);
     /* interned names: the slave's methods and a log message's attributes (pythonfmu's) */
     PyObj do_step, get_fmu_state, set_fmu_state, msg, category, status, armed_sync;
     int resolved; /* 1: all there, -1: not, 0: not tried yet */
@@ -636,6 +640,8 @@ static int python_api(void)
     PY(Err_Fetch, "PyErr_Fetch");
     PY(Err_Clear, "PyErr_Clear");
     PY(None, "_Py_NoneStruct");
+    PY(sin, "sin");
+    PY(cos, "cos");
 #undef PY
     PyObj *names[] = {&py.do_step, &py.get_fmu_state, &py.set_fmu_state, &py.msg,
                       &py.category, &py.status, &py.armed_sync};
@@ -822,8 +828,8 @@ static void armed_step(Shim *s, double time)
     double y[ARMED_MAX_N], w[ARMED_MAX_N + 2 + ARMED_MAX_ENTRIES], wave[2], increments[4];
     memcpy(y, a->y, n * sizeof *y);
     y[a->force_index] = a->force;
-    wave[0] = sin(a->omega * time);
-    wave[1] = cos(a->omega * time);
+    wave[0] = py.sin(a->omega * time);
+    wave[1] = py.cos(a->omega * time);
     y[a->generator_index] = term_value(&a->generator[0], wave);
     y[a->generator_index + 1] = term_value(&a->generator[1], wave);
     LtiCall call = {n, a->forms, a->phi, a->grams, y, a->y, increments};
@@ -833,8 +839,8 @@ static void armed_step(Shim *s, double time)
     a->time = time + a->h;
     a->stepped = 1;
     memcpy(w, a->y, n * sizeof *w);
-    w[n] = sin(a->omega * a->time);
-    w[n + 1] = cos(a->omega * a->time);
+    w[n] = py.sin(a->omega * a->time);
+    w[n + 1] = py.cos(a->omega * a->time);
     const Term *t = a->terms;
     for (int e = 0; e < a->entries; t += a->entry_terms[e++])
         w[n + 2 + e] = terms_sum(t, a->entry_terms[e], w);
