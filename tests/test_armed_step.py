@@ -1,16 +1,19 @@
-"""The armed repeated step (prototype, branch i13s): after a beam's step of a length whose
+"""The armed repeated step: after a beam's step of a length whose
 integrals it has made, the status shim steps that length itself (fmu_sources/shim/
 status_shim.c, piezofmu/fmi/beam_slave.py) until any other call hands the state back.
 
 It must be invisible but for the time: the same outputs, ledger and saved states, bit for
 bit, as when the slave makes every step, whatever calls come between the steps.
 """
+import ctypes
 import sys
 
 import pytest
 
 from piezofmu.cosim.instance import FmuInstance
-from piezofmu.packaging.build import slave_module_name
+from piezofmu.fmi import shim
+from piezofmu.packaging.build import PREBUILT_SHIM, bundled_package_name, slave_module_name
+from piezofmu.physics.terms import term_count
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
                                 reason="the shim is Linux only")
@@ -68,14 +71,19 @@ def mixed(inst, k):
         inst.free_state(mixed.saved)
 
 
+def slave_calls(name, monkeypatch) -> list:
+    """The times of the slave's own do_step calls of the build of ``name``, recorded."""
+    slave_class = getattr(sys.modules[slave_module_name(name)], name)
+    calls, original = [], slave_class.do_step
+    monkeypatch.setattr(slave_class, "do_step",
+                        lambda self, t, h: calls.append(t) or original(self, t, h))
+    return calls
+
+
 @pytest.mark.parametrize("name", BEAMS)
 def test_the_shim_makes_the_repeated_steps(fmu_dir, name, monkeypatch):
     inst = FmuInstance(fmu_dir / f"{name}.fmu", name, BEAM)
-    slave_class = getattr(sys.modules[slave_module_name(name)], name)
-    calls = []
-    original = slave_class.do_step
-    monkeypatch.setattr(slave_class, "do_step",
-                        lambda self, t, h: calls.append(t) or original(self, t, h))
+    calls = slave_calls(name, monkeypatch)
     try:
         z = []
         for k in range(50):
@@ -103,3 +111,43 @@ def test_calls_between_armed_steps_see_and_keep_the_bits(fmu_dir, name):
         mixed(inst, k)
         python_steps(inst, k)
     assert run(fmu_dir, name, mixed) == run(fmu_dir, name, rollback_by_python)
+
+
+def test_a_model_too_large_for_the_shim_is_never_armed(fmu_dir, monkeypatch):
+    """A table of sums with one term more than the shim's Armed holds: every step is the
+    slave's, with the same outputs as when armed."""
+    name = "DrivingBeam"
+    armed = run(fmu_dir, name, nothing)
+    FmuInstance(fmu_dir / f"{name}.fmu", name, BEAM).close()      # the build's modules
+    subsystem = sys.modules[f"{bundled_package_name()}.physics.subsystem"].BeamSubsystem
+    original = subsystem.output_sums
+
+    def padded(self):       # + 0.0 to a power >= 0: the same values
+        sums, picks = original(self)
+        padding = [(3, 0, 0, 0.0)] * (shim.MAX_TERMS + 1 - term_count(sums))
+        return sums[:-1] + [sums[-1] + padding], picks
+    monkeypatch.setattr(subsystem, "output_sums", padded)
+    calls = slave_calls(name, monkeypatch)
+    assert run(fmu_dir, name, nothing) == armed
+    assert len(calls) == 300
+
+
+def test_the_bounds_are_the_shims():
+    """``fits`` at each of the Armed struct's sizes, and the sizes' check of the layouts."""
+    one = [[(3, 0, 0, 0.0)]]
+    assert shim.fits(shim.MAX_N, shim.MAX_FORMS, one * shim.MAX_ENTRIES, shim.MAX_ENTRIES)
+    assert not shim.fits(shim.MAX_N + 1, 1, one, 1)
+    assert not shim.fits(6, shim.MAX_FORMS + 1, one, 1)
+    assert not shim.fits(6, 1, one * (shim.MAX_ENTRIES + 1), 1)
+    assert not shim.fits(6, 1, one, shim.MAX_ENTRIES + 1)
+    assert shim.fits(6, 1, [one[0] * shim.MAX_TERMS], 1)
+    assert not shim.fits(6, 1, [one[0] * (shim.MAX_TERMS + 1)], 1)
+    library = ctypes.CDLL(str(PREBUILT_SHIM))
+    layouts = library.piezofmu_layouts
+    layouts.restype, layouts.argtypes = ctypes.c_int, (ctypes.c_size_t,) * 3
+    sizes = [ctypes.sizeof(shim._LtiCall), ctypes.sizeof(shim.Term), ctypes.sizeof(shim.Armed)]
+    assert layouts(*sizes) == 1
+    for k in range(3):
+        other = list(sizes)
+        other[k] += 8
+        assert layouts(*other) == 0

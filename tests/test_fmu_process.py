@@ -47,18 +47,19 @@ TWO_BUILDS = textwrap.dedent("""
 
 
 def test_two_builds_of_one_fmu_run_their_own_code(fmu_dir, tmp_path):
-    """A DrivingBeam built from changed sources (its z output shifted by exactly 1 m) next
-    to the session's build, in one process: each instance runs its own build's code."""
+    """A DrivingBeam built from changed sources (its z output shifted by exactly 1 m, in the
+    one home of the outputs' operations, which the slave's steps and the status shim's
+    armed steps both evaluate) next to the session's build, in one process: each instance
+    runs its own build's code, armed steps included."""
     copy = tmp_path / "changed"
     shutil.copytree(ROOT / "piezofmu", copy / "piezofmu",
                     ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(ROOT / "fmu_sources", copy / "fmu_sources")
-    slave = copy / "piezofmu" / "fmi" / "beam_slave.py"
-    text = slave.read_text()
-    published = '    if not electric:\n        return out[:5]\n'
-    assert text.count(published) == 1
-    shifted = '    out = (out[0] + 1.0, *out[1:])\n    v["z"] = out[0]\n'
-    slave.write_text(text.replace(published, shifted + published))
+    physics = copy / "piezofmu" / "physics" / "subsystem.py"
+    text = physics.read_text()
+    z = "[(0, Q_, 0, t), (0, zb, 0, be)],"
+    assert text.count(z) == 1
+    physics.write_text(text.replace(z, "[(0, Q_, 0, t), (0, zb, 0, be), (3, 0, 0, 1.0)],"))
     done = run_python("from piezofmu.packaging.build import build_one; import sys, pathlib; "
                       "print(build_one('DrivingBeam', pathlib.Path(sys.argv[1])))",
                       tmp_path, env=dict(os.environ, PYTHONPATH=str(copy)), cwd=copy)

@@ -288,12 +288,14 @@ typedef struct {
 } PublishedReals;
 
 
-/* ---- Fixed-order products and the armed repeated step (prototype, branch i13s) ---------
+/* ---- Fixed-order products and the armed repeated step ------------------------------------
  *
  * Both the slave's Python step (through ctypes, piezofmu/physics/exact.py) and the shim's
  * armed step use lti_products, so a step has the same bits whichever of them made it:
  * every sum left to right, starting with its first product (numpy's dot, BLAS, does not
- * say its order). */
+ * say its order). The slave never calls it, nor arms, with n > ARMED_MAX_N (fmi/shim.py). */
+#define ARMED_MAX_N 16
+
 typedef struct {
     int n, forms;                 /* state size, number of quadratic forms */
     const double *phi, *grams;    /* Phi (n x n) and the Gram stack (forms n x n), row-major */
@@ -313,7 +315,7 @@ static double dot_row(const double *row, const double *y, int n)
 static void lti_products(const LtiCall *c)
 {
     int n = c->n;
-    double product[16];
+    double product[ARMED_MAX_N];
     if (c->y1)
         for (int i = 0; i < n; ++i)
             c->y1[i] = dot_row(c->phi + i * n, c->y, n);
@@ -331,22 +333,23 @@ __attribute__((visibility("default"))) void piezofmu_lti_products(const LtiCall 
     lti_products(c);
 }
 
-#define ARMED_MAX_N 16
 #define ARMED_MAX_FORMS 4
 #define ARMED_MAX_ENTRIES 16
 #define ARMED_MAX_TERMS 48
 
-/* One term of a sum the slave describes: 0: c w[i]; 1: c w[i] w[j]; 2: w[i] w[j] / c;
- * 3: c. A sum is its terms added left to right, from the first. */
+/* One term of a sum the slave describes (piezofmu/physics/terms.py, the one home of these
+ * operations): 0: c w[i]; 1: c w[i] w[j]; 2: w[i] w[j] / c; 3: c. A sum is its terms
+ * added left to right, from the first. */
 typedef struct {
     int op, i, j;
     double c;
 } Term;
 
-/* A repeated step the slave has armed the shim with (piezofmu/fmi/beam_slave.py has the
- * same layout): the shim applies doSteps of length h itself until any other call, which
- * first hands the state back to the slave (its _armed_sync). Nothing physical is written
- * here: the matrices, the generator's and the outputs' terms are the slave's. */
+/* A repeated step the slave has armed the shim with (piezofmu/fmi/shim.py has the same
+ * layout, checked by piezofmu_layouts): the shim applies doSteps of length h itself until
+ * any other call, which first hands the state back to the slave (its _armed_sync). Nothing
+ * physical is written here: the matrices and every term are the slave's, which never arms
+ * a model that exceeds the sizes below. */
 typedef struct {
     int armed;                /* 1: doSteps of h are the shim's (the slave sets, shim clears) */
     int stepped;              /* the shim has stepped since the slave's last sync */
@@ -356,11 +359,21 @@ typedef struct {
     double y[ARMED_MAX_N];              /* y at the end of the last step (the slave's _y) */
     double ledger[ARMED_MAX_FORMS];     /* the ledger, by form */
     Term generator[2];                  /* y[generator_index + g] over [sin, cos](omega t) */
-    int entry_terms[ARMED_MAX_ENTRIES]; /* entries over w = [y1, sin, cos (at t + h), entries] */
+    Term motion[2];                     /* zb, zb' over [sin, cos](omega t) */
+    int entry_terms[ARMED_MAX_ENTRIES]; /* the sums over w = [y1, zb, zb' (at t + h), sums] */
     Term terms[ARMED_MAX_TERMS];
     int output_entry[ARMED_MAX_ENTRIES], output_slot[ARMED_MAX_ENTRIES];  /* w index, slot */
     int ledger_slot[ARMED_MAX_FORMS];
 } Armed;
+
+/* Exported: 1 if the slave's ctypes declarations (piezofmu/fmi/shim.py) have the sizes of
+ * LtiCall, Term and Armed here; the slave uses neither the products nor the armed step
+ * otherwise. */
+__attribute__((visibility("default"))) int piezofmu_layouts(size_t lti_call, size_t term,
+                                                            size_t armed)
+{
+    return lti_call == sizeof(LtiCall) && term == sizeof(Term) && armed == sizeof(Armed);
+}
 
 static double term_value(const Term *t, const double *w)
 {
@@ -399,7 +412,7 @@ typedef struct {
     int errors;                  /* messages of status >= fmi2Error during the current call */
     int fatal;                   /* fmi2Fatal was returned: every later call returns it */
     int inner_gone;              /* the inner instance returned fmi2Fatal: it is gone */
-    Armed armed;                 /* a repeated step the slave armed (prototype) */
+    Armed armed;                 /* a repeated step the slave armed */
 } Shim;
 
 /* The inner library's messages: count errors, pass on what the host asked for. pythonfmu
@@ -805,7 +818,7 @@ static void direct_free_state(fmi2FMUstate state)
 }
 
 
-/* ---- The armed repeated step (prototype) ------------------------------------------------ */
+/* ---- The armed repeated step ------------------------------------------------------------ */
 
 /* The armed struct of the instance being instantiated (or reset), disarmed; NULL outside
  * fmi2Instantiate/fmi2Reset. Exported: the slave calls it through ctypes. */
@@ -825,7 +838,7 @@ static void armed_step(Shim *s, double time)
 {
     Armed *a = &s->armed;
     int n = a->n;
-    double y[ARMED_MAX_N], w[ARMED_MAX_N + 2 + ARMED_MAX_ENTRIES], wave[2], increments[4];
+    double y[ARMED_MAX_N], w[ARMED_MAX_N + 2 + ARMED_MAX_ENTRIES], wave[2], increments[ARMED_MAX_FORMS];
     memcpy(y, a->y, n * sizeof *y);
     y[a->force_index] = a->force;
     wave[0] = py.sin(a->omega * time);
@@ -839,8 +852,10 @@ static void armed_step(Shim *s, double time)
     a->time = time + a->h;
     a->stepped = 1;
     memcpy(w, a->y, n * sizeof *w);
-    w[n] = py.sin(a->omega * a->time);
-    w[n + 1] = py.cos(a->omega * a->time);
+    wave[0] = py.sin(a->omega * a->time);
+    wave[1] = py.cos(a->omega * a->time);
+    w[n] = term_value(&a->motion[0], wave);
+    w[n + 1] = term_value(&a->motion[1], wave);
     const Term *t = a->terms;
     for (int e = 0; e < a->entries; t += a->entry_terms[e++])
         w[n + 2 + e] = terms_sum(t, a->entry_terms[e], w);

@@ -9,8 +9,10 @@ import numpy as np
 
 from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase, SineBase,
                        StructuralModel, driving_beam, piezo_bimorph)
+from ..physics.subsystem import BASE, F
+from ..physics.terms import term_count
 from .derivatives import InterpolatingSlave, derivative_key
-from .shim import armed_step, fixed_order_products
+from .shim import armed_step, fits, fixed_order_products
 from .slave_support import bool_param
 from .variables import BEAM_DERIVATIVE_ORDER, BEAM_OUTPUT_DERIVATIVES
 
@@ -124,7 +126,7 @@ class BeamFmu(InterpolatingSlave):
         self._pack_ledger = self.published.packer(self._ledger_names)
         self._pack_step = self.published.packer(kinematics + self._ledger_names)
         self._mark_ledger = self.published.marker(self._ledger_names)
-        #: the shim's armed repeated step (prototype): None without it or direct calls
+        #: the shim's armed repeated step: None without it or direct calls
         self._armed = armed_step(self) if self.direct_calls else None
         if self._armed is not None:
             # numpy views of the struct: a ctypes field write costs about 1 us here
@@ -149,25 +151,25 @@ class BeamFmu(InterpolatingSlave):
 
     def _program(self, sub):
         """Write ``sub``'s generator and outputs into the shim's Armed struct, and the
-        addresses of the buffers the armed matrices are copied into (``_arm``)."""
+        addresses of the buffers the armed matrices are copied into (``_arm``); nothing
+        for a model that does not fit the struct (``shim.fits``: never armed)."""
         a, n, forms = self._armed, sub.size, len(sub.lti.form_names)
-        generator, entries, output_w = sub.output_program()
+        sums, output_w = sub.output_sums()
+        kinematics = _KINEMATICS[:7 if self._electric else 5]
+        self._armed_model = None
+        if not fits(n, forms, sums, len(kinematics)):
+            return
         a.armed = a.stepped = 0
         self._armed_phi, self._armed_grams = np.empty((n, n)), np.empty((forms * n, n))
         self._armed_keep = None
         a.phi, a.grams = self._armed_phi.ctypes.data, self._armed_grams.ctypes.data
-        a.n, a.forms, a.force_index, a.generator_index = sub.size, len(sub.lti.form_names), 3, 4
+        a.n, a.forms, a.force_index, a.generator_index = n, forms, F, BASE
         a.omega = sub.omega
-        for g, term in enumerate(generator):
-            a.generator[g] = term
-        a.entries = len(entries)
-        k = 0
-        for e, terms in enumerate(entries):
-            a.entry_terms[e] = len(terms)
-            for term in terms:
-                a.terms[k] = term
-                k += 1
-        kinematics = _KINEMATICS[:7 if self._electric else 5]
+        generator, motion = sub.base.terms()
+        a.generator[:], a.motion[:] = generator, motion
+        a.entries = len(sums)
+        a.terms[:term_count(sums)] = [term for terms in sums for term in terms]
+        a.entry_terms[:len(sums)] = [len(terms) for terms in sums]
         a.outputs = len(kinematics)
         for o, name in enumerate(kinematics):
             a.output_entry[o], a.output_slot[o] = output_w[o], self.published.slot[name]

@@ -19,6 +19,8 @@ import os
 import sys
 from pathlib import Path
 
+from ..physics.terms import term_count
+
 _libraries = {}     # (resources folder, slave class) -> the loaded shim (ctypes.PyDLL), or None
 
 
@@ -51,9 +53,9 @@ def register_direct_calls(slave) -> bool:
     return register(slave, queue) == 1
 
 
-# --- the armed repeated step (prototype, branch i13s) ------------------------------------
+# --- the fixed-order products and the armed repeated step ---------------------------------
 class _LtiCall(ctypes.Structure):
-    """LtiCall of status_shim.c (same layout)."""
+    """LtiCall of status_shim.c (same layout: ``_layouts_match``)."""
 
     _fields_ = [("n", ctypes.c_int), ("forms", ctypes.c_int), ("phi", ctypes.c_void_p),
                 ("grams", ctypes.c_void_p), ("y", ctypes.c_void_p), ("y1", ctypes.c_void_p),
@@ -61,14 +63,18 @@ class _LtiCall(ctypes.Structure):
 
 
 class Term(ctypes.Structure):
-    """Term of status_shim.c: (op, i, j, c)."""
+    """Term of status_shim.c: (op, i, j, c) of ``physics/terms.py``."""
 
     _fields_ = [("op", ctypes.c_int), ("i", ctypes.c_int), ("j", ctypes.c_int),
                 ("c", ctypes.c_double)]
 
 
+#: status_shim.c's ARMED_MAX_N, ARMED_MAX_FORMS, ARMED_MAX_ENTRIES, ARMED_MAX_TERMS
+MAX_N, MAX_FORMS, MAX_ENTRIES, MAX_TERMS = 16, 4, 16, 48
+
+
 class Armed(ctypes.Structure):
-    """Armed of status_shim.c (same layout)."""
+    """Armed of status_shim.c (same layout: ``_layouts_match``)."""
 
     _fields_ = [("armed", ctypes.c_int), ("stepped", ctypes.c_int), ("n", ctypes.c_int),
                 ("forms", ctypes.c_int), ("force_index", ctypes.c_int),
@@ -76,17 +82,32 @@ class Armed(ctypes.Structure):
                 ("outputs", ctypes.c_int), ("h", ctypes.c_double), ("time", ctypes.c_double),
                 ("force", ctypes.c_double), ("omega", ctypes.c_double),
                 ("phi", ctypes.c_void_p), ("grams", ctypes.c_void_p),
-                ("y", ctypes.c_double * 16), ("ledger", ctypes.c_double * 4),
-                ("generator", Term * 2), ("entry_terms", ctypes.c_int * 16),
-                ("terms", Term * 48), ("output_entry", ctypes.c_int * 16),
-                ("output_slot", ctypes.c_int * 16), ("ledger_slot", ctypes.c_int * 4)]
+                ("y", ctypes.c_double * MAX_N), ("ledger", ctypes.c_double * MAX_FORMS),
+                ("generator", Term * 2), ("motion", Term * 2),
+                ("entry_terms", ctypes.c_int * MAX_ENTRIES), ("terms", Term * MAX_TERMS),
+                ("output_entry", ctypes.c_int * MAX_ENTRIES),
+                ("output_slot", ctypes.c_int * MAX_ENTRIES),
+                ("ledger_slot", ctypes.c_int * MAX_FORMS)]
+
+
+def _shim_function(slave, name: str):
+    """The shim's exported ``name`` (ctypes), or None without a shim that has it or whose
+    LtiCall, Term and Armed have other sizes than these declarations."""
+    library = shim_library(slave)
+    layouts = getattr(library, "piezofmu_layouts", None) if library else None
+    if layouts is None:
+        return None
+    layouts.restype = ctypes.c_int
+    layouts.argtypes = (ctypes.c_size_t,) * 3
+    if layouts(ctypes.sizeof(_LtiCall), ctypes.sizeof(Term), ctypes.sizeof(Armed)) != 1:
+        return None
+    return getattr(library, name, None)
 
 
 def armed_step(slave):
     """The shim's Armed struct of ``slave``'s instance (ctypes), or None without a shim
     that has it (call while the shim's fmi2Instantiate or fmi2Reset runs)."""
-    library = shim_library(slave)
-    function = getattr(library, "piezofmu_armed_step", None) if library else None
+    function = _shim_function(slave, "piezofmu_armed_step")
     if function is None:
         return None
     function.restype = ctypes.POINTER(Armed)
@@ -94,16 +115,24 @@ def armed_step(slave):
     return pointer.contents if pointer else None
 
 
+def fits(n: int, forms: int, sums, outputs: int) -> bool:
+    """Whether a model of state size n, ``forms`` quadratic forms, the table ``sums``
+    (``physics/terms.py``) and ``outputs`` published values fits the shim's fixed sizes
+    (one that does not is never armed; its steps are the slave's)."""
+    return (n <= MAX_N and forms <= MAX_FORMS and len(sums) <= MAX_ENTRIES
+            and term_count(sums) <= MAX_TERMS and outputs <= MAX_ENTRIES)
+
+
 def fixed_order_products(slave, n: int, forms: int):
     """``products(phi, grams, y) -> (Phi y or None, [increments] or None)`` by the shim's
     piezofmu_lti_products (every sum left to right: the bits of the shim's armed step), or
-    None without a shim that has it. ``phi`` or ``grams`` None: that part is skipped. The
-    matrices are copied into buffers of fixed addresses when they change (an array's
-    ``ctypes.data`` costs 8 us here, a copy 0.4 us)."""
+    None without a shim that has it or for a model larger than its sizes (``fits``).
+    ``phi`` or ``grams`` None: that part is skipped. The matrices are copied into buffers
+    of fixed addresses when they change (an array's ``ctypes.data`` costs 8 us here, a
+    copy 0.4 us)."""
     import numpy as np
-    library = shim_library(slave)
-    function = getattr(library, "piezofmu_lti_products", None) if library else None
-    if function is None:
+    function = _shim_function(slave, "piezofmu_lti_products")
+    if function is None or n > MAX_N or forms > MAX_FORMS:
         return None
     function.restype, function.argtypes = None, (ctypes.c_void_p,)
     io = np.empty(2 * n + forms + n * n + forms * n * n)

@@ -66,6 +66,14 @@ class SineBase:
         q = self.amplitude
         return q * s, q * self.omega * c
 
+    def terms(self) -> tuple:
+        """(``write_generator``'s two values, ``motion``'s two) as terms (op, i, j, c) of
+        ``terms.py`` over [sin, cos](Omega t): the same operations, for the status shim's
+        armed step, which evaluates them at the master's time with the libm sin and cos
+        that ``math`` calls (fmi/beam_slave.py)."""
+        q = self.amplitude
+        return ((0, 0, 0, q), (0, 1, 0, q)), ((0, 0, 0, q), (0, 1, 0, q * self.omega))
+
     def at(self, t: float) -> tuple[float, float, float, float]:
         """(z, zdot, a, a') at t (the interface of ``excitation``'s motions)."""
         _, s, c = self._at(t)

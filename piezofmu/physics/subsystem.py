@@ -22,6 +22,7 @@ from . import checks
 from .base_motion import SineBase
 from .exact import ExactLTI
 from .model import StructuralModel
+from .terms import compile_sums
 
 Q_, QD, V, F = range(4)
 BASE = 4                         # first generator state
@@ -49,6 +50,7 @@ class BeamSubsystem:
         self._energy = (0.5 * m.rigid_mass, m.base_inertia, 0.5 * m.mass_q,
                         0.5 * m.stiffness_q, 0.5 * el.capacitance if el else None)
         self._resistance = el.resistance if el else None
+        self._outputs = compile_sums(self.size + 2, *self.output_sums())
         self.time = 0.0
         # y at the end of the last step: x = y[:3] is the state. A step writes F and the
         # generator into it, or into a copy where a snapshot holds it (``_shared``).
@@ -246,43 +248,31 @@ class BeamSubsystem:
 
     def outputs(self) -> tuple:
         """``kinematics`` and the voltage (V) and power (W): what an FMU publishes after a
-        step, from one evaluation of the base motion and one read of the state."""
+        step, from one evaluation of the base motion and one read of the state (the sums of
+        ``output_sums``, compiled once per model)."""
         zb, zbd = self.base.motion(self.time)
-        q, qd, v = self._y[:3].tolist()
-        t, be = self._tip
-        half_rigid, inertia, half_mass, half_stiffness, half_capacitance = self._energy
-        clamp = be * zbd
-        # products, not **: a Python float's ** raises OverflowError where * gives inf
-        stored = (half_rigid * clamp * clamp + inertia * clamp * qd + half_mass * qd * qd
-                  + half_stiffness * q * q
-                  + (half_capacitance * v * v if half_capacitance is not None else 0.0))
-        return (t * q + be * zb, t * qd + clamp, zb, zbd, stored, v,
-                v * v / self._resistance if self._resistance else 0.0)
+        return self._outputs(*self._y.tolist(), zb, zbd)
 
-    def output_program(self):
-        """``outputs`` of the internal sine as sums of terms (op, i, j, c) over w = [y
-        (size), sin, cos (Omega t), entries...], in ``outputs``' order of operations (op
-        0: c w_i, 1: c w_i w_j, 2: w_i w_j / c, 3: c; a sum left to right): for the status
-        shim's armed step (``fmi/beam_slave.py``). Returns (the generator's two terms over
-        [sin, cos], the entries, the w index of each of ``outputs``' values)."""
-        n, amplitude = self.size, self.amplitude
+    def output_sums(self) -> tuple:
+        """The one home of the outputs' operations (``terms``' module doc): (the sums over
+        w = [y (size), zb, zb', the sums...], the w index of each of ``outputs``' values).
+        The status shim's armed step evaluates them too (``fmi/beam_slave.py``)."""
+        n = self.size
         t, be = self._tip
         half_rigid, inertia, half_mass, half_stiffness, half_capacitance = self._energy
-        zb, zbd, clamp, stored, z, zdot, power = range(n + 2, n + 9)
+        zb, zbd, clamp, stored, z, zdot, power = range(n, n + 7)
         nothing = (3, 0, 0, 0.0)
-        entries = [
-            [(0, n, 0, amplitude)],                            # zb = Q s
-            [(0, n + 1, 0, amplitude * self.omega)],           # zb' = (Q Omega) c
+        sums = [
             [(0, zbd, 0, be)],                                 # the clamp's velocity
+            # stored: kinetic (absolute frame) + strain + electric
             [(1, clamp, clamp, half_rigid), (1, clamp, QD, inertia), (1, QD, QD, half_mass),
              (1, Q_, Q_, half_stiffness),
              (1, V, V, half_capacitance) if half_capacitance is not None else nothing],
-            [(0, Q_, 0, t), (0, zb, 0, be)],
-            [(0, QD, 0, t), (0, clamp, 0, 1.0)],
-            [(2, V, V, self._resistance) if self._resistance else nothing],
+            [(0, Q_, 0, t), (0, zb, 0, be)],                   # z
+            [(0, QD, 0, t), (0, clamp, 0, 1.0)],               # zdot
+            [(2, V, V, self._resistance) if self._resistance else nothing],   # power
         ]
-        generator = ((0, 0, 0, amplitude), (0, 1, 0, amplitude))
-        return generator, entries, (z, zdot, zb, zbd, stored, V, power)
+        return sums, (z, zdot, zb, zbd, stored, V, power)
 
     def armed_values(self) -> tuple:
         """(y, time, the ledger in the order of the forms) for the shim's armed step."""
