@@ -124,40 +124,35 @@ def fits(n: int, forms: int, sums, outputs: int) -> bool:
 
 
 def fixed_order_products(slave, n: int, forms: int):
-    """``products(phi, grams, y) -> (Phi y or None, [increments] or None)`` by the shim's
-    piezofmu_lti_products (every sum left to right: the bits of the shim's armed step), or
-    None without a shim that has it or for a model larger than its sizes (``fits``).
-    ``phi`` or ``grams`` None: that part is skipped. The matrices are copied into buffers
-    of fixed addresses when they change (an array's ``ctypes.data`` costs 8 us here, a
-    copy 0.4 us)."""
+    """``products(entry, y, phi, grams) -> (Phi y or None, [increments] or None)`` by the
+    shim's piezofmu_lti_products (every sum left to right: the bits of the shim's armed
+    step), or None without a shim that has it or for a model larger than its sizes
+    (``fits``). ``entry``: an ExactLTI cache entry [P(h), its Gram rows or None]; ``phi``,
+    ``grams``: whether to make Phi y, the increments. P(h) is copied into a buffer of a
+    fixed address when it changes (an array's ``ctypes.data`` costs 8 us here, a copy
+    0.4 us)."""
     import numpy as np
     function = _shim_function(slave, "piezofmu_lti_products")
     if function is None or n > MAX_N or forms > MAX_FORMS:
         return None
     function.restype, function.argtypes = None, (ctypes.c_void_p,)
-    io = np.empty(2 * n + forms + n * n + forms * n * n)
+    io = np.empty(2 * n + forms + (forms + 1) * n * n)
     y_in, y_out, increments = io[:n], io[n:2 * n], io[2 * n:2 * n + forms]
-    phi_buffer = io[2 * n + forms:2 * n + forms + n * n].reshape(n, n)
-    gram_buffer = io[2 * n + forms + n * n:].reshape(forms * n, n)
-    base = io.ctypes.data
-    at = {name: base + 8 * offset for name, offset in
-          (("y", 0), ("y1", n), ("increments", 2 * n), ("phi", 2 * n + forms),
-           ("grams", 2 * n + forms + n * n))}
-    calls = {(phi, grams): _LtiCall(n, forms, at["phi"] if phi else None,
-                                    at["grams"] if grams else None, at["y"],
-                                    at["y1"] if phi else None, at["increments"])
+    stack = io[2 * n + forms:].reshape((forms + 1) * n, n)
+    at = io.ctypes.data + 8 * np.array([0, n, 2 * n, 2 * n + forms, 2 * n + forms + n * n])
+    y_at, y1_at, increments_at, phi_at, grams_at = at.tolist()
+    calls = {(phi, grams): _LtiCall(n, forms, phi_at, grams_at if grams else None, y_at,
+                                    y1_at if phi else None, increments_at)
              for phi in (True, False) for grams in (True, False)}
     addresses = {key: ctypes.addressof(call) for key, call in calls.items()}
-    last = [None, None]         # the arrays copied into the buffers (kept: identity)
+    last = [None, None]     # the entry's P(h) and Gram rows copied (kept: identity)
 
-    def products(phi, grams, y):
-        if phi is not None and phi is not last[0]:
-            phi_buffer[...] = last[0] = phi
-        if grams is not None and grams is not last[1]:
-            gram_buffer[...] = last[1] = grams
+    def products(entry, y, phi: bool, grams: bool):
+        if entry[0] is not last[0] or entry[1] is not last[1]:   # the Gram rows made later
+            stack[...] = last[0] = entry[0]
+            last[1] = entry[1]
         y_in[:] = y
-        function(addresses[phi is not None, grams is not None])
-        return (y_out.copy() if phi is not None else None,
-                increments.tolist() if grams is not None else None)
+        function(addresses[phi, grams])
+        return (y_out.copy() if phi else None, increments.tolist() if grams else None)
     products.calls = calls      # kept alive with the closure
     return products
