@@ -35,7 +35,10 @@ lengths came before (a state restored in another instance steps identically). Th
 balancing scale is a power of two: leaving the balanced coordinates changes no bit. What
 depends on (M, Q) alone (the balancing, the eigendecomposition, the maps: about 1.2 ms) is
 made once per process and model and shared, read-only, by its instances (a sweep's
-points, a benchmark's rounds build the same beams again); each keeps its own cache.
+points, a benchmark's rounds build the same beams again); each keeps its own cache. An
+FMU with the status shim makes the products by the shim's routine instead
+(``use_fixed_order``: every sum left to right, the bits of the shim's armed step), so its
+steps differ from numpy's P y in the last bits.
 """
 import functools
 from collections import OrderedDict
