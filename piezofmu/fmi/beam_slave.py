@@ -120,6 +120,7 @@ class BeamFmu(InterpolatingSlave):
         self._mark_ledger = self.published.marker(self._ledger_names)
         #: the shim's armed repeated step: None without it or direct calls
         self._armed = armed_step(self) if self.direct_calls else None
+        self._armed_model = None    # the model the shim is programmed for (``_program``)
         if self._armed is not None:
             # numpy views of the struct: a ctypes field write costs about 1 us here
             a, view = self._armed, lambda kind, count, field: np.frombuffer(
@@ -143,8 +144,8 @@ class BeamFmu(InterpolatingSlave):
 
     def _program(self, sub):
         """Write ``sub``'s generator and outputs into the shim's Armed struct, and the
-        addresses of the buffers the armed matrices are copied into (``_arm``); nothing
-        for a model that does not fit the struct (``shim.fits``: never armed)."""
+        address of the buffer the armed P(h) is copied into (``_arm``); nothing for a
+        model that does not fit the struct (``shim.fits``: never armed)."""
         a, n, forms = self._armed, sub.size, len(sub.lti.form_names)
         sums, output_w = sub.output_sums()
         kinematics = _KINEMATICS[:7 if self._electric else 5]
@@ -173,7 +174,7 @@ class BeamFmu(InterpolatingSlave):
     def _arm(self, sub, force: float, h: float):
         """Arm the shim with the step just made (module doc of status_shim.c)."""
         stack = sub.lti.armed_matrices(h)
-        if getattr(self, "_armed_model", None) is not sub or stack is None:
+        if self._armed_model is not sub or stack is None:
             return
         if stack is not self._armed_keep:           # copied where the shim reads it
             self._armed_stack[...] = self._armed_keep = stack
