@@ -32,6 +32,11 @@
  *     time fmi2GetRealStatus(fmi2LastSuccessfulTime) and fmi2GetBooleanStatus(fmi2Terminated)
  *     report, for both paths, by pythonfmu's rule. Without a registration (a slave of another
  *     make, no Python C API in the process) every call goes to pythonfmu's library.
+ *   - A beam's repeated doStep without Python: after a step of a length whose integrals it
+ *     has made, a beam slave arms the shim (piezofmu_armed_step, piezofmu/fmi/beam_slave.py)
+ *     with that length's P(h), its state and a program of terms (piezofmu/physics/terms.py),
+ *     and the shim makes the doSteps of that length itself (armed_step), with the bits of the
+ *     slave's own step, until any other call hands the state back to the slave first.
  *   - Clean process exit: pythonfmu's library keeps its interpreter guard in a static
  *     std::shared_ptr that both its C++ static destructor and its ELF destructor release,
  *     which is a double free at exit (glibc "corrupted double-linked list", exit 134). The
