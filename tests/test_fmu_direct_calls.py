@@ -268,7 +268,8 @@ def saved_statuses(host, other, monkeypatch):
     slave_class = sys.modules[slave_module_name("DrivingBeam")].DrivingBeam
     with monkeypatch.context() as patch:         # a step the slave discards without an error
         patch.setattr(slave_class, "do_step", lambda slave, t, h: False)
-        transcript += [host.step(2 * H, H), host.statuses()]
+        # of a length the shim has not armed (an armed length's step is the shim's)
+        transcript += [host.step(2 * H, 0.5 * H), host.statuses()]
     ended, _ = host.get_state()                  # terminated, last successful time 2 H
     transcript += [host.call("fmi2SetFMUstate", first), host.statuses(),
                    host.step(H, 3 * H), host.statuses(),

@@ -3,9 +3,14 @@
 The scripts in ``fmu_sources/`` subclass ``BeamFmu`` and only name their variables and
 physics factory.
 """
+import numpy as np
+
 from ..physics import (BeamGeometry, BimorphGeometry, BeamSubsystem, ExternalBase, SineBase,
                        StructuralModel, driving_beam, piezo_bimorph)
+from ..physics.subsystem import BASE, F
+from ..physics.terms import term_count
 from .derivatives import InterpolatingSlave, derivative_key
+from .shim import armed_step, fits, fixed_order_products
 from .slave_support import bool_param
 from .variables import BEAM_DERIVATIVE_ORDER, BEAM_OUTPUT_DERIVATIVES
 
@@ -113,12 +118,80 @@ class BeamFmu(InterpolatingSlave):
         self._pack_ledger = self.published.packer(self._ledger_names)
         self._pack_step = self.published.packer(kinematics + self._ledger_names)
         self._mark_ledger = self.published.marker(self._ledger_names)
+        #: the shim's armed repeated step: None without it or direct calls
+        self._armed = armed_step(self) if self.direct_calls else None
+        self._armed_model = None    # the model the shim is programmed for (``_program``)
+        if self._armed is not None:
+            # numpy views of the struct: a ctypes field write costs about 1 us here
+            a, view = self._armed, lambda kind, count, field: np.frombuffer(
+                self._armed, kind, count, getattr(type(self._armed), field).offset)
+            self._armed_flags = view(np.int32, 2, "armed")           # armed, stepped
+            self._armed_scalars = view(np.float64, 3, "h")           # h, time, force
+            self._armed_y = view(np.float64, len(a.y), "y")
+            self._armed_ledger = view(np.float64, len(a.ledger), "ledger")
 
     def make_model(self):
         v = self.core.values
         sub = self.FACTORY(v)
         sub.set_initial(self.start_time, v["z_start"], v["zdot_start"], v.get("voltage_start", 0.0))
+        # with a shim every step's products are its own, armed or not (the same bits on
+        # the direct and on pythonfmu's path)
+        products = fixed_order_products(self, sub.size, len(sub.lti.form_names))
+        sub.lti.use_fixed_order(products)
+        if self._armed is not None and not sub.base.external and products is not None:
+            self._program(sub)
         return sub
+
+    def _program(self, sub):
+        """Write ``sub``'s generator and outputs into the shim's Armed struct, and the
+        address of the buffer the armed P(h) is copied into (``_arm``); nothing for a
+        model that does not fit the struct (``shim.fits``: never armed)."""
+        a, n, forms = self._armed, sub.size, len(sub.lti.form_names)
+        sums, output_w = sub.output_sums()
+        kinematics = _KINEMATICS[:7 if self._electric else 5]
+        self._armed_model = None
+        if not fits(n, forms, sums, len(kinematics)):
+            return
+        a.armed = a.stepped = 0
+        self._armed_stack, self._armed_keep = np.empty(((forms + 1) * n, n)), None
+        a.phi = self._armed_stack.ctypes.data               # P(h) = [Phi; the Gram stack]
+        a.grams = a.phi + 8 * n * n
+        a.n, a.forms, a.force_index, a.generator_index = n, forms, F, BASE
+        a.omega = sub.omega
+        generator, motion = sub.base.terms()
+        a.generator[:], a.motion[:] = generator, motion
+        a.entries = len(sums)
+        a.terms[:term_count(sums)] = [term for terms in sums for term in terms]
+        a.entry_terms[:len(sums)] = [len(terms) for terms in sums]
+        a.outputs = len(kinematics)
+        for o, name in enumerate(kinematics):
+            a.output_entry[o], a.output_slot[o] = output_w[o], self.published.slot[name]
+        for f, name in enumerate(sub.lti.form_names):
+            a.ledger_slot[f] = self.published.slot.get(
+                "energy" if name == "energy_harvested" else name, -1)
+        self._armed_model = sub
+
+    def _arm(self, sub, force: float, h: float):
+        """Arm the shim with the step just made (module doc of status_shim.c)."""
+        stack = sub.lti.armed_matrices(h)
+        if self._armed_model is not sub or stack is None:
+            return
+        if stack is not self._armed_keep:           # copied where the shim reads it
+            self._armed_stack[...] = self._armed_keep = stack
+        y, time, ledger = sub.armed_values()
+        self._armed_y[:len(y)] = y
+        self._armed_ledger[:len(ledger)] = ledger
+        self._armed_scalars[:] = h, time, force
+        self._armed_flags[:] = 1, 0
+
+    def _armed_sync(self):
+        """Take back the state the shim's armed steps reached (the shim calls it)."""
+        sub = self.core.model
+        sub.resume(self._armed_y[:sub.size], float(self._armed_scalars[1]),
+                   self._armed_ledger[:len(sub.lti.form_names)].tolist())
+        v = self.core.values
+        _kinematics_into(v, sub, self._electric)
+        _ledger_into(v, sub.ledger_totals(), self._electric)
 
     def advance(self, current_time, step_size):
         sub, v = self.core.model, self.core.values
@@ -142,6 +215,8 @@ class BeamFmu(InterpolatingSlave):
             if self.ledger_stale:
                 self.ledger_stale = False
                 self._mark_ledger(True)
+            if self._armed is not None:
+                self._arm(sub, float(v["f_contact"]), step_size)
 
     def get_real(self, vrs, *args):
         if self.ledger_stale and not self._ledger_vrs.isdisjoint(vrs):

@@ -35,7 +35,10 @@ lengths came before (a state restored in another instance steps identically). Th
 balancing scale is a power of two: leaving the balanced coordinates changes no bit. What
 depends on (M, Q) alone (the balancing, the eigendecomposition, the maps: about 1.2 ms) is
 made once per process and model and shared, read-only, by its instances (a sweep's
-points, a benchmark's rounds build the same beams again); each keeps its own cache.
+points, a benchmark's rounds build the same beams again); each keeps its own cache. An
+FMU with the status shim makes the products by the shim's routine instead
+(``use_fixed_order``: every sum left to right, the bits of the shim's armed step), so its
+steps differ from numpy's P y in the last bits.
 """
 import functools
 from collections import OrderedDict
@@ -59,6 +62,7 @@ class ExactLTI:
     """
 
     _CACHE_SIZE = 64
+    _fixed = None          # products in a fixed order (``use_fixed_order``), else numpy's
 
     def __init__(self, matrix, quadratic_forms):
         # the immutable parts, shared with every instance of the same (M, forms); then the
@@ -77,6 +81,18 @@ class ExactLTI:
             self._exponentials, self._expm1s = np.empty_like(values), np.empty_like(sums)
             self._weights = (self._exponentials.view(float), self._expm1s.view(float))
         self._last = (None, None)        # (h, its cache entry) of the last length asked for
+
+    def use_fixed_order(self, products):
+        """Make the products of every step, its integrals included, by ``products(entry,
+        y, phi, grams)`` (``piezofmu.fmi.shim.fixed_order_products``: the status shim's,
+        which its armed repeated step uses too, so that both give the same bits)."""
+        self._fixed = products
+
+    def armed_matrices(self, h: float):
+        """P(h) of the last length asked for, if it is h and its Gram rows are made (the
+        cached array: not to be written), else None: what the shim's armed step applies."""
+        last, entry = self._last
+        return entry[0] if last == h and entry[1] is not None else None
 
     @property
     def spectral(self) -> bool:
@@ -196,6 +212,8 @@ class ExactLTI:
         """y(t+h) of a float array y(t), h (s): Phi y (a new array)."""
         if h == 0.0:
             return np.array(y, dtype=float)
+        if self._fixed is not None:
+            return self._fixed(self._entry(h), y, True, False)[0]
         self._entry(h)[0].dot(y, self._products)
         return self._head.copy()
 
@@ -208,6 +226,8 @@ class ExactLTI:
             if h == 0.0:
                 return np.array(y, dtype=float), None
             entry = self._entry(h)
+        if self._fixed is not None:
+            return self._fixed(entry, y, True, entry[1] is not None)
         entry[0].dot(y, self._products)          # [Phi y; G y] in one product
         if entry[1] is None:                     # a length whose integrals are not made
             return self._head.copy(), None
@@ -218,6 +238,9 @@ class ExactLTI:
         from y(t) = y: (G y reshaped to (k, N)) y."""
         if h == 0.0 or not self.form_names:
             return np.zeros(len(self.form_names))
+        if self._fixed is not None:
+            self._step_matrix(h)                      # its Gram rows made
+            return np.array(self._fixed(self._entry(h), y, False, True)[1])
         self._step_matrix(h).dot(y, self._products)   # G y, in a buffer seen as (k, N) rows
         return self._product_rows.dot(y)
 
