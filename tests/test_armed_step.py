@@ -160,6 +160,63 @@ def test_the_bounds_are_the_shims():
         assert layouts(*other) == 0
 
 
+@pytest.mark.parametrize("name", BEAMS)
+def test_a_step_where_omega_t_overflows_is_refused_as_unarmed(fmu_dir, name, monkeypatch):
+    """Omega t not finite: the slave's math.sin refuses the step (fmi2Error, the FMU in
+    state error); libm's sin would give NaN with fmi2OK, then fmi2Fatal at the hand-back."""
+    armed_host, unarmed_host = host_pair(fmu_dir, name, monkeypatch)
+
+    def transcript(host):
+        out = [host.initialize(**BEAM)] + [host.step(k * H, H) for k in range(5)]
+        mass = (ctypes.c_uint * 1)(host.vr["mass"])
+        return out + [host.step(1e307, H), host.call("fmi2GetReal", mass, 1,
+                                                     (ctypes.c_double * 1)()),
+                      host.step(5 * H, H), host.statuses()]
+    try:
+        armed = transcript(armed_host)
+        assert transcript(unarmed_host) == armed
+        assert armed[6][0] == 3 and "math domain error" in armed[6][1][0][2]
+    finally:
+        armed_host.free()
+        unarmed_host.free()
+
+
+@pytest.mark.parametrize("name", BEAMS)
+def test_a_refused_state_of_other_parameters_leaves_the_shim_armable(fmu_dir, name,
+                                                                      monkeypatch):
+    """fmi2SetFMUstate of a serialized state with other parameters builds their model
+    first; when the state is then refused the instance keeps its own model, and the shim
+    must arm for that one again (not for the model built and dropped)."""
+    inst = FmuInstance(fmu_dir / f"{name}.fmu", name, BEAM)
+    other = FmuInstance(fmu_dir / f"{name}.fmu", f"{name}_other",
+                        {**BEAM, "base_amplitude": 2e-3})
+    slave_class = getattr(sys.modules[slave_module_name(name)], name)
+    foreign = other.fmu.serializeFMUstate(other.fmu.getFMUstate())
+    original, refused = slave_class.restore_slave_state, []
+
+    def refuse_first(slave, state):       # the foreign state, after its model was built
+        if not refused:
+            refused.append(state)
+            raise KeyError("x")
+        return original(slave, state)     # the rollback's own state
+    try:
+        for k in range(5):
+            inst.fmu.doStep(k * H, H)
+        monkeypatch.setattr(slave_class, "restore_slave_state", refuse_first)
+        state = inst.fmu.deSerializeFMUstate(foreign)
+        with pytest.raises(Exception, match="fmi2SetFMUstate"):
+            inst.fmu.setFMUstate(state)
+        assert refused
+        monkeypatch.setattr(slave_class, "restore_slave_state", original)
+        calls = slave_calls(name, monkeypatch)
+        for k in range(5, 25):
+            inst.fmu.doStep(k * H, H)
+        assert calls == [5 * H]        # the first step arms the shim again, it makes the rest
+    finally:
+        inst.close()
+        other.close()
+
+
 # --- every FMI call while armed, against the same call unarmed ----------------------------
 
 def unarmed(monkeypatch):

@@ -1316,8 +1316,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     SHIM_OR_ERROR(c);
+    /* Omega t not finite: the slave's math.sin refuses it (fmi2Error), libm's gives NaN */
     if (s->armed.armed && communicationStepSize == s->armed.h &&
-        isfinite(currentCommunicationPoint)) {
+        isfinite(s->armed.omega * currentCommunicationPoint) &&
+        isfinite(s->armed.omega * (currentCommunicationPoint + communicationStepSize))) {
         armed_step(s, currentCommunicationPoint); /* what the slave's do_step would do */
         s->last_successful_time = currentCommunicationPoint + communicationStepSize;
         return fmi2OK;

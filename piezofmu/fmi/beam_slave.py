@@ -121,6 +121,7 @@ class BeamFmu(InterpolatingSlave):
         #: the shim's armed repeated step: None without it or direct calls
         self._armed = armed_step(self) if self.direct_calls else None
         self._armed_model = None    # the model the shim is programmed for (``_program``)
+        self._programmed = None     # the model ``_program`` last looked at
         if self._armed is not None:
             # numpy views of the struct: a ctypes field write costs about 1 us here
             a, view = self._armed, lambda kind, count, field: np.frombuffer(
@@ -138,18 +139,21 @@ class BeamFmu(InterpolatingSlave):
         # the direct and on pythonfmu's path)
         products = fixed_order_products(self, sub.size, len(sub.lti.form_names))
         sub.lti.use_fixed_order(products)
-        if self._armed is not None and not sub.base.external and products is not None:
-            self._program(sub)
+        self._fixed_order = products is not None
         return sub
 
     def _program(self, sub):
         """Write ``sub``'s generator and outputs into the shim's Armed struct, and the
         address of the buffer the armed P(h) is copied into (``_arm``); nothing for a
-        model that does not fit the struct (``shim.fits``: never armed)."""
+        model that does not fit the struct (``shim.fits``), an external base or products
+        not the shim's: never armed. Made at the first step that could arm, for the model
+        then in use (fmi2SetFMUstate may build a model and then refuse the state)."""
+        self._programmed, self._armed_model = sub, None
+        if sub.base.external or not self._fixed_order:
+            return
         a, n, forms = self._armed, sub.size, len(sub.lti.form_names)
         sums, output_w = sub.output_sums()
         kinematics = _KINEMATICS[:7 if self._electric else 5]
-        self._armed_model = None
         if not fits(n, forms, sums, len(kinematics)):
             return
         a.armed = a.stepped = 0
@@ -173,6 +177,8 @@ class BeamFmu(InterpolatingSlave):
 
     def _arm(self, sub, force: float, h: float):
         """Arm the shim with the step just made (module doc of status_shim.c)."""
+        if sub is not self._programmed:
+            self._program(sub)
         stack = sub.lti.armed_matrices(h)
         if self._armed_model is not sub or stack is None:
             return

@@ -298,8 +298,10 @@ def compile_shim(output: Path) -> Path:
             "and no C compiler was found ($CC, cc or gcc): install one, or run "
             "`python build_fmu.py --refresh-shim` where there is one and commit the result")
     digest = shim_marker().rsplit(b" ", 1)[1].decode()
-    # the relative source name and -s keep paths out of the binary: same bytes anywhere
-    subprocess.run([compiler, "-shared", "-fPIC", "-O2", "-s", "-Wall",
+    # the relative source name and -s keep paths out of the binary: same bytes anywhere;
+    # -ffp-contract=off: sums and products as written (no fused multiply-add on a target
+    # that has it), the bits the slave's steps and the armed steps share
+    subprocess.run([compiler, "-shared", "-fPIC", "-O2", "-ffp-contract=off", "-s", "-Wall",
                     f'-DSHIM_SOURCE_SHA256="{digest}"', "-o", str(Path(output).resolve()),
                     SHIM_SOURCE.name, "-ldl"], cwd=SHIM_SOURCE.parent, check=True)
     return Path(output)
