@@ -344,18 +344,24 @@ def test_sticks_and_releases_are_those_of_the_exact_reference(fmu_dir):
     """Model II's beams in bounce mode, 1.5 s: five chatter sequences end in sticking and
     each is released (contact force zero) with no touch right after, as in the exact
     event-driven reference (``EventSimulation``): 45 impacts, 5 sticks, 5 releases, no
-    grazing contact. A release is located to about a microsecond, and whether the tips
-    touch again right after it is that sensitive: a second guess of the event search that
+    grazing contact. Whether the tips touch again right after a release is sensitive: when
+    releases were located to about a microsecond, a second guess of the event search that
     moved the impact times by 1e-15 s added a stick here."""
     config = load_config(ROOT / "examples" / "model2_low_frequency.toml",
                          {"simulation.stop_time_s": 1.5, "contact.mode": "bounce"})
+    assert_events_are_the_exact_references(config, fmu_dir, 1.5, {
+        "impact": 45, "stick": 5, "release": 5, "grazing": 0})
+
+
+def assert_events_are_the_exact_references(config, fmu_dir, stop: float, expected: dict):
+    """The run's impacts, sticks, releases and grazing contacts are ``expected``, and those
+    of the exact event-driven reference (``EventSimulation``) over [0, stop] s."""
     result = simulate(config, fmu_dir=fmu_dir, progress=False)
     system = CoupledSystem(config)
-    exact = EventSimulation(system).run(system.from_tips(0, 0, 0, 0, 0, 0), 0.0, 1.5)
+    exact = EventSimulation(system).run(system.from_tips(0, 0, 0, 0, 0, 0), 0.0, stop)
     events = result.summary["statistics"]["events"]
-    assert {k: events[k] for k in ("impact", "stick", "release", "grazing")} == \
-        {k: exact.events[k] for k in ("impact", "stick", "release", "grazing")} == \
-        {"impact": 45, "stick": 5, "release": 5, "grazing": 0}
+    assert {k: events[k] for k in expected} == {k: exact.events[k] for k in expected} == \
+        expected
 
 
 def test_releases_are_where_the_exact_contact_force_reaches_zero(chatter_run):
@@ -406,13 +412,8 @@ def test_chatter_at_short_steps_has_the_exact_references_events(fmu_dir):
     right after one (about 1.6e-7 s later, g about -1e-17 m) was a grazing contact and
     a stick and release more."""
     config = load_config(BOUNCE, {**CHATTER, "simulation.output_interval_s": 2.5e-4})
-    result = simulate(config, fmu_dir=fmu_dir, progress=False)
-    system = CoupledSystem(config)
-    exact = EventSimulation(system).run(system.from_tips(0, 0, 0, 0, 0, 0), 0.0, 1.0)
-    events = result.summary["statistics"]["events"]
-    assert {k: events[k] for k in ("impact", "stick", "release", "grazing")} == \
-        {k: exact.events[k] for k in ("impact", "stick", "release", "grazing")} == \
-        {"impact": 131, "stick": 11, "release": 11, "grazing": 0}
+    assert_events_are_the_exact_references(config, fmu_dir, 1.0, {
+        "impact": 131, "stick": 11, "release": 11, "grazing": 0})
 
 
 def test_chatter_ends_in_sticking_in_bounded_time(chatter_run):
