@@ -400,3 +400,32 @@ def test_a_checkpoint_in_an_armed_stretch_resumes_to_the_same_bytes(fmu_dir, tmp
         assert made and not [t for t in made if saved["time"] - 2e-3 <= t < saved["time"]]
     _assert_same_run(open_result(out), reference)
     _assert_same_files(out, reference_dir)
+
+
+@pytest.mark.parametrize("name", BEAMS)
+def test_a_set_of_the_held_force_keeps_the_shim_armed(fmu_dir, name, monkeypatch):
+    """A host that sets f_contact before every step (libcosim sets its connected inputs at
+    every step): to the value held, the shim stays armed and makes the steps; to another
+    value, the slave makes the next step (and arms again with it), with the same outputs
+    as an instance whose slave makes every step."""
+    armed, unarmed_inst = FmuInstance(fmu_dir / f"{name}.fmu", name, BEAM), None
+    calls = slave_calls(name, monkeypatch)
+    unarmed(monkeypatch)
+    unarmed_inst = FmuInstance(fmu_dir / f"{name}.fmu", f"{name}_unarmed", BEAM)
+    try:
+        runs = []
+        for inst in (armed, unarmed_inst):
+            force, z = [inst.vr("f_contact")], []
+            for k in range(40):
+                inst.fmu.setReal(force, [0.0 if k < 20 else 1e-3])
+                inst.fmu.doStep(k * H, H)
+                z.append(bits(inst.fmu.getReal([inst.vr("z"), inst.vr("work_contact")])))
+            runs.append(z)
+            if inst is armed:
+                # the first two steps (the second arms), and the step after the force
+                # changed (it arms again: the length's integrals are made)
+                assert calls == [0.0, H, 20 * H]
+        assert runs[0] == runs[1]
+    finally:
+        armed.close()
+        unarmed_inst.close()

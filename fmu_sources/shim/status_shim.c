@@ -41,7 +41,8 @@
  *     has made, a beam slave arms the shim (piezofmu_armed_step, piezofmu/fmi/beam_slave.py)
  *     with that length's P(h), its state and a program of terms (piezofmu/physics/terms.py),
  *     and the shim makes the doSteps of that length itself (armed_step), with the bits of the
- *     slave's own step, until any other call hands the state back to the slave first.
+ *     slave's own step, until any other call hands the state back to the slave first (a
+ *     set of f_contact to the value held changes nothing: force_unchanged).
  *   - Clean process exit: pythonfmu's library keeps its interpreter guard in a static
  *     std::shared_ptr that both its C++ static destructor and its ELF destructor release,
  *     which is a double free at exit (glibc "corrupted double-linked list", exit 134). The
@@ -378,6 +379,7 @@ typedef struct {
     Term terms[ARMED_MAX_TERMS];
     int output_entry[ARMED_MAX_ENTRIES], output_slot[ARMED_MAX_ENTRIES];  /* w index, slot */
     int ledger_slot[ARMED_MAX_FORMS];
+    int force_vr;                       /* f_contact's value reference (-1: none) */
 } Armed;
 
 /* Exported: 1 if the slave's ctypes declarations (piezofmu/fmi/shim.py) have the sizes of
@@ -1042,7 +1044,7 @@ fmi2Status fmi2Reset(fmi2Component c)
 
 /* Get/Set of variable values, one definition per FMI type; fmi2GetReal first tries the
  * published values. */
-#define FORWARD_VALUES(Type, served)                                                      \
+#define FORWARD_VALUES(Type, served, unchanged)                                          \
     fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
                              fmi2##Type value[])                                        \
     {                                                                                   \
@@ -1058,16 +1060,37 @@ fmi2Status fmi2Reset(fmi2Component c)
     fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
                              const fmi2##Type value[])                                  \
     {                                                                                   \
-        SHIM_HANDED_BACK(c, 0);                                                         \
+        SHIM_OR_ERROR(c);                                                               \
+        if (unchanged)                                                                  \
+            return fmi2OK;                                                              \
+        if (s->armed.armed && hand_back(s, 0) == fmi2Fatal)                             \
+            return fmi2Fatal;                                                           \
         if (nvr && (!vr || !value))                                                     \
             return shim_error(s, "fmi2Set" #Type ": NULL array");                       \
         return finish(s, s->api.Set##Type(s->inner, vr, nvr, value));                   \
     }
 
-FORWARD_VALUES(Real, serve_reals(s, vr, nvr, value))
-FORWARD_VALUES(Integer, 0)
-FORWARD_VALUES(Boolean, 0)
-FORWARD_VALUES(String, 0)
+/* 1 if an fmi2SetReal while armed sets only f_contact, to the bits the armed step holds:
+ * the slave holds that value already (any set forwarded disarms), so the set changes
+ * nothing and the shim stays armed (a host such as libcosim sets its connected inputs at
+ * every step, unchanged or not). */
+static int force_unchanged(const Shim *s, const fmi2ValueReference vr[], size_t nvr,
+                           const fmi2Real value[])
+{
+    const Armed *a = &s->armed;
+    if (!a->armed || a->force_vr < 0 || nvr == 0 || !vr || !value)
+        return 0;
+    for (size_t i = 0; i < nvr; ++i)
+        if (vr[i] != (fmi2ValueReference)a->force_vr ||
+            memcmp(&value[i], &a->force, sizeof a->force) != 0)
+            return 0;
+    return 1;
+}
+
+FORWARD_VALUES(Real, serve_reals(s, vr, nvr, value), force_unchanged(s, vr, nvr, value))
+FORWARD_VALUES(Integer, 0, 0)
+FORWARD_VALUES(Boolean, 0, 0)
+FORWARD_VALUES(String, 0, 0)
 
 /* What the host holds as fmi2FMUstate (top of this file). */
 typedef struct {

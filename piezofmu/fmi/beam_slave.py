@@ -122,6 +122,9 @@ class BeamFmu(InterpolatingSlave):
         self._armed = armed_step(self) if self.direct_calls else None
         self._armed_model = None    # the model the shim is programmed for (``_program``)
         self._programmed = None     # the model ``_program`` last looked at
+        #: f_contact's value reference: a set of it to the held value keeps the shim armed
+        self._force_vr = next(vr for vr, name in self.core.names["Real"].items()
+                              if name == "f_contact")
         if self._armed is not None:
             # numpy views of the struct: a ctypes field write costs about 1 us here
             a, view = self._armed, lambda kind, count, field: np.frombuffer(
@@ -161,6 +164,7 @@ class BeamFmu(InterpolatingSlave):
         a.phi = self._armed_stack.ctypes.data               # P(h) = [Phi; the Gram stack]
         a.grams = a.phi + 8 * n * n
         a.n, a.forms, a.force_index, a.generator_index = n, forms, F, BASE
+        a.force_vr = self._force_vr
         a.omega = sub.omega
         generator, motion = sub.base.terms()
         a.generator[:], a.motion[:] = generator, motion

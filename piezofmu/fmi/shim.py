@@ -87,7 +87,7 @@ class Armed(ctypes.Structure):
                 ("entry_terms", ctypes.c_int * MAX_ENTRIES), ("terms", Term * MAX_TERMS),
                 ("output_entry", ctypes.c_int * MAX_ENTRIES),
                 ("output_slot", ctypes.c_int * MAX_ENTRIES),
-                ("ledger_slot", ctypes.c_int * MAX_FORMS)]
+                ("ledger_slot", ctypes.c_int * MAX_FORMS), ("force_vr", ctypes.c_int)]
 
 
 def _shim_function(slave, name: str):
