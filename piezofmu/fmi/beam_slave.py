@@ -113,7 +113,7 @@ class BeamFmu(InterpolatingSlave):
         self._ledger_vrs = frozenset(vr for vr, name in names.items() if name in _LEDGER_OUTPUTS)
         self._electric = "voltage" in self.core.values
         self._ledger_names = tuple(n for n in _LEDGER_OUTPUTS if n in self.core.values)
-        kinematics = _KINEMATICS[:7 if self._electric else 5]
+        kinematics = self._kinematics = _KINEMATICS[:7 if self._electric else 5]
         self._pack_kinematics = self.published.packer(kinematics)
         self._pack_ledger = self.published.packer(self._ledger_names)
         self._pack_step = self.published.packer(kinematics + self._ledger_names)
@@ -138,8 +138,8 @@ class BeamFmu(InterpolatingSlave):
         v = self.core.values
         sub = self.FACTORY(v)
         sub.set_initial(self.start_time, v["z_start"], v["zdot_start"], v.get("voltage_start", 0.0))
-        # with a shim every step's products are its own, armed or not (the same bits on
-        # the direct and on pythonfmu's path)
+        # with a shim every step's products are its own, armed or not: the slave's steps
+        # then have the bits of the shim's armed steps (numpy's dot adds in another order)
         products = fixed_order_products(self, sub.size, len(sub.lti.form_names))
         sub.lti.use_fixed_order(products)
         self._fixed_order = products is not None
@@ -156,7 +156,7 @@ class BeamFmu(InterpolatingSlave):
             return
         a, n, forms = self._armed, sub.size, len(sub.lti.form_names)
         sums, output_w = sub.output_sums()
-        kinematics = _KINEMATICS[:7 if self._electric else 5]
+        kinematics = self._kinematics
         if not fits(n, forms, sums, len(kinematics)):
             return
         a.armed = a.stepped = 0
@@ -174,17 +174,19 @@ class BeamFmu(InterpolatingSlave):
         a.outputs = len(kinematics)
         for o, name in enumerate(kinematics):
             a.output_entry[o], a.output_slot[o] = output_w[o], self.published.slot[name]
-        for f, name in enumerate(sub.lti.form_names):
-            a.ledger_slot[f] = self.published.slot.get(
-                "energy" if name == "energy_harvested" else name, -1)
+        # the forms are in the order of the ledger outputs (``_ledger_into``)
+        for f, name in enumerate(self._ledger_names):
+            a.ledger_slot[f] = self.published.slot[name]
         self._armed_model = sub
 
     def _arm(self, sub, force: float, h: float):
         """Arm the shim with the step just made (module doc of status_shim.c)."""
         if sub is not self._programmed:
             self._program(sub)
+        if self._armed_model is not sub:
+            return
         stack = sub.lti.armed_matrices(h)
-        if self._armed_model is not sub or stack is None:
+        if stack is None:
             return
         if stack is not self._armed_keep:           # copied where the shim reads it
             self._armed_stack[...] = self._armed_keep = stack

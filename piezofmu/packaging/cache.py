@@ -216,7 +216,7 @@ def use_folder(fmu_dir: Path | None = None) -> Path:
     if fmu_dir not in _held:
         if _in_cache(fmu_dir):  # by default, or by its path: a sweep's or Dask's workers
             _hold(fmu_dir)  # a cache made before the persistent extractions gets them too
-        else:           # $PIEZOFMU_FMU_DIR or a folder of the user's: never removed
+        else:           # outside the per-source-hash cache (the user's): never removed
             _held[fmu_dir] = None
     return fmu_dir
 

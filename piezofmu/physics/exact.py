@@ -239,8 +239,10 @@ class ExactLTI:
         if h == 0.0 or not self.form_names:
             return np.zeros(len(self.form_names))
         if self._fixed is not None:
-            self._step_matrix(h)                      # its Gram rows made
-            return np.array(self._fixed(self._entry(h), y, False, True)[1])
+            entry = self._entry(h)
+            if entry[1] is None:
+                self._make_grams(h, entry)
+            return np.array(self._fixed(entry, y, False, True)[1])
         self._step_matrix(h).dot(y, self._products)   # G y, in a buffer seen as (k, N) rows
         return self._product_rows.dot(y)
 
