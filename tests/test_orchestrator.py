@@ -370,18 +370,34 @@ def test_releases_are_where_the_exact_contact_force_reaches_zero(chatter_run):
     within 5.5e-9 s (the held-force steps between that row and the release's last saved
     state move the stuck motion by that much), against 1.2e-7 to 4.1e-7 s when the release
     was found to about a microsecond by the fit of held forces alone."""
-    config, result = chatter_run
+    assert_releases_at_the_stuck_flows_zero(*chatter_run, 11, 2e-8)
+
+
+def test_releases_are_at_the_exact_zero_at_1ms_output_too(fmu_dir):
+    """At 1 ms output the fit of held forces puts two releases more than 1e-4 s but less
+    than a fifth of a step ahead: the stuck step must stop before them (a step to the
+    span searched held the tips 43-45 us past the force's zero). Within 1e-6 s: the longer
+    held-force steps between the row and the release move the stuck motion by up to
+    about 1e-7 s here."""
+    config, result = run(fmu_dir, BOUNCE, {**CHATTER, "simulation.output_interval_s": 1e-3})
+    assert_releases_at_the_stuck_flows_zero(config, result, 11, 1e-6)
+
+
+def assert_releases_at_the_stuck_flows_zero(config, result, count: int, tolerance: float):
+    """The run has ``count`` releases, each where the exact stuck motion from the row
+    before it (``CoupledSystem.stuck_flow``) has its contact force fall to zero, to
+    ``tolerance`` (s)."""
     system, table = CoupledSystem(config), rows(result)
     flow, lam = system.stuck_flow()
     scan = EventSimulation(system).scan
     releases = [i for i, row in enumerate(table) if row["event"] == "release"]
-    assert len(releases) == 11
+    assert len(releases) == count
     for i in releases:
         before, release = table[i - 1], table[i]
         y = system.from_tips(before["time"], before["driving.z"], before["driving.zdot"],
                              before["piezo.z"], before["piezo.zdot"], before["piezo.voltage"])
         tau = first_crossing(flow, y, 1e-3, lam, 0.0, scan)
-        assert release["time"] - before["time"] == pytest.approx(tau, abs=2e-8)
+        assert release["time"] - before["time"] == pytest.approx(tau, abs=tolerance)
 
 
 def test_first_release_of_model_ii_is_the_exact_references(fmu_dir):

@@ -99,8 +99,11 @@ class StickingSteps:
                     self.grazed = True
                     return self._release("contact force reached zero")
             # home in: stay stuck for most of the way, then look again on a shorter step
-            self._stick_limit = 0.4 * guess
-            h = 0.8 * guess
+            # (to the predicted release: a step past it would hold the tips together
+            # after the contact force has turned negative)
+            ahead = guess if release <= _LOCATE_WITHIN else release
+            self._stick_limit = 0.4 * ahead
+            h = 0.8 * ahead
             held = [self._stick_force(saved, t0, h)]
         else:
             self._stick_limit = math.inf
