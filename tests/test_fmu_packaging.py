@@ -80,6 +80,18 @@ def test_model_description(fmu_dir, name):
     for var in declared:                       # the exact bounds (tests/test_conformance.py)
         assert found[var.name].min == (None if var.min is None else repr(float(var.min)))
         assert found[var.name].max == (None if var.max is None else repr(float(var.max)))
+    # the declared start values, which a host applies (they were 0 and "": a host that set
+    # them got "mass must be > 0" at initialization)
+    for var in declared:
+        if var.start is not None and found[var.name].start is not None:
+            start = found[var.name].start
+            expected = {"Real": lambda v: float(v), "Boolean": lambda v: v in ("true", "1"),
+                        "String": str}[var.kind](start)
+            # pythonfmu writes a Real's start with 16 significant digits
+            assert expected == (pytest.approx(var.start, rel=1e-15) if var.kind == "Real"
+                                else var.start), (var.name, start, var.start)
+    assert all(found[v.name].start is not None for v in declared
+               if v.causality == "parameter")
 
     root = ET.fromstring(zipfile.ZipFile(fmu).read("modelDescription.xml"))
     assert root.find("ModelStructure/InitialUnknowns") is not None

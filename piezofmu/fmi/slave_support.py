@@ -194,10 +194,16 @@ class FmiSlave(FmuStates, Fmi2Slave):
 
     def to_xml(self, model_options=None):
         """pythonfmu's model description (at build time), of the variables registered
-        with it first (``SlaveCore.register``)."""
+        with it first (``SlaveCore.register``). pythonfmu takes each start value from a
+        get of the variable, which FMI 2.0 refuses while instantiated (it gave 0 and "" for
+        every parameter): the gets are answered as in initialization mode."""
         if not self.vars:
             self.core.register()
-        return super().to_xml(model_options or {})
+        phase, self.phase = self.phase, INITIALIZATION
+        try:
+            return super().to_xml(model_options or {})
+        finally:
+            self.phase = phase
 
     # --- hooks ------------------------------------------------------------------------
     def make_model(self):
